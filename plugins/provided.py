@@ -1,0 +1,23 @@
+"""What a plugin hands back from a registration hook: a named factory for one role."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Provided:
+    """One implementation a plugin offers for a role.
+
+    `factory(config)` builds the implementation from a JSON-able config dict. Factories rather than
+    instances, because implementations are built inside each Ray actor (plugin managers and most
+    implementations do not pickle) and may be costly (models, simulators).
+    """
+
+    name: str
+    factory: Callable[[dict[str, Any]], Any]
+    description: str = ""
+    version: str | None = None  # None: the version of the distribution that registered the plugin
+    defaults: dict[str, Any] = field(default_factory=dict)
