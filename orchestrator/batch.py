@@ -1,0 +1,96 @@
+"""Turning a batch spec file (or CLI choices) into validated episode specs and a batch in the store."""
+
+from __future__ import annotations
+
+import json
+import secrets
+import time
+from pathlib import Path
+from typing import Any
+
+from orchestrator.episode import EpisodeSpec, PluginChoice, SpecError, new_record, validate_spec
+from orchestrator.store import Store
+from plugins import Registry
+from plugins.roles import ROLES
+
+SPEC_SCHEMA = 1
+
+# Names of the built-in plugins used when neither the spec file nor a CLI flag chooses one.
+DEFAULT_PLUGINS: dict[str, str] = {
+    "world": "procedural",
+    "explorer": "waypoints",
+    "retriever": "clip",
+    "selector": "oracle",
+    "navigator": "planar",
+    "grasper": "mplib",
+    "placer": "surface",
+}
+
+
+def new_batch_id() -> str:
+    return time.strftime("b%Y%m%d-%H%M%S-") + secrets.token_hex(3)
+
+
+def read_spec_file(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise SpecError(f"spec file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read spec file {path}: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise SpecError(f"spec file {path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise SpecError(f"spec file {path} must be an object with an 'episodes' list")
+    if data.get("schema", SPEC_SCHEMA) != SPEC_SCHEMA:
+        raise SpecError(f"spec file {path} has schema {data.get('schema')!r}; this version reads {SPEC_SCHEMA}")
+    return data
+
+
+def plugin_choices(registry: Registry, from_file: dict[str, Any], overrides: dict[str, str | None],
+                   configs: dict[str, dict[str, Any]] | None = None) -> dict[str, PluginChoice]:
+    """One choice per role: CLI flag, else the spec file, else the built-in default; each name checked."""
+    choices: dict[str, PluginChoice] = {}
+    for role in ROLES:
+        given = from_file.get(role) or {}
+        if isinstance(given, str):
+            given = {"name": given}
+        if not isinstance(given, dict):
+            raise SpecError(f"plugins.{role} must be a name or {{'name': ..., 'config': {{...}}}}")
+        name = overrides.get(role) or given.get("name") or DEFAULT_PLUGINS[role]
+        config = {**(given.get("config") or {}), **((configs or {}).get(role) or {})}
+        if not isinstance(config, dict):
+            raise SpecError(f"plugins.{role}.config must be an object")
+        registry.get(role, name)  # raises PluginError naming what is available
+        choices[role] = PluginChoice(name, config)
+    return choices
+
+
+def episodes_from_spec(data: dict[str, Any], choices: dict[str, PluginChoice], k: int | None) -> list[EpisodeSpec]:
+    specs = []
+    default_k = k if k is not None else data.get("k", 10)
+    for i, ep in enumerate(data["episodes"]):
+        if not isinstance(ep, dict):
+            raise SpecError(f"episodes[{i}] must be an object")
+        try:
+            spec = EpisodeSpec(
+                episode_id=str(ep.get("id", f"e{i:04d}")), world_id=ep["world_id"],
+                instruction=ep["instruction"], target=ep["target"], receptacle=ep["receptacle"],
+                plugins=choices, k=ep.get("k", default_k), target_phrase=ep.get("target_phrase", ""),
+                receptacle_phrase=ep.get("receptacle_phrase", ""),
+                min_visible_pixels=int(ep.get("min_visible_pixels", data.get("min_visible_pixels", 1))))
+        except KeyError as exc:
+            raise SpecError(f"episodes[{i}] lacks {exc.args[0]!r}") from None
+        specs.append(validate_spec(spec))
+    if not specs:
+        raise SpecError("the batch has no episodes")
+    return specs
+
+
+def create_batch(store: Store, registry: Registry, specs: list[EpisodeSpec], meta: dict[str, Any]) -> str:
+    """Store a new batch; its provenance (plugin names, versions, config hashes) goes into its meta."""
+    batch_id = new_batch_id()
+    first = specs[0].plugins
+    provenance = {role: registry.provenance(role, c.name, c.config) for role, c in first.items()}
+    store.create_batch(batch_id, specs, {**meta, "provenance": provenance}, [new_record(s) for s in specs])
+    return batch_id

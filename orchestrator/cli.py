@@ -1,0 +1,272 @@
+"""The `fetchcarry` command: a thin face over the orchestrator. Parse, call, print.
+
+Errors a user can cause (bad spec, unknown plugin, unreachable Redis, unknown batch) are caught here and
+printed as one line with exit code 2; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from orchestrator.batch import create_batch, episodes_from_spec, plugin_choices, read_spec_file
+from orchestrator.cluster import ClusterError
+from orchestrator.episode import SpecError
+from orchestrator.report import summarize
+from orchestrator.runner import DEFAULT_TIMEOUTS, RunConfig
+from orchestrator.session import open_store, run_dir
+from orchestrator.store import Store, StoreError
+from plugins import PluginError, Registry
+
+app = typer.Typer(help="Open-vocabulary fetch-and-carry: batch runs, reports, plugins.", no_args_is_help=True,
+                  pretty_exceptions_enable=False)
+plugins_app = typer.Typer(help="Installed plugins.", no_args_is_help=True)
+app.add_typer(plugins_app, name="plugins")
+console = Console()
+err_console = Console(stderr=True)
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for, reported as one line."""
+
+
+USER_ERRORS = (UserError, SpecError, PluginError, StoreError, ClusterError)
+
+
+def user_errors(fn):
+    """Print user mistakes as `error: ...` and exit 2, without a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except USER_ERRORS as exc:
+            err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+RunDir = Annotated[str | None, typer.Option("--run-dir", help="Where runs, caches and the embedded Redis live "
+                                            "(default ./runs or FETCHCARRY_RUN_DIR).")]
+RedisUrl = Annotated[str | None, typer.Option("--redis-url", envvar="FETCHCARRY_REDIS_URL",
+                                              help="Use this Redis (redis:// or rediss://) instead of the "
+                                                   "embedded one.")]
+RayAddress = Annotated[str | None, typer.Option("--ray-address", help="Join this Ray cluster instead of "
+                                                "starting a local one.")]
+Workers = Annotated[int, typer.Option("--workers", help="Episodes in flight (one world host each).")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print JSON for machines.")]
+
+
+def _positive(name: str, value: int | None) -> None:
+    if value is not None and value <= 0:
+        raise UserError(f"{name} must be a positive integer, got {value}")
+
+
+def _timeouts(pairs: list[str] | None) -> dict[str, float]:
+    timeouts = dict(DEFAULT_TIMEOUTS)
+    for pair in pairs or []:
+        phase, _, seconds = pair.partition("=")
+        if phase not in timeouts:
+            raise UserError(f"--phase-timeout: unknown phase {phase!r}; phases: {', '.join(timeouts)}")
+        try:
+            timeouts[phase] = float(seconds)
+        except ValueError:
+            raise UserError(f"--phase-timeout {pair!r}: expected PHASE=SECONDS") from None
+        if not timeouts[phase] > 0:
+            raise UserError(f"--phase-timeout {pair!r}: seconds must be positive")
+    return timeouts
+
+
+def _check_batch(store: Store, batch_id: str) -> dict[str, Any]:
+    try:
+        return store.batch_meta(batch_id)
+    except KeyError:
+        known = store.batch_ids()[-5:]
+        raise UserError(f"unknown batch {batch_id!r}" + (f"; recent: {', '.join(known)}" if known else "")) \
+            from None
+
+
+def _execute(store: Store, batch_id: str, run_path: Path, workers: int, ray_address: str | None,
+             timeouts: dict[str, float], quiet: bool) -> dict[str, int]:
+    from orchestrator.cluster import ray_session
+    from orchestrator.runner import BatchRunner
+
+    total = len(store.episode_ids(batch_id))
+    cfg = RunConfig(work_dir=str(run_path / "work"), workers=workers, timeouts=timeouts)
+    with ray_session(address=ray_address), Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("{task.fields[counts]}"), TimeElapsedColumn(), console=err_console,
+            disable=quiet) as progress:
+        initial = store.counts(batch_id)
+        task = progress.add_task(batch_id, total=total, completed=sum(initial.values()),
+                                 counts=_counts_text(initial))
+
+        def on_finish(episode_id: str, outcome: str) -> None:
+            counts = store.counts(batch_id)
+            progress.update(task, completed=sum(counts.values()), counts=_counts_text(counts))
+
+        return BatchRunner(store, batch_id, cfg, on_finish).run()
+
+
+def _counts_text(counts: dict[str, int]) -> str:
+    return f"done {counts.get('done', 0)}  failed {counts.get('failed', 0)}"
+
+
+@app.command()
+@user_errors
+def run(
+    spec_file: Annotated[Path, typer.Argument(help="Batch spec (JSON): episodes, plugins, k.")],
+    workers: Workers = 1,
+    k: Annotated[int | None, typer.Option("--k", help="Top-K shown to the selector.")] = None,
+    world: Annotated[str | None, typer.Option("--world")] = None,
+    explorer: Annotated[str | None, typer.Option("--explorer")] = None,
+    retriever: Annotated[str | None, typer.Option("--retriever")] = None,
+    selector: Annotated[str | None, typer.Option("--selector")] = None,
+    navigator: Annotated[str | None, typer.Option("--navigator")] = None,
+    grasper: Annotated[str | None, typer.Option("--grasper", "--grasp")] = None,
+    placer: Annotated[str | None, typer.Option("--placer")] = None,
+    phase_timeout: Annotated[list[str] | None, typer.Option("--phase-timeout", help="PHASE=SECONDS")] = None,
+    run_dir_opt: RunDir = None,
+    redis_url: RedisUrl = None,
+    ray_address: RayAddress = None,
+    as_json: AsJson = False,
+) -> None:
+    """Create a batch from SPEC_FILE and run it; prints the batch id."""
+    _positive("--workers", workers)
+    _positive("--k", k)
+    timeouts = _timeouts(phase_timeout)
+    data = read_spec_file(spec_file)
+    registry = Registry()
+    choices = plugin_choices(registry, data.get("plugins") or {}, {
+        "world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
+        "navigator": navigator, "grasper": grasper, "placer": placer})
+    specs = episodes_from_spec(data, choices, k)
+    path = run_dir(run_dir_opt)
+    with open_store(path, redis_url) as store:
+        batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file), "workers": workers})
+        if not as_json:
+            err_console.print(f"batch {batch_id}: {len(specs)} episodes")
+        counts = _execute(store, batch_id, path, workers, ray_address, timeouts, quiet=as_json)
+        _print_outcome(store, batch_id, counts, as_json)
+
+
+@app.command()
+@user_errors
+def resume(batch_id: str, workers: Workers = 1,
+           phase_timeout: Annotated[list[str] | None, typer.Option("--phase-timeout")] = None,
+           run_dir_opt: RunDir = None, redis_url: RedisUrl = None, ray_address: RayAddress = None,
+           as_json: AsJson = False) -> None:
+    """Finish a batch: episodes already done are not rerun."""
+    _positive("--workers", workers)
+    timeouts = _timeouts(phase_timeout)
+    path = run_dir(run_dir_opt)
+    with open_store(path, redis_url) as store:
+        _check_batch(store, batch_id)
+        counts = _execute(store, batch_id, path, workers, ray_address, timeouts, quiet=as_json)
+        _print_outcome(store, batch_id, counts, as_json)
+
+
+def _print_outcome(store: Store, batch_id: str, counts: dict[str, int], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps({"batch_id": batch_id, "counts": counts}))
+    else:
+        print(batch_id)
+
+
+@app.command()
+@user_errors
+def status(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJson = False):
+    """Where each episode of a batch stands."""
+    with open_store(run_dir(run_dir_opt), redis_url) as store:
+        meta = _check_batch(store, batch_id)
+        phases = store.phases(batch_id)
+        by_phase: dict[str, int] = {}
+        for phase in phases.values():
+            by_phase[phase] = by_phase.get(phase, 0) + 1
+        if as_json:
+            print(json.dumps({"batch_id": batch_id, "episodes": len(phases), "phases": by_phase,
+                              "created": meta.get("created")}))
+            return
+        table = Table(title=f"batch {batch_id}")
+        table.add_column("phase")
+        table.add_column("episodes", justify="right")
+        for phase, n in sorted(by_phase.items()):
+            table.add_row(phase, str(n))
+        console.print(table)
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "–"
+    return f"{value:.1%}" if isinstance(value, float) else str(value)
+
+
+@app.command()
+@user_errors
+def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJson = False):
+    """Per-phase success and timing of a batch."""
+    with open_store(run_dir(run_dir_opt), redis_url) as store:
+        meta = _check_batch(store, batch_id)
+        summary = summarize(store.results(batch_id), meta["episodes"])
+    summary["provenance"] = meta.get("provenance", {})
+    if as_json:
+        print(json.dumps({"batch_id": batch_id, **summary}))
+        return
+    table = Table(title=f"batch {batch_id}: {summary['finished']}/{summary['episodes']} finished")
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    rows = [("target found in top-K", summary["target_in_topk"]),
+            ("receptacle found in top-K", summary["receptacle_in_topk"]),
+            (f"grasp success (of {summary['grasp_attempts']} attempts)", summary["grasp_success"]),
+            (f"place success (of {summary['place_attempts']} attempts)", summary["place_success"]),
+            ("overall success (of episodes)", summary["success_rate"])]
+    for label, value in rows:
+        table.add_row(label, _fmt(value))
+    for phase, seconds in summary["mean_wall_s"].items():
+        table.add_row(f"mean time {phase}", "–" if seconds is None else f"{seconds:.2f} s")
+    console.print(table)
+    for reason, n in summary["failures"].items():
+        console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
+
+
+@app.command()
+@user_errors
+def batches(run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJson = False) -> None:
+    """Batches in the store, oldest first."""
+    with open_store(run_dir(run_dir_opt), redis_url) as store:
+        rows = [{"batch_id": b, **store.counts(b), "episodes": store.batch_meta(b)["episodes"]}
+                for b in store.batch_ids()]
+    if as_json:
+        print(json.dumps(rows))
+        return
+    for row in rows:
+        print(f"{row['batch_id']}  episodes {row['episodes']}  done {row.get('done', 0)}  "
+              f"failed {row.get('failed', 0)}")
+
+
+@plugins_app.command("list")
+@user_errors
+def plugins_list(as_json: AsJson = False) -> None:
+    """Every plugin implementation by role: name, version, where it comes from."""
+    entries = [e.describe() for e in Registry().entries()]
+    if as_json:
+        print(json.dumps(entries))
+        return
+    table = Table()
+    for column in ("role", "name", "version", "source"):
+        table.add_column(column)
+    for e in entries:
+        table.add_row(e["role"], e["name"], e["version"], e["source"])
+    console.print(table)
+
+
+if __name__ == "__main__":
+    app()

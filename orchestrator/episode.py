@@ -1,0 +1,95 @@
+"""Episode specs (what to do) and the phase machine an episode record moves through.
+
+An episode is one instruction in one world: pre-explore, rank images for target and receptacle, let a
+user select, then navigate, grasp and place. The spec is immutable input; the record (in the store) holds
+each phase's outcome, wall time and output, so a rerun can skip the phases whose output is durable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from plugins.roles import ROLES
+
+SCHEMA = 1
+PHASES = ("pending", "exploring", "retrieving", "selecting", "navigating", "grasping", "placing", "done")
+WORK_PHASES = PHASES[1:-1]
+TERMINAL = ("done", "failed")
+# The simulator's state does not survive a world host restart: a rerun starts these from their first one.
+SIM_PHASES = ("navigating", "grasping", "placing")
+MAX_INSTRUCTION_CHARS = 1000
+
+
+class SpecError(ValueError):
+    """An episode or batch spec is invalid (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class PluginChoice:
+    name: str
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "config": self.config}
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One fetch-and-carry task. `target` / `receptacle` are ground-truth entity ids in the world, used to
+    judge the selection and the skills; they are never shown to a retriever."""
+
+    episode_id: str
+    world_id: str
+    instruction: str
+    target: str
+    receptacle: str
+    plugins: dict[str, PluginChoice]
+    k: int = 10
+    target_phrase: str = ""
+    receptacle_phrase: str = ""
+    min_visible_pixels: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["plugins"] = {role: c.to_dict() for role, c in self.plugins.items()}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EpisodeSpec:
+        return cls(**{**d, "plugins": {r: PluginChoice(**c) for r, c in d["plugins"].items()}})
+
+
+def validate_spec(spec: EpisodeSpec) -> EpisodeSpec:
+    """Reject what would fail later for a reason the user can fix now."""
+    where = f"episode {spec.episode_id!r}"
+    for name in ("episode_id", "world_id", "target", "receptacle"):
+        value = getattr(spec, name)
+        if not isinstance(value, str) or not value.strip():
+            raise SpecError(f"{where}: {name} must be a non-empty string")
+    if not isinstance(spec.instruction, str) or not spec.instruction.strip():
+        raise SpecError(f"{where}: instruction is empty")
+    if len(spec.instruction) > MAX_INSTRUCTION_CHARS:
+        raise SpecError(f"{where}: instruction has {len(spec.instruction)} characters "
+                        f"(at most {MAX_INSTRUCTION_CHARS})")
+    if isinstance(spec.k, bool) or not isinstance(spec.k, int) or spec.k <= 0:
+        raise SpecError(f"{where}: k must be a positive integer, got {spec.k!r}")
+    missing = [role for role in ROLES if role not in spec.plugins]
+    if missing:
+        raise SpecError(f"{where}: no plugin chosen for {', '.join(missing)}")
+    return spec
+
+
+def new_record(spec: EpisodeSpec) -> dict[str, Any]:
+    return {"schema": SCHEMA, "episode_id": spec.episode_id, "phase": "pending", "phases": {},
+            "failure": None}
+
+
+def resume_phase(record: dict[str, Any]) -> str:
+    """The first phase a new attempt must run: after the last phase with a durable output, and never in
+    the middle of the simulator phases (their state died with the previous attempt)."""
+    for phase in WORK_PHASES:
+        if record["phases"].get(phase, {}).get("outcome") != "ok":
+            return SIM_PHASES[0] if phase in SIM_PHASES else phase
+    return "done"

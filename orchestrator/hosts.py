@@ -1,0 +1,153 @@
+"""The processes that hold plugins: a world host per worker, one retrieval host, one selection host.
+
+Hosts are plain classes (the runner wraps them in Ray actors), so they work the same in a test or a
+notebook. Each builds its own plugin Registry: pluggy managers and most implementations do not pickle, so
+only plugin names and configs cross process boundaries. Everything a host returns is JSON-able data,
+checked against the role's contract here, so a plugin's malformed output fails its episode with a reason
+instead of surfacing later as a confusing error somewhere else.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from orchestrator.episode import EpisodeSpec
+from plugins import Registry, config_hash
+from plugins.roles.selection import SelectionRequest
+from plugins.types import ContractError, Exploration, Pose2D, Query, Ranking, Selection, SkillResult
+
+
+class _Plugins:
+    """Implementations built on first use and kept, one per (role, name, config)."""
+
+    def __init__(self) -> None:
+        self.registry = Registry()
+        self._built: dict[tuple[str, str, str], Any] = {}
+
+    def get(self, role: str, choice: dict[str, Any]) -> Any:
+        key = (role, choice["name"], config_hash(choice.get("config", {})))
+        if key not in self._built:
+            self._built[key] = self.registry.create(role, choice["name"], choice.get("config", {}))
+        return self._built[key]
+
+
+def _expect(value: Any, cls: type, who: str) -> Any:
+    if not isinstance(value, cls):
+        raise ContractError(f"{who} returned {type(value).__name__}, expected {cls.__name__}")
+    return value
+
+
+class WorldHost:
+    """Holds one simulator (through the world plugin) and the plugins that need it in process."""
+
+    def __init__(self, work_dir: str):
+        self.work_dir = Path(work_dir)
+        self.plugins = _Plugins()
+        self.world: Any = None
+        self.world_key: tuple | None = None
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def _world(self, spec: EpisodeSpec, fresh: bool) -> Any:
+        choice = spec.plugins["world"].to_dict()
+        key = (choice["name"], config_hash(choice["config"]), spec.world_id)
+        if fresh or self.world is None or key != self.world_key:
+            self.world = self.plugins.get("world", choice).load(spec.world_id)
+            self.world_key = key
+        return self.world
+
+    def explore(self, spec_dict: dict[str, Any]) -> dict[str, Any]:
+        spec = EpisodeSpec.from_dict(spec_dict)
+        choice = spec.plugins["explorer"].to_dict()
+        world_choice = spec.plugins["world"]
+        cache_dir = (self.work_dir / "explorations" / world_choice.name / config_hash(world_choice.config)
+                     / spec.world_id / f"{choice['name']}-{config_hash(choice['config'])}")
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        explorer = self.plugins.get("explorer", choice)
+        exploration = _expect(explorer.explore(self._world(spec, fresh=False), str(cache_dir)), Exploration,
+                              f"explorer {choice['name']!r}")
+        if not exploration.images:
+            raise ContractError(f"explorer {choice['name']!r} collected no images in world {spec.world_id!r}")
+        return exploration.to_dict()
+
+    def navigate(self, spec_dict: dict[str, Any], goal: dict[str, float], fresh: bool) -> dict[str, Any]:
+        """Drive to `goal`; `fresh` reloads the world first (a new attempt starts from the initial state)."""
+        spec = EpisodeSpec.from_dict(spec_dict)
+        world = self._world(spec, fresh=fresh)
+        choice = spec.plugins["navigator"].to_dict()
+        result = self.plugins.get("navigator", choice).navigate(world, Pose2D.from_dict(goal))
+        return _expect(result, SkillResult, f"navigator {choice['name']!r}").to_dict()
+
+    def grasp(self, spec_dict: dict[str, Any]) -> dict[str, Any]:
+        spec = EpisodeSpec.from_dict(spec_dict)
+        choice = spec.plugins["grasper"].to_dict()
+        result = self.plugins.get("grasper", choice).grasp(self._world(spec, fresh=False), spec.target)
+        return _expect(result, SkillResult, f"grasper {choice['name']!r}").to_dict()
+
+    def place(self, spec_dict: dict[str, Any], approach: dict[str, float]) -> dict[str, Any]:
+        """Drive to the receptacle image's pose, then place: one phase, as the paper counts it."""
+        spec = EpisodeSpec.from_dict(spec_dict)
+        world = self._world(spec, fresh=False)
+        nav_choice = spec.plugins["navigator"].to_dict()
+        moved = _expect(self.plugins.get("navigator", nav_choice).navigate(world, Pose2D.from_dict(approach)),
+                        SkillResult, f"navigator {nav_choice['name']!r}")
+        if not moved.success:
+            return SkillResult(False, f"could not reach the receptacle: {moved.reason}", moved.detail).to_dict()
+        choice = spec.plugins["placer"].to_dict()
+        result = self.plugins.get("placer", choice).place(world, spec.receptacle)
+        return _expect(result, SkillResult, f"placer {choice['name']!r}").to_dict()
+
+
+class RetrievalHost:
+    """Holds the retriever (a model loaded once) and ranks both modes of an instruction in one call."""
+
+    def __init__(self) -> None:
+        self.plugins = _Plugins()
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def rank(self, choice: dict[str, Any], queries: list[dict[str, Any]], exploration: dict[str, Any],
+             k: int) -> list[dict[str, Any]]:
+        images = Exploration.from_dict(exploration).images
+        qs = [Query(**q) for q in queries]
+        rankings = self.plugins.get("retriever", choice).rank(qs, images, k)
+        who = f"retriever {choice['name']!r}"
+        if not isinstance(rankings, list) or len(rankings) != len(qs):
+            raise ContractError(f"{who} must return a list of {len(qs)} rankings, got {rankings!r:.200}")
+        known = {im.image_id for im in images}
+        for query, ranking in zip(qs, rankings, strict=True):
+            _expect(ranking, Ranking, who)
+            if ranking.mode != query.mode:
+                raise ContractError(f"{who} answered mode {ranking.mode!r} for a {query.mode!r} query")
+            if len(ranking.items) > k:
+                raise ContractError(f"{who} returned {len(ranking.items)} images for k={k}")
+            for item in ranking.items:
+                if item.image_id not in known:
+                    raise ContractError(f"{who} ranked unknown image {item.image_id!r}")
+                if not math.isfinite(item.score):
+                    raise ContractError(f"{who} gave image {item.image_id!r} a non-finite score")
+        return [r.to_dict() for r in rankings]
+
+
+class SelectionHost:
+    """Holds the selector. Runs with several threads: a person may take minutes per episode."""
+
+    def __init__(self) -> None:
+        self.plugins = _Plugins()
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def select(self, choice: dict[str, Any], request: dict[str, Any]) -> dict[str, Any]:
+        req = SelectionRequest.from_dict(request)
+        who = f"selector {choice['name']!r}"
+        selection = _expect(self.plugins.get("selector", choice).select(req), Selection, who)
+        for mode, chosen in (("target", selection.target_image), ("receptacle", selection.receptacle_image)):
+            if chosen is not None and chosen not in req.rankings[mode].image_ids():
+                raise ContractError(f"{who} chose {chosen!r}, which is not in the {mode} top-{req.k}")
+        return selection.to_dict()

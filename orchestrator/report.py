@@ -1,0 +1,48 @@
+"""Per-batch figures from stored results: what succeeded per phase, how long phases took, why episodes failed.
+
+Rates follow the paper's protocol: grasp success is counted over grasp attempts (the target image was
+selected correctly), place success over place attempts (grasp succeeded and the receptacle was found),
+overall success over all episodes.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from statistics import mean
+from typing import Any
+
+from orchestrator.episode import WORK_PHASES
+
+
+def _rate(hits: int, total: int) -> float | None:
+    return hits / total if total else None
+
+
+def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
+    def phase(r: dict[str, Any], name: str) -> dict[str, Any]:
+        return r["phases"].get(name) or {}
+
+    selected = [phase(r, "selecting").get("output") or {} for r in results if phase(r, "selecting")]
+    grasp_attempts = [r for r in results if phase(r, "grasping")]
+    grasp_ok = [r for r in grasp_attempts if phase(r, "grasping").get("outcome") == "ok"]
+    place_attempts = [r for r in results if phase(r, "placing") and phase(r, "placing").get("output")]
+    place_ok = [r for r in place_attempts if phase(r, "placing").get("outcome") == "ok"]
+    done = sum(1 for r in results if r["outcome"] == "done")
+    wall = {p: [phase(r, p)["wall_s"] for r in results if "wall_s" in phase(r, p)] for p in WORK_PHASES}
+    reasons = Counter(f"{r['failure']['phase']}: {r['failure']['reason']}" for r in results
+                      if r["outcome"] == "failed" and r.get("failure"))
+    return {
+        "episodes": episodes,
+        "finished": len(results),
+        "done": done,
+        "target_in_topk": _rate(sum(bool(s.get("target_in_topk")) for s in selected), len(selected)),
+        "receptacle_in_topk": _rate(sum(bool(s.get("receptacle_in_topk")) for s in selected), len(selected)),
+        "target_selected_ok": _rate(sum(bool(s.get("target_ok")) for s in selected), len(selected)),
+        "grasp_success": _rate(len(grasp_ok), len(grasp_attempts)),
+        "grasp_attempts": len(grasp_attempts),
+        "place_success": _rate(len(place_ok), len(place_attempts)),
+        "place_attempts": len(place_attempts),
+        "success_rate": _rate(done, episodes),
+        "mean_wall_s": {p: (mean(v) if v else None) for p, v in wall.items()},
+        "failures": dict(reasons.most_common(10)),
+    }

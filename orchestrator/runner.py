@@ -1,0 +1,282 @@
+"""Runs a batch's episodes on Ray actors: `workers` world hosts, one retrieval host, one selection host.
+
+The driver runs one asyncio task per world host; each takes the next unfinished episode, claims it in
+the store and walks its phases, writing the record at every phase. Faults are handled here, in one place:
+- a host process dies (kill -9, OOM): Ray restarts the actor; the episode gets a new attempt that resumes
+  after its last durable phase (the store's attempt numbers make the dead attempt's writes void);
+- a phase runs past its timeout: the host is killed (so it is restarted clean) and the episode fails;
+- a plugin raises or breaks its contract: that episode fails with the reason, the batch goes on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import ray
+from ray.exceptions import RayActorError, RayTaskError
+
+from orchestrator.episode import PHASES, SIM_PHASES, WORK_PHASES, EpisodeSpec, resume_phase
+from orchestrator.hosts import RetrievalHost, SelectionHost, WorldHost
+from orchestrator.store import Attempt, StaleAttempt, Store
+from plugins.roles.selection import SelectionRequest
+from plugins.types import Exploration, ImageRecord, Query, Ranking, Selection
+
+DEFAULT_TIMEOUTS = {"exploring": 900.0, "retrieving": 300.0, "selecting": 900.0, "navigating": 300.0,
+                    "grasping": 300.0, "placing": 300.0}
+# Passed to every actor explicitly, so that a joined cluster (--ray-address) sees them too.
+ACTOR_ENV = ("FETCHCARRY_PLUGINS", "FETCHCARRY_TRACE_HOOKS", "VK_ICD_FILENAMES", "HF_HUB_OFFLINE",
+             "PYTHONPATH", "FETCHCARRY_REDIS_URL")
+
+
+@dataclass
+class RunConfig:
+    work_dir: str
+    workers: int = 1
+    timeouts: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TIMEOUTS))
+    max_attempts: int = 3
+    world_host_cpus: float = 0.5
+    retrieval_host_cpus: float = 0.25
+    selection_threads: int = 8
+
+
+class _PhaseFailed(Exception):
+    def __init__(self, reason: str, output: dict[str, Any] | None = None):
+        super().__init__(reason)
+        self.reason = reason
+        self.output = output or {}
+
+
+class _HostDied(Exception):
+    pass
+
+
+def _runtime_env() -> dict[str, Any]:
+    return {"env_vars": {k: os.environ[k] for k in ACTOR_ENV if k in os.environ}}
+
+
+def _cause(exc: RayTaskError) -> str:
+    cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+    return f"{type(cause).__name__}: {cause}".splitlines()[0][:500]
+
+
+class BatchRunner:
+    def __init__(self, store: Store, batch_id: str, config: RunConfig,
+                 on_finish: Callable[[str, str], None] | None = None):
+        self.store = store
+        self.batch_id = batch_id
+        self.cfg = config
+        self.on_finish = on_finish or (lambda episode_id, outcome: None)
+        self.world_hosts: list[Any] = []
+
+    # --- actors -----------------------------------------------------------------------------------
+    def _start_hosts(self) -> None:
+        env = _runtime_env()
+        world_cls = ray.remote(WorldHost).options(
+            num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env)
+        self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
+        self.retrieval_host = ray.remote(RetrievalHost).options(
+            num_cpus=self.cfg.retrieval_host_cpus, max_restarts=-1, max_task_retries=0,
+            runtime_env=env).remote()
+        self.selection_host = ray.remote(SelectionHost).options(
+            num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
+            runtime_env=env).remote()
+
+    def _stop_hosts(self) -> None:
+        for actor in [*self.world_hosts, self.retrieval_host, self.selection_host]:
+            ray.kill(actor, no_restart=True)
+
+    # --- batch ------------------------------------------------------------------------------------
+    def run(self) -> dict[str, int]:
+        """Run every unfinished episode of the batch; return the batch's terminal counts."""
+        self._start_hosts()
+        try:
+            asyncio.run(self._run())
+        finally:
+            self._stop_hosts()
+        return self.store.counts(self.batch_id)
+
+    async def _run(self) -> None:
+        queue: asyncio.Queue[str] = asyncio.Queue()
+        for episode_id, phase in self.store.phases(self.batch_id).items():
+            if phase not in ("done", "failed"):
+                queue.put_nowait(episode_id)
+
+        async def worker(index: int) -> None:
+            while True:
+                try:
+                    episode_id = queue.get_nowait()
+                except asyncio.QueueEmpty:
+                    return
+                await self._episode(index, episode_id)
+
+        await asyncio.gather(*(worker(i) for i in range(len(self.world_hosts))))
+
+    async def _episode(self, host_index: int, episode_id: str) -> None:
+        last_error = ""
+        for _ in range(self.cfg.max_attempts):
+            attempt = self.store.claim(self.batch_id, episode_id)
+            if attempt is None:
+                return
+            try:
+                outcome = await _Attempt(self, self.world_hosts[host_index], attempt).run()
+                self.on_finish(episode_id, outcome)
+                return
+            except _HostDied as exc:
+                last_error = str(exc)
+            except StaleAttempt:
+                return  # another runner took the episode over; its result stands
+        attempt = self.store.claim(self.batch_id, episode_id)
+        if attempt is not None:
+            run = _Attempt(self, self.world_hosts[host_index], attempt)
+            run.fail(run.record["phase"],
+                     f"gave up after {self.cfg.max_attempts} attempts; last: {last_error}")
+            self.on_finish(episode_id, "failed")
+
+
+class _Attempt:
+    """One attempt at one episode: walks the phases from where the record says to resume."""
+
+    def __init__(self, runner: BatchRunner, host: Any, attempt: Attempt):
+        self.runner = runner
+        self.store = runner.store
+        self.host = host
+        self.attempt = attempt
+        self.spec: EpisodeSpec = self.store.spec(attempt.batch_id, attempt.episode_id)
+        self.record = self.store.record(attempt.batch_id, attempt.episode_id)
+        self.exploration: dict[str, Any] | None = None
+
+    async def _call(self, phase: str, actor: Any, method: str, *args: Any) -> Any:
+        """Call `actor.method(*args)` under the phase's timeout; a hung actor is killed (Ray restarts it)."""
+        ref = getattr(actor, method).remote(*args)
+        try:
+            return await asyncio.wait_for(ref, timeout=self.runner.cfg.timeouts[phase])
+        except TimeoutError:
+            ray.kill(actor, no_restart=False)
+            raise _PhaseFailed(f"timed out after {self.runner.cfg.timeouts[phase]:g} s") from None
+        except RayActorError as exc:
+            raise _HostDied(f"host died during {phase}: {str(exc).splitlines()[0][:300]}") from None
+        except RayTaskError as exc:
+            raise _PhaseFailed(_cause(exc)) from None
+
+    async def run(self) -> str:
+        start = resume_phase(self.record)
+        spec = self.spec.to_dict()
+        for phase in WORK_PHASES[WORK_PHASES.index(start):] if start != "done" else ():
+            self.record["phase"] = phase
+            entry = {"started": time.time(), "attempt": self.attempt.number}
+            self.record["phases"][phase] = entry
+            self.store.write(self.attempt, self.record, {"type": "phase", "episode": self.spec.episode_id,
+                                                         "phase": phase})
+            t0 = time.perf_counter()
+            try:
+                output = await _PHASE_STEPS[phase](self, spec)
+            except _PhaseFailed as failure:
+                entry.update(outcome="failed", wall_s=time.perf_counter() - t0, reason=failure.reason,
+                             output=failure.output)
+                return self.fail(phase, failure.reason)
+            entry.update(outcome="ok", wall_s=time.perf_counter() - t0, output=output)
+        self.record["phase"] = "done"
+        self._finish()
+        return "done"
+
+    def fail(self, phase: str, reason: str) -> str:
+        self.record["phase"] = "failed"
+        self.record["failure"] = {"phase": phase, "reason": reason}
+        self._finish()
+        return "failed"
+
+    def _finish(self) -> None:
+        meta = self.store.batch_meta(self.attempt.batch_id)
+        result = {
+            "episode_id": self.spec.episode_id,
+            "world_id": self.spec.world_id,
+            "outcome": self.record["phase"],
+            "failure": self.record.get("failure"),
+            "attempt": self.attempt.number,
+            "phases": {p: {k: v for k, v in e.items() if k in ("outcome", "wall_s", "reason", "output")}
+                       for p, e in self.record["phases"].items()},
+            "provenance": meta.get("provenance", {}),
+        }
+        self.store.finish(self.attempt, self.record, result)
+
+    # --- phases -----------------------------------------------------------------------------------
+    async def _exploration(self, spec: dict[str, Any]) -> dict[str, Any]:
+        if self.exploration is None:  # a resumed attempt re-reads the explorer's cache
+            self.exploration = await self._call("exploring", self.host, "explore", spec)
+        return self.exploration
+
+    async def explore(self, spec: dict[str, Any]) -> dict[str, Any]:
+        exploration = await self._exploration(spec)
+        return {"images": len(exploration["images"])}
+
+    async def retrieve(self, spec: dict[str, Any]) -> dict[str, Any]:
+        exploration = await self._exploration(spec)
+        queries = [Query(self.spec.instruction, "target", self.spec.target_phrase).to_dict(),
+                   Query(self.spec.instruction, "receptacle", self.spec.receptacle_phrase).to_dict()]
+        choice = self.spec.plugins["retriever"].to_dict()
+        rankings = await self._call("retrieving", self.runner.retrieval_host, "rank",
+                                     choice, queries, exploration, self.spec.k)
+        return {"rankings": {r["mode"]: r for r in rankings}}
+
+    async def select(self, spec: dict[str, Any]) -> dict[str, Any]:
+        exploration = Exploration.from_dict(await self._exploration(spec)).by_id()
+        rankings = {m: Ranking.from_dict(r)
+                    for m, r in self.record["phases"]["retrieving"]["output"]["rankings"].items()}
+        shown = {i for r in rankings.values() for i in r.image_ids()}
+        request = SelectionRequest(
+            batch_id=self.attempt.batch_id, episode_id=self.spec.episode_id, instruction=self.spec.instruction,
+            rankings=rankings, images={i: exploration[i] for i in shown}, target_id=self.spec.target,
+            receptacle_id=self.spec.receptacle, k=self.spec.k)
+        choice = self.spec.plugins["selector"].to_dict()
+        selection = Selection.from_dict(await self._call(
+            "selecting", self.runner.selection_host, "select", choice, request.to_dict()))
+        output = {"selection": selection.to_dict()}
+        for mode, entity, chosen in (("target", self.spec.target, selection.target_image),
+                                     ("receptacle", self.spec.receptacle, selection.receptacle_image)):
+            ids = rankings[mode].image_ids()
+            output[f"{mode}_in_topk"] = any(
+                exploration[i].shows(entity, self.spec.min_visible_pixels) for i in ids)
+            output[f"{mode}_rank"] = ids.index(chosen) + 1 if chosen is not None else None
+            ok = chosen is not None and exploration[chosen].shows(entity, self.spec.min_visible_pixels)
+            output[f"{mode}_ok"] = ok
+            output[f"{mode}_image"] = exploration[chosen].to_dict() if chosen is not None else None
+        if not output["target_ok"]:
+            why = ("no target image selected" if selection.target_image is None
+                   else f"selected image {selection.target_image} does not show the target")
+            raise _PhaseFailed(why, output)
+        return output
+
+    def _chosen(self, mode: str) -> ImageRecord:
+        return ImageRecord.from_dict(self.record["phases"]["selecting"]["output"][f"{mode}_image"])
+
+    async def navigate(self, spec: dict[str, Any]) -> dict[str, Any]:
+        goal = self._chosen("target").base_pose.to_dict()
+        return self._skill(await self._call("navigating", self.host, "navigate", spec, goal, True))
+
+    async def grasp(self, spec: dict[str, Any]) -> dict[str, Any]:
+        return self._skill(await self._call("grasping", self.host, "grasp", spec))
+
+    async def place(self, spec: dict[str, Any]) -> dict[str, Any]:
+        selecting = self.record["phases"]["selecting"]["output"]
+        if not selecting["receptacle_ok"]:
+            why = ("no receptacle image selected" if selecting["receptacle_image"] is None
+                   else "selected receptacle image does not show the receptacle")
+            raise _PhaseFailed(why)
+        approach = self._chosen("receptacle").base_pose.to_dict()
+        return self._skill(await self._call("placing", self.host, "place", spec, approach))
+
+    @staticmethod
+    def _skill(result: dict[str, Any]) -> dict[str, Any]:
+        if not result["success"]:
+            raise _PhaseFailed(result.get("reason") or "skill failed", result)
+        return result
+
+
+_PHASE_STEPS = {"exploring": _Attempt.explore, "retrieving": _Attempt.retrieve, "selecting": _Attempt.select,
+                "navigating": _Attempt.navigate, "grasping": _Attempt.grasp, "placing": _Attempt.place}
+assert tuple(_PHASE_STEPS) == WORK_PHASES and set(SIM_PHASES) <= set(PHASES)

@@ -1,0 +1,1 @@
+"""Built-in selector plugins (the user-selection role)."""

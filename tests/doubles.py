@@ -1,0 +1,193 @@
+"""Test-double plugins for orchestrator tests: a fake world, and plugins that sleep, raise, hang, crash
+their process or break their contract. Loaded through FETCHCARRY_PLUGINS=tests.doubles, the same way a
+user adds an unpackaged plugin module.
+
+Conventions of the fake world: world ids look like "w<N>"; entity ids are plain strings; the explorer
+makes `images` records per world where image i shows entity `obj<i % 4>` and `rec<i % 3>`; the `phrase`
+retriever ranks images that show the entity named by the query phrase first (reading ground truth,
+which only a test double may do).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from plugins import Provided, hookimpl
+from plugins.types import Exploration, ImageRecord, Pose2D, Ranked, Ranking, SkillResult
+
+__version__ = "0.0-test"
+
+
+class FakeWorld:
+    def __init__(self, world_id: str, config: dict[str, Any]):
+        self.world_id = world_id
+        self.images = int(config.get("images", 12))
+        self.loaded_at = time.time()
+        self.holding: str | None = None
+        self.base = Pose2D(0.0, 0.0, 0.0)
+
+
+class FakeWorlds:
+    def __init__(self, config: dict[str, Any]):
+        self.config = config
+
+    def load(self, world_id: str) -> FakeWorld:
+        if not world_id.startswith("w"):
+            raise ValueError(f"fake world ids start with 'w', got {world_id!r}")
+        return FakeWorld(world_id, self.config)
+
+    def close(self) -> None:
+        pass
+
+
+class FakeExplorer:
+    def __init__(self, config: dict[str, Any]):
+        self.config = config
+
+    def explore(self, world: FakeWorld, cache_dir: str) -> Exploration:
+        images = []
+        for i in range(world.images):
+            path = Path(cache_dir) / f"{i:03d}.txt"
+            if not path.exists():
+                path.write_text(f"image {i} of {world.world_id}")
+            images.append(ImageRecord(
+                image_id=f"{world.world_id}-{i:03d}", path=str(path), base_pose=Pose2D(float(i), 0.0, 0.0),
+                waypoint=f"wp{i // 4}", visible={f"obj{i % 4}": 100, f"rec{i % 3}": 500}))
+        return Exploration(world.world_id, tuple(images))
+
+
+class PhraseRetriever:
+    """Ranks by the query phrase read as an entity id; `sleep_s` adds CPU-bound work per call."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.spin_s = float(config.get("spin_s", 0.0))
+
+    def rank(self, queries, images, k):
+        end = time.perf_counter() + self.spin_s
+        while time.perf_counter() < end:
+            pass
+        out = []
+        for q in queries:
+            scored = sorted(images, key=lambda im: (-im.visible.get(q.phrase, 0), im.image_id))
+            out.append(Ranking(q.mode, tuple(Ranked(im.image_id, float(im.visible.get(q.phrase, 0)))
+                                             for im in scored[:k])))
+        return out
+
+
+class RaisingRetriever:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def rank(self, queries, images, k):
+        raise ValueError("retriever exploded on purpose")
+
+
+class MalformedRetriever:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def rank(self, queries, images, k):
+        return {"not": "a list of rankings"}
+
+
+class Navigator:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def navigate(self, world: FakeWorld, goal: Pose2D) -> SkillResult:
+        world.base = goal
+        return SkillResult(True, detail={"goal": goal.to_dict()})
+
+
+class Grasper:
+    """Grasps after `spin_s` of busy CPU (a CPU-bound skill for throughput benchmarks)."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.spin_s = float(config.get("spin_s", 0.0))
+        self.pid_dir = config.get("pid_dir")
+
+    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+        if self.pid_dir:  # lets a test find and kill -9 this process while it grasps
+            Path(self.pid_dir, f"{os.getpid()}.pid").write_text(str(os.getpid()))
+        end = time.perf_counter() + self.spin_s
+        while time.perf_counter() < end:
+            pass
+        world.holding = target_id
+        return SkillResult(True)
+
+
+class CrashOnceGrasper:
+    """Kills its own process (SIGKILL) the first time, as a crashed simulator would."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.marker = Path(config["marker"])
+
+    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+        if not self.marker.exists():
+            self.marker.write_text("crashed once")
+            os.kill(os.getpid(), signal.SIGKILL)
+        world.holding = target_id
+        return SkillResult(True)
+
+
+class HangingGrasper:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+        time.sleep(3600)
+        return SkillResult(True)
+
+
+class FailingGrasper:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+        return SkillResult(False, "object slipped")
+
+
+class Placer:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def place(self, world: FakeWorld, receptacle_id: str) -> SkillResult:
+        if world.holding is None:
+            return SkillResult(False, "nothing held")
+        return SkillResult(True, detail={"on": receptacle_id})
+
+
+@hookimpl
+def fetchcarry_worlds():
+    return [Provided("fake", FakeWorlds)]
+
+
+@hookimpl
+def fetchcarry_explorers():
+    return [Provided("fake", FakeExplorer)]
+
+
+@hookimpl
+def fetchcarry_retrievers():
+    return [Provided("phrase", PhraseRetriever), Provided("raising", RaisingRetriever),
+            Provided("malformed", MalformedRetriever)]
+
+
+@hookimpl
+def fetchcarry_navigators():
+    return [Provided("fake", Navigator)]
+
+
+@hookimpl
+def fetchcarry_graspers():
+    return [Provided("fake", Grasper), Provided("crash-once", CrashOnceGrasper),
+            Provided("hang", HangingGrasper), Provided("fail", FailingGrasper)]
+
+
+@hookimpl
+def fetchcarry_placers():
+    return [Provided("fake", Placer)]

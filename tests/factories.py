@@ -1,0 +1,27 @@
+"""Episode specs for orchestrator tests, built on the test-double plugins of tests/doubles.py."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from orchestrator.episode import EpisodeSpec, PluginChoice
+
+
+def fake_plugins(**overrides: Any) -> dict[str, PluginChoice]:
+    """All roles on the fake plugins; `grasper="hang"` or `grasper=("fake", {"spin_s": 1})` overrides."""
+    names = {"world": "fake", "explorer": "fake", "retriever": "phrase", "selector": "oracle",
+             "navigator": "fake", "grasper": "fake", "placer": "fake"}
+    choices = {}
+    for role, name in names.items():
+        given = overrides.get(role, name)
+        name, config = (given, {}) if isinstance(given, str) else given
+        choices[role] = PluginChoice(name, config)
+    return choices
+
+
+def fake_specs(n: int, worlds: int = 2, k: int = 5, **plugin_overrides: Any) -> list[EpisodeSpec]:
+    plugins = fake_plugins(**plugin_overrides)
+    return [EpisodeSpec(episode_id=f"e{i:03d}", world_id=f"w{i % worlds}",
+                        instruction=f"bring obj{i % 4} to rec{i % 3}", target=f"obj{i % 4}",
+                        receptacle=f"rec{i % 3}", plugins=plugins, k=k, target_phrase=f"obj{i % 4}",
+                        receptacle_phrase=f"rec{i % 3}") for i in range(n)]
