@@ -47,9 +47,9 @@ def read_spec_file(path: Path) -> dict[str, Any]:
     return data
 
 
-def plugin_choices(registry: Registry, from_file: dict[str, Any], overrides: dict[str, str | None],
+def plugin_choices(from_file: dict[str, Any], overrides: dict[str, str | None],
                    configs: dict[str, dict[str, Any]] | None = None) -> dict[str, PluginChoice]:
-    """One choice per role: CLI flag, else the spec file, else the built-in default; each name checked."""
+    """One choice per role: CLI flag, else the spec file, else the built-in default."""
     choices: dict[str, PluginChoice] = {}
     for role in ROLES:
         given = from_file.get(role) or {}
@@ -61,9 +61,14 @@ def plugin_choices(registry: Registry, from_file: dict[str, Any], overrides: dic
         config = {**(given.get("config") or {}), **((configs or {}).get(role) or {})}
         if not isinstance(config, dict):
             raise SpecError(f"plugins.{role}.config must be an object")
-        registry.get(role, name)  # raises PluginError naming what is available
         choices[role] = PluginChoice(name, config)
     return choices
+
+
+def check_choices(registry: Registry, choices: dict[str, PluginChoice]) -> None:
+    """Raise PluginError, naming what is available, for a plugin name that is not installed."""
+    for role, choice in choices.items():
+        registry.get(role, choice.name)
 
 
 def episodes_from_spec(data: dict[str, Any], choices: dict[str, PluginChoice], k: int | None) -> list[EpisodeSpec]:

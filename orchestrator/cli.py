@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from orchestrator.batch import create_batch, episodes_from_spec, plugin_choices, read_spec_file
+from orchestrator.batch import check_choices, create_batch, episodes_from_spec, plugin_choices, read_spec_file
 from orchestrator.cluster import ClusterError
 from orchestrator.episode import SpecError
 from orchestrator.report import summarize
@@ -144,11 +144,12 @@ def run(
     _positive("--k", k)
     timeouts = _timeouts(phase_timeout)
     data = read_spec_file(spec_file)
-    registry = Registry()
-    choices = plugin_choices(registry, data.get("plugins") or {}, {
+    choices = plugin_choices(data.get("plugins") or {}, {
         "world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
         "navigator": navigator, "grasper": grasper, "placer": placer})
     specs = episodes_from_spec(data, choices, k)
+    registry = Registry()
+    check_choices(registry, choices)
     path = run_dir(run_dir_opt)
     with open_store(path, redis_url) as store:
         batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file), "workers": workers})
