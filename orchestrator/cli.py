@@ -21,7 +21,7 @@ from orchestrator.cluster import ClusterError
 from orchestrator.episode import SpecError
 from orchestrator.report import summarize
 from orchestrator.runner import DEFAULT_TIMEOUTS, RunConfig
-from orchestrator.session import open_store, run_dir
+from orchestrator.session import RunDirError, open_store, run_dir
 from orchestrator.store import Store, StoreError
 from plugins import PluginError, Registry
 
@@ -37,7 +37,7 @@ class UserError(Exception):
     """A mistake in what the user asked for, reported as one line."""
 
 
-USER_ERRORS = (UserError, SpecError, PluginError, StoreError, ClusterError)
+USER_ERRORS = (UserError, SpecError, PluginError, StoreError, ClusterError, RunDirError)
 
 
 def user_errors(fn):

@@ -72,6 +72,7 @@ class BatchRunner:
         self.cfg = config
         self.on_finish = on_finish or (lambda episode_id, outcome: None)
         self.world_hosts: list[Any] = []
+        self.startup_s = 0.0  # time to start the hosts, apart from episode work (benchmarks subtract it)
 
     # --- actors -----------------------------------------------------------------------------------
     def _start_hosts(self) -> None:
@@ -85,6 +86,8 @@ class BatchRunner:
         self.selection_host = ray.remote(SelectionHost).options(
             num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
             runtime_env=env).remote()
+        # Wait until every host answers, so a host that cannot start fails here, before any episode.
+        ray.get([h.pid.remote() for h in [*self.world_hosts, self.retrieval_host, self.selection_host]])
 
     def _stop_hosts(self) -> None:
         for actor in [*self.world_hosts, self.retrieval_host, self.selection_host]:
@@ -93,7 +96,9 @@ class BatchRunner:
     # --- batch ------------------------------------------------------------------------------------
     def run(self) -> dict[str, int]:
         """Run every unfinished episode of the batch; return the batch's terminal counts."""
+        t0 = time.perf_counter()
         self._start_hosts()
+        self.startup_s = time.perf_counter() - t0
         try:
             asyncio.run(self._run())
         finally:

@@ -16,9 +16,16 @@ from orchestrator.store import Store, StoreError
 DEFAULT_RUN_DIR = "runs"
 
 
+class RunDirError(ValueError):
+    """The run directory cannot be created or written."""
+
+
 def run_dir(given: str | None) -> Path:
     path = Path(given or os.environ.get("FETCHCARRY_RUN_DIR") or DEFAULT_RUN_DIR).resolve()
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunDirError(f"cannot use run dir {path}: {exc.strerror or exc}") from None
     return path
 
 

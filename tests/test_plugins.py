@@ -1,0 +1,111 @@
+"""The plugin system: entry-point discovery, choosing by name, clear errors, documented hooks."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from plugins import PluginError, Provided, Registry, hookimpl
+from plugins.roles import ROLES, SPEC_MODULES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def installed_third_party(tmp_path, monkeypatch):
+    """A third-party distribution installed the way pip lays one out: a module plus a dist-info folder
+    whose entry_points.txt names it in the `fetchcarry.plugins` group."""
+    (tmp_path / "fc_acme_grasp.py").write_text(textwrap.dedent('''
+        from plugins import Provided, hookimpl
+        from plugins.types import SkillResult
+
+        class SuctionGrasper:
+            def __init__(self, config):
+                self.force = config["force"]
+
+            def grasp(self, world, target_id):
+                return SkillResult(True, detail={"force": self.force})
+
+        @hookimpl
+        def fetchcarry_graspers():
+            return [Provided("acme-suction", SuctionGrasper, "suction cup", defaults={"force": 3.0})]
+    '''))
+    dist = tmp_path / "fc_acme_grasp-2.1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fc-acme-grasp\nVersion: 2.1.0\n")
+    (dist / "entry_points.txt").write_text("[fetchcarry.plugins]\nacme = fc_acme_grasp\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    yield
+    sys.modules.pop("fc_acme_grasp", None)
+
+
+def test_third_party_plugin_is_found_by_entry_point_and_picked_by_name(installed_third_party):
+    registry = Registry(extra_modules=())
+    entry = registry.get("grasper", "acme-suction")
+    assert entry.version == "2.1.0" and entry.source == "fc-acme-grasp (entry point acme)"
+    grasper = registry.create("grasper", "acme-suction", {"force": 5.0})
+    assert grasper.grasp(None, "mug").detail == {"force": 5.0}
+    assert registry.create("grasper", "acme-suction").force == 3.0  # defaults apply
+    assert registry.provenance("grasper", "acme-suction")["version"] == "2.1.0"
+
+
+def test_builtins_come_from_the_same_entry_point_group():
+    registry = Registry(extra_modules=())
+    sources = {e.source for e in registry.entries()}
+    assert sources and all("(entry point " in s for s in sources)
+    group = {ep.value for ep in importlib.metadata.entry_points(group="fetchcarry.plugins")}
+    assert "orchestrator.selectors.automatic" in group
+
+
+def test_unknown_name_lists_what_is_available():
+    with pytest.raises(PluginError, match=r"unknown selector 'nope'; available: .*oracle.*top1"):
+        Registry().get("selector", "nope")
+    with pytest.raises(PluginError, match="unknown role 'flyer'"):
+        Registry().get("flyer", "x")
+
+
+def test_duplicate_names_are_refused():
+    class Dup:
+        @hookimpl
+        def fetchcarry_selectors(self):
+            return [Provided("oracle", dict)]
+
+    registry = Registry()
+    registry.pm.register(Dup(), name="dup")
+    with pytest.raises(PluginError, match="two plugins provide selector 'oracle'"):
+        registry._collect()
+
+
+def test_misspelled_hook_is_caught():
+    bad = type(sys)("fc_bad_plugin")
+    bad.fetchcarry_retreivers = hookimpl(lambda: [])
+    sys.modules["fc_bad_plugin"] = bad
+    try:
+        with pytest.raises(Exception, match="fetchcarry_retreivers"):
+            Registry(extra_modules=("fc_bad_plugin",))
+    finally:
+        del sys.modules["fc_bad_plugin"]
+
+
+def test_unimportable_plugin_module_is_a_clear_error():
+    with pytest.raises(PluginError, match="cannot import plugin module 'no.such.module'"):
+        Registry(extra_modules=("no.such.module",))
+
+
+def test_every_hook_is_documented_in_the_readme():
+    """Like datasette's test_docs: a hook that is not in the README's plugin section does not exist for users."""
+    readme = (ROOT / "README.md").read_text()
+    hooks = {name for module in SPEC_MODULES for name in dir(module) if name.startswith("fetchcarry_")}
+    assert hooks == set(ROLES.values())
+    for hook in hooks:
+        assert f"`{hook}()`" in readme, f"{hook} is not documented in README.md"
+    for module in SPEC_MODULES:
+        for name in dir(module):
+            obj = getattr(module, name)
+            if name.startswith("fetchcarry_"):
+                assert obj.__doc__ and obj.__doc__.strip(), f"{name} has no docstring"
