@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import json
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -251,6 +252,41 @@ def batches(run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJ
     for row in rows:
         print(f"{row['batch_id']}  episodes {row['episodes']}  done {row.get('done', 0)}  "
               f"failed {row.get('failed', 0)}")
+
+
+@app.command()
+@user_errors
+def answer(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None) -> None:
+    """Answer the `terminal` selector's questions for BATCH at this terminal."""
+    from orchestrator.terminal_ui import answer_loop
+
+    path = run_dir(run_dir_opt)
+    with open_store(path, redis_url) as store:
+        _check_batch(store, batch_id)
+        answer_loop(store, batch_id, path / "selection", sys.stdin, sys.stdout)
+
+
+@app.command()
+@user_errors
+def serve(batch_id: str,
+          host: Annotated[str, typer.Option(help="Address to bind (loopback by default).")] = "127.0.0.1",
+          port: Annotated[int, typer.Option(help="Port to listen on.")] = 8765,
+          run_dir_opt: RunDir = None, redis_url: RedisUrl = None) -> None:
+    """Serve the web page where a person answers the `web` selector for BATCH."""
+    import uvicorn
+
+    from orchestrator.asks import Asks
+    from orchestrator.web import create_app, serve_url
+
+    if not 0 < port < 65536:
+        raise UserError(f"--port must be 1-65535, got {port}")
+    with open_store(run_dir(run_dir_opt), redis_url) as store:
+        _check_batch(store, batch_id)
+        err_console.print(f"open {serve_url(host, port, batch_id, Asks(store).token(batch_id))}", markup=False)
+        try:
+            uvicorn.run(create_app(store, batch_id), host=host, port=port, log_level="warning")
+        except OSError as exc:
+            raise UserError(f"cannot listen on {host}:{port}: {exc}") from None
 
 
 @plugins_app.command("list")

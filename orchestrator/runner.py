@@ -30,7 +30,7 @@ DEFAULT_TIMEOUTS = {"exploring": 900.0, "retrieving": 300.0, "selecting": 900.0,
                     "grasping": 300.0, "placing": 300.0}
 # Passed to every actor explicitly, so that a joined cluster (--ray-address) sees them too.
 ACTOR_ENV = ("FETCHCARRY_PLUGINS", "FETCHCARRY_TRACE_HOOKS", "VK_ICD_FILENAMES", "HF_HUB_OFFLINE",
-             "PYTHONPATH", "FETCHCARRY_REDIS_URL")
+             "PYTHONPATH")
 
 
 @dataclass
@@ -55,8 +55,11 @@ class _HostDied(Exception):
     pass
 
 
-def _runtime_env() -> dict[str, Any]:
-    return {"env_vars": {k: os.environ[k] for k in ACTOR_ENV if k in os.environ}}
+def _runtime_env(store: Store) -> dict[str, Any]:
+    env = {k: os.environ[k] for k in ACTOR_ENV if k in os.environ}
+    # Selectors that ask a person meet the person's UI in this batch's store.
+    env.update(FETCHCARRY_REDIS_URL=store.url, FETCHCARRY_STORE_PREFIX=store.base)
+    return {"env_vars": env}
 
 
 def _cause(exc: RayTaskError) -> str:
@@ -76,7 +79,7 @@ class BatchRunner:
 
     # --- actors -----------------------------------------------------------------------------------
     def _start_hosts(self) -> None:
-        env = _runtime_env()
+        env = _runtime_env(self.store)
         world_cls = ray.remote(WorldHost).options(
             num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env)
         self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
