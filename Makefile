@@ -31,6 +31,7 @@ demo: setup
 	$(PY) -m orchestrator.demo
 
 test: setup
+	@bash scripts/setup-browser.sh
 	$(VENV)/bin/pytest -q
 
 bench: setup

@@ -232,6 +232,11 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
             ("overall success (of episodes)", summary["success_rate"])]
     for label, value in rows:
         table.add_row(label, _fmt(value))
+    for label, key, unit in (("mean rank chosen, target", "mean_target_rank_chosen", ""),
+                             ("mean rank chosen, receptacle", "mean_receptacle_rank_chosen", ""),
+                             ("mean time a person took", "mean_person_s", " s")):
+        if summary[key] is not None:
+            table.add_row(label, f"{summary[key]:.2f}{unit}")
     for phase, seconds in summary["mean_wall_s"].items():
         table.add_row(f"mean time {phase}", "–" if seconds is None else f"{seconds:.2f} s")
     console.print(table)

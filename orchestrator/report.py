@@ -18,6 +18,10 @@ def _rate(hits: int, total: int) -> float | None:
     return hits / total if total else None
 
 
+def _mean(values: list[float]) -> float | None:
+    return mean(values) if values else None
+
+
 def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     def phase(r: dict[str, Any], name: str) -> dict[str, Any]:
         return r["phases"].get(name) or {}
@@ -28,6 +32,7 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     place_attempts = [r for r in results if phase(r, "placing") and phase(r, "placing").get("output")]
     place_ok = [r for r in place_attempts if phase(r, "placing").get("outcome") == "ok"]
     done = sum(1 for r in results if r["outcome"] == "done")
+    infos = [(s.get("selection") or {}).get("info") or {} for s in selected]
     wall = {p: [phase(r, p)["wall_s"] for r in results if "wall_s" in phase(r, p)] for p in WORK_PHASES}
     reasons = Counter(f"{r['failure']['phase']}: {r['failure']['reason']}" for r in results
                       if r["outcome"] == "failed" and r.get("failure"))
@@ -38,6 +43,9 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
         "target_in_topk": _rate(sum(bool(s.get("target_in_topk")) for s in selected), len(selected)),
         "receptacle_in_topk": _rate(sum(bool(s.get("receptacle_in_topk")) for s in selected), len(selected)),
         "target_selected_ok": _rate(sum(bool(s.get("target_ok")) for s in selected), len(selected)),
+        "mean_target_rank_chosen": _mean([s["target_rank"] for s in selected if s.get("target_rank")]),
+        "mean_receptacle_rank_chosen": _mean([s["receptacle_rank"] for s in selected if s.get("receptacle_rank")]),
+        "mean_person_s": _mean([i["person_s"] for i in infos if "person_s" in i]),
         "grasp_success": _rate(len(grasp_ok), len(grasp_attempts)),
         "grasp_attempts": len(grasp_attempts),
         "place_success": _rate(len(place_ok), len(place_attempts)),

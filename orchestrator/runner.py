@@ -163,13 +163,15 @@ class _Attempt:
         ref = getattr(actor, method).remote(*args)
         try:
             return await asyncio.wait_for(ref, timeout=self.runner.cfg.timeouts[phase])
+        # RayTaskError first: Ray makes it a subclass of the plugin's own exception, which may be a
+        # TimeoutError (a selector's SelectionTimeout) that must not read as this phase's timeout.
+        except RayTaskError as exc:
+            raise _PhaseFailed(_cause(exc)) from None
+        except RayActorError as exc:
+            raise _HostDied(f"host died during {phase}: {str(exc).splitlines()[0][:300]}") from None
         except TimeoutError:
             ray.kill(actor, no_restart=False)
             raise _PhaseFailed(f"timed out after {self.runner.cfg.timeouts[phase]:g} s") from None
-        except RayActorError as exc:
-            raise _HostDied(f"host died during {phase}: {str(exc).splitlines()[0][:300]}") from None
-        except RayTaskError as exc:
-            raise _PhaseFailed(_cause(exc)) from None
 
     async def run(self) -> str:
         start = resume_phase(self.record)

@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from PIL import Image
+
 from plugins import Provided, hookimpl
 from plugins.types import Exploration, ImageRecord, Pose2D, Ranked, Ranking, SkillResult
 
@@ -51,9 +53,9 @@ class FakeExplorer:
     def explore(self, world: FakeWorld, cache_dir: str) -> Exploration:
         images = []
         for i in range(world.images):
-            path = Path(cache_dir) / f"{i:03d}.txt"
-            if not path.exists():
-                path.write_text(f"image {i} of {world.world_id}")
+            path = Path(cache_dir) / f"{i:03d}.png"
+            if not path.exists():  # a flat colour per image, so pages and contact sheets show something
+                Image.new("RGB", (32, 32), ((60 * i) % 256, (100 + 40 * i) % 256, (200 - 30 * i) % 256)).save(path)
             images.append(ImageRecord(
                 image_id=f"{world.world_id}-{i:03d}", path=str(path), base_pose=Pose2D(float(i), 0.0, 0.0),
                 waypoint=f"wp{i // 4}", visible={f"obj{i % 4}": 100, f"rec{i % 3}": 500}))
