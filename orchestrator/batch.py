@@ -99,3 +99,37 @@ def create_batch(store: Store, registry: Registry, specs: list[EpisodeSpec], met
     provenance = {role: registry.provenance(role, c.name, c.config) for role, c in first.items()}
     store.create_batch(batch_id, specs, {**meta, "provenance": provenance}, [new_record(s) for s in specs])
     return batch_id
+
+
+def read_dataset_episodes(dataset: Path, split: str, limit: int | None) -> dict[str, Any]:
+    """A batch spec (same shape as a spec file) from a dataset's instructions of one split.
+
+    Only the instruction and the ground-truth ids go into episodes: the mode phrases are left for the
+    retriever to extract (the dataset's own phrases are ground truth and would make retrieval easier
+    than a user's free-form instruction allows).
+    """
+    dataset = Path(dataset)
+    try:
+        manifest = json.loads((dataset / "manifest.json").read_text())
+    except FileNotFoundError:
+        raise SpecError(f"{dataset} is not a dataset: no manifest.json") from None
+    except (OSError, ValueError) as exc:
+        raise SpecError(f"{dataset}/manifest.json is unreadable: {exc}") from None
+    splits = manifest.get("splits") if isinstance(manifest, dict) else None
+    if not isinstance(splits, dict) or split not in splits:
+        known = ", ".join(sorted(splits)) if isinstance(splits, dict) else "none"
+        raise SpecError(f"dataset {dataset} has no split {split!r} (splits: {known})")
+    episodes = []
+    for world_id in splits[split]:
+        path = dataset / "worlds" / world_id / "instructions.json"
+        try:
+            items = json.loads(path.read_text())["instructions"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SpecError(f"dataset world {world_id}: cannot read {path.name}: {exc}") from None
+        for item in items:
+            episodes.append({"id": f"{world_id}-{item['id']}", "world_id": world_id,
+                             "instruction": item["instruction"], "target": item["target_id"],
+                             "receptacle": item["receptacle_id"]})
+            if limit is not None and len(episodes) >= limit:
+                return {"schema": SPEC_SCHEMA, "episodes": episodes}
+    return {"schema": SPEC_SCHEMA, "episodes": episodes}

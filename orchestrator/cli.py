@@ -17,7 +17,14 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from orchestrator.batch import check_choices, create_batch, episodes_from_spec, plugin_choices, read_spec_file
+from orchestrator.batch import (
+    check_choices,
+    create_batch,
+    episodes_from_spec,
+    plugin_choices,
+    read_dataset_episodes,
+    read_spec_file,
+)
 from orchestrator.cluster import ClusterError
 from orchestrator.episode import SpecError
 from orchestrator.report import summarize
@@ -124,7 +131,11 @@ def _counts_text(counts: dict[str, int]) -> str:
 @app.command()
 @user_errors
 def run(
-    spec_file: Annotated[Path, typer.Argument(help="Batch spec (JSON): episodes, plugins, k.")],
+    spec_file: Annotated[Path | None, typer.Argument(help="Batch spec (JSON): episodes, plugins, k.")] = None,
+    dataset: Annotated[Path | None, typer.Option("--dataset", help="Run a dataset's instructions instead "
+                                                 "of a spec file.")] = None,
+    split: Annotated[str, typer.Option("--split", help="Dataset split to run.")] = "test",
+    limit: Annotated[int | None, typer.Option("--limit", help="At most this many episodes.")] = None,
     workers: Workers = 1,
     k: Annotated[int | None, typer.Option("--k", help="Top-K shown to the selector.")] = None,
     world: Annotated[str | None, typer.Option("--world")] = None,
@@ -140,20 +151,27 @@ def run(
     ray_address: RayAddress = None,
     as_json: AsJson = False,
 ) -> None:
-    """Create a batch from SPEC_FILE and run it; prints the batch id."""
+    """Create a batch from SPEC_FILE (or --dataset DIR) and run it; prints the batch id."""
     _positive("--workers", workers)
     _positive("--k", k)
+    _positive("--limit", limit)
     timeouts = _timeouts(phase_timeout)
-    data = read_spec_file(spec_file)
+    if (spec_file is None) == (dataset is None):
+        raise UserError("give either a SPEC_FILE or --dataset DIR")
+    data = read_spec_file(spec_file) if spec_file else read_dataset_episodes(dataset, split, limit)
+    # A dataset's worlds and explorations are loaded from the dataset itself (no re-rendering).
+    configs = {"world": {"dataset": str(dataset.resolve())}, "explorer": {"dataset": str(dataset.resolve())}} \
+        if dataset else None
     choices = plugin_choices(data.get("plugins") or {}, {
         "world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
-        "navigator": navigator, "grasper": grasper, "placer": placer})
+        "navigator": navigator, "grasper": grasper, "placer": placer}, configs)
     specs = episodes_from_spec(data, choices, k)
     registry = Registry()
     check_choices(registry, choices)
     path = run_dir(run_dir_opt)
     with open_store(path, redis_url) as store:
-        batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file), "workers": workers})
+        batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file or ""),
+                                                         "dataset": str(dataset or ""), "workers": workers})
         if not as_json:
             err_console.print(f"batch {batch_id}: {len(specs)} episodes")
         counts = _execute(store, batch_id, path, workers, ray_address, timeouts, quiet=as_json)
@@ -213,12 +231,20 @@ def _fmt(value: Any) -> str:
 
 @app.command()
 @user_errors
-def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJson = False):
-    """Per-phase success and timing of a batch."""
-    with open_store(run_dir(run_dir_opt), redis_url) as store:
+def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None, as_json: AsJson = False,
+           png: Annotated[Path | None, typer.Option("--png", help="Bar chart path (default "
+                                                   "RUN_DIR/reports/BATCH.png).")] = None):
+    """Per-phase success and timing of a batch, and its bar chart as a PNG."""
+    from orchestrator.report_chart import write_chart
+
+    path = run_dir(run_dir_opt)
+    with open_store(path, redis_url) as store:
         meta = _check_batch(store, batch_id)
         summary = summarize(store.results(batch_id), meta["episodes"])
+    chart = write_chart(summary, f"batch {batch_id}: {summary['finished']}/{summary['episodes']} episodes",
+                        png or path / "reports" / f"{batch_id}.png")
     summary["provenance"] = meta.get("provenance", {})
+    summary["chart"] = str(chart)
     if as_json:
         print(json.dumps({"batch_id": batch_id, **summary}))
         return
@@ -242,6 +268,7 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
     console.print(table)
     for reason, n in summary["failures"].items():
         console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
+    console.print(f"chart: {chart}", markup=False, highlight=False)
 
 
 @app.command()

@@ -51,6 +51,7 @@ def test_run_status_report_on_embedded_redis(tmp_path, work_dir):
     report = json.loads(_invoke("report", batch, "--run-dir", work_dir, "--json").stdout)
     assert report["success_rate"] == 1.0 and report["grasp_success"] == 1.0 and report["episodes"] == 4
     assert report["provenance"]["selector"]["name"] == "oracle"
+    assert Path(report["chart"]).stat().st_size > 5000  # the PNG bar chart
     table = _invoke("report", batch, "--run-dir", work_dir)
     assert "overall success (of episodes)" in table.stdout and "100.0%" in table.stdout
 
