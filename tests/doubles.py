@@ -67,8 +67,11 @@ class PhraseRetriever:
 
     def __init__(self, config: dict[str, Any]):
         self.spin_s = float(config.get("spin_s", 0.0))
+        self.pid_dir = config.get("pid_dir")
 
     def rank(self, queries, images, k):
+        if self.pid_dir:  # lets a test find and kill -9 the retrieval host while it ranks
+            Path(self.pid_dir, f"{os.getpid()}.pid").write_text(str(os.getpid()))
         end = time.perf_counter() + self.spin_s
         while time.perf_counter() < end:
             pass
