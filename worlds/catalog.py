@@ -1,0 +1,279 @@
+"""What a world can be made of: room names, colours, materials, receptacle kinds and object categories.
+
+Everything here is data. Receptacles are built from boxes (a recipe of parts in the receptacle's own frame);
+objects are simple shapes or meshes shipped inside the installed mani_skill wheel (nothing is copied or
+downloaded: `mesh_path` resolves a file in the installed package). The generator samples from these tables,
+the validator checks a WorldSpec against them, and the env builds actors from them, so adding a kind or a
+category is one entry here.
+
+Receptacle frame: origin on the floor at the centre of the footprint, +x along the wall, +y away from the
+wall into the room, +z up. `dims` = (width along x, depth along y, height) in metres before size scaling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+
+ROOM_NAMES = ("kitchen", "living room", "bedroom", "bathroom", "study", "dining room", "hallway", "laundry room")
+
+# Named colours: linear-ish sRGB in [0, 1]. Names are what instructions say.
+COLOURS: dict[str, tuple[float, float, float]] = {
+    "red": (0.80, 0.08, 0.08),
+    "orange": (0.95, 0.45, 0.05),
+    "yellow": (0.95, 0.85, 0.10),
+    "green": (0.10, 0.60, 0.15),
+    "blue": (0.10, 0.25, 0.85),
+    "purple": (0.50, 0.15, 0.65),
+    "pink": (0.95, 0.50, 0.70),
+    "white": (0.92, 0.92, 0.90),
+    "black": (0.07, 0.07, 0.08),
+    "grey": (0.50, 0.50, 0.52),
+    "brown": (0.45, 0.27, 0.12),
+    "beige": (0.85, 0.76, 0.58),
+    "teal": (0.05, 0.55, 0.55),
+}
+
+
+@dataclass(frozen=True)
+class Material:
+    """A surface finish: how it renders and which colours it comes in."""
+
+    roughness: float
+    metallic: float
+    colours: tuple[str, ...]
+
+
+MATERIALS: dict[str, Material] = {
+    "wood": Material(0.7, 0.0, ("brown", "beige", "white", "black")),
+    "metal": Material(0.3, 0.8, ("grey", "black", "white", "blue", "red")),
+    "plastic": Material(0.5, 0.0, ("red", "orange", "yellow", "green", "blue", "purple", "pink", "white",
+                                   "black", "teal")),
+    "fabric": Material(0.95, 0.0, ("grey", "blue", "green", "beige", "red", "brown", "teal", "purple")),
+    "ceramic": Material(0.25, 0.0, ("white", "blue", "red", "green", "yellow", "black", "teal", "pink")),
+    "glass": Material(0.1, 0.1, ("white", "green", "blue", "teal")),
+    "marble": Material(0.3, 0.0, ("white", "grey", "black", "beige")),
+    "leather": Material(0.6, 0.0, ("black", "brown", "beige", "red")),
+    "paper": Material(0.9, 0.0, ("red", "blue", "green", "yellow", "white", "orange", "purple")),
+}
+
+SIZES: dict[str, float] = {"small": 0.8, "medium": 1.0, "large": 1.22}
+
+WALL_COLOURS = ("white", "beige", "grey", "teal", "pink", "yellow", "green", "blue")
+FLOOR_FINISHES = (("wood", "brown"), ("wood", "beige"), ("marble", "white"), ("marble", "grey"),
+                  ("fabric", "grey"), ("fabric", "blue"), ("ceramic", "white"), ("ceramic", "black"))
+
+
+@dataclass(frozen=True)
+class Part:
+    """One box of a receptacle, in unit coordinates of the receptacle's dims: centre and half extents as
+    fractions of (width, depth, height); `accent` parts take the receptacle's accent colour."""
+
+    centre: tuple[float, float, float]
+    half: tuple[float, float, float]
+    accent: bool = False
+
+
+@dataclass(frozen=True)
+class ReceptacleKind:
+    """A furniture kind: box recipe, where objects rest (`surface_z`, fraction of height; `surface`, the
+    usable rectangle (x0, y0, x1, y1) as fractions of width/depth) and which rooms and materials suit it."""
+
+    name: str
+    dims: tuple[float, float, float]
+    parts: tuple[Part, ...]
+    materials: tuple[str, ...]
+    rooms: tuple[str, ...]
+    surface_z: float = 1.0
+    surface: tuple[float, float, float, float] = (-0.4, -0.38, 0.4, 0.38)
+    accent: str = "black"
+
+
+def _top(thickness: float = 0.06) -> Part:
+    return Part((0.0, 0.0, 1.0 - thickness / 2), (0.5, 0.5, thickness / 2))
+
+
+def _legs(inset: float = 0.06, half: float = 0.03) -> tuple[Part, ...]:
+    return tuple(Part((sx * (0.5 - inset), sy * (0.5 - inset), 0.5), (half, half * 1.5, 0.5), accent=False)
+                 for sx in (-1, 1) for sy in (-1, 1))
+
+
+def _block(accent_front: bool = True) -> tuple[Part, ...]:
+    parts = (Part((0.0, 0.0, 0.5), (0.5, 0.5, 0.5)),)
+    if accent_front:  # a handle strip on the front face so cabinets read as cabinets
+        parts += (Part((0.0, 0.505, 0.75), (0.3, 0.01, 0.02), accent=True),)
+    return parts
+
+
+RECEPTACLE_KINDS: dict[str, ReceptacleKind] = {k.name: k for k in (
+    ReceptacleKind("table", (1.2, 0.8, 0.75), (_top(0.05), *_legs()), ("wood", "metal", "marble"),
+                   ("kitchen", "dining room", "living room", "study")),
+    ReceptacleKind("desk", (1.3, 0.65, 0.74), (_top(0.05), Part((-0.46, 0.0, 0.48), (0.04, 0.48, 0.48)),
+                   Part((0.46, 0.0, 0.48), (0.04, 0.48, 0.48)), Part((0.0, -0.45, 0.6), (0.42, 0.03, 0.3))),
+                   ("wood", "metal"), ("study", "bedroom", "living room")),
+    ReceptacleKind("shelf", (1.0, 0.4, 1.1), (Part((-0.48, 0.0, 0.5), (0.02, 0.5, 0.5)),
+                   Part((0.48, 0.0, 0.5), (0.02, 0.5, 0.5)), Part((0.0, -0.48, 0.5), (0.5, 0.02, 0.5)),
+                   Part((0.0, 0.0, 0.03), (0.5, 0.5, 0.03)), Part((0.0, 0.0, 0.5), (0.48, 0.48, 0.02)),
+                   _top(0.04)), ("wood", "metal"), ("living room", "study", "bedroom", "hallway", "kitchen")),
+    ReceptacleKind("cabinet", (0.9, 0.5, 0.9), _block(), ("wood", "metal"),
+                   ("kitchen", "living room", "bedroom", "hallway", "bathroom", "laundry room"), accent="grey"),
+    ReceptacleKind("counter", (1.6, 0.6, 0.92), (Part((0.0, -0.03, 0.47), (0.5, 0.47, 0.47)),
+                   Part((0.0, 0.0, 0.97), (0.5, 0.5, 0.03), accent=True)), ("wood", "marble"),
+                   ("kitchen",), accent="grey"),
+    ReceptacleKind("sofa", (1.9, 0.85, 0.45), (Part((0.0, 0.05, 0.5), (0.42, 0.45, 0.5)),
+                   Part((0.0, -0.4, 0.95), (0.5, 0.1, 0.95)), Part((-0.46, 0.05, 0.75), (0.04, 0.45, 0.75)),
+                   Part((0.46, 0.05, 0.75), (0.04, 0.45, 0.75))), ("fabric", "leather"),
+                   ("living room", "study"), surface=(-0.36, -0.2, 0.36, 0.4)),
+    ReceptacleKind("bed", (1.5, 2.0, 0.5), (Part((0.0, 0.0, 0.3), (0.5, 0.5, 0.3), accent=True),
+                   Part((0.0, 0.02, 0.8), (0.48, 0.48, 0.2)), Part((0.0, -0.48, 1.0), (0.5, 0.02, 1.0), accent=True)),
+                   ("fabric",), ("bedroom",), surface=(-0.38, -0.3, 0.38, 0.42), accent="brown"),
+    ReceptacleKind("nightstand", (0.5, 0.45, 0.55), _block(), ("wood",), ("bedroom",), accent="grey"),
+    ReceptacleKind("sink counter", (1.0, 0.55, 0.88), (Part((0.0, 0.0, 0.47), (0.5, 0.5, 0.47)),
+                   Part((0.0, 0.0, 0.97), (0.5, 0.5, 0.03), accent=True), Part((-0.25, 0.05, 0.985),
+                   (0.18, 0.3, 0.02), accent=False)), ("wood", "marble", "ceramic"), ("bathroom", "kitchen"),
+                   surface=(0.05, -0.36, 0.42, 0.36), accent="white"),
+    ReceptacleKind("washing machine", (0.6, 0.6, 0.85), (Part((0.0, 0.0, 0.5), (0.5, 0.5, 0.5)),
+                   Part((0.0, 0.505, 0.55), (0.25, 0.01, 0.25), accent=True)), ("metal", "plastic"),
+                   ("laundry room", "bathroom", "kitchen"), accent="black"),
+    ReceptacleKind("coffee table", (1.0, 0.6, 0.42), (_top(0.08), *_legs(0.08)), ("wood", "glass", "marble"),
+                   ("living room",)),
+    ReceptacleKind("tv stand", (1.4, 0.45, 0.5), (*_block(accent_front=False),
+                   Part((0.0, 0.505, 0.5), (0.45, 0.01, 0.3), accent=True)), ("wood", "metal"),
+                   ("living room", "bedroom"), accent="black"),
+    ReceptacleKind("dresser", (1.1, 0.5, 0.95), (Part((0.0, 0.0, 0.5), (0.5, 0.5, 0.5)),
+                   Part((0.0, 0.505, 0.3), (0.45, 0.01, 0.02), accent=True),
+                   Part((0.0, 0.505, 0.6), (0.45, 0.01, 0.02), accent=True)), ("wood",), ("bedroom", "hallway"),
+                   accent="grey"),
+)}
+
+# Which rooms each room name should contain at least one of (keeps rooms recognisable by their furniture).
+ROOM_ANCHORS: dict[str, tuple[str, ...]] = {
+    "kitchen": ("counter", "sink counter"),
+    "living room": ("sofa", "coffee table", "tv stand"),
+    "bedroom": ("bed", "nightstand", "dresser"),
+    "bathroom": ("sink counter", "cabinet"),
+    "study": ("desk", "shelf"),
+    "dining room": ("table",),
+    "hallway": ("shelf", "cabinet", "dresser"),
+    "laundry room": ("washing machine", "cabinet"),
+}
+
+
+@dataclass(frozen=True)
+class Shape:
+    """One primitive of an object, in metres at scale 1, object frame with z up and origin at the bottom
+    centre. kind: box (size = half extents), cylinder (radius, half height; axis z), sphere (radius),
+    capsule (radius, half length; axis x). `accent` shapes take a fixed dark colour (labels, caps)."""
+
+    kind: str
+    size: tuple[float, ...]
+    centre: tuple[float, float, float]
+    accent: bool = False
+
+
+@dataclass(frozen=True)
+class MeshAsset:
+    """A mesh file inside an installed package: `package`-relative path, which axis is up in the file, and
+    the height it should have at scale 1 (the file's own units vary)."""
+
+    package: str
+    path: str
+    up: str
+    height: float
+
+
+@dataclass(frozen=True)
+class ObjectCategory:
+    name: str
+    materials: tuple[str, ...]
+    shapes: tuple[Shape, ...] = ()
+    mesh: MeshAsset | None = None
+    radius: float = 0.05  # footprint radius at scale 1, for spacing objects on a surface
+    colours: tuple[str, ...] = field(default=())  # empty: the material's colours
+
+    @property
+    def height(self) -> float:
+        if self.mesh is not None:
+            return self.mesh.height
+        tops = []
+        for s in self.shapes:
+            if s.kind == "box":
+                tops.append(s.centre[2] + s.size[2])
+            elif s.kind == "cylinder":
+                tops.append(s.centre[2] + s.size[1])
+            else:
+                tops.append(s.centre[2] + s.size[0])
+        return max(tops)
+
+
+def _cyl(radius: float, height: float, z0: float = 0.0, accent: bool = False) -> Shape:
+    return Shape("cylinder", (radius, height / 2), (0.0, 0.0, z0 + height / 2), accent)
+
+
+def _box(sx: float, sy: float, sz: float, z0: float = 0.0, accent: bool = False) -> Shape:
+    return Shape("box", (sx / 2, sy / 2, sz / 2), (0.0, 0.0, z0 + sz / 2), accent)
+
+
+OBJECT_CATEGORIES: dict[str, ObjectCategory] = {c.name: c for c in (
+    ObjectCategory("mug", ("ceramic", "plastic"), (_cyl(0.045, 0.10),
+                   Shape("box", (0.012, 0.008, 0.03), (0.055, 0.0, 0.055))), radius=0.06),
+    ObjectCategory("cup", ("plastic", "paper", "glass"), (_cyl(0.035, 0.09),), radius=0.04),
+    ObjectCategory("bowl", ("ceramic", "plastic"), mesh=MeshAsset(
+        "mani_skill", "envs/tasks/humanoid/assets/frl_apartment_bowl_07.glb", "y", 0.08), radius=0.11),
+    ObjectCategory("apple", ("plastic",), mesh=MeshAsset(
+        "mani_skill", "envs/tasks/humanoid/assets/apple_1.glb", "y", 0.085), radius=0.05,
+                   colours=("red", "green", "yellow")),
+    ObjectCategory("bottle", ("plastic", "glass"), mesh=MeshAsset(
+        "mani_skill", "assets/deformable_manipulation/bottle.glb", "z", 0.24), radius=0.05),
+    ObjectCategory("jar", ("glass", "ceramic"), mesh=MeshAsset(
+        "mani_skill", "assets/deformable_manipulation/beaker.glb", "z", 0.14), radius=0.07),
+    ObjectCategory("box", ("paper",), mesh=MeshAsset(
+        "mani_skill", "envs/tasks/humanoid/assets/cardboard_box/textured.obj", "y", 0.12), radius=0.09,
+                   colours=("brown", "white", "red", "blue")),
+    ObjectCategory("book", ("paper",), (_box(0.16, 0.23, 0.035), _box(0.15, 0.005, 0.03, 0.0025, True)),
+                   radius=0.13),
+    ObjectCategory("can", ("metal",), (_cyl(0.033, 0.12), _cyl(0.034, 0.03, 0.045, True)), radius=0.04),
+    ObjectCategory("ball", ("plastic", "leather"), (Shape("sphere", (0.06,), (0.0, 0.0, 0.06)),), radius=0.06),
+    ObjectCategory("toy block", ("wood", "plastic"), (_box(0.07, 0.07, 0.07),), radius=0.05),
+    ObjectCategory("remote control", ("plastic",), (_box(0.05, 0.17, 0.022), _box(0.03, 0.05, 0.004, 0.022, True)),
+                   radius=0.09, colours=("black", "grey", "white")),
+    ObjectCategory("plate", ("ceramic", "plastic"), (_cyl(0.11, 0.02),), radius=0.11),
+    ObjectCategory("candle", ("plastic",), (_cyl(0.03, 0.14), _cyl(0.003, 0.015, 0.14, True)), radius=0.035,
+                   colours=("white", "red", "yellow", "purple", "pink")),
+    ObjectCategory("sponge", ("fabric",), (_box(0.1, 0.07, 0.035),), radius=0.06,
+                   colours=("yellow", "green", "pink", "blue")),
+    ObjectCategory("phone", ("plastic", "metal"), (_box(0.075, 0.15, 0.01), _box(0.065, 0.13, 0.002, 0.01, True)),
+                   radius=0.08),
+    ObjectCategory("banana", ("plastic",), (Shape("capsule", (0.02, 0.07), (0.0, 0.0, 0.02)),), radius=0.09,
+                   colours=("yellow", "green")),
+    ObjectCategory("vase", ("ceramic", "glass"), (_cyl(0.05, 0.2), _cyl(0.03, 0.05, 0.2)), radius=0.06),
+)}
+
+
+class UnknownAsset(KeyError):
+    """A name that is not in the catalog, or a mesh file that is not installed."""
+
+
+@cache
+def mesh_path(asset: MeshAsset) -> Path:
+    """The file of `asset` inside its installed package (never copied into the project)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(asset.package)
+    if spec is None or not spec.submodule_search_locations:
+        raise UnknownAsset(f"package {asset.package!r} for mesh {asset.path!r} is not installed")
+    path = Path(next(iter(spec.submodule_search_locations))) / asset.path
+    if not path.is_file():
+        raise UnknownAsset(f"mesh {asset.path!r} not found in package {asset.package!r}")
+    return path
+
+
+@cache
+def mesh_bounds(asset: MeshAsset) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Bounds of the mesh in the file's own axes and units (read once per process)."""
+    import trimesh
+
+    loaded = trimesh.load(str(mesh_path(asset)), force="scene")
+    lo, hi = loaded.bounds
+    return tuple(float(v) for v in lo), tuple(float(v) for v in hi)

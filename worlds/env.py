@@ -1,0 +1,354 @@
+"""One registered ManiSkill env that builds any WorldSpec, the `World` handle skills drive, and its loader.
+
+Why one env for all worlds: the renderer (lavapipe here) costs seconds to start and shaders compile on first
+use; a world switch is `env.reset(options={"reconfigure": True, "world": spec})`, which rebuilds only the
+physics/render scene (about 0.3-0.6 s here) on the render device the env already holds.
+
+The robot is ManiSkill's Fetch with a single head camera (`fetch_headcam`: the hand camera is dropped, since
+only the head camera is used and each camera costs render time). CPU simulation only.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from worlds.vulkan import ensure_vulkan_env
+
+ensure_vulkan_env()
+
+import numpy as np  # noqa: E402
+import sapien  # noqa: E402
+import torch  # noqa: E402
+from mani_skill.agents.registration import register_agent  # noqa: E402
+from mani_skill.agents.robots.fetch.fetch import Fetch  # noqa: E402
+from mani_skill.envs.sapien_env import BaseEnv  # noqa: E402
+from mani_skill.sensors.camera import CameraConfig  # noqa: E402
+from mani_skill.utils.registration import register_env  # noqa: E402
+from mani_skill.utils.structs.pose import Pose  # noqa: E402
+
+from plugins.roles.worlds import WorldError  # noqa: E402
+from plugins.types import Pose2D  # noqa: E402
+from worlds import catalog  # noqa: E402
+from worlds.spec import Receptacle, WorldObject, WorldSpec, validate  # noqa: E402
+
+ENV_ID = "FetchCarryHome-v1"
+AGENT_UID = "fetch_headcam"
+HEAD_CAMERA = "fetch_head"
+HEAD_FOV = 1.3  # radians, vertical; wide enough that a view shows several pieces of furniture
+CAMERA_SIZE = 256
+CEILING_HEIGHT = 2.4
+
+# Fetch's standard "tucked" arm: folded beside the torso, out of the head camera's view.
+TUCKED_ARM = {"shoulder_pan_joint": 1.32, "shoulder_lift_joint": 1.40, "upperarm_roll_joint": -0.2,
+              "elbow_flex_joint": 1.72, "forearm_roll_joint": 0.0, "wrist_flex_joint": 1.66,
+              "wrist_roll_joint": 0.0, "l_gripper_finger_joint": 0.04, "r_gripper_finger_joint": 0.04}
+BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
+
+
+@register_agent()
+class FetchHeadCam(Fetch):
+    """ManiSkill's Fetch with only its head camera (256x256 by default, FOV HEAD_FOV)."""
+
+    uid = AGENT_UID
+
+    @property
+    def _sensor_configs(self):
+        return [CameraConfig(uid=HEAD_CAMERA, pose=Pose.create_from_pq([0, 0, 0], [1, 0, 0, 0]),
+                             width=CAMERA_SIZE, height=CAMERA_SIZE, fov=HEAD_FOV, near=0.05, far=30,
+                             entity_uid="head_camera_link")]
+
+
+def _colour(name: str, material: str, scale: float = 1.0) -> sapien.render.RenderMaterial:
+    r, g, b = catalog.COLOURS[name]
+    m = catalog.MATERIALS[material]
+    return sapien.render.RenderMaterial(base_color=[r * scale, g * scale, b * scale, 1.0],
+                                        roughness=m.roughness, metallic=m.metallic)
+
+
+def _placeholder_spec() -> WorldSpec:
+    from worlds.generator import GeneratorParams, generate
+
+    return generate(0, "w_placeholder", GeneratorParams(rooms=(1, 1), receptacles_per_room=(1, 1),
+                                                        objects_per_receptacle=(1, 1)))
+
+
+@register_env(ENV_ID, max_episode_steps=100_000)
+class HomeEnv(BaseEnv):
+    """A WorldSpec home with Fetch. Pass `world=<WorldSpec>` to gym.make, or in reset options together
+    with `reconfigure=True` to switch worlds without restarting the renderer."""
+
+    SUPPORTED_ROBOTS = [AGENT_UID]
+    SUPPORTED_REWARD_MODES = ["none"]
+
+    def __init__(self, *args, world: WorldSpec | None = None, robot_uids: str = AGENT_UID, **kwargs):
+        self.world_spec = world or _placeholder_spec()
+        self.entity_actors: dict[str, Any] = {}
+        super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    @property
+    def _default_sensor_configs(self):
+        return []
+
+    @property
+    def _default_human_render_camera_configs(self):
+        return []
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())  # root at the origin: base joints are world x, y, yaw
+
+    def _load_lighting(self, options: dict):
+        self.scene.set_ambient_light([0.45, 0.45, 0.45])
+        self.scene.add_directional_light([0.3, 0.6, -1.0], [1.0, 0.97, 0.9], shadow=False)
+        self.scene.add_directional_light([-0.4, -0.3, -1.0], [0.35, 0.35, 0.4], shadow=False)
+
+    def _load_scene(self, options: dict):
+        if options.get("world") is not None:
+            self.world_spec = options["world"]
+        spec = self.world_spec
+        self._build_ground(spec)
+        for wall in spec.walls:
+            self._build_wall(wall)
+        self.entity_actors = {}
+        for rec in spec.receptacles:
+            self.entity_actors[rec.id] = self._build_receptacle(rec)
+        for obj in spec.objects:
+            self.entity_actors[obj.id] = self._build_object(obj)
+
+    def _build_ground(self, spec: WorldSpec):
+        builder = self.scene.create_actor_builder()
+        builder.add_plane_collision(sapien.Pose(p=[0, 0, 0], q=[0.7071068, 0, -0.7071068, 0]))
+        for room in spec.rooms:
+            half = [(room.x1 - room.x0) / 2 + 0.05, (room.y1 - room.y0) / 2 + 0.05, 0.005]
+            centre = [(room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2, -0.005]
+            builder.add_box_visual(sapien.Pose(centre), half, _colour(room.floor_colour, room.floor_material))
+        # A ceiling (visual only, lights cast no shadows) so upward views are not black sky.
+        for room in spec.rooms:
+            half = [(room.x1 - room.x0) / 2 + 0.1, (room.y1 - room.y0) / 2 + 0.1, 0.01]
+            centre = [(room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2, CEILING_HEIGHT]
+            builder.add_box_visual(sapien.Pose(centre), half, _colour("white", "plastic", 0.9))
+        builder.initial_pose = sapien.Pose()
+        ground = builder.build_static(name="ground")
+        # Fetch's wheels ignore a ground without this bit (as ManiSkill's own scenes set it).
+        ground.set_collision_group_bit(group=2, bit_idx=30, bit=1)
+
+    def _build_wall(self, wall):
+        builder = self.scene.create_actor_builder()
+        length = math.hypot(wall.x1 - wall.x0, wall.y1 - wall.y0) + wall.thickness
+        along_x = wall.y0 == wall.y1
+        half = [length / 2, wall.thickness / 2, wall.height / 2] if along_x else \
+            [wall.thickness / 2, length / 2, wall.height / 2]
+        pose = sapien.Pose([(wall.x0 + wall.x1) / 2, (wall.y0 + wall.y1) / 2, wall.height / 2])
+        builder.add_box_collision(half_size=half)
+        builder.add_box_visual(half_size=half, material=_colour(wall.colour, "plastic"))
+        builder.initial_pose = pose
+        builder.build_static(name=wall.id)
+
+    def _build_receptacle(self, rec: Receptacle):
+        kind = catalog.RECEPTACLE_KINDS[rec.kind]
+        w, d, h = rec.dims
+        body = _colour(rec.colour, rec.material)
+        accent = _colour(kind.accent, "plastic")
+        builder = self.scene.create_actor_builder()
+        for part in kind.parts:
+            centre = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
+            half = [max(part.half[0] * w, 0.005), max(part.half[1] * d, 0.005), max(part.half[2] * h, 0.005)]
+            builder.add_box_collision(centre, half)
+            builder.add_box_visual(centre, half, accent if part.accent else body)
+        builder.initial_pose = sapien.Pose([rec.position[0], rec.position[1], 0.0], _yaw_quat(rec.yaw))
+        return builder.build_static(name=rec.id)
+
+    def _build_object(self, obj: WorldObject):
+        cat = catalog.OBJECT_CATEGORIES[obj.category]
+        s = obj.scale
+        body = _colour(obj.colour, obj.material)
+        accent = _colour("black" if obj.colour != "black" else "white", "plastic")
+        builder = self.scene.create_actor_builder()
+        if cat.mesh is not None:
+            pose, scale = _mesh_placement(cat.mesh, s)
+            path = str(catalog.mesh_path(cat.mesh))
+            builder.add_visual_from_file(path, pose, scale, material=body)
+            builder.add_convex_collision_from_file(path, pose, scale)
+        for shape in cat.shapes:
+            mat = accent if shape.accent else body
+            centre = [c * s for c in shape.centre]
+            if shape.kind == "box":
+                half = [v * s for v in shape.size]
+                builder.add_box_collision(sapien.Pose(centre), half)
+                builder.add_box_visual(sapien.Pose(centre), half, mat)
+            elif shape.kind == "cylinder":  # SAPIEN cylinders lie along x: stand them up
+                pose = sapien.Pose(centre, [0.7071068, 0, -0.7071068, 0])
+                builder.add_cylinder_collision(pose, shape.size[0] * s, shape.size[1] * s)
+                builder.add_cylinder_visual(pose, shape.size[0] * s, shape.size[1] * s, mat)
+            elif shape.kind == "sphere":
+                builder.add_sphere_collision(sapien.Pose(centre), shape.size[0] * s)
+                builder.add_sphere_visual(sapien.Pose(centre), shape.size[0] * s, mat)
+            else:  # capsule along x
+                builder.add_capsule_collision(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s)
+                builder.add_capsule_visual(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s, mat)
+        builder.initial_pose = sapien.Pose(list(obj.position), _yaw_quat(obj.yaw))
+        return builder.build(name=obj.id)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        robot = self.agent.robot
+        names = [j.name for j in robot.get_active_joints()]
+        qpos = np.zeros(len(names), dtype=np.float32)
+        x, y, yaw = self.world_spec.robot_start
+        values = {**TUCKED_ARM, BASE_JOINTS[0]: x, BASE_JOINTS[1]: y, BASE_JOINTS[2]: yaw}
+        for i, n in enumerate(names):
+            qpos[i] = values.get(n, 0.0)
+        robot.set_qpos(torch.from_numpy(qpos)[None])
+        robot.set_qvel(torch.zeros((1, len(names))))
+        self.agent.controller.reset()
+
+    def evaluate(self):
+        return {}
+
+    def _get_obs_extra(self, info: dict):
+        return {}
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _mesh_placement(mesh: catalog.MeshAsset, scale: float) -> tuple[sapien.Pose, list[float]]:
+    """Pose and scale that stand the mesh z-up with its bottom centre at the actor origin, `height` tall."""
+    lo, hi = catalog.mesh_bounds(mesh)
+    up = "xyz".index(mesh.up)
+    s = mesh.height * scale / (hi[up] - lo[up])
+    c = [(a + b) / 2 for a, b in zip(lo, hi, strict=True)]
+    if mesh.up == "y":  # rotate +90 deg about x: file (x, y, z) -> (x, -z, y)
+        q = [0.7071068, 0.7071068, 0, 0]
+        p = [-c[0] * s, c[2] * s, -lo[1] * s]
+    else:
+        q = [1, 0, 0, 0]
+        p = [-c[0] * s, -c[1] * s, -lo[2] * s]
+    return sapien.Pose(p, q), [s, s, s]
+
+
+@dataclass(frozen=True)
+class Surface:
+    """Where things can be put on a receptacle: the top height and the usable rectangle's world corners."""
+
+    top: float
+    corners: tuple[tuple[float, float], ...]
+    footprint: tuple[float, float, float, float]
+
+
+class World:
+    """A loaded world: what the explorer and the skills drive.
+
+    - `env`: the ManiSkill env (gymnasium wrapper); `base` = `env.unwrapped` (a `HomeEnv`).
+    - `spec`: the WorldSpec (ground truth: rooms, furniture, objects and their attributes).
+    - `actor(entity_id)`: the ManiSkill Actor of an object or receptacle (`.pose`, `._objs[0]` is the
+      sapien Entity).
+    - `surface(receptacle_id)`: top height, usable rectangle and floor footprint.
+    - `base_pose()` / `set_base_pose(Pose2D)`: read or teleport the robot base (virtual x, y, yaw joints).
+    - `seg_ids`: entity id -> segmentation label used in the exploration files (0 = background).
+    """
+
+    def __init__(self, env, spec: WorldSpec):
+        self.env = env
+        self.spec = spec
+        self.base: HomeEnv = env.unwrapped
+        self.seg_ids = spec.seg_ids()
+        self._joint_index = {j.name: i for i, j in enumerate(self.base.agent.robot.get_active_joints())}
+
+    @property
+    def world_id(self) -> str:
+        return self.spec.world_id
+
+    def actor(self, entity_id: str):
+        try:
+            return self.base.entity_actors[entity_id]
+        except KeyError:
+            raise WorldError(f"world {self.world_id}: no entity {entity_id!r}") from None
+
+    def surface(self, receptacle_id: str) -> Surface:
+        rec = self.spec.receptacle(receptacle_id)
+        return Surface(rec.top_height, tuple(rec.surface_corners()), rec.footprint)
+
+    def qpos(self) -> np.ndarray:
+        return self.base.agent.robot.get_qpos()[0].cpu().numpy().copy()
+
+    def set_joints(self, values: dict[str, float]) -> None:
+        """Teleport named robot joints (no physics step): used for camera placement during exploration."""
+        qpos = self.qpos()
+        for name, v in values.items():
+            qpos[self._joint_index[name]] = v
+        robot = self.base.agent.robot
+        robot.set_qpos(torch.from_numpy(qpos)[None])
+        robot.set_qvel(torch.zeros_like(robot.get_qvel()))
+
+    def base_pose(self) -> Pose2D:
+        q = self.qpos()
+        return Pose2D(*(float(q[self._joint_index[j]]) for j in BASE_JOINTS))
+
+    def set_base_pose(self, pose: Pose2D) -> None:
+        self.set_joints({BASE_JOINTS[0]: pose.x, BASE_JOINTS[1]: pose.y, BASE_JOINTS[2]: pose.yaw})
+
+    def head_camera(self):
+        """The ManiSkill Camera on Fetch's head."""
+        return self.base._sensors[HEAD_CAMERA]
+
+    def per_scene_labels(self) -> dict[int, str]:
+        """Renderer segmentation id -> entity id (robot, walls and floor are absent: background)."""
+        return {int(a.per_scene_id[0]): eid for eid, a in self.base.entity_actors.items()}
+
+
+WORLD_ID = re.compile(r"^w(\d{1,12})$")
+
+
+class WorldLoader:
+    """Loads worlds by id into one long-lived env (built on first use).
+
+    A world id is either found as `<dataset>/worlds/<id>/world.json` (config `dataset`), or is `w<seed>` and
+    generated from that seed with the generator params in config `params`.
+    """
+
+    def __init__(self, config: dict[str, Any] | None = None):
+        config = config or {}
+        self.dataset = Path(config["dataset"]) if config.get("dataset") else None
+        self.params = config.get("params") or {}
+        self.camera_size = int(config.get("camera_size", CAMERA_SIZE))
+        self.env = None
+        self.world: World | None = None
+
+    def spec(self, world_id: str) -> WorldSpec:
+        if self.dataset is not None:
+            path = self.dataset / "worlds" / world_id / "world.json"
+            if path.is_file():
+                return validate(WorldSpec.from_json(path.read_text()))
+        m = WORLD_ID.match(world_id)
+        if not m:
+            where = f" in {self.dataset}" if self.dataset else ""
+            raise WorldError(f"unknown world {world_id!r}{where}: expected a dataset world or 'w<seed>'")
+        from worlds.generator import GeneratorParams, generate
+
+        return generate(int(m.group(1)), world_id, GeneratorParams.from_dict(self.params))
+
+    def load(self, world_id: str) -> World:
+        return self.load_spec(self.spec(world_id))
+
+    def load_spec(self, spec: WorldSpec) -> World:
+        """Build `spec` (validated first), reusing the env and its renderer when one exists."""
+        validate(spec)
+        if self.env is None:
+            import gymnasium as gym
+
+            self.env = gym.make(ENV_ID, world=spec, obs_mode="none", render_mode=None, sim_backend="cpu",
+                                sensor_configs=dict(width=self.camera_size, height=self.camera_size))
+            self.env.reset(seed=spec.seed)
+        else:
+            self.env.reset(seed=spec.seed, options={"reconfigure": True, "world": spec})
+        self.world = World(self.env, spec)
+        return self.world
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None
