@@ -343,6 +343,10 @@ class WorldLoader:
             self.env = gym.make(ENV_ID, world=spec, obs_mode="none", render_mode=None, sim_backend="cpu",
                                 sensor_configs=dict(width=self.camera_size, height=self.camera_size))
             self.env.reset(seed=spec.seed)
+            # First capture compiles the shaders (seconds on lavapipe): pay it here, once per process,
+            # so that exploration timings are steady.
+            self.env.unwrapped.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+            self.env.unwrapped._sensors[HEAD_CAMERA].camera._render_cameras[0].take_picture()
         else:
             self.env.reset(seed=spec.seed, options={"reconfigure": True, "world": spec})
         self.world = World(self.env, spec)

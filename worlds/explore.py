@@ -1,0 +1,204 @@
+"""Pre-exploration: Fetch visits waypoints in every room and takes head-camera images at several headings
+and head tilts, with ground-truth visibility from segmentation.
+
+Files written under the world's cache dir (the dataset's world dir):
+- `images/<image_id>.png`        RGB, 8 bit
+- `images/<image_id>.seg.png`    16-bit PNG of entity labels: 0 = background (floor, walls, robot),
+                                 label = `seg_ids[entity_id]` (receptacles first, then objects; see
+                                 `WorldSpec.seg_ids`)
+- `images/<image_id>.depth.png`  16-bit PNG, depth along the optical axis in millimetres, 0 = nothing
+- `exploration.json`             `Exploration.to_dict()` plus `seg_ids`, `camera`, `config`, `key`
+  `ImageRecord.path` and `meta.seg` / `meta.depth` are relative to the world dir. `camera_pose` is
+  (x, y, z, qw, qx, qy, qz) of the camera in the world (SAPIEN convention: x forward, y left, z up).
+  `bbox[e]` = (x0, y0, x1, y1) pixel box, x1/y1 exclusive.
+
+Cached: `exploration.json` is written last (temp file, then rename) and holds a key made of the spec and the
+explorer config; a rerun with the same key returns it without rendering.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plugins.roles.explore import ExplorationError
+from plugins.types import Exploration, ImageRecord, Pose2D
+from worlds.floorplan import FloorPlan
+
+SCHEMA = 1
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    """How many views per world: rooms x waypoints_per_room x headings x len(tilts)."""
+
+    waypoints_per_room: int = 2
+    headings: int = 6
+    tilts: tuple[float, ...] = (0.25, 0.6)  # head tilt (radians, down positive)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ExploreConfig:
+        return cls(waypoints_per_room=int(data.get("waypoints_per_room", cls.waypoints_per_room)),
+                   headings=int(data.get("headings", cls.headings)),
+                   tilts=tuple(float(t) for t in data.get("tilts", cls.tilts)))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"waypoints_per_room": self.waypoints_per_room, "headings": self.headings,
+                "tilts": list(self.tilts)}
+
+
+def cache_key(spec_json: str, config: ExploreConfig, camera_size: int) -> str:
+    blob = json.dumps({"spec": spec_json, "config": config.to_dict(), "camera": camera_size, "schema": SCHEMA},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | None:
+    """The exploration in `cache_dir` if present (and made with `key`, when given)."""
+    path = Path(cache_dir) / "exploration.json"
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if key is not None and data.get("key") != key:
+        return None
+    return Exploration.from_dict(data)
+
+
+class WaypointExplorer:
+    """The built-in `waypoints` explorer."""
+
+    def __init__(self, config: dict[str, Any] | None = None):
+        self.config = ExploreConfig.from_dict(config or {})
+
+    def explore(self, world, cache_dir: str) -> Exploration:
+        cache = Path(cache_dir)
+        camera = world.head_camera()
+        size = int(camera.config.width)
+        key = cache_key(world.spec.to_json(), self.config, size)
+        cached = load_cached(cache, key)
+        if cached is not None:
+            return cached
+        plan = FloorPlan(world.spec)
+        waypoints = plan.waypoints(self.config.waypoints_per_room)
+        if not waypoints:
+            raise ExplorationError(f"world {world.world_id}: no reachable waypoint")
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".explore-", dir=cache))
+        try:
+            images = self._shoot(world, waypoints, tmp)
+            final = cache / "images"
+            if final.exists():
+                shutil.rmtree(final)
+            os.replace(tmp / "images", final)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        exploration = Exploration(world.world_id, tuple(images))
+        record = {**exploration.to_dict(), "schema": SCHEMA, "key": key, "seg_ids": world.seg_ids,
+                  "config": self.config.to_dict(),
+                  "camera": {"width": size, "height": int(camera.config.height), "fov_y": float(camera.config.fov),
+                             "intrinsic": camera.get_params()["intrinsic_cv"][0].tolist()},
+                  "depth": {"format": "png16", "unit": "mm"}}
+        write_json_atomic(cache / "exploration.json", record)
+        # The world's base returns to its start so the next user finds it where the spec says.
+        start = world.spec.robot_start
+        world.set_base_pose(Pose2D(*start))
+        return exploration
+
+    def _shoot(self, world, waypoints, out: Path) -> list[ImageRecord]:
+        import cv2
+
+        images_dir = out / "images"
+        images_dir.mkdir()
+        labels = world.per_scene_labels()
+        # Renderer id -> dataset label lookup (robot, walls and floor map to 0).
+        lut = np.zeros(max(labels) + 2 if labels else 2, np.uint16)
+        for per_scene, eid in labels.items():
+            lut[per_scene] = world.seg_ids[eid]
+        names = {v: k for k, v in world.seg_ids.items()}
+        cam = world.head_camera()
+        # The raw SAPIEN camera: ManiSkill's get_obs converts every texture to torch and back, which cost
+        # about half the frame time here.
+        render_camera = cam.camera._render_cameras[0]
+        scene = world.base.scene
+        records = []
+        for wp in waypoints:
+            phase = (hash_unit(wp.id) * 2 * math.pi) / self.config.headings
+            for h in range(self.config.headings):
+                yaw = _wrap(phase + h * 2 * math.pi / self.config.headings)
+                world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
+                for t, tilt in enumerate(self.config.tilts):
+                    world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
+                    scene.update_render(update_sensors=True, update_human_render_cameras=False)
+                    rgb, depth, seg = _picture(render_camera, lut)
+                    image_id = f"{world.world_id}_{wp.id}_h{h}_t{t}"
+                    base = f"images/{image_id}"
+                    cv2.imwrite(str(out / f"{base}.png"), rgb[..., ::-1])
+                    cv2.imwrite(str(out / f"{base}.seg.png"), seg)
+                    cv2.imwrite(str(out / f"{base}.depth.png"), depth)
+                    visible, bbox = visibility(seg, names)
+                    cam_pose = tuple(round(float(v), 5) for v in cam.camera.get_global_pose().raw_pose[0])
+                    records.append(ImageRecord(
+                        image_id=image_id, path=f"{base}.png", base_pose=Pose2D(wp.x, wp.y, round(yaw, 6)),
+                        waypoint=wp.id, camera_pose=cam_pose, visible=visible, bbox=bbox,
+                        meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", "room": wp.room,
+                              "heading": h, "head_tilt": tilt}))
+        return records
+
+
+def _picture(render_camera, lut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RGB (uint8), depth (uint16 mm) and dataset labels (uint16) of one capture.
+
+    ManiSkill's "minimal" shader packs position (int16 mm, camera frame, -z forward) and the renderer's
+    per-scene segmentation id into one int16 texture, `PositionSegmentation`.
+    """
+    render_camera.take_picture()
+    rgb = np.ascontiguousarray(render_camera.get_picture("Color")[..., :3])
+    packed = render_camera.get_picture("PositionSegmentation")
+    depth = np.clip(-packed[..., 2].astype(np.int32), 0, 65535).astype(np.uint16)
+    raw = packed[..., 3].astype(np.int64)
+    seg = lut[np.clip(raw, 0, len(lut) - 1)]
+    return rgb, depth, seg
+
+
+def visibility(seg: np.ndarray, names: dict[int, str]) -> tuple[dict[str, int], dict[str, tuple[int, ...]]]:
+    """Pixel count and bounding box (x0, y0, x1, y1; x1, y1 exclusive) of each label present in `seg`."""
+    counts = np.bincount(seg.ravel(), minlength=len(names) + 1)
+    visible, bbox = {}, {}
+    for label in np.nonzero(counts)[0]:
+        if label == 0 or label not in names:
+            continue
+        ys, xs = np.nonzero(seg == label)
+        eid = names[int(label)]
+        visible[eid] = int(counts[label])
+        bbox[eid] = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
+    return visible, bbox
+
+
+def hash_unit(text: str) -> float:
+    """A stable number in [0, 1) from a string (Python's hash() is salted per process)."""
+    return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16) / 2**32
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to a temp file in the same folder, then rename: readers never see half a file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1, sort_keys=True)
+    os.replace(tmp, path)
