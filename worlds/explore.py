@@ -41,9 +41,9 @@ SCHEMA = 1
 class ExploreConfig:
     """How many views per world: rooms x waypoints_per_room x headings x len(tilts)."""
 
-    waypoints_per_room: int = 2
-    headings: int = 6
-    tilts: tuple[float, ...] = (0.25, 0.6)  # head tilt (radians, down positive)
+    waypoints_per_room: int = 3
+    headings: int = 8
+    tilts: tuple[float, ...] = (0.0, 0.3, 0.6)  # head tilt (radians, down positive)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ExploreConfig:

@@ -31,7 +31,7 @@ FURNITURE_GAP = 0.15
 class GeneratorParams:
     """Knobs of the generator; the defaults are the benchmark's (tuned so the oracles stay <= 0.5)."""
 
-    rooms: tuple[int, int] = (2, 3)
+    rooms: tuple[int, int] = (1, 3)
     room_width: tuple[float, float] = (4.0, 5.5)
     room_depth: tuple[float, float] = (4.0, 5.0)
     receptacles_per_room: tuple[int, int] = (4, 6)

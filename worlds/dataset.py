@@ -1,0 +1,214 @@
+"""The dataset: many worlds, each generated, explored and given instructions, split by environment.
+
+Layout (read by the retrieval library without importing worlds/; see worlds/README.md):
+
+    DIR/manifest.json
+    DIR/worlds/<world_id>/world.json, exploration.json, instructions.json, images/..., .complete
+
+`build_world` is a pure function of (world seed, world id, config) apart from the per-process simulator it
+reuses; it builds into a temp dir next to the final one, writes `.complete` last and renames the dir into
+place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete` is
+rebuilt. `build_dataset` runs the worlds through any runner (sequential here, Ray in
+orchestrator/dataset_build.py), then writes the manifest (atomically) with splits, counts, the paper-style
+statistics and the oracle recalls on the test split.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA = 1
+KIND = "fetchcarry-dataset"
+COMPLETE = ".complete"
+SPLIT_FRACTIONS = {"train": 0.7, "val": 0.15, "test": 0.15}
+WORD = re.compile(r"[a-z]+")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What every world of a dataset shares (stored in the manifest)."""
+
+    seed: int = 0
+    explore: dict[str, Any] = field(default_factory=dict)
+    generator: dict[str, Any] = field(default_factory=dict)
+    instructions_per_world: int = 10
+    camera_size: int = 256
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"seed": self.seed, "explore": self.explore, "generator": self.generator,
+                "instructions_per_world": self.instructions_per_world, "camera_size": self.camera_size}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BuildConfig:
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+class DatasetError(ValueError):
+    """The output dir cannot hold this dataset (another dataset's manifest, bad arguments)."""
+
+
+def world_seed(dataset_seed: int, index: int) -> int:
+    return dataset_seed * 100_000 + index
+
+
+def world_ids(dataset_seed: int, n: int) -> list[str]:
+    return [f"w{world_seed(dataset_seed, i):06d}" for i in range(n)]
+
+
+def splits(ids: list[str], seed: int) -> dict[str, list[str]]:
+    """Split worlds (not images) into train/val/test: no environment in two splits. val and test get at
+    least one world each once there are three."""
+    order = list(np.random.default_rng(seed).permutation(len(ids)))
+    shuffled = [ids[i] for i in order]
+    n = len(ids)
+    n_test = max(1, round(n * SPLIT_FRACTIONS["test"])) if n >= 3 else (1 if n >= 1 else 0)
+    n_val = max(1, round(n * SPLIT_FRACTIONS["val"])) if n >= 3 else 0
+    test, val, train = shuffled[:n_test], shuffled[n_test:n_test + n_val], shuffled[n_test + n_val:]
+    return {"train": sorted(train), "val": sorted(val), "test": sorted(test)}
+
+
+_LOADER = None  # one simulator per process, reused by every world this process builds
+
+
+def process_loader(camera_size: int = 256):
+    global _LOADER
+    if _LOADER is None:
+        from worlds.env import WorldLoader
+
+        _LOADER = WorldLoader({"camera_size": camera_size})
+    return _LOADER
+
+
+def is_complete(world_dir: Path) -> bool:
+    return (world_dir / COMPLETE).is_file()
+
+
+def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str, Any] | None = None) -> dict:
+    """Generate, explore and instruct one world into `out_dir/worlds/<world_id>`; return its summary.
+
+    Skips the work (and returns the stored summary) when the world is already complete."""
+    from worlds.explore import WaypointExplorer, load_cached, write_json_atomic
+    from worlds.generator import GeneratorParams, generate
+    from worlds.instructions import make_instructions
+    from worlds.oracles import world_oracle_recalls
+
+    cfg = BuildConfig.from_dict(config or {})
+    root = Path(out_dir) / "worlds"
+    final = root / world_id
+    if is_complete(final):
+        return json.loads((final / COMPLETE).read_text())
+    start = time.perf_counter()
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f".tmp-{world_id}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        spec = generate(seed, world_id, GeneratorParams.from_dict(cfg.generator))
+        (tmp / "world.json").write_text(spec.to_json())
+        loader = process_loader(cfg.camera_size)
+        t0 = time.perf_counter()
+        world = loader.load_spec(spec)
+        t_load = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        exploration = WaypointExplorer(cfg.explore).explore(world, str(tmp))
+        t_explore = time.perf_counter() - t0
+        exploration = load_cached(tmp) or exploration
+        instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world)
+        write_json_atomic(tmp / "instructions.json", instructions)
+        texts = [i["instruction"] for i in instructions["instructions"]]
+        words = [WORD.findall(t.lower()) for t in texts]
+        summary = {
+            "world_id": world_id, "seed": seed, "images": len(exploration.images),
+            "instructions": len(texts), "words": sum(len(w) for w in words),
+            "vocabulary": sorted({x for w in words for x in w}),
+            "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
+            "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
+                        "total": round(time.perf_counter() - start, 3)},
+        }
+        write_json_atomic(tmp / COMPLETE, summary)
+        if final.exists():  # an incomplete leftover of an interrupted build
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return summary
+
+
+Runner = Callable[[list[tuple[int, str, str, dict]]], Iterator[dict]]
+
+
+def sequential_runner(jobs: list[tuple[int, str, str, dict]]) -> Iterator[dict]:
+    """Run `build_world` for each job in this process (the `--workers 0` path and tests)."""
+    for job in jobs:
+        yield build_world(*job)
+
+
+def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runner = sequential_runner,
+                  progress: Callable[[dict], None] | None = None) -> dict:
+    """Build `n` worlds (skipping complete ones) and write the manifest; return it."""
+    if n < 1:
+        raise DatasetError("need at least one environment (--envs >= 1)")
+    out = Path(out_dir)
+    manifest_path = out / "manifest.json"
+    if manifest_path.is_file():
+        try:
+            old = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("kind") != KIND or old.get("config", {}).get("seed", config.seed) != config.seed:
+            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}); choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    ids = world_ids(config.seed, n)
+    jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
+    summaries: dict[str, dict] = {}
+    for summary in runner(jobs):
+        summaries[summary["world_id"]] = summary
+        if progress:
+            progress(summary)
+    manifest = make_manifest(config, ids, summaries)
+    from worlds.explore import write_json_atomic
+
+    write_json_atomic(manifest_path, manifest)
+    return manifest
+
+
+def make_manifest(config: BuildConfig, ids: list[str], summaries: dict[str, dict]) -> dict:
+    from worlds.oracles import macro
+
+    split = splits(ids, config.seed)
+    counts = {}
+    for name, members in split.items():
+        counts[name] = {"environments": len(members),
+                        "images": sum(summaries[w]["images"] for w in members),
+                        "instructions": sum(summaries[w]["instructions"] for w in members)}
+    total_words = sum(s["words"] for s in summaries.values())
+    n_instr = sum(s["instructions"] for s in summaries.values())
+    vocab = {w for s in summaries.values() for w in s["vocabulary"]}
+    stats = {"environments": len(ids), "images": sum(s["images"] for s in summaries.values()),
+             "instructions": n_instr, "vocabulary": len(vocab), "total_words": total_words,
+             "mean_instruction_length": round(total_words / n_instr, 2) if n_instr else 0.0}
+    test = [summaries[w]["oracles"] for w in split["test"]]
+    oracles = {"k": 10, "split": "test", "recall": macro(test),
+               "tie_break": "numpy default_rng(sha256(f'{world_seed}:{oracle}:{instruction_id}')) permutation",
+               "threshold": 0.5}
+    return {"schema": SCHEMA, "kind": KIND, "seed": config.seed, "config": config.to_dict(), "splits": split,
+            "counts": counts, "stats": stats, "oracles": oracles}
+
+
+def load_manifest(out_dir: str | Path) -> dict:
+    return json.loads((Path(out_dir) / "manifest.json").read_text())
+
+
+def iter_complete(out_dir: str | Path) -> Iterable[Path]:
+    root = Path(out_dir) / "worlds"
+    return sorted(p for p in root.iterdir() if p.is_dir() and is_complete(p)) if root.is_dir() else []
