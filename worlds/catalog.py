@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 
-ROOM_NAMES = ("kitchen", "living room", "bedroom", "bathroom", "study", "dining room", "hallway", "laundry room")
+ROOM_NAMES = ("kitchen", "living room", "bedroom", "bathroom", "study", "dining room", "hallway",
+              "laundry room")
 
 # Named colours: linear-ish sRGB in [0, 1]. Names are what instructions say.
 COLOURS: dict[str, tuple[float, float, float]] = {
@@ -117,7 +118,8 @@ RECEPTACLE_KINDS: dict[str, ReceptacleKind] = {k.name: k for k in (
                    Part((0.0, 0.0, 0.03), (0.5, 0.5, 0.03)), Part((0.0, 0.0, 0.5), (0.48, 0.48, 0.02)),
                    _top(0.04)), ("wood", "metal"), ("living room", "study", "bedroom", "hallway", "kitchen")),
     ReceptacleKind("cabinet", (0.9, 0.5, 0.9), _block(), ("wood", "metal"),
-                   ("kitchen", "living room", "bedroom", "hallway", "bathroom", "laundry room"), accent="grey"),
+                   ("kitchen", "living room", "bedroom", "hallway", "bathroom", "laundry room"),
+                   accent="grey"),
     ReceptacleKind("counter", (1.6, 0.6, 0.92), (Part((0.0, -0.03, 0.47), (0.5, 0.47, 0.47)),
                    Part((0.0, 0.0, 0.97), (0.5, 0.5, 0.03), accent=True)), ("wood", "marble"),
                    ("kitchen",), accent="grey"),
@@ -126,7 +128,8 @@ RECEPTACLE_KINDS: dict[str, ReceptacleKind] = {k.name: k for k in (
                    Part((0.46, 0.05, 0.75), (0.04, 0.45, 0.75))), ("fabric", "leather"),
                    ("living room", "study"), surface=(-0.36, -0.2, 0.36, 0.4)),
     ReceptacleKind("bed", (1.5, 2.0, 0.5), (Part((0.0, 0.0, 0.3), (0.5, 0.5, 0.3), accent=True),
-                   Part((0.0, 0.02, 0.8), (0.48, 0.48, 0.2)), Part((0.0, -0.48, 1.0), (0.5, 0.02, 1.0), accent=True)),
+                   Part((0.0, 0.02, 0.8), (0.48, 0.48, 0.2)),
+                   Part((0.0, -0.48, 1.0), (0.5, 0.02, 1.0), accent=True)),
                    ("fabric",), ("bedroom",), surface=(-0.38, -0.3, 0.38, 0.42), accent="brown"),
     ReceptacleKind("nightstand", (0.5, 0.45, 0.55), _block(), ("wood",), ("bedroom",), accent="grey"),
     ReceptacleKind("sink counter", (1.0, 0.55, 0.88), (Part((0.0, 0.0, 0.47), (0.5, 0.5, 0.47)),
@@ -143,7 +146,8 @@ RECEPTACLE_KINDS: dict[str, ReceptacleKind] = {k.name: k for k in (
                    ("living room", "bedroom"), accent="black"),
     ReceptacleKind("dresser", (1.1, 0.5, 0.95), (Part((0.0, 0.0, 0.5), (0.5, 0.5, 0.5)),
                    Part((0.0, 0.505, 0.3), (0.45, 0.01, 0.02), accent=True),
-                   Part((0.0, 0.505, 0.6), (0.45, 0.01, 0.02), accent=True)), ("wood",), ("bedroom", "hallway"),
+                   Part((0.0, 0.505, 0.6), (0.45, 0.01, 0.02), accent=True)), ("wood",),
+                   ("bedroom", "hallway"),
                    accent="grey"),
 )}
 
@@ -234,16 +238,19 @@ OBJECT_CATEGORIES: dict[str, ObjectCategory] = {c.name: c for c in (
     ObjectCategory("book", ("paper",), (_box(0.16, 0.23, 0.035), _box(0.15, 0.005, 0.03, 0.0025, True)),
                    radius=0.13),
     ObjectCategory("can", ("metal",), (_cyl(0.033, 0.12), _cyl(0.034, 0.03, 0.045, True)), radius=0.04),
-    ObjectCategory("ball", ("plastic", "leather"), (Shape("sphere", (0.06,), (0.0, 0.0, 0.06)),), radius=0.06),
+    ObjectCategory("ball", ("plastic", "leather"), (Shape("sphere", (0.06,), (0.0, 0.0, 0.06)),),
+                   radius=0.06),
     ObjectCategory("toy block", ("wood", "plastic"), (_box(0.07, 0.07, 0.07),), radius=0.05),
-    ObjectCategory("remote control", ("plastic",), (_box(0.05, 0.17, 0.022), _box(0.03, 0.05, 0.004, 0.022, True)),
+    ObjectCategory("remote control", ("plastic",),
+                   (_box(0.05, 0.17, 0.022), _box(0.03, 0.05, 0.004, 0.022, True)),
                    radius=0.09, colours=("black", "grey", "white")),
     ObjectCategory("plate", ("ceramic", "plastic"), (_cyl(0.11, 0.02),), radius=0.11),
     ObjectCategory("candle", ("plastic",), (_cyl(0.03, 0.14), _cyl(0.003, 0.015, 0.14, True)), radius=0.035,
                    colours=("white", "red", "yellow", "purple", "pink")),
     ObjectCategory("sponge", ("fabric",), (_box(0.1, 0.07, 0.035),), radius=0.06,
                    colours=("yellow", "green", "pink", "blue")),
-    ObjectCategory("phone", ("plastic", "metal"), (_box(0.075, 0.15, 0.01), _box(0.065, 0.13, 0.002, 0.01, True)),
+    ObjectCategory("phone", ("plastic", "metal"),
+                   (_box(0.075, 0.15, 0.01), _box(0.065, 0.13, 0.002, 0.01, True)),
                    radius=0.08),
     ObjectCategory("banana", ("plastic",), (Shape("capsule", (0.02, 0.07), (0.0, 0.0, 0.02)),), radius=0.09,
                    colours=("yellow", "green")),

@@ -166,7 +166,8 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
         except json.JSONDecodeError:
             old = {}
         if old.get("kind") != KIND or old.get("config", {}).get("seed", config.seed) != config.seed:
-            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}); choose another --out")
+            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}); "
+                               "choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
     jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
@@ -199,7 +200,7 @@ def make_manifest(config: BuildConfig, ids: list[str], summaries: dict[str, dict
              "mean_instruction_length": round(total_words / n_instr, 2) if n_instr else 0.0}
     test = [summaries[w]["oracles"] for w in split["test"]]
     oracles = {"k": 10, "split": "test", "recall": macro(test),
-               "tie_break": "numpy default_rng(sha256(f'{world_seed}:{oracle}:{instruction_id}')) permutation",
+               "tie_break": "permutation from default_rng(sha256('<world seed>:<oracle>:<instruction id>'))",
                "threshold": 0.5}
     return {"schema": SCHEMA, "kind": KIND, "seed": config.seed, "config": config.to_dict(), "splits": split,
             "counts": counts, "stats": stats, "oracles": oracles}

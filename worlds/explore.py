@@ -57,7 +57,8 @@ class ExploreConfig:
 
 
 def cache_key(spec_json: str, config: ExploreConfig, camera_size: int) -> str:
-    blob = json.dumps({"spec": spec_json, "config": config.to_dict(), "camera": camera_size, "schema": SCHEMA},
+    blob = json.dumps({"spec": spec_json, "config": config.to_dict(), "camera": camera_size,
+                       "schema": SCHEMA},
                       sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -107,7 +108,8 @@ class WaypointExplorer:
         exploration = Exploration(world.world_id, tuple(images))
         record = {**exploration.to_dict(), "schema": SCHEMA, "key": key, "seg_ids": world.seg_ids,
                   "config": self.config.to_dict(),
-                  "camera": {"width": size, "height": int(camera.config.height), "fov_y": float(camera.config.fov),
+                  "camera": {"width": size, "height": int(camera.config.height),
+                             "fov_y": float(camera.config.fov),
                              "intrinsic": camera.get_params()["intrinsic_cv"][0].tolist()},
                   "depth": {"format": "png16", "unit": "mm"}}
         write_json_atomic(cache / "exploration.json", record)

@@ -28,7 +28,9 @@ class Waypoint:
 
 
 class FloorPlan:
-    """Occupancy of the floor, grown by the base radius. `free[i, j]` is cell (x = x0 + j*CELL, y = y0 + i*CELL)."""
+    """Occupancy of the floor, grown by the base radius.
+
+    `free[i, j]` is the cell centred at (x0 + (j + 0.5) * CELL, y0 + (i + 0.5) * CELL)."""
 
     def __init__(self, spec: WorldSpec, radius: float = BASE_RADIUS):
         self.spec = spec
@@ -54,7 +56,8 @@ class FloorPlan:
         # Door openings: cells between two rooms are free if no wall is near (the rooms' interiors stop
         # short of the wall line, so add the strip between them explicitly).
         for a, b in zip(spec.rooms, spec.rooms[1:], strict=False):
-            strip = (gx >= a.x1 - radius) & (gx <= b.x0 + radius) & (gy >= a.y0 + radius) & (gy <= a.y1 - radius)
+            strip = (gx >= a.x1 - radius) & (gx <= b.x0 + radius) & (gy >= a.y0 + radius) & \
+                (gy <= a.y1 - radius)
             inside |= strip
         self.free = inside & ~blocked
         self.cx, self.cy = cx, cy

@@ -87,7 +87,8 @@ def _layout(rng: np.random.Generator, params: GeneratorParams) -> tuple[list[Roo
         width = round(_uniform(rng, params.room_width), 2)
         floor_material, floor_colour = catalog.FLOOR_FINISHES[int(rng.integers(len(catalog.FLOOR_FINISHES)))]
         rooms.append(Room(f"room{i}", str(name), round(x + t / 2, 3), t / 2, round(x + width - t / 2, 3),
-                          round(depth - t / 2, 3), floor_colour, floor_material, str(wall_colours[i % len(wall_colours)])))
+                          round(depth - t / 2, 3), floor_colour, floor_material,
+                          str(wall_colours[i % len(wall_colours)])))
         x += width
     total = x
     colour = rooms[0].wall_colour
@@ -98,8 +99,9 @@ def _layout(rng: np.random.Generator, params: GeneratorParams) -> tuple[list[Roo
     for i in range(1, n):
         wx = rooms[i].x0 - t / 2
         door = round(float(rng.uniform(0.6 + DOOR_WIDTH / 2, depth - 0.6 - DOOR_WIDTH / 2)), 2)
-        walls.append(Wall(f"wall_{i}a", wx, 0.0, wx, door - DOOR_WIDTH / 2, t, WALL_HEIGHT, rooms[i].wall_colour))
-        walls.append(Wall(f"wall_{i}b", wx, door + DOOR_WIDTH / 2, wx, depth, t, WALL_HEIGHT, rooms[i].wall_colour))
+        colour = rooms[i].wall_colour
+        walls.append(Wall(f"wall_{i}a", wx, 0.0, wx, door - DOOR_WIDTH / 2, t, WALL_HEIGHT, colour))
+        walls.append(Wall(f"wall_{i}b", wx, door + DOOR_WIDTH / 2, wx, depth, t, WALL_HEIGHT, colour))
     return rooms, walls
 
 

@@ -125,7 +125,8 @@ def receptacle_clauses(spec: WorldSpec, rec: Receptacle) -> list[Clause]:
     for other in spec.receptacles:
         if other.id != rec.id and other.kind != rec.kind and _gap(rec, other) <= NEAR_FURNITURE:
             out.append(Clause("relation", f"next to the {other.kind}",
-                              lambda r, k=other.kind: any(x.kind == k and x.id != r.id and _gap(r, x) <= NEAR_FURNITURE
+                              lambda r, k=other.kind: any(x.kind == k and x.id != r.id
+                                                          and _gap(r, x) <= NEAR_FURNITURE
                                                           for x in spec.receptacles)))
     return out
 
@@ -208,7 +209,8 @@ def make_instructions(spec: WorldSpec, exploration: Exploration, seed: int, coun
     rng.shuffle(visible_objects)
 
     def has_twin(e, key) -> bool:
-        return sum(getattr(x, key) == getattr(e, key) for x in (objects if key == "category" else spec.receptacles)) > 1
+        pool = objects if key == "category" else spec.receptacles
+        return sum(getattr(x, key) == getattr(e, key) for x in pool) > 1
 
     twins = [o for o in visible_objects if has_twin(o, "category")]
     singles = [o for o in visible_objects if not has_twin(o, "category")]
@@ -247,5 +249,6 @@ def make_instructions(spec: WorldSpec, exploration: Exploration, seed: int, coun
             "target_images": t_imgs, "receptacle_images": r_imgs,
         })
     return {"schema": SCHEMA, "world_id": spec.world_id,
-            "thresholds": {"object_min_pixels": OBJECT_MIN_PIXELS, "receptacle_min_pixels": RECEPTACLE_MIN_PIXELS},
+            "thresholds": {"object_min_pixels": OBJECT_MIN_PIXELS,
+                           "receptacle_min_pixels": RECEPTACLE_MIN_PIXELS},
             "instructions": out}

@@ -54,7 +54,8 @@ def same_kind_oracle(spec: WorldSpec, exploration: Exploration, instruction: dic
     destination's kind."""
     kind = spec.receptacle(instruction["receptacle_id"]).kind
     same = [r.id for r in spec.receptacles if r.kind == kind]
-    return [float(any(im.visible.get(r, 0) >= RECEPTACLE_MIN_PIXELS for r in same)) for im in exploration.images]
+    return [float(any(im.visible.get(r, 0) >= RECEPTACLE_MIN_PIXELS for r in same))
+            for im in exploration.images]
 
 
 # oracle name -> (mode, scorer); the report lists them all, no branching on names.

@@ -189,7 +189,8 @@ class WorldSpec:
                 walls=tuple(_build(Wall, w, "wall") for w in data["walls"]),
                 receptacles=tuple(_build(Receptacle, r, "receptacle", tuples=("position", "dims"))
                                   for r in data["receptacles"]),
-                objects=tuple(_build(WorldObject, o, "object", tuples=("position",)) for o in data["objects"]),
+                objects=tuple(_build(WorldObject, o, "object", tuples=("position",))
+                              for o in data["objects"]),
                 robot_start=tuple(float(v) for v in data["robot_start"]),
                 meta=dict(data.get("meta", {})),
             )
@@ -271,7 +272,8 @@ def validate(spec: WorldSpec) -> WorldSpec:
     for i, a in enumerate(recs):
         for b in recs[i + 1:]:
             if _overlap(a.footprint, b.footprint, OVERLAP_TOL):
-                raise WorldSpecError(f"overlapping furniture: receptacle {a.id} ({a.kind}) and {b.id} ({b.kind})")
+                raise WorldSpecError(f"overlapping furniture: receptacle {a.id} ({a.kind}) and "
+                                     f"{b.id} ({b.kind})")
     by_id = {r.id: r for r in recs}
     for obj in spec.objects:
         what = f"object {obj.id}"
@@ -290,7 +292,8 @@ def validate(spec: WorldSpec) -> WorldSpec:
             raise WorldSpecError(f"{what}: not on a surface (receptacle {obj.on!r} does not exist)")
         lx, ly = rec.to_local(obj.position[0], obj.position[1])
         sx0, sy0, sx1, sy1 = rec.surface
-        if not (sx0 - OVERLAP_TOL <= lx <= sx1 + OVERLAP_TOL and sy0 - OVERLAP_TOL <= ly <= sy1 + OVERLAP_TOL):
+        tol = OVERLAP_TOL
+        if not (sx0 - tol <= lx <= sx1 + tol and sy0 - tol <= ly <= sy1 + tol):
             raise WorldSpecError(f"{what}: not on a surface (outside the top of {rec.id})")
         if abs(obj.position[2] - rec.top_height) > SURFACE_TOL:
             raise WorldSpecError(f"{what}: not on a surface (bottom at z={obj.position[2]:.3f}, top of "

@@ -1,0 +1,81 @@
+"""Starting (or joining) the Ray cluster with this machine's loopback-only rules applied by the code.
+
+Ray probes cloud-metadata addresses when a cluster starts unless usage stats are off, the report URL points
+at loopback and `~/ray_bootstrap_config.yaml` names a local provider. Every code path that starts Ray goes
+through `ray_session`, so `make demo`, the CLI, tests and benchmarks are all safe without extra set-up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+SAFE_RAY_ENV = {
+    "RAY_USAGE_STATS_ENABLED": "0",
+    "RAY_USAGE_STATS_REPORT_URL": "http://127.0.0.1:9/",
+    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+    "RAY_DEDUP_LOGS": "0",
+}
+BOOTSTRAP_FILE = Path.home() / "ray_bootstrap_config.yaml"
+
+
+class ClusterError(RuntimeError):
+    """Ray could not be started or joined."""
+
+
+def apply_safe_env() -> None:
+    """Set the loopback-only Ray variables (kept if the user set them) and write the bootstrap file."""
+    for key, value in SAFE_RAY_ENV.items():
+        os.environ.setdefault(key, value)
+    if not BOOTSTRAP_FILE.exists():
+        BOOTSTRAP_FILE.write_text("provider:\n  type: local\n")
+
+
+@dataclass(frozen=True)
+class RaySession:
+    address: str
+    started: bool  # True when this process started the cluster (and so stops it)
+
+
+@contextlib.contextmanager
+def ray_session(num_cpus: float | None = None, address: str | None = None,
+                object_store_mb: int = 256) -> Iterator[RaySession]:
+    """Start a private local cluster (default) or join `address`; stop only what was started here.
+
+    A fresh cluster is forced with address="local": plain `ray.init()` would silently join any cluster
+    already running on the machine. The temp dir is short because Ray's AF_UNIX paths must fit 107 bytes.
+    """
+    apply_safe_env()
+    _ensure_render_env()
+    import ray
+
+    if ray.is_initialized():  # e.g. a test session's shared cluster: reuse it, leave it running
+        yield RaySession(address=ray.get_runtime_context().gcs_address, started=False)
+        return
+    try:
+        if address:
+            ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
+        else:
+            temp_dir = tempfile.mkdtemp(prefix="fcray", dir="/tmp")
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+                     object_store_memory=object_store_mb * 2**20, log_to_driver=False,
+                     _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {exc}") from None
+    try:
+        yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address)
+    finally:
+        ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
+
+
+def _ensure_render_env() -> None:
+    """Let actors find the project's software Vulkan, if the worlds package provides one."""
+    try:
+        from worlds.vulkan import ensure_vulkan_env
+    except ImportError:
+        return
+    ensure_vulkan_env()

@@ -1,0 +1,110 @@
+"""Pictures of a world for a person: a top-down overview (furniture and objects labelled, waypoints marked)
+and a montage of exploration images. Used by `fetchcarry worlds show`.
+
+The overview camera looks straight down from high above; its near plane is set just below the ceiling's
+distance, which clips the ceiling away without a second scene.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from plugins.types import Exploration
+
+OVERVIEW_HEIGHT = 14.0  # metres above the floor
+
+
+def overview_image(world, pixels_per_metre: float = 60.0, waypoints=()) -> np.ndarray:
+    """RGB top-down render of `world` with entity labels and waypoint markers."""
+    import cv2
+    import sapien
+    from transforms3d.quaternions import mat2quat
+
+    from worlds.env import CEILING_HEIGHT
+
+    spec = world.spec
+    x0 = min(r.x0 for r in spec.rooms) - 0.3
+    x1 = max(r.x1 for r in spec.rooms) + 0.3
+    y0 = min(r.y0 for r in spec.rooms) - 0.3
+    y1 = max(r.y1 for r in spec.rooms) + 0.3
+    width, height = int((x1 - x0) * pixels_per_metre) // 4 * 4, int((y1 - y0) * pixels_per_metre) // 4 * 4
+    # Focal length so that the floor (distance OVERVIEW_HEIGHT) maps at pixels_per_metre.
+    f = pixels_per_metre * OVERVIEW_HEIGHT
+    camera = sapien.render.RenderCameraComponent(width, height)
+    near = OVERVIEW_HEIGHT - CEILING_HEIGHT + 0.05
+    camera.set_perspective_parameters(near, OVERVIEW_HEIGHT + 1.0, f, f, width / 2, height / 2, 0.0)
+    entity = sapien.Entity()
+    entity.add_component(camera)
+    # SAPIEN camera axes: x forward, y left, z up. Forward = world -z, image up = world +y, left = world -x.
+    rot = np.array([[0, -1, 0], [0, 0, 1], [-1, 0, 0]], float)
+    ex, ey = (x0 + x1) / 2, (y0 + y1) / 2
+    entity.set_pose(sapien.Pose([ex, ey, OVERVIEW_HEIGHT], mat2quat(rot)))
+    sub_scene = world.base.scene.sub_scenes[0]
+    sub_scene.add_entity(entity)
+    try:
+        sub_scene.update_render()
+        camera.take_picture()
+        rgb = np.ascontiguousarray(camera.get_picture("Color")[..., :3])
+    finally:
+        sub_scene.remove_entity(entity)
+    if rgb.dtype != np.uint8:
+        rgb = (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+    img = np.ascontiguousarray(rgb[..., ::-1])  # BGR for cv2 drawing
+
+    def px(x: float, y: float, z: float = 0.0) -> tuple[int, int]:
+        d = OVERVIEW_HEIGHT - z
+        return int(width / 2 + f * (x - ex) / d), int(height / 2 - f * (y - ey) / d)
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for room in spec.rooms:
+        at = px(room.x0 + 0.15, room.y1 - 0.3)
+        cv2.putText(img, room.name, at, font, 0.5, (40, 40, 40), 1, cv2.LINE_AA)
+    for rec in spec.receptacles:
+        u, v = px(rec.position[0], rec.position[1], rec.top_height)
+        cv2.putText(img, f"{rec.id} {rec.kind}", (u - 30, v), font, 0.33, (0, 0, 0), 1, cv2.LINE_AA)
+    for obj in spec.objects:
+        u, v = px(obj.position[0], obj.position[1], obj.position[2] + obj.height)
+        cv2.circle(img, (u, v), 2, (0, 0, 0), -1)
+        cv2.putText(img, obj.id, (u + 3, v - 3), font, 0.28, (20, 20, 20), 1, cv2.LINE_AA)
+    for wp in waypoints:
+        u, v = px(wp.x, wp.y)
+        cv2.drawMarker(img, (u, v), (0, 0, 255), cv2.MARKER_TILTED_CROSS, 10, 2)
+        cv2.putText(img, wp.id, (u + 5, v + 12), font, 0.3, (0, 0, 200), 1, cv2.LINE_AA)
+    sx, sy, syaw = spec.robot_start
+    u, v = px(sx, sy)
+    cv2.arrowedLine(img, (u, v), (int(u + 20 * math.cos(syaw)), int(v - 20 * math.sin(syaw))), (200, 0, 0), 2)
+    return img[..., ::-1]
+
+
+def montage(exploration: Exploration, world_dir: Path, columns: int = 8, tile: int = 160,
+            limit: int = 96) -> np.ndarray:
+    """Exploration images in a grid (first `limit`), each captioned with its waypoint, heading and tilt."""
+    import cv2
+
+    images = list(exploration.images)[:limit]
+    rows = max(1, math.ceil(len(images) / columns))
+    sheet = np.full((rows * tile, columns * tile, 3), 255, np.uint8)
+    for n, rec in enumerate(images):
+        im = cv2.imread(str(Path(world_dir) / rec.path))
+        im = cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA)
+        caption = f"{rec.waypoint} h{rec.meta.get('heading')} t{rec.meta.get('head_tilt')}"
+        cv2.putText(im, caption, (3, tile - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+        r, c = divmod(n, columns)
+        sheet[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile] = im
+    return sheet[..., ::-1]
+
+
+def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
+    import os
+    import tempfile
+
+    import cv2
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    cv2.imwrite(tmp, np.ascontiguousarray(rgb[..., ::-1]))
+    os.replace(tmp, path)

@@ -1,0 +1,41 @@
+"""The built-in `world` and `explorer` plugins, registered through the `fetchcarry.plugins` entry-point
+group exactly like third-party ones (pyproject: `worlds = "worlds.plugin"`).
+
+- world `procedural`: `WorldLoader(config)`; config `dataset` (a dataset dir whose `worlds/<id>/world.json`
+  are loaded), `params` (generator knobs for `w<seed>` ids), `camera_size`.
+- explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`.
+
+Imports of the simulator happen inside the factories, so listing plugins stays cheap.
+"""
+
+from __future__ import annotations
+
+from plugins import Provided, hookimpl
+
+
+def _world_loader(config):
+    from worlds.env import WorldLoader
+
+    return WorldLoader(config)
+
+
+def _explorer(config):
+    from worlds.explore import WaypointExplorer
+
+    return WaypointExplorer(config)
+
+
+@hookimpl
+def fetchcarry_worlds():
+    return [Provided("procedural", _world_loader,
+                     description="Seeded procedural homes (1-3 rooms, look-alike furniture and objects) in "
+                                 "SAPIEN/ManiSkill with Fetch; ids 'w<seed>' or a dataset's worlds",
+                     defaults={"dataset": None, "params": {}, "camera_size": 256})]
+
+
+@hookimpl
+def fetchcarry_explorers():
+    return [Provided("waypoints", _explorer,
+                     description="Fetch head camera at reachable waypoints per room, several headings and "
+                                 "tilts; RGB + depth + segmentation, cached per world",
+                     defaults={"waypoints_per_room": 3, "headings": 8, "tilts": [0.0, 0.3, 0.6]})]
