@@ -1,0 +1,147 @@
+"""Dataset build: layout, resume, atomicity, splits, statistics and the oracle hardness check."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from worlds.dataset import (
+    COMPLETE,
+    BuildConfig,
+    DatasetError,
+    build_dataset,
+    build_world,
+    is_complete,
+    iter_complete,
+)
+from worlds.oracles import macro
+
+
+def test_layout_matches_the_retrieval_contract(small_dataset):
+    out, manifest, _ = small_dataset
+    assert manifest["schema"] == 1 and manifest["kind"] == "fetchcarry-dataset"
+    split = manifest["splits"]
+    ids = [w for members in split.values() for w in members]
+    assert len(ids) == len(set(ids)) == 5, "no environment in two splits"
+    assert split["test"] and split["val"] and split["train"]
+    for wid in ids:
+        d = out / "worlds" / wid
+        assert is_complete(d)
+        ex = json.loads((d / "exploration.json").read_text())
+        ins = json.loads((d / "instructions.json").read_text())
+        assert json.loads((d / "world.json").read_text())["world_id"] == wid
+        assert ex["seg_ids"] and ex["depth"] == {"format": "png16", "unit": "mm"}
+        image_ids = {im["image_id"] for im in ex["images"]}
+        for im in ex["images"][:3]:
+            assert (d / im["path"]).is_file() and not os.path.isabs(im["path"])
+            assert (d / im["meta"]["seg"]).is_file() and (d / im["meta"]["depth"]).is_file()
+        for i in ins["instructions"]:
+            for key in ("id", "instruction", "target_id", "receptacle_id", "target_phrase", "receptacle_phrase",
+                        "target_label_image", "receptacle_label_image", "target_images", "receptacle_images"):
+                assert key in i
+            assert set(i["target_images"]) <= image_ids and i["target_label_image"] in i["target_images"]
+    stats = manifest["stats"]
+    assert stats["environments"] == 5 and stats["images"] > 300 and stats["instructions"] >= 30
+    assert stats["vocabulary"] > 40 and stats["mean_instruction_length"] > 6
+
+
+def test_oracles_ignoring_part_of_the_expression_stay_below_half(small_dataset):
+    _, manifest, summaries = small_dataset
+    overall = macro([s["oracles"] for s in summaries])  # all five worlds: steadier than the 1-world test split
+    assert set(overall) == {"target_mode_receptacle_only", "receptacle_mode_kind_only"}
+    for name, value in overall.items():
+        assert value <= 0.5, f"{name} R@10 = {value:.3f}"
+    assert set(manifest["oracles"]["recall"]) == set(overall)
+
+
+def test_rebuild_skips_complete_worlds_and_redoes_incomplete_ones(small_dataset, tmp_path):
+    out, manifest, _ = small_dataset
+    stamps = {p.name: (p / COMPLETE).stat().st_mtime_ns for p in iter_complete(out)}
+    again = build_dataset(5, out, BuildConfig(seed=7))
+    assert {p.name: (p / COMPLETE).stat().st_mtime_ns for p in iter_complete(out)} == stamps
+    assert again["stats"] == manifest["stats"]
+
+    # An interrupted build: a world dir without its marker (half-written files) and a stray temp dir.
+    victim = sorted(stamps)[0]
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "worlds" / victim / COMPLETE).unlink()
+    (copy / "worlds" / victim / "instructions.json").write_text("{half")
+    (copy / "worlds" / f".tmp-{victim}-999").mkdir()
+    assert victim not in {p.name for p in iter_complete(copy)}
+    rebuilt = build_dataset(5, copy, BuildConfig(seed=7))
+    assert is_complete(copy / "worlds" / victim)
+    assert json.loads((copy / "worlds" / victim / "instructions.json").read_text()) == \
+        json.loads((out / "worlds" / victim / "instructions.json").read_text())
+    assert rebuilt["stats"] == manifest["stats"]
+
+
+def test_interrupted_world_build_leaves_no_complete_world(world_loader, tmp_path, monkeypatch):
+    import worlds.instructions
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(worlds.instructions, "make_instructions", boom)
+    with pytest.raises(KeyboardInterrupt):
+        build_world(700001, "w700001", tmp_path, {"seed": 7, "explore": {"waypoints_per_room": 1,
+                                                                          "headings": 2, "tilts": [0.3]}})
+    worlds_dir = tmp_path / "worlds"
+    assert not (worlds_dir / "w700001").exists()
+    assert list(worlds_dir.iterdir()) == []  # the temp dir is gone too
+
+
+def test_other_dataset_in_out_dir_is_refused(small_dataset):
+    out, _, _ = small_dataset
+    with pytest.raises(DatasetError, match="another dataset"):
+        build_dataset(5, out, BuildConfig(seed=8))
+
+
+def _cli():
+    from orchestrator.cli_worlds import dataset_app, worlds_app
+
+    app = typer.Typer()
+    app.add_typer(worlds_app, name="worlds")
+    app.add_typer(dataset_app, name="dataset")
+    return app
+
+
+@pytest.mark.parametrize("args, message", [
+    (["dataset", "build", "--envs", "0", "--out", "x"], "--envs must be >= 1"),
+    (["dataset", "build", "--envs", "2", "--out", "x", "--workers", "-1"], "--workers must be >= 0"),
+    (["worlds", "show", "--seed", "-3", "--out", "x"], "--seed must be >= 0"),
+])
+def test_cli_user_errors_are_one_line(args, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(_cli(), args)
+    assert result.exit_code == 2
+    assert result.output.strip() == f"error: {message}"
+
+
+def test_cli_build_reports_statistics_and_oracles(small_dataset):
+    out, _, _ = small_dataset
+    result = CliRunner().invoke(_cli(), ["dataset", "build", "--envs", "5", "--seed", "7", "--out", str(out),
+                                         "--workers", "0"])
+    assert result.exit_code == 0, result.output
+    for words in ("environments: 5", "vocabulary size", "mean instruction length", "oracle R@10 (test)"):
+        assert words in result.output
+
+
+@pytest.mark.slow
+def test_dataset_build_over_two_ray_workers(tmp_path):
+    from orchestrator.dataset_build import build
+
+    config = BuildConfig(seed=9, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
+                         generator={"rooms": [1, 1], "receptacles_per_room": [3, 3]})
+    seen = []
+    manifest = build(3, str(tmp_path), config, workers=2, progress=seen.append)
+    assert sorted(s["world_id"] for s in seen) == ["w900000", "w900001", "w900002"]
+    assert manifest["stats"]["environments"] == 3
+    assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001", "w900002"))
+    assert np.isfinite(manifest["stats"]["images"])

@@ -1,0 +1,113 @@
+"""The env, world switching, the World surface and exploration (one shared env: tests/fixtures_sim.py)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plugins import Registry
+from plugins.roles.worlds import WorldError
+from plugins.types import Exploration, Pose2D
+from tests.fixtures_sim import SMALL, TINY_EXPLORE
+from worlds.explore import WaypointExplorer
+from worlds.generator import generate
+
+
+def _digest(folder: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted((folder / "images").iterdir()):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_plugins_are_registered_like_third_party_ones():
+    reg = Registry(extra_modules=("worlds.plugin",), entry_points=False)
+    assert "procedural" in reg.names("world") and "waypoints" in reg.names("explorer")
+    assert reg.create("explorer", "waypoints", {"headings": 4}).config.headings == 4
+
+
+def test_world_switch_is_fast_and_the_world_surface_works(world_loader):
+    world = world_loader.load_spec(generate(21, "w000021", SMALL))
+    t = time.perf_counter()
+    world = world_loader.load_spec(generate(22, "w000022", SMALL))
+    switch = time.perf_counter() - t
+    assert switch < 2.0, f"world switch took {switch:.2f} s"
+    spec = world.spec
+    assert world.world_id == "w000022"
+    rec = spec.receptacles[0]
+    actor = world.actor(rec.id)
+    assert np.allclose(actor.pose.p[0, :2].numpy(), rec.position[:2], atol=1e-4)
+    surface = world.surface(rec.id)
+    assert surface.top == pytest.approx(rec.top_height) and len(surface.corners) == 4
+    obj = spec.objects[0]
+    assert world.actor(obj.id).pose.p[0, 2].item() == pytest.approx(obj.position[2], abs=1e-3)
+    with pytest.raises(WorldError, match="no entity"):
+        world.actor("obj999")
+    world.set_base_pose(Pose2D(1.0, 1.5, 0.7))
+    got = world.base_pose()
+    assert (got.x, got.y, got.yaw) == pytest.approx((1.0, 1.5, 0.7), abs=1e-5)
+    with pytest.raises(WorldError, match="unknown world"):
+        world_loader.load("kitchen-42")
+
+
+def test_exploration_is_deterministic_cached_and_labelled(world_loader, tmp_path):
+    spec = generate(23, "w000023", SMALL)
+    explorer = WaypointExplorer(TINY_EXPLORE)
+    world = world_loader.load_spec(spec)
+    first = explorer.explore(world, str(tmp_path / "a"))
+    json_mtime = (tmp_path / "a" / "exploration.json").stat().st_mtime_ns
+    again = explorer.explore(world, str(tmp_path / "a"))  # cache hit: nothing rendered or rewritten
+    assert again == first
+    assert (tmp_path / "a" / "exploration.json").stat().st_mtime_ns == json_mtime
+    world_loader.load_spec(generate(24, "w000024", SMALL))  # switch away and back: same images
+    world = world_loader.load_spec(spec)
+    second = explorer.explore(world, str(tmp_path / "b"))
+    assert [im.to_dict() for im in second.images] == [im.to_dict() for im in first.images]
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+
+    import cv2
+
+    doc = json.loads((tmp_path / "a" / "exploration.json").read_text())
+    assert Exploration.from_dict(doc) == first
+    seg_ids = doc["seg_ids"]
+    names = {v: k for k, v in seg_ids.items()}
+    rooms = {r.id for r in spec.rooms}
+    seen = set()
+    for im in first.images:
+        rgb = cv2.imread(str(tmp_path / "a" / im.path), cv2.IMREAD_UNCHANGED)
+        seg = cv2.imread(str(tmp_path / "a" / im.meta["seg"]), cv2.IMREAD_UNCHANGED)
+        depth = cv2.imread(str(tmp_path / "a" / im.meta["depth"]), cv2.IMREAD_UNCHANGED)
+        assert rgb.shape == (256, 256, 3) and seg.dtype == np.uint16 and depth.dtype == np.uint16
+        assert 300 < np.median(depth) < 15000  # millimetres, indoors
+        labels, counts = np.unique(seg, return_counts=True)
+        from_seg = {names[int(lab)]: int(c) for lab, c in zip(labels, counts, strict=True) if lab}
+        assert from_seg == im.visible
+        for eid, (x0, y0, x1, y1) in im.bbox.items():
+            ys, xs = np.nonzero(seg == seg_ids[eid])
+            assert (x0, y0, x1, y1) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        assert im.meta["room"] in rooms and len(im.camera_pose) == 7
+        seen |= set(im.visible)
+    assert any(e.startswith("obj") for e in seen) and any(e.startswith("rec") for e in seen)
+
+
+def test_arm_is_out_of_the_head_cameras_view(world_loader):
+    world = world_loader.load_spec(generate(25, "w000025", SMALL))
+    robot_ids = {int(link.per_scene_id[0]) for link in world.base.agent.robot.get_links()}
+    cam = world.head_camera().camera._render_cameras[0]
+    x, y, _ = world.spec.robot_start
+    worst = 0.0
+    for tilt in (0.0, 0.3, 0.6):
+        for yaw in (0.0, 2.0, 4.0):
+            world.set_base_pose(Pose2D(x, y, yaw))
+            world.set_joints({"head_tilt_joint": tilt})
+            world.base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+            cam.take_picture()
+            seg = cam.get_picture("PositionSegmentation")[..., 3]
+            worst = max(worst, float(np.isin(seg, list(robot_ids)).mean()))
+    assert worst < 0.01, f"robot covers {worst:.1%} of a head image"
