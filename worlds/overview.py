@@ -21,7 +21,6 @@ def overview_image(world, pixels_per_metre: float = 60.0, waypoints=()) -> np.nd
     """RGB top-down render of `world` with entity labels and waypoint markers."""
     import cv2
     import sapien
-    from transforms3d.quaternions import mat2quat
 
     from worlds.env import CEILING_HEIGHT
 
@@ -38,10 +37,10 @@ def overview_image(world, pixels_per_metre: float = 60.0, waypoints=()) -> np.nd
     camera.set_perspective_parameters(near, OVERVIEW_HEIGHT + 1.0, f, f, width / 2, height / 2, 0.0)
     entity = sapien.Entity()
     entity.add_component(camera)
-    # SAPIEN camera axes: x forward, y left, z up. Forward = world -z, image up = world +y, left = world -x.
-    rot = np.array([[0, -1, 0], [0, 0, 1], [-1, 0, 0]], float)
+    # SAPIEN camera axes: x forward, y left, z up. Forward = world -z, image up = world +y, left = world -x:
+    # the rotation with columns (0,0,-1), (-1,0,0), (0,1,0), as a quaternion (w, x, y, z).
     ex, ey = (x0 + x1) / 2, (y0 + y1) / 2
-    entity.set_pose(sapien.Pose([ex, ey, OVERVIEW_HEIGHT], mat2quat(rot)))
+    entity.set_pose(sapien.Pose([ex, ey, OVERVIEW_HEIGHT], [0.5, -0.5, 0.5, 0.5]))
     sub_scene = world.base.scene.sub_scenes[0]
     sub_scene.add_entity(entity)
     try:
