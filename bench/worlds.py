@@ -1,4 +1,4 @@
-"""Worlds benchmark: world build and switch, exploration frames per second, dataset build with 1 and 2 workers.
+"""Worlds benchmark: world build and switch, exploration frames per second, dataset build (1 and 2 workers).
 
     python bench/worlds.py            # quick: 4 environments per dataset build
     python bench/worlds.py --full     # the issue's figure: 20 environments with 1 and 2 workers

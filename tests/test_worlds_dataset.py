@@ -42,8 +42,9 @@ def test_layout_matches_the_retrieval_contract(small_dataset):
             assert (d / im["path"]).is_file() and not os.path.isabs(im["path"])
             assert (d / im["meta"]["seg"]).is_file() and (d / im["meta"]["depth"]).is_file()
         for i in ins["instructions"]:
-            for key in ("id", "instruction", "target_id", "receptacle_id", "target_phrase", "receptacle_phrase",
-                        "target_label_image", "receptacle_label_image", "target_images", "receptacle_images"):
+            for key in ("id", "instruction", "target_id", "receptacle_id", "target_phrase",
+                        "receptacle_phrase", "target_label_image", "receptacle_label_image", "target_images",
+                        "receptacle_images"):
                 assert key in i
             assert set(i["target_images"]) <= image_ids and i["target_label_image"] in i["target_images"]
     stats = manifest["stats"]
@@ -53,7 +54,8 @@ def test_layout_matches_the_retrieval_contract(small_dataset):
 
 def test_oracles_ignoring_part_of_the_expression_stay_below_half(small_dataset):
     _, manifest, summaries = small_dataset
-    overall = macro([s["oracles"] for s in summaries])  # all five worlds: steadier than the 1-world test split
+    # All five worlds: steadier than the one-world test split of so small a set.
+    overall = macro([s["oracles"] for s in summaries])
     assert set(overall) == {"target_mode_receptacle_only", "receptacle_mode_kind_only"}
     for name, value in overall.items():
         assert value <= 0.5, f"{name} R@10 = {value:.3f}"
