@@ -25,6 +25,7 @@ from orchestrator.batch import (
     read_dataset_episodes,
     read_spec_file,
 )
+from orchestrator.cli_worlds import dataset_app, worlds_app
 from orchestrator.cluster import ClusterError
 from orchestrator.episode import SpecError
 from orchestrator.report import summarize
@@ -37,6 +38,8 @@ app = typer.Typer(help="Open-vocabulary fetch-and-carry: batch runs, reports, pl
                   pretty_exceptions_enable=False)
 plugins_app = typer.Typer(help="Installed plugins.", no_args_is_help=True)
 app.add_typer(plugins_app, name="plugins")
+app.add_typer(worlds_app, name="worlds")
+app.add_typer(dataset_app, name="dataset")
 console = Console()
 err_console = Console(stderr=True)
 

@@ -24,6 +24,8 @@ from orchestrator.cluster import apply_safe_env  # noqa: E402
 
 apply_safe_env()
 
+pytest_plugins = ["tests.fixtures_sim"]
+
 
 @pytest.fixture(scope="session")
 def embedded_redis_url():
