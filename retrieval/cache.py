@@ -1,0 +1,93 @@
+"""On-disk feature cache keyed by (image content hash, encoder version).
+
+Feature extraction (≈23–30 images/s on 2 cores) dominates retrieval cost, so features are stored once per
+image and encoder. The key is the sha256 of the decoded pixels (plus the mask for the overlay stream,
+see `content_key` of each encoder) and the encoder's `version` string, so a changed image or a changed
+encoder (weights, input size, preprocessing) never reuses a stale entry. One safetensors file per entry,
+written to a temporary file in the same directory and renamed into place (atomic on POSIX), so a crash
+leaves either the old entry or the new one, never half a file. Unreadable entries count as misses.
+
+Layout: ROOT/<version slug>-<version hash>/<key[:2]>/<key>.safetensors, the full version string stored
+in each file's metadata and checked on read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from safetensors import SafetensorError
+from safetensors.numpy import load_file, save_file
+
+from retrieval.encoders.base import ImageEncoder
+
+
+def _version_dir(version: str) -> str:
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", version)[:80]
+    return f"{slug}-{hashlib.sha256(version.encode()).hexdigest()[:10]}"
+
+
+class FeatureCache:
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+        self.hits = 0
+        self.misses = 0
+
+    def path(self, key: str, version: str) -> Path:
+        if not re.fullmatch(r"[0-9a-f]{16,128}", key):
+            raise ValueError(f"cache key must be a hex digest, got {key!r}")
+        return self.root / _version_dir(version) / key[:2] / f"{key}.safetensors"
+
+    def get(self, key: str, version: str) -> dict[str, np.ndarray] | None:
+        path = self.path(key, version)
+        try:
+            from safetensors import safe_open
+
+            with safe_open(str(path), framework="numpy") as f:
+                if (f.metadata() or {}).get("version") != version:
+                    return None
+            return load_file(str(path))
+        except (FileNotFoundError, SafetensorError, OSError, ValueError):
+            return None
+
+    def put(self, key: str, version: str, arrays: dict[str, np.ndarray]) -> None:
+        path = self.path(key, version)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".safetensors")
+        os.close(fd)
+        try:
+            save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp,
+                      metadata={"version": version, "key": key})
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+def cached_features(encoder: ImageEncoder, images: Sequence[np.ndarray], cache: FeatureCache | None,
+                    paths: Sequence[Path | None] | None = None) -> dict[str, np.ndarray]:
+    """`encoder.features(images, paths)`, served from `cache` where possible; misses are computed in one
+    batched call and stored. Without a cache, a plain call."""
+    paths = list(paths) if paths is not None else [None] * len(images)
+    if cache is None:
+        return encoder.features(images, paths)
+    keys = [encoder.content_key(im, p) for im, p in zip(images, paths, strict=True)]
+    found: list[dict[str, np.ndarray] | None] = [cache.get(k, encoder.version) for k in keys]
+    todo = [i for i, f in enumerate(found) if f is None]
+    cache.hits += len(images) - len(todo)
+    cache.misses += len(todo)
+    if todo:
+        fresh = encoder.features([images[i] for i in todo], [paths[i] for i in todo])
+        for n, i in enumerate(todo):
+            entry = {name: arr[n] for name, arr in fresh.items()}
+            cache.put(keys[i], encoder.version, entry)
+            found[i] = entry
+    if not found:
+        return encoder.features([], [])
+    names = found[0].keys()
+    return {name: np.stack([f[name] for f in found]).astype(np.float32, copy=False) for name in names}
