@@ -7,6 +7,7 @@ not used. Weights are read with `torch.load(weights_only=True)`: no pickled code
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -55,6 +56,15 @@ class EfficientNetLite0:
         self.batch_size, self.threads = batch_size, threads
         self.version = (f"effnet-lite0/{tag}/{image_size}px/" + (f"map{map_size}/" if with_map else "")
                         + f"v{ENCODER_CODE_VERSION}")
+
+    def variant(self, with_map: bool, map_size: int | None = None) -> EfficientNetLite0:
+        """The same network (shared weights, no reload) with another token-map setting and its version."""
+        other = copy.copy(self)
+        other.with_map, other.map_size = with_map, map_size or self.map_size
+        head, _, _ = self.version.partition(f"{self.image_size}px/")
+        other.version = (f"{head}{self.image_size}px/" + (f"map{other.map_size}/" if with_map else "")
+                         + f"v{ENCODER_CODE_VERSION}")
+        return other
 
     def content_key(self, image: np.ndarray, path: Path | None = None) -> str:
         return content_hash(image)

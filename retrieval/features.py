@@ -1,0 +1,173 @@
+"""From images and instructions to the feature dicts `RelaXFormer` takes.
+
+`FeatureSpec` says which frozen encoders feed the model (and with what settings); it is saved in the
+checkpoint so a retriever rebuilds exactly the encoders the model was trained on. `Featurizer` builds them
+once, serves image features through the on-disk `FeatureCache`, and keeps text embeddings in memory
+(instructions repeat across modes and epochs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from retrieval.cache import FeatureCache, cached_features
+from retrieval.model import RelaXFormerConfig
+from retrieval.text import parse
+
+MODE_INDEX = {"target": 0, "receptacle": 1}
+
+
+@dataclass
+class FeatureSpec:
+    """Encoders of each stream; None / False / 0 disables a stream.
+
+    clip:        OpenCLIP kwargs (arch or model_cfg, pretrained = local file or None, seed); its image tower
+                 feeds the "clip" stream, its text tower the text side when `clip_text`.
+    effnet:      EfficientNetLite0 kwargs (image_size); `effnet_map` = side of the pooled token map (0: none).
+    sog:         the segmentation-overlay stream through EfficientNet (`sog_map` token map side, 0: none).
+    minilm:      MiniLM sentence embeddings on the text side.
+    """
+
+    clip: dict[str, Any] | None = None
+    clip_text: bool = True
+    effnet: dict[str, Any] | None = field(default_factory=lambda: {"image_size": 224})
+    effnet_map: int = 7
+    sog: bool = True
+    sog_map: int = 0
+    minilm: bool = True
+    max_noun_phrases: int = 4
+    threads: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FeatureSpec:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+class Featurizer:
+    """Builds the encoders of a `FeatureSpec`. `encoders` may supply ready ones by name ("clip", "effnet",
+    "minilm") instead of building them — for sharing between models, or test doubles."""
+
+    def __init__(self, spec: FeatureSpec, cache: FeatureCache | Path | str | None = None,
+                 encoders: dict[str, Any] | None = None):
+        from retrieval.encoders import EfficientNetLite0, MiniLM, OpenCLIP, SegOverlay
+
+        self.spec = spec
+        self.cache = cache if isinstance(cache, FeatureCache) or cache is None else FeatureCache(cache)
+        given = dict(encoders or {})
+        self.clip = given.get("clip") or (OpenCLIP(**spec.clip, threads=spec.threads) if spec.clip else None)
+        if spec.effnet is None and spec.sog:
+            raise ValueError("the overlay stream (sog) needs the effnet encoder")
+        effnet = given.get("effnet")
+        if effnet is None and spec.effnet is not None:
+            effnet = EfficientNetLite0(**spec.effnet, with_map=bool(spec.effnet_map),
+                                       map_size=spec.effnet_map or 7, threads=spec.threads)
+        self.effnet = effnet
+        if spec.sog:
+            base = effnet.variant(bool(spec.sog_map), spec.sog_map) if hasattr(effnet, "variant") else effnet
+            self.sog = SegOverlay(base)
+        else:
+            self.sog = None
+        self.minilm = given.get("minilm") or (MiniLM(threads=spec.threads) if spec.minilm else None)
+        self._text_memo: dict[tuple[str, str], np.ndarray] = {}
+
+    def model_config(self, **overrides) -> RelaXFormerConfig:
+        """A model config whose input dimensions match these encoders."""
+        s = self.spec
+        dims = dict(
+            clip_image_dim=self.clip.dim if self.clip else 0,
+            effnet_dim=self.effnet.dim if self.effnet else 0,
+            effnet_tokens=s.effnet_map ** 2 if self.effnet and s.effnet_map else 0,
+            sog_dim=self.sog.dim if self.sog else 0,
+            sog_tokens=s.sog_map ** 2 if self.sog and s.sog_map else 0,
+            minilm_dim=self.minilm.dim if self.minilm else 0,
+            clip_text_dim=self.clip.dim if self.clip and s.clip_text else 0,
+            max_noun_phrases=s.max_noun_phrases,
+        )
+        return RelaXFormerConfig(**{**dims, **overrides}).validate()
+
+    def versions(self) -> dict[str, str]:
+        encs = {"clip": self.clip, "effnet": self.effnet, "sog": self.sog, "minilm": self.minilm}
+        return {k: v.version for k, v in encs.items() if v is not None}
+
+    # -- images ---------------------------------------------------------------------------------------------
+    def image_features(self, images: Sequence[np.ndarray], paths: Sequence[Path | None] | None = None,
+                       ) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        if self.clip is not None:
+            out["clip"] = cached_features(self.clip, images, self.cache, paths)["global"]
+        if self.effnet is not None:
+            f = cached_features(self.effnet, images, self.cache, paths)
+            out["effnet"] = f["global"]
+            if "tokens" in f:
+                out["effnet_tokens"] = f["tokens"]
+        if self.sog is not None:
+            f = cached_features(self.sog, images, self.cache, paths)
+            out["sog"] = f["global"]
+            if "tokens" in f:
+                out["sog_tokens"] = f["tokens"]
+        return out
+
+    # -- text -----------------------------------------------------------------------------------------------
+    def _encode(self, encoder, texts: list[str]) -> dict[str, np.ndarray]:
+        todo = sorted({t for t in texts if (encoder.version, t) not in self._text_memo})
+        if todo:
+            for t, e in zip(todo, encoder.encode_texts(todo), strict=True):
+                self._text_memo[(encoder.version, t)] = e
+        return {t: self._text_memo[(encoder.version, t)] for t in texts}
+
+    def text_features(self, queries: Sequence[tuple[str, str, str]]) -> dict[str, np.ndarray]:
+        """Features for (instruction, mode, phrase) triples; an empty phrase is extracted from the
+        instruction. Raises ValueError for an empty instruction or an unknown mode."""
+        p = self.spec.max_noun_phrases
+        rows = []
+        for instruction, mode, phrase in queries:
+            if mode not in MODE_INDEX:
+                raise ValueError(f"unknown mode {mode!r}")
+            parsed = parse(instruction)
+            nps = list(parsed.noun_phrases[:p])
+            phrase = (phrase or parsed.phrase(mode)).lower()
+            rows.append((parsed.instruction, parsed.standardized, phrase, nps))
+        out: dict[str, np.ndarray] = {
+            "mode": np.array([MODE_INDEX[m] for _, m, _ in queries], np.int64),
+            "np_mask": np.array([[i < len(r[3]) for i in range(p)] for r in rows], bool).reshape(-1, p),
+        }
+        encoders = {"minilm": self.minilm, "clip": self.clip if self.spec.clip_text else None}
+        for name, enc in encoders.items():
+            if enc is None:
+                continue
+            texts = [t for r in rows for t in (r[0], r[1], r[2], *r[3])]
+            memo = self._encode(enc, texts)
+            for n, fld in enumerate(("instruction", "standardized", "phrase")):
+                vals = [memo[r[n]] for r in rows]
+                out[f"{name}/{fld}"] = np.stack(vals) if vals else np.zeros((0, enc.dim), np.float32)
+            nps = np.zeros((len(rows), p, enc.dim), np.float32)
+            for i, r in enumerate(rows):
+                for j, t in enumerate(r[3]):
+                    nps[i, j] = memo[t]
+            out[f"{name}/np"] = nps
+        return out
+
+
+def to_torch(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """numpy feature dict -> torch (float32 except integer / bool arrays)."""
+    out = {}
+    for k, v in feats.items():
+        t = torch.from_numpy(np.ascontiguousarray(v))
+        out[k] = t.float() if t.is_floating_point() else t
+    return out
+
+
+def take(feats: dict[str, torch.Tensor] | dict[str, np.ndarray], index) -> dict:
+    """Rows `index` of every array in a feature dict."""
+    return {k: v[index] for k, v in feats.items()}
