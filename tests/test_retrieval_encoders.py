@@ -6,11 +6,18 @@ import pytest
 from retrieval.cache import FeatureCache, cached_features
 from retrieval.data import Dataset
 from retrieval.encoders import EfficientNetLite0, OpenCLIP, SegOverlay, content_hash, overlay_masks
+from retrieval.encoders.base import torch_threads
 from tests.retrieval_synth import make_dataset
 
 TINY_CLIP = {"embed_dim": 32,
              "vision_cfg": {"layers": 1, "width": 32, "patch_size": 16, "image_size": 32, "head_width": 16},
              "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    with torch_threads(1):  # small models on a shared 2-core machine: 1 thread is much faster
+        yield
 
 
 def _images(n, size=64, seed=0):

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from retrieval.data import Dataset
+from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
 from retrieval.model import CheckpointError, GalleryIndex, RelaXFormer, RelaXFormerConfig
 from tests.retrieval_synth import make_dataset
@@ -15,6 +16,12 @@ from tests.retrieval_synth import make_dataset
 TINY = dict(clip_image_dim=16, effnet_dim=24, effnet_tokens=4, sog_dim=24, sog_tokens=0, minilm_dim=12,
             clip_text_dim=16, max_noun_phrases=3, d_model=32, n_heads=2, image_layers=1, text_layers=1,
             embed_dim=8, dropout=0.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    with torch_threads(1):  # small models on a shared 2-core machine: 1 thread is much faster
+        yield
 
 
 def _feats(cfg: RelaXFormerConfig, b=5, q=4, seed=0):

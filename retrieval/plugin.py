@@ -1,0 +1,51 @@
+"""fetchcarry plugin: the retrievers of this library (`retrieval = "retrieval.plugin"` in the
+`fetchcarry.plugins` entry-point group).
+
+Configs (JSON, merged over the defaults below by the registry):
+- clip:        arch | model_cfg, pretrained (local weights file or null = random init), seed, image_root,
+               cache_dir, threads
+- relaxformer: checkpoint (directory, required), image_root, cache_dir, threads
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+from plugins import PluginError, Provided, hookimpl
+from retrieval.retriever import ClipRetriever, RelaXFormerRetriever
+
+__version__ = "0.1.0"
+
+CLIP_DEFAULTS: dict[str, Any] = {"arch": "ViT-B-32", "model_cfg": None, "pretrained": None, "seed": 0,
+                                 "image_root": "", "cache_dir": None, "threads": None}
+RELAXFORMER_DEFAULTS: dict[str, Any] = {"checkpoint": None, "image_root": "", "cache_dir": None,
+                                        "threads": None}
+
+
+def _build(cls, name: str, config: dict[str, Any]):
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "encoders"}
+    unknown = sorted(set(config) - allowed)
+    if unknown:
+        raise PluginError(f"retriever {name}: unknown config keys {unknown}; allowed: {sorted(allowed)}")
+    return cls(**config)
+
+
+def make_clip(config: dict[str, Any]) -> ClipRetriever:
+    return _build(ClipRetriever, "clip", config)
+
+
+def make_relaxformer(config: dict[str, Any]) -> RelaXFormerRetriever:
+    if not config.get("checkpoint"):
+        raise PluginError("retriever relaxformer: config needs 'checkpoint' (a checkpoint directory)")
+    return _build(RelaXFormerRetriever, "relaxformer", config)
+
+
+@hookimpl
+def fetchcarry_retrievers() -> list[Provided]:
+    return [
+        Provided("clip", make_clip, "zero-shot open_clip: mode phrase vs image cosine",
+                 defaults=CLIP_DEFAULTS),
+        Provided("relaxformer", make_relaxformer, "RelaX-Former-like model from a checkpoint directory",
+                 defaults=RELAXFORMER_DEFAULTS),
+    ]

@@ -1,0 +1,226 @@
+"""Library-level training for the RelaX-Former-like model (the CLI/trainer program calls these).
+
+`build_split` turns a dataset split into tensors once (frozen features through the cache, text features
+memoised); `train` runs the loop: AdamW (β = (0.9, 0.98), eps 1e-6, weight decay 0.2, lr 1e-4), batch 128,
+the chosen loss from `retrieval.losses`, the checkpoint kept at the best validation macro R@10, seeded
+(same seed, same data -> same losses). Each epoch reports the mean loss over its batches (not the last
+batch's, a defect of the seed code).
+
+Samples: one per (instruction, mode) whose label image is in the gallery. In a batch of B samples, the
+similarity matrix pairs each query with the B label images; (i, j) is an *unlabeled positive* when image j
+is among query i's positives — the dataset's true images of the mode's entity (`positives="truth"`), the
+Dense Labeler's accepted images (`positives="labeler"`, see `retrieval.labeler`), or none (`"none"`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from plugins.types import MODES
+from retrieval.data import Dataset
+from retrieval.encoders.base import torch_threads
+from retrieval.features import Featurizer, take, to_torch
+from retrieval.losses import build_loss
+from retrieval.metrics import Report, Sample, evaluate
+from retrieval.model import RelaXFormer, RelaXFormerConfig
+
+
+@dataclass
+class SplitData:
+    """A split as tensors: images of all its worlds, and one sample per (instruction, mode)."""
+
+    image_ids: list[str]
+    image_feats: dict[str, torch.Tensor]
+    world_images: dict[str, list[int]]          # world -> its image indices (its gallery)
+    text_feats: dict[str, torch.Tensor]         # [S, ...]
+    label: torch.Tensor                         # [S] image index of the labeled positive
+    positives: list[frozenset[int]]             # per sample: unlabeled-positive candidates (image indices)
+    relevant: list[frozenset[int]]              # per sample: ground truth for Recall@K
+    world: list[str]                            # per sample
+    keys: list[tuple[str, str]] = field(default_factory=list)  # per sample: (instruction id, mode)
+
+    def __len__(self) -> int:
+        return len(self.label)
+
+
+def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
+                labeler_positives: dict[tuple[str, str], Sequence[str]] | None = None) -> SplitData:
+    """Features and samples of `split`. `labeler_positives` maps (instruction id, mode) -> accepted image
+    ids, used when `positives == "labeler"`."""
+    if positives not in ("truth", "labeler", "none"):
+        raise ValueError(f"positives must be truth, labeler or none, got {positives!r}")
+    if positives == "labeler" and labeler_positives is None:
+        raise ValueError("positives='labeler' needs labeler_positives")
+    image_ids: list[str] = []
+    world_images: dict[str, list[int]] = {}
+    feats: list[dict[str, np.ndarray]] = []
+    queries, labels, pos, rel, worlds, keys = [], [], [], [], [], []
+    for world in dataset.worlds(split):
+        start = len(image_ids)
+        records = list(world.images)
+        index = {r.image_id: start + n for n, r in enumerate(records)}
+        image_ids += [r.image_id for r in records]
+        world_images[world.world_id] = list(range(start, len(image_ids)))
+        feats.append(featurizer.image_features([world.load_rgb(r) for r in records],
+                                               [world.image_path(r) for r in records]))
+        for ins in world.instructions:
+            for mode in MODES:
+                truth = frozenset(index[i] for i in ins.images(mode) if i in index)
+                label = ins.label_image(mode) or (ins.images(mode)[0] if ins.images(mode) else "")
+                if label not in index:
+                    continue
+                queries.append((ins.instruction, mode, ins.phrase(mode)))
+                labels.append(index[label])
+                rel.append(truth or frozenset({index[label]}))
+                if positives == "truth":
+                    pos.append(truth)
+                elif positives == "labeler":
+                    accepted = labeler_positives.get((ins.id, mode), ())
+                    pos.append(frozenset(index[i] for i in accepted if i in index))
+                else:
+                    pos.append(frozenset())
+                worlds.append(world.world_id)
+                keys.append((ins.id, mode))
+    if not labels:
+        raise ValueError(f"split {split!r} has no usable sample")
+    image_feats = {k: torch.from_numpy(np.concatenate([f[k] for f in feats])) for k in feats[0]}
+    return SplitData(image_ids, image_feats, world_images, to_torch(featurizer.text_features(queries)),
+                     torch.tensor(labels), pos, rel, worlds, keys)
+
+
+def unlabeled_mask(data: SplitData, batch: torch.Tensor) -> torch.Tensor:
+    """[B, B] bool: image of sample b is a positive candidate of query a (a ≠ b), or is the very image
+    labeled for a (the same image can be the label of two samples, e.g. both modes of one instruction)."""
+    labels = data.label[batch].tolist()
+    rows = [[labels[b] in data.positives[a] or labels[b] == labels[n] for b in range(len(labels))]
+            for n, a in enumerate(batch.tolist())]
+    mask = torch.tensor(rows, dtype=torch.bool).reshape(len(labels), len(labels))
+    mask.fill_diagonal_(False)
+    return mask
+
+
+@torch.no_grad()
+def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 5, 10, 20),
+                   chunk: int = 512) -> Report:
+    """Macro Recall@K / MRR: each sample ranked over its own world's gallery."""
+    model.eval()
+    img = torch.cat([model.embed_images(take(data.image_feats, slice(s, s + chunk)))
+                     for s in range(0, len(data.image_ids), chunk)])
+    txt = torch.cat([model.embed_queries(take(data.text_feats, slice(s, s + chunk)))
+                     for s in range(0, len(data), chunk)])
+    samples = []
+    for world, idx in data.world_images.items():
+        members = [i for i, w in enumerate(data.world) if w == world]
+        if not members:
+            continue
+        scores = txt[members] @ img[idx].T
+        order = scores.argsort(dim=1, descending=True)
+        for row, i in enumerate(members):
+            ranked = [data.image_ids[idx[j]] for j in order[row].tolist()]
+            samples.append(Sample(world, ranked, {data.image_ids[j] for j in data.relevant[i]}))
+    return evaluate(samples, ks=ks, environments=data.world_images)
+
+
+@dataclass
+class TrainConfig:
+    loss: str = "drc"
+    loss_args: dict[str, Any] = field(default_factory=dict)
+    epochs: int = 20
+    batch_size: int = 128
+    lr: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.98)
+    eps: float = 1e-6
+    weight_decay: float = 0.2
+    seed: int = 46
+    select_k: int = 10  # checkpoint selection: best validation macro R@select_k
+    threads: int | None = None  # torch intra-op threads while training (None: leave as set). On a busy
+    # 2-core machine small models run far faster with 1 thread (2 threads measured 20-70x slower per step).
+
+
+@dataclass
+class TrainResult:
+    history: list[dict[str, Any]]
+    best_epoch: int
+    best_metric: float
+    checkpoint: Path | None
+
+
+def _seed_all(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def train(model_config: RelaXFormerConfig, train_data: SplitData, val_data: SplitData | None,
+          config: TrainConfig | None = None, out_dir: Path | str | None = None,
+          extra: dict[str, Any] | None = None,
+          log: Callable[[dict[str, Any]], None] | None = None) -> tuple[RelaXFormer, TrainResult]:
+    """Train a model; returns the best model (by validation R@select_k; the last one without validation)
+    and the history. With `out_dir`, the best checkpoint is saved there (with `extra`, e.g. the feature
+    spec) and history.json beside it."""
+    config = config or TrainConfig()
+    with torch_threads(config.threads):
+        return _train(model_config, train_data, val_data, config, out_dir, extra, log)
+
+
+def _train(model_config, train_data, val_data, config, out_dir, extra, log):
+    _seed_all(config.seed)
+    model = RelaXFormer(model_config)
+    loss_fn = build_loss(config.loss, **config.loss_args)
+    params = list(model.parameters()) + list(loss_fn.parameters())
+    opt = torch.optim.AdamW(params, lr=config.lr, betas=tuple(config.betas), eps=config.eps,
+                            weight_decay=config.weight_decay)
+    gen = torch.Generator().manual_seed(config.seed)
+    out = Path(out_dir) if out_dir is not None else None
+    history: list[dict[str, Any]] = []
+    best_metric, best_epoch, best_state = -math.inf, -1, None
+    n = len(train_data)
+    for epoch in range(1, config.epochs + 1):
+        model.train()
+        t0 = time.perf_counter()
+        order = torch.randperm(n, generator=gen)
+        losses = []
+        for s in range(0, n, config.batch_size):
+            batch = order[s:s + config.batch_size]
+            if len(batch) < 2:
+                continue  # a contrastive batch needs at least one negative column
+            images = take(train_data.image_feats, train_data.label[batch])
+            sim = model(take(train_data.text_feats, batch), images)
+            loss = loss_fn(sim, unlabeled_mask(train_data, batch))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        row: dict[str, Any] = {"epoch": epoch, "loss": float(np.mean(losses)) if losses else float("nan"),
+                               "batches": len(losses), "seconds": round(time.perf_counter() - t0, 3)}
+        if val_data is not None:
+            report = evaluate_model(model, val_data)
+            row.update({f"val_{k}": v for k, v in report.to_dict().items() if k.startswith(("R@", "MRR"))})
+            metric = report.recall.get(config.select_k, report.recall[max(report.recall)])
+        else:
+            metric = -row["loss"]
+        if metric > best_metric:
+            best_metric, best_epoch = metric, epoch
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            if out is not None:
+                info = {**dataclasses.asdict(config), "epoch": epoch, "val_metric": metric}
+                model.save(out, extra={**(extra or {}), "train": info})
+        history.append(row)
+        if log:
+            log(row)
+    if out is not None:
+        (out / "history.json").write_text(json.dumps(history, indent=2))
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return model.eval(), TrainResult(history, best_epoch, best_metric, out)
