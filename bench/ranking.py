@@ -1,0 +1,123 @@
+"""Ranking latency of the RelaX-Former-like model with cached features.
+
+Run:  HF_HUB_OFFLINE=1 PYTHONPATH=. python bench/ranking.py [--threads 1] [--repeats 50] [--no-text]
+
+Setup: the default (paper-sized) model config with every stream on (CLIP-like image 512-d, EfficientNet
+1280-d + 7×7 map tokens, SOG 1280-d; MiniLM 384-d + CLIP text 512-d), untrained weights (latency does not
+depend on them). Gallery image features are cached (random arrays of the real shapes), embedded once per
+gallery (the one-time cost is printed too). One instruction = two queries (target and receptacle modes).
+
+Figures printed, median over `--repeats`:
+- "cached": text features of the instruction already computed (e.g. memoised): query side of the model
+  + one matmul + top-k (k = 10) + building the `Ranking` objects.
+- "+MiniLM": also encodes the instruction's text fields with the real MiniLM (instruction, standardized
+  instruction, both phrases, noun phrases, in one batch). The CLIP text tower is not timed here: offline
+  it has no pretrained weights (≈70 ms per query for ViT-B-32 on this CPU per the project notes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from plugins.types import Ranked, Ranking
+from retrieval.features import to_torch
+from retrieval.model import GalleryIndex, RelaXFormer, RelaXFormerConfig
+from retrieval.text import parse
+
+INSTRUCTION = "take the red mug on the wooden table and put it on the white cabinet by the window"
+
+
+def gallery_features(cfg: RelaXFormerConfig, n: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    f = {"clip": rng.standard_normal((n, cfg.clip_image_dim)),
+         "effnet": rng.standard_normal((n, cfg.effnet_dim)),
+         "effnet_tokens": rng.standard_normal((n, cfg.effnet_tokens, cfg.effnet_dim)),
+         "sog": rng.standard_normal((n, cfg.sog_dim))}
+    return to_torch({k: v.astype(np.float32) for k, v in f.items()})
+
+
+def text_features(cfg: RelaXFormerConfig, minilm, rng) -> dict[str, torch.Tensor]:
+    """Features of one instruction in both modes; MiniLM real when given, CLIP text random (see above)."""
+    p = parse(INSTRUCTION)
+    nps = list(p.noun_phrases[: cfg.max_noun_phrases])
+    texts = [p.instruction, p.standardized, p.target_phrase, p.receptacle_phrase, *nps]
+    if minilm is not None:
+        emb = np.asarray(minilm.encode_texts(texts), np.float32)
+    else:
+        emb = rng.standard_normal((len(texts), cfg.minilm_dim)).astype(np.float32)
+    mask = [[i < len(nps) for i in range(cfg.max_noun_phrases)]] * 2
+    out = {"mode": np.array([0, 1]), "np_mask": np.array(mask)}
+    npv = np.zeros((2, cfg.max_noun_phrases, cfg.minilm_dim), np.float32)
+    npv[:, : len(nps)] = emb[4:]
+    out.update({"minilm/instruction": emb[[0, 0]], "minilm/standardized": emb[[1, 1]],
+                "minilm/phrase": emb[[2, 3]], "minilm/np": npv})
+    c = rng.standard_normal((2, 3 + cfg.max_noun_phrases, cfg.clip_text_dim)).astype(np.float32)
+    out.update({"clip/instruction": c[:, 0], "clip/standardized": c[:, 1], "clip/phrase": c[:, 2],
+                "clip/np": c[:, 3:]})
+    return to_torch(out)
+
+
+def rank_once(model, feats, index: GalleryIndex, k=10) -> list[Ranking]:
+    with torch.no_grad():
+        q = model.embed_queries(feats)
+        scores, idx = index.search(q, k)
+    return [Ranking(mode=m, items=tuple(Ranked(index.image_ids[i], s) for s, i in zip(sr, ir, strict=True)))
+            for m, sr, ir in zip(("target", "receptacle"), scores.tolist(), idx.tolist(), strict=True)]
+
+
+def median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 10_000])
+    ap.add_argument("--no-text", action="store_true", help="skip the MiniLM timing")
+    args = ap.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    cfg = RelaXFormerConfig()
+    model = RelaXFormer(cfg).eval()
+    minilm = None
+    if not args.no_text:
+        from retrieval.encoders import MiniLM
+
+        minilm = MiniLM(threads=args.threads)
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, model params "
+          f"{sum(p.numel() for p in model.parameters()) / 1e6:.1f}M, repeats {args.repeats}")
+    cached = text_features(cfg, None, rng)
+    for n in args.sizes:
+        feats = gallery_features(cfg, n, rng)
+        t = time.perf_counter()
+        with torch.no_grad():
+            emb = torch.cat([model.embed_images({k: v[s:s + 256] for k, v in feats.items()})
+                             for s in range(0, n, 256)])
+        build_s = time.perf_counter() - t
+        index = GalleryIndex([f"img{i}" for i in range(n)], emb)
+        ms = median_ms(lambda index=index: rank_once(model, cached, index), args.repeats)
+        line = f"N={n:>6}: cached {ms:7.2f} ms per instruction (2 modes)"
+        if minilm is not None:
+            ms_text = median_ms(lambda index=index: rank_once(model, text_features(cfg, minilm, rng), index),
+                                max(5, args.repeats // 5))
+            line += f" | +MiniLM {ms_text:7.2f} ms"
+        print(line + f" | gallery embedding (one-time) {build_s * 1e3 / n:.2f} ms/image, "
+              f"{build_s:.2f} s total")
+
+
+if __name__ == "__main__":
+    main()
