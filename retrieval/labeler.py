@@ -1,0 +1,97 @@
+"""Dense Labeler: find unlabeled positives for training.
+
+A dataset labels one image per (instruction, mode), but usually several images show the same entity.
+The Dense Labeler ranks each world's gallery with a pretrained retriever, keeps the top `top_k` (20 by
+default) and asks a `verifier(instruction, mode, image) -> bool` (a human, a VLM, a detector, a simulated
+annotator) about each candidate; accepted images become that query's unlabeled positives
+(`retrieval.train.build_split(..., positives="labeler", labeler_positives=result.accepted)`).
+
+`LabelerResult` stores `top_k` with its candidates and is saved / loaded as one JSON file, so the step that
+reads the candidates can never read another cut than the one written (the seed pipeline wrote top-20 and
+read top-40). `quality` measures the accepted sets against true visibility.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from plugins.roles.retrieval import Retriever
+from plugins.types import MODES, ImageRecord, Mode, Query
+from retrieval.data import Instruction
+
+Verifier = Callable[[Instruction, Mode, ImageRecord], bool]
+Key = tuple[str, str]  # (instruction id, mode)
+SCHEMA = 1
+KIND = "fetchcarry-dense-labels"
+
+
+@dataclass
+class LabelerResult:
+    top_k: int
+    candidates: dict[Key, list[str]] = field(default_factory=dict)
+    accepted: dict[Key, list[str]] = field(default_factory=dict)
+
+    def quality(self, truth: Mapping[Key, Iterable[str]]) -> dict[str, float]:
+        """Micro precision / recall of the accepted images against `truth` (images truly showing the
+        entity), and the recall of the candidate cut itself (the ceiling the verifier can reach)."""
+        tp = n_acc = n_true = cand_hit = 0
+        for key, true_ids in truth.items():
+            true_ids = set(true_ids)
+            acc = set(self.accepted.get(key, ()))
+            tp += len(acc & true_ids)
+            n_acc += len(acc)
+            n_true += len(true_ids)
+            cand_hit += len(set(self.candidates.get(key, ())) & true_ids)
+        return {"precision": tp / n_acc if n_acc else 0.0, "recall": tp / n_true if n_true else 0.0,
+                "candidate_recall": cand_hit / n_true if n_true else 0.0, "accepted": n_acc, "true": n_true}
+
+    def save(self, path: Path | str) -> None:
+        path = Path(path)
+        data = {"schema": SCHEMA, "kind": KIND, "top_k": self.top_k,
+                "entries": [{"instruction": i, "mode": m, "candidates": self.candidates[(i, m)],
+                             "accepted": self.accepted.get((i, m), [])} for i, m in self.candidates]}
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path | str, top_k: int | None = None) -> LabelerResult:
+        """Read a result; with `top_k`, insist that it is the cut that was written."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: unreadable dense labels ({exc})") from None
+        if not (isinstance(data, dict) and data.get("kind") == KIND and data.get("schema") == SCHEMA):
+            raise ValueError(f"{path}: not a schema-{SCHEMA} dense-label file")
+        if top_k is not None and data["top_k"] != top_k:
+            raise ValueError(f"{path}: written with top_k={data['top_k']}, asked for top_k={top_k}")
+        res = cls(int(data["top_k"]))
+        for e in data["entries"]:
+            res.candidates[(e["instruction"], e["mode"])] = list(e["candidates"])
+            res.accepted[(e["instruction"], e["mode"])] = list(e["accepted"])
+        return res
+
+
+def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instructions: Sequence[Instruction],
+                verifier: Verifier, top_k: int = 20, result: LabelerResult | None = None) -> LabelerResult:
+    """Label one world (its gallery `images` and `instructions`); pass `result` to accumulate worlds."""
+    result = result or LabelerResult(top_k)
+    if result.top_k != top_k:
+        raise ValueError(f"accumulating top_k={top_k} into a result of top_k={result.top_k}")
+    by_id = {im.image_id: im for im in images}
+    queries = [Query(ins.instruction, mode, ins.phrase(mode)) for ins in instructions for mode in MODES]
+    if not queries:
+        return result
+    rankings = retriever.rank(queries, images, top_k)
+    keys = [(ins, mode) for ins in instructions for mode in MODES]
+    for (ins, mode), ranking in zip(keys, rankings, strict=True):
+        ids = ranking.image_ids()
+        result.candidates[(ins.id, mode)] = ids
+        result.accepted[(ins.id, mode)] = [i for i in ids if verifier(ins, mode, by_id[i])]
+    return result
