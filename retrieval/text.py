@@ -9,7 +9,9 @@ instruction generators and people use:
 - one clause:   "Bring X to Y", "Move X onto Y", "Put X on Y", "Place X inside Y", "Take X over to Y"
 - two clauses:  "Take X and put it on Y", "Grab X, then leave it on Y", "Pick up X and place it in Y"
 - passive:      "X should go on Y", "X needs to be put in Y"
-- with politeness around them: "Could you ...?", "Please ...", "I want you to ...", "... for me".
+- wishes:       "I need X on Y"
+- with politeness around them: "Could you ...?", "Please ...", "I want you to ...", "Go get ...",
+  "... for me".
 
 Lowercased output. When no rule applies, `parse` still returns: the whole (cleaned) instruction as the
 target phrase, an empty receptacle phrase and `matched=False`, so callers can fall back explicitly.
@@ -26,11 +28,12 @@ _LEAD = re.compile(
     r"^(?:(?:please|kindly|hey|hi|ok|okay|robot|now|so)\b[,\s]*"
     r"|(?:could|can|would|will) you(?: please| kindly)?\s+"
     r"|i (?:want|need|would like|'d like)(?: you)? to\s+"
-    r"|(?:go|come) and\s+"
+    r"|(?:go|come)(?: and)?\s+(?=(?:get|grab|fetch|bring|take|pick)\b)"
     r"|i'd like you to\s+)+"
 )
 _TRAIL = re.compile(r"(?:[,\s]+(?:please|for me|thanks|thank you|if you can|if possible|now))+$")
-_VERB1 = (r"pick up|pick|bring|take|carry|move|put|place|grab|get|fetch|transfer|set|drop|deliver|relocate|"
+_VERB1 = (r"i need|i want|i would like|i'd like|"
+          r"pick up|pick|bring|take|carry|move|put|place|grab|get|fetch|transfer|set|drop|deliver|relocate|"
           r"leave|lay|shift|return|position|stick|toss|throw|store|stash|hand")
 _VERB2 = (r"put|place|set|leave|drop|bring|take|carry|move|lay|stick|deliver|position|store|stash|keep|rest|"
           r"deposit|return|toss|throw")
@@ -39,10 +42,12 @@ _PARTICLE = r"(?:\s+(?:down|away|back|over|up))?"
 # Destination markers: "strong" ones ("to", "onto") almost always start the receptacle; "placement" ones
 # ("on", "in") may also belong to the target's description, so the last one wins; "relational" ones only
 # as a last resort ("put the mug next to the sink").
-_COMPOUND_TO = r"(?:next|close|adjacent|up|closer|near)\s+to"
+_COMPOUND_TO = r"(?:(?:next|close|adjacent|up|closer|near)\s+to|to the (?:left|right) of)"
 _STRONG = r"(?:onto|into|on to|in to|towards|toward|to)"
 _PLACEMENT = r"(?:on top of|on|in|inside of|inside|within|atop|upon)"
 _RELATIONAL = r"(?:next to|beside|near|by|under|underneath|below|behind|in front of|at|over|close to)"
+_COMPOUND_TO, _STRONG, _PLACEMENT, _RELATIONAL = (
+    p.replace(" ", r"\s+") for p in (_COMPOUND_TO, _STRONG, _PLACEMENT, _RELATIONAL))  # any spacing
 _ANY_PREP = rf"(?:{_STRONG}|{_PLACEMENT}|{_RELATIONAL})"
 _NOT_A_RECEPTACLE = re.compile(
     r"^(?:the\s+)?(?:(?:top|bottom)(?:\s+of\b|$)|left|right|middle|center|centre|corner|side|"
@@ -61,8 +66,8 @@ _PASSIVE = re.compile(
     rf"(?P<prep>{_ANY_PREP})\s+(?P<y>.+)$"
 )
 _NP_SPLIT = re.compile(
-    rf"\s+(?:(?:that|which) (?:is|are|sits|stands|lies)\s+)?(?:{_COMPOUND_TO}|{_ANY_PREP}|from|of|with|"
-    r"that is|which is|near)\s+"
+    rf"\s+(?:and\s+)?(?:(?:that|which) (?:is|are|sits|stands|lies)\s+)?"
+    rf"(?:{_COMPOUND_TO}|{_ANY_PREP}|from|of|with|that is|which is|near)\s+|\s+and\s+"
 )
 _STRIP_X = re.compile(r"(?:\s+(?:down|away|back|over|up|out))+$")
 _STRIP_Y = re.compile(r"^(?:the top of|top of|the inside of)\s+")

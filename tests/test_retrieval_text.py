@@ -61,3 +61,36 @@ def test_fallback_and_errors():
 def test_floor_is_a_receptacle_and_rooms_are_not():
     assert parse("put the sock on the floor").receptacle_phrase == "the floor"
     assert parse("put the cup in the kitchen on the table").receptacle_phrase == "the table"
+
+
+# The instruction templates and phrase shapes of the worlds' generator (worlds/instructions.py), restated
+# here because retrieval/ does not import worlds/.
+TEMPLATES = (
+    "Bring {t} to {r}.", "Take {t} and put it on {r}.", "Could you move {t} onto {r}?",
+    "Please put {t} on {r}.", "Move {t} to {r}.", "Carry {t} over to {r}.",
+    "Pick up {t} and place it on {r}.", "I need {t} on {r}, please.", "Would you take {t} to {r}?",
+    "Put {t} onto {r}.",
+    "Go get {t} and leave it on {r}.", "Can you bring {t} over to {r}?",
+)
+TARGETS = ("the mug", "the small red ceramic mug", "the bowl on the white table", "the cup in the kitchen",
+           "the bottle next to the green box", "the apple to the left of the black bowl",
+           "the can to the right of the red cup and in the living room",
+           "the blue plastic bottle on the shelf")
+RECEPTACLES = ("the table", "the large wooden cabinet", "the shelf in the study",
+               "the sofa next to the table", "the white counter in the dining room and next to the fridge")
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+def test_worlds_templates(template):
+    for t in TARGETS:
+        for r in RECEPTACLES:
+            p = parse(template.format(t=t, r=r))
+            assert (p.target_phrase, p.receptacle_phrase) == (t, r), template.format(t=t, r=r)
+
+
+def test_noun_phrases_of_relations():
+    from retrieval.text import noun_phrases
+
+    assert noun_phrases("the can to the right of the red cup and in the living room") == [
+        "the can", "the red cup", "the living room"]
+    assert noun_phrases("the bottle in front of the tv") == ["the bottle", "the tv"]
