@@ -128,6 +128,9 @@ class World:
         return self.root / record.path
 
     def seg_path(self, record: ImageRecord) -> Path:
+        """`meta["seg"]` (relative to the world dir) when the record names it, else `<image>.seg.png`."""
+        if isinstance(record.meta.get("seg"), str):
+            return self.root / record.meta["seg"]
         p = self.image_path(record)
         return p.with_name(p.name.removesuffix(".png") + ".seg.png")
 
