@@ -112,8 +112,8 @@ def unlabeled_mask(data: SplitData, batch: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 5, 10, 20),
-                   chunk: int = 512) -> Report:
-    """Macro Recall@K / MRR: each sample ranked over its own world's gallery."""
+                   chunk: int = 512, modes: Sequence[str] = MODES) -> Report:
+    """Macro Recall@K / MRR: each sample (of `modes`) ranked over its own world's gallery."""
     model.eval()
     img = torch.cat([model.embed_images(take(data.image_feats, slice(s, s + chunk)))
                      for s in range(0, len(data.image_ids), chunk)])
@@ -121,7 +121,7 @@ def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 
                      for s in range(0, len(data), chunk)])
     samples = []
     for world, idx in data.world_images.items():
-        members = [i for i, w in enumerate(data.world) if w == world]
+        members = [i for i, w in enumerate(data.world) if w == world and data.keys[i][1] in modes]
         if not members:
             continue
         scores = txt[members] @ img[idx].T

@@ -37,7 +37,7 @@ def _draw(size, rng, furniture, objects, seg_ids):
 
 
 def make_dataset(root: Path, n_worlds: int = 3, images_per_world: int = 8, size: int = 64, seed: int = 0,
-                 splits: dict[str, list[int]] | None = None) -> Path:
+                 splits: dict[str, list[int]] | None = None, n_objects: int = 4) -> Path:
     """Write a dataset under `root` and return it. `splits` maps split name -> world indices."""
     rng = np.random.default_rng(seed)
     root = Path(root)
@@ -54,7 +54,8 @@ def make_dataset(root: Path, n_worlds: int = 3, images_per_world: int = 8, size:
         (wdir / "images").mkdir(parents=True, exist_ok=True)
         furn = [(f"{wid}_f{j}", colours[(j * 2 + rng.integers(0, 2)) % len(colours)], FURNITURE[j % 3])
                 for j in range(3)]
-        objs = [(f"{wid}_o{j}", colours[rng.integers(0, len(colours))], OBJECTS[j % 2]) for j in range(4)]
+        objs = [(f"{wid}_o{j}", colours[rng.integers(0, len(colours))], OBJECTS[j % 2])
+                for j in range(n_objects)]
         entities = [{"id": i, "category": c, "colour": col, "kind": "receptacle"} for i, col, c in furn]
         entities += [{"id": i, "category": c, "colour": col, "kind": "object"} for i, col, c in objs]
         seg_ids = {e["id"]: n + 1 for n, e in enumerate(entities)}
@@ -62,7 +63,7 @@ def make_dataset(root: Path, n_worlds: int = 3, images_per_world: int = 8, size:
         records = []
         for n in range(images_per_world):
             f = furn[n % 3]
-            chosen = [objs[i] for i in rng.choice(4, size=int(rng.integers(0, 3)), replace=False)]
+            chosen = [objs[i] for i in rng.choice(n_objects, size=int(rng.integers(0, 3)), replace=False)]
             img, seg, visible = _draw(size, rng, (f[0], f[1]), chosen, seg_ids)
             image_id = f"{wid}_i{n:02d}"
             Image.fromarray(img).save(wdir / "images" / f"{image_id}.png")
