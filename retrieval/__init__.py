@@ -1,0 +1,18 @@
+"""fetchcarry's retrieval library: rank a home's pre-exploration images for a free-form instruction, per
+mode (target object / receptacle), with a RelaX-Former-like model (Yashima, Korekata, Sugiura).
+
+A library a notebook can import; it knows images, text and tensors only (no worlds/, skills/,
+orchestrator/ or Ray). Modules:
+
+- `losses`     DRC, InfoNCE, ReCo, UP-as-positive over one batched similarity matrix; `LOSSES` registry
+- `metrics`    Recall@K and MRR, macro over environments (empty environments skipped)
+- `text`       rule-based phrase extraction: target / receptacle phrase, "carry A to B", noun phrases
+- `data`       reader of the dataset layout written by the worlds side
+- `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay
+- `cache`      on-disk features keyed by (image content hash, encoder version), atomic writes
+- `features`   FeatureSpec (which encoders) and Featurizer (images / instructions -> model inputs)
+- `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
+- `train`      seeded training loop and evaluation (library functions; a trainer program calls them)
+- `labeler`    Dense Labeler: unlabeled positives from a retriever's top-k and a verifier
+- `retriever`  the `clip` and `relaxformer` Retrievers of the plugin contract; `plugin` registers them
+"""

@@ -5,6 +5,9 @@ Configs (JSON, merged over the defaults below by the registry):
 - clip:        arch | model_cfg, pretrained (local weights file or null = random init), seed, image_root,
                cache_dir, threads
 - relaxformer: checkpoint (directory, required), image_root, cache_dir, threads
+
+Importing this module is cheap (no torch): the registry imports every plugin at start, and the
+retrievers' modules load only when a factory runs.
 """
 
 from __future__ import annotations
@@ -13,7 +16,6 @@ import inspect
 from typing import Any
 
 from plugins import PluginError, Provided, hookimpl
-from retrieval.retriever import ClipRetriever, RelaXFormerRetriever
 
 __version__ = "0.1.0"
 
@@ -31,11 +33,15 @@ def _build(cls, name: str, config: dict[str, Any]):
     return cls(**config)
 
 
-def make_clip(config: dict[str, Any]) -> ClipRetriever:
+def make_clip(config: dict[str, Any]):
+    from retrieval.retriever import ClipRetriever
+
     return _build(ClipRetriever, "clip", config)
 
 
-def make_relaxformer(config: dict[str, Any]) -> RelaXFormerRetriever:
+def make_relaxformer(config: dict[str, Any]):
+    from retrieval.retriever import RelaXFormerRetriever
+
     if not config.get("checkpoint"):
         raise PluginError("retriever relaxformer: config needs 'checkpoint' (a checkpoint directory)")
     return _build(RelaXFormerRetriever, "relaxformer", config)

@@ -28,6 +28,7 @@ from plugins.roles.retrieval import RetrievalError
 from plugins.types import MODES, ImageRecord, Query, Ranked, Ranking
 from retrieval.cache import FeatureCache, cached_features
 from retrieval.data import DatasetError, load_rgb
+from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
 from retrieval.model import CheckpointError, GalleryIndex, RelaXFormer
 from retrieval.text import parse
@@ -54,8 +55,9 @@ class GalleryRetriever:
 
     version = "0"
 
-    def __init__(self, image_root: str | Path = "", memo_galleries: int = 8):
+    def __init__(self, image_root: str | Path = "", memo_galleries: int = 8, threads: int | None = None):
         self.image_root = Path(image_root) if image_root else Path()
+        self.threads = threads  # torch intra-op threads while ranking (None: leave the process setting)
         self._galleries: OrderedDict[tuple, GalleryIndex] = OrderedDict()
         self._memo = memo_galleries
 
@@ -91,6 +93,10 @@ class GalleryRetriever:
         return index
 
     def rank(self, queries: Sequence[Query], images: Sequence[ImageRecord], k: int) -> list[Ranking]:
+        with torch_threads(self.threads):
+            return self._rank(queries, images, k)
+
+    def _rank(self, queries: Sequence[Query], images: Sequence[ImageRecord], k: int) -> list[Ranking]:
         _check_queries(queries, k)
         index = self.gallery(images)
         if not queries:
@@ -116,7 +122,7 @@ class ClipRetriever(GalleryRetriever):
                  cache_dir: str | None = None, threads: int | None = None):
         from retrieval.encoders import OpenCLIP
 
-        super().__init__(image_root)
+        super().__init__(image_root, threads=threads)
         try:
             self.encoder = OpenCLIP(arch=arch, model_cfg=model_cfg, pretrained=pretrained, seed=seed,
                                     threads=threads)
@@ -135,7 +141,7 @@ class ClipRetriever(GalleryRetriever):
 class RelaXFormerRetriever(GalleryRetriever):
     def __init__(self, checkpoint: str, image_root: str = "", cache_dir: str | None = None,
                  threads: int | None = None, encoders: dict[str, Any] | None = None, batch_size: int = 256):
-        super().__init__(image_root)
+        super().__init__(image_root, threads=threads)
         try:
             self.model, extra = RelaXFormer.load(checkpoint)
         except CheckpointError as exc:

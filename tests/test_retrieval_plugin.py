@@ -109,3 +109,12 @@ def test_errors(registry, world, tmp_path):
         bad.rank([Query("bring the mug to the table", "target")], world.images, k=3)
     with pytest.raises(RetrievalError, match="checkpoint directory missing"):
         registry.create("retriever", "relaxformer", {"checkpoint": str(tmp_path / "none")})
+
+
+def test_plugin_import_is_light():
+    import subprocess
+    import sys
+
+    code = "import sys, retrieval.plugin; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
