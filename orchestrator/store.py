@@ -100,16 +100,18 @@ class Store:
     def connect(cls, url: str, prefix: str = "fc", retry_s: float = 10.0) -> Store:
         """Connect and check the schema. Brief outages are retried with exponential backoff for about
         `retry_s` seconds per command; beyond that a StoreError says what failed."""
-        retries = max(1, int(retry_s / 0.5) + 4)
+        # Backoff 0.05, 0.1, ... capped at 1 s: five retries take ~1.5 s, each further one 1 s.
+        retries = max(1, 5 + int(retry_s - 1.5))
         try:
             client = redis.Redis.from_url(
                 url, decode_responses=True, socket_connect_timeout=2, socket_timeout=30,
-                retry=Retry(ExponentialBackoff(cap=1.0, base=0.05), retries),
+                retry=Retry(ExponentialBackoff(cap=1.0, base=0.05), 2),
                 retry_on_error=[redis.ConnectionError, redis.TimeoutError])
         except ValueError as exc:
             raise StoreError(f"invalid Redis URL {redact(url)!r}: {exc}") from None
         store = cls(client, prefix, url)
-        store.guard(store._check_schema)
+        store.guard(store._check_schema)  # a wrong URL fails in well under a second
+        client.set_retry(Retry(ExponentialBackoff(cap=1.0, base=0.05), retries))
         return store
 
     def guard(self, fn, *args, **kwargs):

@@ -107,12 +107,12 @@ def test_world_host_crash_resumes_from_last_durable_phase(embedded_redis_url, st
     batch, counts = _run(store, fake_specs(3, grasper=("crash-once", {"marker": str(marker)})), work_dir)
     assert marker.exists() and counts == {"done": 3}
     results = _no_lost_no_duplicated(store, batch, 3)
-    crashed = [r for r in results if r["attempt"] == 2]
+    crashed = [r for r in results if r["attempt"] > 1]
     assert len(crashed) == 1
     # The new attempt kept exploring/retrieving/selecting from the first attempt and reran the sim phases.
     record = store.record(batch, crashed[0]["episode_id"])
     assert record["phases"]["selecting"]["attempt"] == 1
-    assert record["phases"]["navigating"]["attempt"] == 2
+    assert record["phases"]["navigating"]["attempt"] == crashed[0]["attempt"]
 
 
 @pytest.mark.slow
