@@ -14,7 +14,7 @@ from plugins import Registry
 from plugins.roles.worlds import WorldError
 from plugins.types import Exploration, Pose2D
 from tests.fixtures_sim import SMALL, TINY_EXPLORE
-from worlds.explore import WaypointExplorer
+from worlds.explore import WaypointExplorer, absolute
 from worlds.generator import generate
 
 
@@ -68,13 +68,16 @@ def test_exploration_is_deterministic_cached_and_labelled(world_loader, tmp_path
     world_loader.load_spec(generate(24, "w000024", SMALL))  # switch away and back: same images
     world = world_loader.load_spec(spec)
     second = explorer.explore(world, str(tmp_path / "b"))
-    assert [im.to_dict() for im in second.images] == [im.to_dict() for im in first.images]
+    assert len(second.images) == len(first.images)
+    on_disk = [json.loads((tmp_path / d / "exploration.json").read_text())["images"] for d in "ab"]
+    assert on_disk[0] == on_disk[1]  # same records, paths relative to each cache dir
     assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
 
     import cv2
 
     doc = json.loads((tmp_path / "a" / "exploration.json").read_text())
-    assert Exploration.from_dict(doc) == first
+    assert absolute(Exploration.from_dict(doc), tmp_path / "a") == first  # relative on disk
+    assert all(Path(im.path).is_file() for im in first.images)
     seg_ids = doc["seg_ids"]
     names = {v: k for k, v in seg_ids.items()}
     rooms = {r.id for r in spec.rooms}

@@ -18,6 +18,7 @@ explorer config; a rerun with the same key returns it without rendering.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -64,7 +65,7 @@ def cache_key(spec_json: str, config: ExploreConfig, camera_size: int) -> str:
 
 
 def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | None:
-    """The exploration in `cache_dir` if present (and made with `key`, when given)."""
+    """The exploration in `cache_dir` if present (and made with `key`, when given), with absolute paths."""
     path = Path(cache_dir) / "exploration.json"
     if not path.is_file():
         return None
@@ -74,16 +75,42 @@ def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | 
         return None
     if key is not None and data.get("key") != key:
         return None
-    return Exploration.from_dict(data)
+    return absolute(Exploration.from_dict(data), Path(cache_dir))
+
+
+def absolute(exploration: Exploration, root: Path) -> Exploration:
+    """The exploration with its file paths (kept relative on disk, so a dataset can move) made absolute:
+    the explorer contract hands out paths any process on this machine can open."""
+    root = Path(root).resolve()
+
+    def fix(rec: ImageRecord) -> ImageRecord:
+        meta = {k: (str(root / v) if k in ("seg", "depth") and isinstance(v, str) else v)
+                for k, v in rec.meta.items()}
+        return dataclasses.replace(rec, path=str(root / rec.path), meta=meta)
+
+    return Exploration(exploration.world_id, tuple(fix(rec) for rec in exploration.images))
 
 
 class WaypointExplorer:
-    """The built-in `waypoints` explorer."""
+    """The built-in `waypoints` explorer.
+
+    With config `dataset` (a dataset dir), the world's exploration is the one the dataset holds: it is read,
+    never re-rendered or rewritten, because the dataset's instructions and ground truth refer to exactly
+    those images.
+    """
 
     def __init__(self, config: dict[str, Any] | None = None):
-        self.config = ExploreConfig.from_dict(config or {})
+        config = config or {}
+        self.config = ExploreConfig.from_dict(config)
+        self.dataset = Path(config["dataset"]) if config.get("dataset") else None
 
     def explore(self, world, cache_dir: str) -> Exploration:
+        if self.dataset is not None:
+            world_dir = self.dataset / "worlds" / world.world_id
+            found = load_cached(world_dir)
+            if found is None:
+                raise ExplorationError(f"dataset {self.dataset} has no exploration for world {world.world_id}")
+            return found
         cache = Path(cache_dir)
         camera = world.head_camera()
         size = int(camera.config.width)
@@ -116,7 +143,7 @@ class WaypointExplorer:
         # The world's base returns to its start so the next user finds it where the spec says.
         start = world.spec.robot_start
         world.set_base_pose(Pose2D(*start))
-        return exploration
+        return absolute(exploration, cache)
 
     def _shoot(self, world, waypoints, out: Path) -> list[ImageRecord]:
         import cv2

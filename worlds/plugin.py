@@ -3,7 +3,8 @@ group exactly like third-party ones (pyproject: `worlds = "worlds.plugin"`).
 
 - world `procedural`: `WorldLoader(config)`; config `dataset` (a dataset dir whose `worlds/<id>/world.json`
   are loaded), `params` (generator knobs for `w<seed>` ids), `camera_size`.
-- explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`.
+- explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`, or
+  `dataset` (read the dataset's stored exploration of the world instead of rendering).
 
 Imports of the simulator happen inside the factories, so listing plugins stays cheap.
 """
@@ -38,4 +39,5 @@ def fetchcarry_explorers():
     return [Provided("waypoints", _explorer,
                      description="Fetch head camera at reachable waypoints per room, several headings and "
                                  "tilts; RGB + depth + segmentation, cached per world",
-                     defaults={"waypoints_per_room": 3, "headings": 8, "tilts": [0.0, 0.3, 0.6]})]
+                     defaults={"waypoints_per_room": 3, "headings": 8, "tilts": [0.0, 0.3, 0.6],
+                               "dataset": None})]
