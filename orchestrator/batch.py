@@ -121,7 +121,15 @@ def read_dataset_episodes(dataset: Path, split: str, limit: int | None) -> dict[
         raise SpecError(f"dataset {dataset} has no split {split!r} (splits: {known})")
     episodes = []
     for world_id in splits[split]:
-        path = dataset / "worlds" / world_id / "instructions.json"
+        world_dir = dataset / "worlds" / world_id
+        if not (world_dir / ".complete").is_file():
+            raise SpecError(f"dataset world {world_id} is incomplete (rerun `fetchcarry dataset build`)")
+        for name in ("world.json", "exploration.json"):
+            try:
+                json.loads((world_dir / name).read_text())
+            except (OSError, ValueError) as exc:
+                raise SpecError(f"dataset world {world_id}: {name} is unreadable: {exc}") from None
+        path = world_dir / "instructions.json"
         try:
             items = json.loads(path.read_text())["instructions"]
         except (OSError, ValueError, KeyError, TypeError) as exc:

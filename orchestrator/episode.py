@@ -8,6 +8,7 @@ each phase's outcome, wall time and output, so a rerun can skip the phases whose
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +21,7 @@ TERMINAL = ("done", "failed")
 # The simulator's state does not survive a world host restart: a rerun starts these from their first one.
 SIM_PHASES = ("navigating", "grasping", "placing")
 MAX_INSTRUCTION_CHARS = 1000
+LATIN = re.compile(r"[A-Za-z]")
 
 
 class SpecError(ValueError):
@@ -70,6 +72,9 @@ def validate_spec(spec: EpisodeSpec) -> EpisodeSpec:
             raise SpecError(f"{where}: {name} must be a non-empty string")
     if not isinstance(spec.instruction, str) or not spec.instruction.strip():
         raise SpecError(f"{where}: instruction is empty")
+    if not LATIN.search(spec.instruction):
+        raise SpecError(f"{where}: instruction has no Latin letters; the phrase extractor and models read "
+                        "English instructions")
     if len(spec.instruction) > MAX_INSTRUCTION_CHARS:
         raise SpecError(f"{where}: instruction has {len(spec.instruction)} characters "
                         f"(at most {MAX_INSTRUCTION_CHARS})")
