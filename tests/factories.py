@@ -25,3 +25,12 @@ def fake_specs(n: int, worlds: int = 2, k: int = 5, **plugin_overrides: Any) -> 
                         instruction=f"bring obj{i % 4} to rec{i % 3}", target=f"obj{i % 4}",
                         receptacle=f"rec{i % 3}", plugins=plugins, k=k, target_phrase=f"obj{i % 4}",
                         receptacle_phrase=f"rec{i % 3}") for i in range(n)]
+
+
+def assert_exactly_once(store, batch_id: str, n: int) -> list[dict[str, Any]]:
+    """0 lost, 0 duplicated: every episode has one result and exactly one 'finished' event."""
+    results = store.results(batch_id)
+    assert sorted(r["episode_id"] for r in results) == sorted(store.episode_ids(batch_id))
+    finished = [e["episode"] for _, e in store.events(batch_id, count=100000) if e["type"] == "finished"]
+    assert len(finished) == len(set(finished)) == n
+    return results

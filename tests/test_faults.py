@@ -17,17 +17,10 @@ from orchestrator.batch import create_batch
 from orchestrator.runner import BatchRunner, RunConfig
 from orchestrator.store import Store, StoreError
 from plugins import Registry
-from tests.factories import fake_specs
+from tests.factories import assert_exactly_once, fake_specs
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
-
-def _check_exactly_once(store, batch, n):
-    results = store.results(batch)
-    assert sorted(r["episode_id"] for r in results) == sorted(store.episode_ids(batch))
-    finished = [e["episode"] for _, e in store.events(batch, count=100000) if e["type"] == "finished"]
-    assert len(finished) == len(set(finished)) == n
-    return results
 
 
 def test_kill_9_retrieval_host(embedded_redis_url, store_factory, work_dir):
@@ -52,7 +45,7 @@ def test_kill_9_retrieval_host(embedded_redis_url, store_factory, work_dir):
     counts = BatchRunner(store, batch, RunConfig(work_dir=work_dir, workers=2)).run()
     thread.join()
     assert killed and counts == {"done": 6}
-    _check_exactly_once(store, batch, 6)
+    assert_exactly_once(store, batch, 6)
 
 
 def _port():
@@ -97,7 +90,7 @@ def test_redis_restart_during_batch(restartable_redis, work_dir):
     counts = BatchRunner(store, batch, RunConfig(work_dir=work_dir, workers=2)).run()
     thread.join()
     assert counts == {"done": 8}
-    _check_exactly_once(store, batch, 8)
+    assert_exactly_once(store, batch, 8)
 
 
 def test_redis_down_for_good_is_a_clear_error_then_resume_finishes(restartable_redis, work_dir):
@@ -113,5 +106,5 @@ def test_redis_down_for_good_is_a_clear_error_then_resume_finishes(restartable_r
     assert 1 <= len(before) < 6
     counts = BatchRunner(Store.connect(url), batch, RunConfig(work_dir=work_dir, workers=2)).run()
     assert counts == {"done": 6}
-    after = {r["episode_id"]: r for r in _check_exactly_once(store, batch, 6)}
+    after = {r["episode_id"]: r for r in assert_exactly_once(store, batch, 6)}
     assert all(after[e] == r for e, r in before.items())

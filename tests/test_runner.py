@@ -13,7 +13,7 @@ import pytest
 from orchestrator.batch import create_batch
 from orchestrator.runner import BatchRunner, RunConfig
 from plugins import Registry
-from tests.factories import fake_specs
+from tests.factories import assert_exactly_once, fake_specs
 
 pytestmark = pytest.mark.usefixtures("ray_cluster")
 
@@ -24,19 +24,12 @@ def _run(store, specs, work_dir, workers=2, **cfg):
     return batch, counts
 
 
-def _no_lost_no_duplicated(store, batch, n):
-    results = store.results(batch)
-    assert sorted(r["episode_id"] for r in results) == sorted(store.episode_ids(batch))
-    finished = [e["episode"] for _, e in store.events(batch, count=100000) if e["type"] == "finished"]
-    assert len(finished) == len(set(finished)) == n
-    return results
-
 
 def test_episodes_walk_every_phase(embedded_redis_url, store_factory, work_dir):
     store = store_factory(embedded_redis_url)
     batch, counts = _run(store, fake_specs(6), work_dir)
     assert counts == {"done": 6}
-    results = _no_lost_no_duplicated(store, batch, 6)
+    results = assert_exactly_once(store, batch, 6)
     for r in results:
         assert list(r["phases"]) == ["exploring", "retrieving", "selecting", "navigating", "grasping", "placing"]
         assert all(p["outcome"] == "ok" and p["wall_s"] >= 0 for p in r["phases"].values())
@@ -106,7 +99,7 @@ def test_world_host_crash_resumes_from_last_durable_phase(embedded_redis_url, st
     marker = Path(work_dir) / "crashed"
     batch, counts = _run(store, fake_specs(3, grasper=("crash-once", {"marker": str(marker)})), work_dir)
     assert marker.exists() and counts == {"done": 3}
-    results = _no_lost_no_duplicated(store, batch, 3)
+    results = assert_exactly_once(store, batch, 3)
     crashed = [r for r in results if r["attempt"] > 1]
     assert len(crashed) == 1
     # The new attempt kept exploring/retrieving/selecting from the first attempt and reran the sim phases.
@@ -141,5 +134,5 @@ def test_kill_9_world_host_mid_grasp_loses_and_duplicates_nothing(embedded_redis
     thread.join()
     assert len(killed) == 2
     assert counts == {"done": 8}
-    results = _no_lost_no_duplicated(store, batch, 8)
+    results = assert_exactly_once(store, batch, 8)
     assert sum(r["attempt"] > 1 for r in results) >= 1
