@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from safetensors import SafetensorError
-from safetensors.numpy import load_file, save_file
+from safetensors import SafetensorError, safe_open
+from safetensors.numpy import save_file
 
 from retrieval.encoders.base import ImageEncoder
 
@@ -46,12 +46,10 @@ class FeatureCache:
     def get(self, key: str, version: str) -> dict[str, np.ndarray] | None:
         path = self.path(key, version)
         try:
-            from safetensors import safe_open
-
             with safe_open(str(path), framework="numpy") as f:
                 if (f.metadata() or {}).get("version") != version:
                     return None
-            return load_file(str(path))
+                return {name: f.get_tensor(name) for name in f.keys()}  # noqa: SIM118 (not a dict)
         except (FileNotFoundError, SafetensorError, OSError, ValueError):
             return None
 

@@ -12,6 +12,9 @@ each query with one matmul + top-k.
 
 The mode's phrase is `Query.phrase` when given, else extracted from the instruction (`retrieval.text`).
 Image paths are resolved against `image_root` unless absolute. `ImageRecord.visible` is never read.
+Gallery embeddings are memoised in memory by (image id, path) for the retriever's lifetime (the last 8
+galleries); image files are assumed not to change under the same path while a retriever lives (the disk
+cache itself is keyed by content, so a new retriever sees changed images).
 """
 
 from __future__ import annotations

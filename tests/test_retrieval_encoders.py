@@ -61,11 +61,11 @@ def test_openclip_tiny_random_is_deterministic():
 
 
 def test_openclip_local_weights_file(tmp_path):
-    import torch
+    from safetensors.torch import save_file
 
     a = OpenCLIP(arch=None, model_cfg=TINY_CLIP, seed=1)
-    path = tmp_path / "tiny.pt"
-    torch.save(a.model.state_dict(), path)
+    path = tmp_path / "tiny.safetensors"  # a local weights file; no pickle
+    save_file({k: v.contiguous() for k, v in a.model.state_dict().items()}, str(path))
     b = OpenCLIP(arch=None, model_cfg=TINY_CLIP, seed=2, pretrained=str(path))
     ims = _images(2)
     np.testing.assert_allclose(a.encode_images(ims), b.encode_images(ims), rtol=1e-5)
