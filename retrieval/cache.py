@@ -49,7 +49,7 @@ class FeatureCache:
             with safe_open(str(path), framework="numpy") as f:
                 if (f.metadata() or {}).get("version") != version:
                     return None
-                return {name: f.get_tensor(name) for name in f.keys()}  # noqa: SIM118 (not a dict)
+                return {name: f.get_tensor(name) for name in f.keys()}
         except (FileNotFoundError, SafetensorError, OSError, ValueError):
             return None
 

@@ -65,13 +65,16 @@ class Featurizer:
         self.spec = spec
         self.cache = cache if isinstance(cache, FeatureCache) or cache is None else FeatureCache(cache)
         given = dict(encoders or {})
-        self.clip = given.get("clip") or (OpenCLIP(**spec.clip, threads=spec.threads) if spec.clip else None)
+        self.clip = given.get("clip")
+        if self.clip is None and spec.clip:
+            self.clip = OpenCLIP(**{"threads": spec.threads, **spec.clip})
         if spec.effnet is None and spec.sog:
             raise ValueError("the overlay stream (sog) needs the effnet encoder")
         effnet = given.get("effnet")
         if effnet is None and spec.effnet is not None:
-            effnet = EfficientNetLite0(**spec.effnet, with_map=bool(spec.effnet_map),
-                                       map_size=spec.effnet_map or 7, threads=spec.threads)
+            kwargs = {"threads": spec.threads, **spec.effnet}
+            kwargs.update(with_map=bool(spec.effnet_map), map_size=spec.effnet_map or 7)
+            effnet = EfficientNetLite0(**kwargs)
         self.effnet = effnet
         if spec.sog:
             base = effnet.variant(bool(spec.sog_map), spec.sog_map) if hasattr(effnet, "variant") else effnet

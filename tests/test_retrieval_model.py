@@ -1,6 +1,7 @@
 """RelaX-Former-like model on tiny configs: shapes, stream ablations, checkpoints, gallery ranking, and the
 featurizer feeding it."""
 
+import hashlib
 import json
 
 import numpy as np
@@ -126,7 +127,8 @@ class HashText:
         self.seen += len(texts)
         out = []
         for t in texts:
-            v = np.random.default_rng(abs(hash(t)) % 2**32).standard_normal(self.dim).astype(np.float32)
+            seed = int(hashlib.sha256(t.encode()).hexdigest()[:8], 16)
+            v = np.random.default_rng(seed).standard_normal(self.dim).astype(np.float32)
             out.append(v / np.linalg.norm(v))
         return np.array(out, np.float32).reshape(-1, self.dim)
 
