@@ -4,7 +4,8 @@ Run:  HF_HUB_OFFLINE=1 PYTHONPATH=. python bench/retrieval_train.py DATASET [--e
           [--cache DIR] [--out CHECKPOINT_DIR] [--effnet-size 224] [--no-sog] [--no-minilm] [--threads 1]
 
 Frozen encoders: EfficientNet-Lite0 (ImageNet, global + 7×7 map), the segmentation-overlay stream,
-MiniLM (no CLIP stream: no pretrained CLIP weights exist offline). Prints feature-extraction time, the
+MiniLM, and with `--clip` a CLIP-like model trained by bench/clip_train.py (no pretrained CLIP weights
+exist offline). Prints feature-extraction time, the
 per-epoch mean loss and validation R@10, then test Recall@K / MRR per mode against the random-ranking
 expectation (the same model untrained, seed 0).
 """
@@ -17,6 +18,7 @@ import time
 
 import torch
 
+from retrieval.clip_train import clip_spec
 from retrieval.data import Dataset
 from retrieval.features import FeatureSpec, Featurizer
 from retrieval.model import RelaXFormer
@@ -39,12 +41,15 @@ def main() -> None:
     ap.add_argument("--effnet-size", type=int, default=224)
     ap.add_argument("--no-sog", action="store_true")
     ap.add_argument("--no-minilm", action="store_true")
+    ap.add_argument("--clip", default=None, help="weights from bench/clip_train.py: adds the CLIP stream")
+    ap.add_argument("--no-effnet", action="store_true", help="drop the EfficientNet stream (and SOG)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     torch.set_num_threads(args.threads)
-    spec = FeatureSpec(effnet={"image_size": args.effnet_size}, effnet_map=7, sog=not args.no_sog,
-                       minilm=not args.no_minilm, threads=args.threads)
+    spec = FeatureSpec(effnet=None if args.no_effnet else {"image_size": args.effnet_size}, effnet_map=7,
+                       sog=not (args.no_sog or args.no_effnet), minilm=not args.no_minilm,
+                       threads=args.threads, clip=clip_spec(args.clip) if args.clip else None)
     ds = Dataset(args.dataset)
     t = time.perf_counter()
     fz = Featurizer(spec, cache=args.cache)
