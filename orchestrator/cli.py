@@ -6,6 +6,7 @@ printed as one line with exit code 2; anything else is a bug and keeps its trace
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import sys
@@ -96,6 +97,25 @@ def _timeouts(pairs: list[str] | None) -> dict[str, float]:
     return timeouts
 
 
+def _plugin_configs(pairs: list[str] | None) -> dict[str, dict[str, Any]]:
+    from plugins.roles import ROLES
+
+    out: dict[str, dict[str, Any]] = {}
+    for pair in pairs or []:
+        key, sep, raw = pair.partition("=")
+        role, dot, name = key.partition(".")
+        if not sep or not dot or not name:
+            raise UserError(f"--config {pair!r}: expected ROLE.KEY=VALUE")
+        if role not in ROLES:
+            raise UserError(f"--config {pair!r}: unknown role {role!r}; roles: {', '.join(ROLES)}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out.setdefault(role, {})[name] = value
+    return out
+
+
 def _check_batch(store: Store, batch_id: str) -> dict[str, Any]:
     try:
         return store.batch_meta(batch_id)
@@ -149,6 +169,10 @@ def run(
     grasper: Annotated[str | None, typer.Option("--grasper", "--grasp")] = None,
     placer: Annotated[str | None, typer.Option("--placer")] = None,
     phase_timeout: Annotated[list[str] | None, typer.Option("--phase-timeout", help="PHASE=SECONDS")] = None,
+    plugin_config: Annotated[list[str] | None, typer.Option(
+        "--config", help="ROLE.KEY=VALUE for a chosen plugin's config (VALUE read as JSON, else text), "
+                         "e.g. retriever.checkpoint=runs/model")] = None,
+    record: Annotated[int, typer.Option("--record", help="Record a video of the first N episodes.")] = 0,
     run_dir_opt: RunDir = None,
     redis_url: RedisUrl = None,
     ray_address: RayAddress = None,
@@ -164,11 +188,16 @@ def run(
     data = read_spec_file(spec_file) if spec_file else read_dataset_episodes(dataset, split, limit)
     # A dataset's worlds and explorations are loaded from the dataset itself (no re-rendering).
     configs = {"world": {"dataset": str(dataset.resolve())}, "explorer": {"dataset": str(dataset.resolve())}} \
-        if dataset else None
+        if dataset else {}
+    for role, values in _plugin_configs(plugin_config).items():
+        configs[role] = {**configs.get(role, {}), **values}
     choices = plugin_choices(data.get("plugins") or {}, {
         "world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
         "navigator": navigator, "grasper": grasper, "placer": placer}, configs)
     specs = episodes_from_spec(data, choices, k)
+    if record < 0:
+        raise UserError(f"--record must be >= 0, got {record}")
+    specs = [dataclasses.replace(s, record=True) if i < record else s for i, s in enumerate(specs)]
     registry = Registry()
     check_choices(registry, choices)
     path = run_dir(run_dir_opt)

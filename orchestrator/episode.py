@@ -52,6 +52,7 @@ class EpisodeSpec:
     target_phrase: str = ""
     receptacle_phrase: str = ""
     min_visible_pixels: int = 1
+    record: bool = False  # write a video of the simulator phases (overview camera)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
