@@ -1,0 +1,309 @@
+"""Base navigation: A* on the world's occupancy grid, then velocity control of Fetch's base along the path.
+
+Why a grid planner over the spec (not the simulator): the spec knows every wall and footprint exactly, and
+`worlds.floorplan.FloorPlan` already grows them by the base radius, so a path through free cells keeps the
+base off the furniture by construction. The simulator then executes the path with the base's velocity
+controller (forward speed + yaw rate), which is where a real robot would lose accuracy; the final error is
+measured from the simulator's base joints and reported.
+
+`drive(world, goal)` is the shared function: the navigators call it for the image pose, and the grasper and
+placer call it for their stand-off pose in front of the furniture (see `skills/approach.py`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from plugins.types import Pose2D, SkillResult
+from skills.robot import Robot, robot_for
+from worlds.floorplan import CELL, FloorPlan
+
+SQRT2 = math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    """Velocity-control knobs. Speeds are kept gentle because the gripper may hold an object by friction."""
+
+    max_speed: float = 0.8  # m/s
+    max_turn: float = 1.6  # rad/s
+    accel: float = 1.2  # m/s^2 ramp, so a held object is not jerked out of the fingers
+    pos_tol: float = 0.03  # metres at the goal
+    yaw_tol: float = 0.03  # radians at the goal
+    waypoint_tol: float = 0.12  # metres: when an intermediate waypoint counts as passed
+    max_steps: int = 3000
+    clearance_weight: float = 2.0  # A* cost per cell for hugging obstacles (keeps paths mid-corridor)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DriveParams:
+        return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class GridPlanner:
+    """A* over `FloorPlan.free` (8-connected), with a small cost for cells near obstacles, and
+    line-of-sight shortcutting of the cell path into a few straight segments."""
+
+    def __init__(self, plan: FloorPlan, clearance_weight: float = 2.0):
+        self.plan = plan
+        self.free = plan.free
+        dist = ndimage.distance_transform_edt(self.free) * CELL  # metres to the nearest blocked cell
+        self.penalty = clearance_weight * np.clip(0.3 - dist, 0.0, None) / 0.3
+
+    def nearest_free(self, x: float, y: float) -> tuple[int, int] | None:
+        idx = np.argwhere(self.free)
+        if len(idx) == 0:
+            return None
+        i, j = self.plan.cell(x, y)
+        k = int(np.argmin((idx[:, 0] - i) ** 2 + (idx[:, 1] - j) ** 2))
+        return int(idx[k, 0]), int(idx[k, 1])
+
+    def centre(self, cell: tuple[int, int]) -> tuple[float, float]:
+        return float(self.plan.cx[cell[1]]), float(self.plan.cy[cell[0]])
+
+    def astar(self, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]] | None:
+        ny, nx = self.free.shape
+        g = {start: 0.0}
+        came: dict[tuple[int, int], tuple[int, int]] = {}
+        heap = [(0.0, start)]
+        closed = set()
+        steps = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
+                 (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2))
+        gi, gj = goal
+        while heap:
+            _, cur = heapq.heappop(heap)
+            if cur == goal:
+                path = [cur]
+                while cur in came:
+                    cur = came[cur]
+                    path.append(cur)
+                return path[::-1]
+            if cur in closed:
+                continue
+            closed.add(cur)
+            i, j = cur
+            for di, dj, c in steps:
+                a, b = i + di, j + dj
+                if not (0 <= a < ny and 0 <= b < nx) or not self.free[a, b]:
+                    continue
+                if di and dj and not (self.free[i, b] and self.free[a, j]):
+                    continue  # no corner cutting
+                cost = g[cur] + c + self.penalty[a, b]
+                if cost < g.get((a, b), math.inf):
+                    g[(a, b)] = cost
+                    came[(a, b)] = cur
+                    heapq.heappush(heap, (cost + math.hypot(a - gi, b - gj), (a, b)))
+        return None
+
+    def line_free(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
+        n = int(max(abs(a[0] - b[0]), abs(a[1] - b[1])) * 2) + 1
+        for t in np.linspace(0.0, 1.0, n + 1):
+            i = int(round(a[0] + (b[0] - a[0]) * t))
+            j = int(round(a[1] + (b[1] - a[1]) * t))
+            if not self.free[i, j]:
+                return False
+        return True
+
+    def shortcut(self, cells: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        out = [cells[0]]
+        k = 0
+        while k < len(cells) - 1:
+            far = len(cells) - 1
+            while far > k + 1 and not self.line_free(cells[k], cells[far]):
+                far -= 1
+            out.append(cells[far])
+            k = far
+        return out
+
+    def plan_path(self, start: tuple[float, float], goal: tuple[float, float]) -> list[tuple[float, float]] | None:
+        """World-frame waypoints from `start` to `goal` (both included). Start or goal off the free grid
+        (the base parked close to furniture for a grasp) are joined to their nearest free cell."""
+        s = self.nearest_free(*start)
+        e = self.nearest_free(*goal)
+        if s is None or e is None:
+            return None
+        cells = self.astar(s, e)
+        if cells is None:
+            return None
+        pts = [self.centre(c) for c in self.shortcut(cells)]
+        return [start, *pts[1:-1], goal] if len(pts) > 1 else [start, goal]
+
+
+def path_cells_free(plan: FloorPlan, path: list[tuple[float, float]], skip_ends: float = 0.0) -> bool:
+    """True if every point sampled along the path lies on a free cell (optionally ignoring `skip_ends`
+    metres at both ends, where the base may stand closer to furniture than the grid's margin)."""
+    total = sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
+    walked = 0.0
+    for a, b in zip(path, path[1:], strict=False):
+        n = max(1, int(math.dist(a, b) / (CELL / 2)))
+        for t in np.linspace(0.0, 1.0, n + 1):
+            d = walked + t * math.dist(a, b)
+            if d < skip_ends or d > total - skip_ends:
+                continue
+            if not plan.is_free(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t):
+                return False
+        walked += math.dist(a, b)
+    return True
+
+
+class BaseDriver:
+    """Executes a list of waypoints with the base's forward-velocity controller: turn towards the next
+    point, drive with heading correction, turn to the final yaw. Reverses instead of turning round when the
+    next point is behind (backing away from furniture after a grasp, without sweeping the arm)."""
+
+    def __init__(self, robot: Robot, params: DriveParams):
+        self.robot = robot
+        self.p = params
+        self.v = 0.0
+
+    def _cmd(self, v: float, w: float) -> None:
+        dv = self.p.accel / self.robot.control_freq
+        self.v = float(np.clip(v, self.v - dv, self.v + dv))
+        self.robot.step(base=(self.v, w))
+
+    def turn_to(self, yaw: float, budget: int) -> int:
+        used = 0
+        while used < budget:
+            err = wrap(yaw - self.robot.base_pose().yaw)
+            if abs(err) < self.p.yaw_tol:
+                break
+            w = float(np.clip(2.5 * err, -self.p.max_turn, self.p.max_turn))
+            if abs(w) < 0.15:
+                w = math.copysign(0.15, err)
+            self._cmd(0.0, w)
+            used += 1
+        return used
+
+    def go_to(self, x: float, y: float, final: bool, budget: int, allow_reverse: bool) -> int:
+        used = 0
+        pose = self.robot.base_pose()
+        heading = math.atan2(y - pose.y, x - pose.x)
+        reverse = allow_reverse and abs(wrap(heading - pose.yaw)) > math.pi / 2
+        if math.hypot(x - pose.x, y - pose.y) > self.p.pos_tol:
+            used += self.turn_to(wrap(heading + (math.pi if reverse else 0.0)), budget)
+        tol = self.p.pos_tol if final else self.p.waypoint_tol
+        while used < budget:
+            pose = self.robot.base_pose()
+            dx, dy = x - pose.x, y - pose.y
+            dist = math.hypot(dx, dy)
+            if dist < tol:
+                break
+            heading = math.atan2(dy, dx)
+            sign = -1.0 if reverse else 1.0
+            err = wrap(heading + (math.pi if reverse else 0.0) - pose.yaw)
+            along = dist * math.cos(err)
+            if along < 0 and dist < 0.1:  # overshot the point: stop here rather than circle it
+                break
+            speed = min(self.p.max_speed, 1.5 * dist if final else self.p.max_speed, 1.0 * dist + 0.15)
+            if abs(err) > 0.6:  # far off heading: turn on the spot first
+                speed = 0.0
+            w = float(np.clip(3.0 * err, -self.p.max_turn, self.p.max_turn))
+            self._cmd(sign * speed, w)
+            used += 1
+        return used
+
+    def stop(self) -> int:
+        used = 0
+        while abs(self.v) > 1e-3 and used < 20:
+            self._cmd(0.0, 0.0)
+            used += 1
+        self.v = 0.0
+        return used + self.robot.settle_base()
+
+    def follow(self, path: list[tuple[float, float]], yaw: float) -> int:
+        used = 0
+        for k, (x, y) in enumerate(path[1:], start=1):
+            final = k == len(path) - 1
+            used += self.go_to(x, y, final, self.p.max_steps - used, allow_reverse=(k == 1 or final))
+        used += self.stop()
+        used += self.turn_to(yaw, self.p.max_steps - used)
+        used += self.stop()
+        return used
+
+
+def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPlan | None = None,
+          navigator: str = "planar") -> SkillResult:
+    """Plan on the floor plan and drive the base to `goal` by velocity control. The detail records the
+    path, env steps, planning and wall time, and the final error from the simulator's base joints."""
+    params = params or DriveParams()
+    t0 = time.perf_counter()
+    robot = robot_for(world)
+    plan = plan or floor_plan(world)
+    planner = GridPlanner(plan, params.clearance_weight)
+    start = robot.base_pose()
+    path = planner.plan_path((start.x, start.y), (goal.x, goal.y))
+    t_plan = time.perf_counter() - t0
+    detail = {"navigator": navigator, "plan_s": round(t_plan, 4)}
+    if path is None:
+        return SkillResult(False, "no path on the occupancy grid", detail)
+    steps0 = robot.steps
+    BaseDriver(robot, params).follow(path, goal.yaw)
+    end = robot.base_pose()
+    err = math.hypot(end.x - goal.x, end.y - goal.y)
+    yaw_err = abs(wrap(end.yaw - goal.yaw))
+    detail.update(path=[[round(x, 3), round(y, 3)] for x, y in path],
+                  path_length=round(sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False)), 3),
+                  env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 4),
+                  final_error_m=round(err, 4), final_yaw_error=round(yaw_err, 4),
+                  final_pose=[round(end.x, 4), round(end.y, 4), round(end.yaw, 4)])
+    ok = err <= 3 * params.pos_tol and yaw_err <= 3 * params.yaw_tol
+    return SkillResult(ok, "" if ok else f"base stopped {err:.3f} m / {yaw_err:.3f} rad from the goal", detail)
+
+
+def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
+    """Set the base joints to `goal` (no physics in between), as MS-HAB's fast evaluation does."""
+    t0 = time.perf_counter()
+    robot = robot_for(world)
+    robot.teleport_base(goal)
+    end = robot.base_pose()
+    return SkillResult(True, "", {"navigator": navigator, "env_steps": robot.steps, "wall_s":
+                                  round(time.perf_counter() - t0, 4),
+                                  "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
+
+
+def floor_plan(world) -> FloorPlan:
+    """The world's floor plan, built once per World (it is pure geometry of the spec)."""
+    robot = robot_for(world)
+    if robot.cache.get("floor_plan") is None:
+        robot.cache["floor_plan"] = FloorPlan(world.spec)
+    return robot.cache["floor_plan"]
+
+
+class PlanarNavigator:
+    """`planar`: A* on the occupancy grid + velocity control of the base (the default navigator)."""
+
+    name = "planar"
+
+    def __init__(self, config: dict | None = None):
+        self.params = DriveParams.from_dict(config or {})
+
+    def navigate(self, world, goal: Pose2D) -> SkillResult:
+        return drive(world, goal, self.params, navigator=self.name)
+
+    def approach(self, world, goal: Pose2D) -> SkillResult:
+        """Final approach to a stand-off pose (called by the grasper and placer)."""
+        return drive(world, goal, self.params, navigator=self.name)
+
+
+class TeleportNavigator:
+    """`teleport`: sets the base pose directly (fast evaluation; no driving is simulated)."""
+
+    name = "teleport"
+
+    def __init__(self, config: dict | None = None):
+        self.config = config or {}
+
+    def navigate(self, world, goal: Pose2D) -> SkillResult:
+        return teleport(world, goal, self.name)
+
+    def approach(self, world, goal: Pose2D) -> SkillResult:
+        return teleport(world, goal, self.name)

@@ -1,0 +1,219 @@
+"""The one handle through which every skill moves Fetch: joint-position arm control, base velocity, gripper,
+torso, and a kinematic attachment that follows the gripper.
+
+Why one handle per World: skills of an episode run one after another on the same simulator (navigate,
+grasp, navigate, place) and must share state that the simulator does not keep: the arm's commanded target,
+which object is held and how (by friction or attached kinematically), and the navigator that brought the
+base (the grasper and placer approach their stand-off with the same one). `robot_for(world)` returns the
+handle, created on first use; a fresh World (the next episode) gets a fresh handle.
+
+Control: the env is switched to ManiSkill's `pd_joint_pos` mode (absolute arm joint targets, the gripper's
+normalised opening, body joint deltas, base forward/yaw velocity), whose 13-dim action has the same shape as
+the env's default mode, so `env.step` accepts it. Planned arm trajectories are followed point by point.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+
+from plugins.types import Pose2D
+
+CONTROL_MODE = "pd_joint_pos"
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
+              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
+GRIPPER_JOINTS = ("l_gripper_finger_joint", "r_gripper_finger_joint")
+BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
+GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully open)
+GRIPPER_CLOSED = -1.0  # -1 = -0.01 m target: squeezes thin objects with force
+TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the torso here
+
+# Arm pose for carrying: gripper high above the front of the base, forearm folded, out of the footprint
+# that the floor plan keeps clear. Found by IK once and kept as data (cheaper than planning to a pose).
+CARRY_ARM = (1.32, 0.7, 0.0, -2.0, 0.0, -0.57, 0.0)
+
+
+@dataclass
+class Attachment:
+    """A held object. `kinematic`: the object is a kinematic body set to `gripper_pose * offset` after every
+    step (the fast grasper); otherwise it is held by the fingers' friction and only remembered."""
+
+    entity_id: str
+    actor: Any
+    offset: sapien.Pose
+    kinematic: bool
+
+
+class Robot:
+    """Stepping and state of one World's Fetch (see the module docstring)."""
+
+    def __init__(self, world):
+        self.world = world
+        self.base = world.base
+        agent = self.base.agent
+        self.agent = agent
+        if agent.control_mode != CONTROL_MODE:
+            agent.set_control_mode(CONTROL_MODE)
+            agent.controller.reset()
+        self.control_freq = float(self.base.control_freq)
+        names = [j.name for j in agent.robot.get_active_joints()]
+        self.index = {n: i for i, n in enumerate(names)}
+        self.arm_idx = [self.index[n] for n in ARM_JOINTS]
+        self.gripper_idx = [self.index[n] for n in GRIPPER_JOINTS]
+        self.base_idx = [self.index[n] for n in BASE_JOINTS]
+        self.torso_idx = self.index["torso_lift_joint"]
+        self.arm_target = self.qpos()[self.arm_idx].copy()
+        self.gripper = GRIPPER_OPEN if self.qpos()[self.gripper_idx].mean() > 0.02 else GRIPPER_CLOSED
+        self.steps = 0
+        self.held: Attachment | None = None
+        self.cache: dict[str, Any] = {}
+        self.approach = None  # set by the navigator that ran last: callable(world, Pose2D) -> SkillResult
+
+    # -- state --------------------------------------------------------------------------------------
+    def qpos(self) -> np.ndarray:
+        return self.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+
+    def arm_qpos(self) -> np.ndarray:
+        return self.qpos()[self.arm_idx]
+
+    def base_pose(self) -> Pose2D:
+        q = self.qpos()
+        return Pose2D(float(q[self.base_idx[0]]), float(q[self.base_idx[1]]), float(q[self.base_idx[2]]))
+
+    def base_link_pose(self) -> sapien.Pose:
+        return self.agent.base_link.pose.sp
+
+    def tcp_pose(self) -> sapien.Pose:
+        return self.agent.tcp.pose.sp
+
+    def gripper_opening(self) -> float:
+        return float(self.qpos()[self.gripper_idx].sum())
+
+    # -- stepping -----------------------------------------------------------------------------------
+    def step(self, base: tuple[float, float] = (0.0, 0.0), torso_delta: float = 0.0, n: int = 1) -> None:
+        action = np.zeros(13, dtype=np.float32)
+        action[:7] = self.arm_target
+        action[7] = self.gripper
+        action[10] = float(np.clip(torso_delta / 0.1, -1.0, 1.0))
+        action[11] = float(np.clip(base[0], -1.0, 1.0))
+        action[12] = float(np.clip(base[1] / 3.14, -1.0, 1.0))
+        for _ in range(n):
+            self.base.step(action)
+            self.steps += 1
+            self._follow_attachment()
+
+    def _follow_attachment(self) -> None:
+        h = self.held
+        if h is None or not h.kinematic:
+            return
+        h.actor.set_pose(self.tcp_pose() * h.offset)
+
+    def follow(self, positions: np.ndarray, settle: int = 6, tol: float = 0.02) -> float:
+        """Track a planned arm trajectory (one point per control step), then wait until the arm is within
+        `tol` rad of the last point or `settle` extra steps pass. Returns the final max joint error."""
+        cur = self.arm_target
+        for q in positions:
+            self.arm_target = unwrap_like(np.asarray(q, dtype=np.float64), cur)
+            cur = self.arm_target
+            self.step()
+        for _ in range(settle):
+            if np.abs(self.arm_qpos() - self.arm_target).max() < tol:
+                break
+            self.step()
+        return float(np.abs(self.arm_qpos() - self.arm_target).max())
+
+    def move_arm(self, goal: np.ndarray, speed: float = 1.2, settle: int = 10) -> float:
+        """Straight joint-space move to `goal` at `speed` rad/s (no collision checking: for short moves
+        the caller has checked, or for moves in free space above the base)."""
+        start = self.arm_target.copy()
+        goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
+        n = max(2, int(math.ceil(np.abs(goal - start).max() / speed * self.control_freq)))
+        return self.follow([start + (goal - start) * t for t in np.linspace(0, 1, n + 1)[1:]], settle)
+
+    def set_gripper(self, value: float, steps: int = 12) -> None:
+        self.gripper = value
+        self.step(n=steps)
+
+    def raise_torso(self, height: float = TORSO_UP, max_steps: int = 40) -> None:
+        for _ in range(max_steps):
+            err = height - self.qpos()[self.torso_idx]
+            if abs(err) < 0.004:
+                break
+            self.step(torso_delta=float(np.clip(err, -0.05, 0.05)))
+
+    def settle_base(self, max_steps: int = 10) -> int:
+        used = 0
+        while used < max_steps:
+            qv = self.agent.robot.get_qvel()[0].cpu().numpy()[self.base_idx]
+            if np.abs(qv).max() < 0.01:
+                break
+            self.step()
+            used += 1
+        return used
+
+    # -- teleports (fast evaluation paths) ----------------------------------------------------------
+    def teleport_joints(self, values: dict[int, float]) -> None:
+        robot = self.agent.robot
+        q = robot.get_qpos().clone()
+        for i, v in values.items():
+            q[0, i] = v
+        robot.set_qpos(q)
+        robot.set_qvel(torch.zeros_like(robot.get_qvel()))
+        # The PD targets must follow, or the next step drags the joints back.
+        self.agent.controller.reset()
+        self.arm_target = self.qpos()[self.arm_idx].copy()
+        self._follow_attachment()
+
+    def teleport_base(self, pose: Pose2D) -> None:
+        self.teleport_joints({self.base_idx[0]: pose.x, self.base_idx[1]: pose.y, self.base_idx[2]: pose.yaw})
+
+    def teleport_arm(self, q: np.ndarray) -> None:
+        self.teleport_joints({i: float(v) for i, v in zip(self.arm_idx, q, strict=True)})
+
+    def teleport_torso(self, height: float = TORSO_UP) -> None:
+        self.teleport_joints({self.torso_idx: height})
+
+    # -- holding ------------------------------------------------------------------------------------
+    def attach(self, entity_id: str, actor, kinematic: bool) -> None:
+        offset = self.tcp_pose().inv() * actor.pose.sp
+        if kinematic:
+            body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            body.kinematic = True
+        self.held = Attachment(entity_id, actor, offset, kinematic)
+
+    def release(self) -> Attachment | None:
+        h = self.held
+        if h is not None and h.kinematic:
+            body = h.actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            body.kinematic = False
+            body.set_linear_velocity([0.0, 0.0, 0.0])
+            body.set_angular_velocity([0.0, 0.0, 0.0])
+        self.held = None
+        return h
+
+
+def unwrap_like(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Shift the continuous joints (upperarm, forearm and wrist roll) by whole turns to lie nearest `ref`, so
+    a planned angle of 0.1 does not make the PD controller spin a joint that reads 2*pi + 0.1."""
+    q = q.copy()
+    for k in (2, 4, 6):
+        q[k] = ref[k] + (q[k] - ref[k] + math.pi) % (2 * math.pi) - math.pi
+    return q
+
+
+_ROBOTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def robot_for(world) -> Robot:
+    """The Robot handle of `world` (one per World object)."""
+    robot = _ROBOTS.get(world)
+    if robot is None:
+        robot = Robot(world)
+        _ROBOTS[world] = robot
+    return robot
