@@ -287,6 +287,7 @@ class PlanarNavigator:
         self.params = DriveParams.from_dict(config or {})
 
     def navigate(self, world, goal: Pose2D) -> SkillResult:
+        robot_for(world).approach = self.approach  # the grasper and placer approach the same way
         return drive(world, goal, self.params, navigator=self.name)
 
     def approach(self, world, goal: Pose2D) -> SkillResult:
@@ -303,6 +304,7 @@ class TeleportNavigator:
         self.config = config or {}
 
     def navigate(self, world, goal: Pose2D) -> SkillResult:
+        robot_for(world).approach = self.approach
         return teleport(world, goal, self.name)
 
     def approach(self, world, goal: Pose2D) -> SkillResult:

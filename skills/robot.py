@@ -34,9 +34,10 @@ GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully o
 GRIPPER_CLOSED = -1.0  # -1 = -0.01 m target: squeezes thin objects with force
 TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the torso here
 
-# Arm pose for carrying: gripper high above the front of the base, forearm folded, out of the footprint
-# that the floor plan keeps clear. Found by IK once and kept as data (cheaper than planning to a pose).
-CARRY_ARM = (1.32, 0.7, 0.0, -2.0, 0.0, -0.57, 0.0)
+# Arm pose for carrying: gripper pointing down 0.35 m ahead of the base centre at 1.25 m (torso up), so a
+# held object hangs upright above the base's front. Found once with mplib's IK (collision-free) and kept as
+# data: cheaper than solving it in every episode.
+CARRY_ARM = (0.914, -0.865, 0.898, -1.567, 0.589, -1.991, 1.942)
 
 
 @dataclass
@@ -48,6 +49,7 @@ class Attachment:
     actor: Any
     offset: sapien.Pose
     kinematic: bool
+    groups: list | None = None  # collision groups of a kinematic object's shapes, restored on release
 
 
 class Robot:
@@ -182,15 +184,23 @@ class Robot:
     # -- holding ------------------------------------------------------------------------------------
     def attach(self, entity_id: str, actor, kinematic: bool) -> None:
         offset = self.tcp_pose().inv() * actor.pose.sp
+        groups = None
         if kinematic:
+            # A kinematic body overlapping the fingers would push the arm off its targets with unbounded
+            # force: while attached it collides with nothing.
             body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
             body.kinematic = True
-        self.held = Attachment(entity_id, actor, offset, kinematic)
+            groups = [list(s.get_collision_groups()) for s in body.get_collision_shapes()]
+            for shape in body.get_collision_shapes():
+                shape.set_collision_groups([0, 0, 0, 0])
+        self.held = Attachment(entity_id, actor, offset, kinematic, groups)
 
     def release(self) -> Attachment | None:
         h = self.held
         if h is not None and h.kinematic:
             body = h.actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            for shape, groups in zip(body.get_collision_shapes(), h.groups, strict=True):
+                shape.set_collision_groups(groups)
             body.kinematic = False
             body.set_linear_velocity([0.0, 0.0, 0.0])
             body.set_angular_velocity([0.0, 0.0, 0.0])

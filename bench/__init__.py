@@ -1,0 +1,1 @@
+"""Benchmarks. Each module has `run(quick: bool) -> list[Figure]`; `python -m bench` runs them all."""

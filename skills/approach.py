@@ -1,0 +1,152 @@
+"""Where the base stands to reach into a piece of furniture, and what the gripper does there.
+
+Who approaches: the navigator brings the base to the pose the selected image was taken from (a waypoint
+in the room); the grasper and the placer then compute a stand-off in front of the furniture that holds
+their target (this module) and drive there with the navigator that ran last (`Robot.approach`: driving for
+`planar`, a teleport for `teleport`). The stand-off is computed here, in one place, because grasp and
+place reach into furniture the same way.
+
+Stand-off: for each side of the receptacle's footprint, a point `STANDOFF` out from that edge, facing it,
+level with the target; kept only if the base fits there (a floor plan grown by a slightly smaller radius
+than the navigation grid's, since the last metre is driven straight in); the one that puts the shoulder
+nearest the target wins.
+
+Grasp frames: Fetch's `gripper_link` has x along the fingers (approach) and y along the closing direction;
+its origin is the middle of the finger pads, whose tips reach 0.031 m further and whose palm starts 0.032 m
+behind it. A top-down grasp points x down and y across the object's narrowest horizontal extent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+from plugins.types import Pose2D
+from worlds.floorplan import FloorPlan
+
+STANDOFF = 0.36  # metres from the furniture edge to the base centre (base radius about 0.3)
+STANDOFF_RADIUS = 0.31  # clearance the base needs at the stand-off
+SHOULDER_FORWARD = 0.03  # shoulder_pan_link ahead of the base centre
+MAX_OPENING = 0.092  # widest object the fingers close around with a margin (0.1 m fully open)
+FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
+PALM = 0.030  # palm above gripper_link origin
+TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps
+
+
+@dataclass(frozen=True)
+class StandOff:
+    pose: Pose2D
+    side: str
+    reach: float  # horizontal distance from the shoulder to the target point
+
+
+def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: FloorPlan) -> list[StandOff]:
+    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first."""
+    rec = spec.receptacle(receptacle_id)
+    x0, y0, x1, y1 = rec.footprint
+    px, py = point
+    out = []
+    sides = (("south", (0.0, -1.0)), ("north", (0.0, 1.0)), ("west", (-1.0, 0.0)), ("east", (1.0, 0.0)))
+    for name, (nx, ny) in sides:
+        # level with the target first, then slid along the edge (a neighbour may block the straight spot)
+        for shift in (0.0, -0.15, 0.15, -0.3, 0.3):
+            if nx == 0.0:
+                edge_y = y0 if ny < 0 else y1
+                sx, sy = float(np.clip(px + shift, x0 + 0.05, x1 - 0.05)), edge_y + ny * STANDOFF
+            else:
+                edge_x = x0 if nx < 0 else x1
+                sx, sy = edge_x + nx * STANDOFF, float(np.clip(py + shift, y0 + 0.05, y1 - 0.05))
+            if not plan.is_free(sx, sy):
+                continue
+            # face the target (not only the edge), so the arm reaches straight ahead
+            yaw = math.atan2(py - sy, px - sx)
+            shoulder = (sx + SHOULDER_FORWARD * math.cos(yaw), sy + SHOULDER_FORWARD * math.sin(yaw))
+            out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point)))
+            break
+    return sorted(out, key=lambda s: s.reach)
+
+
+def standoff_plan(spec) -> FloorPlan:
+    return FloorPlan(spec, radius=STANDOFF_RADIUS)
+
+
+def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    from transforms3d.quaternions import mat2quat
+
+    return mat2quat(m)
+
+
+def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0) -> sapien.Pose:
+    """gripper_link pose pointing down at (x, y, z), fingers closing along `closing_yaw`; `tilt` leans the
+    fingers away from the vertical, towards the horizontal direction at closing_yaw - pi/2 (for a natural
+    grasp that is away from the robot: reaching further over a deep surface)."""
+    gy = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0])
+    out = np.array([math.sin(closing_yaw), -math.cos(closing_yaw), 0.0])
+    gx = np.array([0.0, 0.0, -1.0]) * math.cos(tilt) + out * math.sin(tilt)
+    gz = np.cross(gx, gy)
+    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, gz], axis=1)))
+
+
+def local_extents(actor) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (lo, hi) of an object's collision shapes in its own frame, read from the simulator."""
+    body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    pts = []
+    for shape in body.get_collision_shapes():
+        lp = shape.get_local_pose()
+        m = lp.to_transformation_matrix()
+        if isinstance(shape, sapien.physx.PhysxCollisionShapeBox):
+            h = shape.get_half_size()
+            corners = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        elif isinstance(shape, sapien.physx.PhysxCollisionShapeSphere):
+            r = shape.get_radius()
+            corners = np.array([[sx * r, sy * r, sz * r] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        elif isinstance(shape, sapien.physx.PhysxCollisionShapeCylinder | sapien.physx.PhysxCollisionShapeCapsule):
+            r, hl = shape.get_radius(), shape.get_half_length()
+            ext = hl + (r if isinstance(shape, sapien.physx.PhysxCollisionShapeCapsule) else 0.0)
+            corners = np.array([[sx * ext, sy * r, sz * r] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        else:  # convex mesh
+            corners = np.asarray(shape.get_vertices()) * np.asarray(shape.get_scale())
+        pts.append(corners @ m[:3, :3].T + m[:3, 3])
+    allp = np.concatenate(pts)
+    return allp.min(0), allp.max(0)
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    pose: sapien.Pose
+    width: float
+    closing_yaw: float
+
+
+def grasp_candidates(actor, reach_yaw: float, surface_top: float,
+                     max_width: float = MAX_OPENING) -> tuple[list[GraspCandidate], float]:
+    """Top-down grasps of `actor` where it stands now, most natural for an arm reaching along `reach_yaw`
+    first; and the object's narrowest horizontal width (to explain an empty list: too wide to grasp)."""
+    lo, hi = local_extents(actor)
+    pose = actor.pose.sp
+    rot = pose.to_transformation_matrix()[:3, :3]
+    yaw = math.atan2(rot[1, 0], rot[0, 0])
+    centre_local = (lo + hi) / 2
+    centre = rot @ centre_local + pose.p
+    top = float(pose.p[2] + hi[2])
+    bottom = max(float(pose.p[2] + lo[2]), surface_top)
+    z = max(bottom + FINGER_TIP + 0.006, top - PALM)
+    widths = {0: float(hi[0] - lo[0]), 1: float(hi[1] - lo[1])}
+    out = []
+    for axis, width in widths.items():
+        if width > max_width:
+            continue
+        base_yaw = yaw + axis * math.pi / 2
+        for flip in (0.0, math.pi):
+            cy = base_yaw + flip
+            # natural: closing axis across the reach direction, fingers' y to the robot's left
+            badness = abs(math.atan2(math.sin(cy - reach_yaw - math.pi / 2), math.cos(cy - reach_yaw - math.pi / 2)))
+            out.append((badness, GraspCandidate(top_down(centre[0], centre[1], z, cy), width, cy)))
+            if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
+                for k, tilt in enumerate(TILTS):
+                    out.append((badness + 1.0 + k, GraspCandidate(top_down(centre[0], centre[1], z, cy, tilt), width, cy)))
+    out.sort(key=lambda t: t[0])
+    return [c for _, c in out], min(widths.values())

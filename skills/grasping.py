@@ -1,0 +1,195 @@
+"""Graspers: `mplib` (collision-aware planning, a real friction grasp checked by ManiSkill) and
+`kinematic-attach` (fast evaluation: the arm is set to an IK solution at the object and the object is then
+attached kinematically to the gripper; no contact physics is involved in holding it).
+
+Both start where the navigator left the base (the pose of the selected image), approach a stand-off in
+front of the receptacle holding the target (skills/approach.py), and end with the object held above the
+base in the carry pose, ready for the next navigation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import sapien
+
+from plugins.types import SkillResult
+from skills.approach import grasp_candidates, stand_offs, standoff_plan
+from skills.motion import ArmPlanner
+from skills.navigation import DriveParams, drive
+from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
+
+LIFT = 0.12  # metres the object is lifted straight up after closing
+PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
+MAX_CANDIDATES = 6
+
+
+def touching(world, actor, other_id: str) -> bool:
+    force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(other_id))
+    return bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
+
+
+def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
+                    drive_params: DriveParams | None = None) -> SkillResult | None:
+    """Bring the base to the best stand-off for reaching `point` on the receptacle, with the navigator that
+    ran last (driving when none did). Returns a failed SkillResult, or None on success."""
+    if "standoff_plan" not in robot.cache:
+        robot.cache["standoff_plan"] = standoff_plan(world.spec)
+    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"])
+    if not options:
+        return SkillResult(False, f"no place to stand in front of {receptacle_id}", detail)
+    best = options[0]
+    detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
+                                                      round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
+    if robot.approach is not None:
+        res = robot.approach(world, best.pose)
+    else:
+        res = drive(world, best.pose, drive_params)
+    detail["approach"] = {k: v for k, v in res.detail.items() if k != "path"}
+    if not res.success:
+        return SkillResult(False, f"approach failed: {res.reason}", detail)
+    return None
+
+
+def reach_yaw(robot: Robot, point) -> float:
+    b = robot.base_pose()
+    return math.atan2(point[1] - b.y, point[0] - b.x)
+
+
+class MplibGrasper:
+    """`mplib`: plan to a pre-grasp above the object, screw down, close, lift straight up, plan to the carry
+    pose; success is ManiSkill's `is_grasping` plus the object raised above its surface."""
+
+    name = "mplib"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.planning_time = float(config.get("planning_time", 1.0))
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+
+    def grasp(self, world, target_id: str) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        steps0 = robot.steps
+        obj = world.spec.object(target_id)
+        actor = world.actor(target_id)
+        detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
+        top = world.spec.receptacle(obj.on).top_height
+        p = actor.pose.sp.p
+        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
+        if fail is not None:
+            return fail
+        robot.raise_torso()
+        planner = ArmPlanner(robot, self.cache_dir)
+        planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
+        cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
+        detail["width"] = round(width, 3)
+        result = self._attempt(world, robot, planner, actor, cands, top, detail)
+        detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
+        return result if result is not None else SkillResult(False, detail.get("reason", "no grasp"), detail)
+
+    def _attempt(self, world, robot: Robot, planner: ArmPlanner, actor, cands, top: float, detail: dict):
+        if not cands:
+            detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
+            return None
+        robot.set_gripper(GRIPPER_OPEN, steps=3)
+        planner.unstick(np.asarray(CARRY_ARM))
+        for k, cand in enumerate(cands[:MAX_CANDIDATES]):
+            pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
+            traj = planner.plan_pose(pre, screw=False, planning_time=self.planning_time)
+            if traj is None:
+                detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
+                continue
+            robot.follow(traj)
+            detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
+            down = planner.plan_pose(cand.pose, rrt=False)
+            if down is None:
+                detail["reason"] = f"no straight descent to the grasp ({planner.last_status})"
+                continue
+            robot.follow(down, settle=10, tol=0.01)
+            robot.set_gripper(GRIPPER_CLOSED, steps=15)
+            detail["candidate"] = k
+            detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
+            up = planner.plan_pose(sapien.Pose(cand.pose.p + np.array([0.0, 0.0, LIFT]), cand.pose.q), rrt=False)
+            if up is None:  # straight up is blocked only by what the object touches; lift by the joints
+                up = np.array([robot.arm_target])
+            robot.follow(up)
+            lifted = float(actor.pose.sp.p[2]) - top
+            grasping = bool(robot.agent.is_grasping(actor)[0])
+            detail.update(lifted_m=round(lifted, 4), is_grasping=grasping)
+            if not grasping or lifted < 0.05:
+                detail["reason"] = "object not held after closing and lifting"
+                robot.set_gripper(GRIPPER_OPEN, steps=10)
+                return None
+            robot.attach(detail["target"], actor, kinematic=False)
+            self._carry(robot, planner, actor)
+            still = bool(robot.agent.is_grasping(actor)[0])
+            detail["held_after_carry"] = still
+            if not still:
+                detail["reason"] = "object slipped on the way to the carry pose"
+                robot.release()
+                return None
+            return SkillResult(True, "", detail)
+        return None
+
+    def _carry(self, robot: Robot, planner: ArmPlanner, actor) -> None:
+        lo_hi = actor.pose.sp
+        offset = robot.tcp_pose().inv() * lo_hi
+        planner.attach_box([0.08, 0.08, 0.1], offset)
+        traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
+        if traj is not None:
+            robot.follow(traj)
+        else:
+            robot.move_arm(np.asarray(CARRY_ARM), speed=0.8)
+
+
+class KinematicAttachGrasper:
+    """`kinematic-attach`: set the arm to a collision-free IK solution at the object, attach the object to the
+    gripper kinematically, set the arm to the carry pose. For fast evaluation only: it proves that the pose
+    was reachable, not that a real grasp would hold."""
+
+    name = "kinematic-attach"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+
+    def grasp(self, world, target_id: str) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        obj = world.spec.object(target_id)
+        actor = world.actor(target_id)
+        detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
+        top = world.spec.receptacle(obj.on).top_height
+        p = actor.pose.sp.p
+        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
+        if fail is not None:
+            return fail
+        robot.teleport_torso()
+        planner = ArmPlanner(robot, self.cache_dir)
+        planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
+        # No width limit: the fingers need not close around the object for a kinematic attachment.
+        cands, width = grasp_candidates(actor, reach_yaw(robot, p), top, max_width=math.inf)
+        detail["width"] = round(width, 3)
+        start = actor.pose.sp.p.copy()
+        for k, cand in enumerate(cands[:MAX_CANDIDATES]):
+            q = planner.ik(cand.pose)
+            if q is None:
+                continue
+            robot.teleport_arm(q)
+            robot.gripper = GRIPPER_CLOSED
+            robot.attach(target_id, actor, kinematic=True)
+            robot.teleport_arm(np.asarray(CARRY_ARM))
+            robot.step(n=2)
+            moved = float(np.linalg.norm(actor.pose.sp.p - start))
+            off_surface = not touching(world, actor, obj.on)
+            ok = moved > 0.05 and off_surface
+            detail.update(candidate=k, moved_m=round(moved, 4), lifted_m=round(float(actor.pose.sp.p[2]) - top, 4),
+                          **planner.stats(), env_steps=robot.steps, wall_s=round(time.perf_counter() - t0, 3))
+            return SkillResult(ok, "" if ok else "object did not come off its surface", detail)
+        detail.update(planner.stats(), ik=planner.last_status, wall_s=round(time.perf_counter() - t0, 3))
+        return SkillResult(False, "no collision-free arm pose at the object", detail)

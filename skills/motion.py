@@ -1,0 +1,218 @@
+"""Collision-aware arm planning for Fetch with mplib, over the prepared planning URDF.
+
+Why the world is given to the planner as boxes from the spec: every receptacle is a recipe of boxes
+(worlds/catalog.py) and every object has a known footprint radius and height, so exact fcl boxes are cheap
+and need no depth camera. The planner's base pose is set from the simulator's `base_link` before each plan
+(the base joints are frozen in the planning URDF).
+
+One `mplib.Planner` per process (building it parses the URDF and meshes: about a second); it is reused for
+every world, its obstacle set replaced per call of `set_scene`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import cache
+
+import numpy as np
+import sapien
+
+from skills.approach import local_extents
+from skills.planning_urdf import prepared_urdf
+from skills.robot import ARM_JOINTS, Robot, unwrap_like
+from worlds import catalog
+
+_SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
+PLAN_SPEED = 1.5  # joint velocity limit (rad/s) for time parametrisation
+PLAN_ACCEL = 2.0
+
+
+@cache
+def _planner(urdf: str):
+    import mplib
+
+    planner = mplib.Planner(urdf=urdf, srdf=urdf.replace(".urdf", ".srdf"), move_group="gripper_link")
+    n = len(planner.move_group_joint_indices)
+    planner.joint_vel_limits = np.full(n, PLAN_SPEED)
+    planner.joint_acc_limits = np.full(n, PLAN_ACCEL)
+    return planner
+
+
+def fcl_box(size, pose: sapien.Pose):
+    from mplib.pymp.collision_detection import fcl
+
+    return fcl.CollisionObject(fcl.Box(np.asarray(size, dtype=np.float64)), pose.p, pose.q)
+
+
+def receptacle_boxes(spec) -> list[tuple[str, list[float], sapien.Pose]]:
+    """(name, full size, world pose) of every box of every receptacle, and of the walls."""
+    out = []
+    for rec in spec.receptacles:
+        kind = catalog.RECEPTACLE_KINDS[rec.kind]
+        w, d, h = rec.dims
+        q = [math.cos(rec.yaw / 2), 0.0, 0.0, math.sin(rec.yaw / 2)]
+        root = sapien.Pose([rec.position[0], rec.position[1], 0.0], q)
+        for k, part in enumerate(kind.parts):
+            local = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
+            size = [2 * max(part.half[0] * w, 0.005), 2 * max(part.half[1] * d, 0.005), 2 * max(part.half[2] * h, 0.005)]
+            out.append((f"{rec.id}_{k}", size, root * local))
+    for wall in spec.walls:
+        length = math.hypot(wall.x1 - wall.x0, wall.y1 - wall.y0) + wall.thickness
+        along_x = wall.y0 == wall.y1
+        size = [length, wall.thickness, wall.height] if along_x else [wall.thickness, length, wall.height]
+        out.append((wall.id, size, sapien.Pose([(wall.x0 + wall.x1) / 2, (wall.y0 + wall.y1) / 2, wall.height / 2])))
+    return out
+
+
+class ArmPlanner:
+    """mplib planning for one World: obstacles from the spec plus the objects' current poses."""
+
+    def __init__(self, robot: Robot, cache_dir: str | None = None):
+        self.robot = robot
+        self.urdf = str(prepared_urdf(cache_dir))
+        t0 = time.perf_counter()
+        self.planner = _planner(self.urdf)
+        self.build_s = time.perf_counter() - t0
+        names = list(self.planner.user_joint_names)
+        self.full_names = names
+        self.group = [names[i] for i in self.planner.move_group_joint_indices]
+        assert self.group == list(ARM_JOINTS), f"unexpected move group {self.group}"
+        self.names_in_scene: list[str] = []
+        self.plan_s = 0.0
+        self.plans = 0
+        self.last_status = ""
+
+    # -- scene --------------------------------------------------------------------------------------
+    def set_scene(self, world, near: tuple[float, float], exclude: tuple[str, ...] = (), radius: float = 2.0,
+                  object_margin: float = 0.005) -> None:
+        """Obstacles within `radius` of `near`: furniture and wall boxes, and every object but `exclude`
+        as a box around its current pose (objects move; the spec's positions are only where they began)."""
+        # The mplib planner is shared by every ArmPlanner of the process: clear what any of them added.
+        for name in _SCENE_NAMES.pop(id(self.planner), []):
+            self.planner.remove_normal_object(name)
+        self.names_in_scene = []
+        _SCENE_NAMES[id(self.planner)] = self.names_in_scene
+        boxes = [b for b in receptacle_boxes(world.spec) if math.dist(b[2].p[:2], near) < radius + max(b[1][:2])]
+        for obj in world.spec.objects:
+            if obj.id in exclude:
+                continue
+            pose = world.actor(obj.id).pose.sp
+            if math.dist(pose.p[:2], near) > radius:
+                continue
+            lo, hi = local_extents(world.actor(obj.id))
+            size = (hi - lo) + object_margin
+            centre = pose * sapien.Pose((lo + hi) / 2)
+            boxes.append((obj.id, list(size), centre))
+        for name, size, pose in boxes:
+            self.planner.set_normal_object(name, fcl_box(size, pose))
+            self.names_in_scene.append(name)
+
+    def attach_box(self, size, offset: sapien.Pose) -> None:
+        """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link."""
+        link = self.planner.link_name_2_idx["gripper_link"]
+        self.planner.update_attached_box(np.asarray(size, dtype=np.float64), np.concatenate([offset.p, offset.q]),
+                                         link_id=link)
+
+    def in_collision(self) -> list[tuple[str, str]]:
+        full = self._sync()
+        self.planner.robot.set_qpos(full, True)
+        self.planner.planning_world.set_qpos_all(full[self.planner.move_group_joint_indices])
+        return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
+
+    def unstick(self, toward: np.ndarray, max_tries: int = 5) -> None:
+        """Move the arm a little toward `toward` while its current configuration collides in the planner
+        (the tucked arm touches the torso's convex hull there, which makes every plan from it fail)."""
+        for _ in range(max_tries):
+            if not self.in_collision():
+                return
+            cur = self.robot.arm_target
+            self.robot.move_arm(cur + 0.06 * (unwrap_like(np.asarray(toward), cur) - cur), settle=2)
+
+    # -- planning -----------------------------------------------------------------------------------
+    def _sync(self) -> np.ndarray:
+        base = self.robot.base_link_pose()
+        self.planner.set_base_pose(np.concatenate([base.p, base.q]))
+        q = self.robot.qpos()
+        full = np.zeros(len(self.full_names))
+        for k, n in enumerate(self.full_names):
+            full[k] = q[self.robot.index[n]]
+        for k, n in enumerate(self.full_names):
+            if n in ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint"):
+                full[k] = (full[k] + math.pi) % (2 * math.pi) - math.pi
+        return full
+
+    def _timed(self, fn, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            self.plan_s += time.perf_counter() - t0
+            self.plans += 1
+
+    def ik(self, pose: sapien.Pose, n_init: int = 12) -> np.ndarray | None:
+        """A collision-free arm configuration putting gripper_link at `pose` (world frame), nearest to the
+        current one; None if none was found."""
+        full = self._sync()
+        goal = self.planner.transform_goal_to_wrt_base(np.concatenate([pose.p, pose.q]))
+        status, results = self._timed(self.planner.IK, goal, full, n_init_qpos=n_init)
+        if status != "Success" or not results:
+            self.last_status = f"{status} {self.why_ik_failed(goal, full)}"
+            return None
+        idx = self.planner.move_group_joint_indices
+        cur = full[idx]
+        best = min(results, key=lambda r: float(np.abs(r[idx] - cur).sum()))
+        return np.asarray(best[idx], dtype=np.float64)
+
+    def why_ik_failed(self, goal: np.ndarray, full: np.ndarray, tries: int = 6) -> str:
+        """What blocks the IK solutions that ignore collisions (for the failure's detail)."""
+        model = self.planner.pinocchio_model
+        link = self.planner.link_name_2_idx["gripper_link"]
+        idx = self.planner.move_group_joint_indices
+        seen: dict[str, int] = {}
+        reached = 0
+        for k in range(tries):
+            q, ok, _ = model.compute_IK_CLIK(link, goal, full if k == 0 else model.get_random_configuration(), [])
+            if not ok or not self.planner.wrap_joint_limit(q):
+                continue
+            reached += 1
+            self.planner.planning_world.set_qpos_all(q[idx])
+            for c in self.planner.planning_world.collide_full():
+                key = f"{c.link_name1}/{c.object_name2 if c.object_name2 != 'robot' else c.link_name2}"
+                seen[key] = seen.get(key, 0) + 1
+        return f"(reached {reached}/{tries}; collisions: {sorted(seen, key=seen.get, reverse=True)[:3]})"
+
+    def plan_pose(self, pose: sapien.Pose, screw: bool = True, rrt: bool = True, use_attach: bool = False,
+                  planning_time: float = 1.0) -> np.ndarray | None:
+        """Arm positions (one per control step) that take gripper_link to `pose`: a straight screw motion
+        when it is collision-free, else RRTConnect. None when neither finds a path."""
+        dt = 1.0 / self.robot.control_freq
+        target = np.concatenate([pose.p, pose.q])
+        if screw:
+            full = self._sync()
+            res = self._timed(self.planner.plan_screw, target, full, time_step=dt, use_attach=use_attach)
+            self.last_status = res["status"]
+            if res["status"] == "Success" and len(res["position"]):
+                return np.asarray(res["position"])
+        if rrt:
+            full = self._sync()
+            res = self._timed(self.planner.plan_qpos_to_pose, target, full, time_step=dt, use_attach=use_attach,
+                              planning_time=planning_time)
+            self.last_status = res["status"]
+            if res["status"] == "Success" and len(res["position"]):
+                return np.asarray(res["position"])
+        return None
+
+    def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0) -> np.ndarray | None:
+        full = self._sync()
+        goal_full = full.copy()
+        idx = self.planner.move_group_joint_indices
+        goal_full[idx] = goal
+        res = self._timed(self.planner.plan_qpos_to_qpos, [goal_full], full, time_step=1.0 / self.robot.control_freq,
+                          use_attach=use_attach, planning_time=planning_time)
+        if res["status"] == "Success" and len(res["position"]):
+            return np.asarray(res["position"])
+        return None
+
+    def stats(self) -> dict:
+        return {"planner_build_s": round(self.build_s, 3), "plan_s": round(self.plan_s, 4), "plans": self.plans}

@@ -1,0 +1,163 @@
+"""Placer `surface`: put the held object down on a receptacle's top and check, from the simulator's state,
+that it rests there.
+
+Steps: pick a free spot on the receptacle's usable rectangle (away from the objects already on it, near the
+side the robot can stand at), approach the stand-off in front of it (skills/approach.py), plan the arm to a
+pose above the spot with the object as an attached box, lower it straight down until the object's bottom is
+just above the top, open the gripper (or end the kinematic attachment), lift the hand away, and wait a short
+settle time. Success: the object's bottom lies within `REST_TOL` of the receptacle's top, its centre inside
+the receptacle's footprint, it touches the receptacle, and it barely moves over the settle time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import sapien
+
+from plugins.types import SkillResult
+from skills.approach import local_extents, stand_offs, standoff_plan, top_down
+from skills.grasping import approach_entity
+from skills.motion import ArmPlanner
+from skills.navigation import DriveParams
+from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
+
+DROP = 0.015  # object bottom this far above the top when released
+ABOVE = 0.10  # the hand comes down from this far above the release pose
+REST_TOL = 0.02
+SETTLE_STEPS = 20  # 1 s at 20 Hz
+STILL_SPEED = 0.02  # m/s
+
+
+def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) -> list[tuple[float, float, float]]:
+    """Free spots (x, y, reach) on the receptacle's top with a stand-off, easiest reach first."""
+    rec = world.spec.receptacle(receptacle_id)
+    sx0, sy0, sx1, sy1 = rec.surface
+    margin = radius + 0.02
+    others = []
+    for obj in world.spec.objects:
+        if obj.id == exclude:
+            continue
+        p = world.actor(obj.id).pose.sp.p
+        others.append((float(p[0]), float(p[1]), obj.radius))
+    spots = []
+    for lx in np.linspace(sx0 + margin, sx1 - margin, 7) if sx1 - sx0 > 2 * margin else [(sx0 + sx1) / 2]:
+        for ly in np.linspace(sy0 + margin, sy1 - margin, 5) if sy1 - sy0 > 2 * margin else [(sy0 + sy1) / 2]:
+            x, y = rec.to_world(float(lx), float(ly))
+            if any(math.dist((x, y), (ox, oy)) < radius + r + 0.03 for ox, oy, r in others):
+                continue
+            options = stand_offs(world.spec, receptacle_id, (x, y), plan)
+            if options:
+                spots.append((x, y, options[0].reach))
+    return sorted(spots, key=lambda s: s[2])
+
+
+def rests_on(world, entity_id: str, receptacle_id: str, steps_run) -> dict:
+    """Measure whether `entity_id` rests on `receptacle_id`: run `steps_run(n)` for the settle time and
+    compare the object's pose before and after (simulator state only)."""
+    actor = world.actor(entity_id)
+    rec = world.spec.receptacle(receptacle_id)
+    before = actor.pose.sp.p.copy()
+    steps_run(SETTLE_STEPS)
+    after = actor.pose.sp
+    lo, _ = local_extents(actor)
+    bottom = float(after.p[2] + lo[2]) if abs(after.to_transformation_matrix()[2, 2]) > 0.9 else float(after.p[2])
+    fx0, fy0, fx1, fy1 = rec.footprint
+    inside = fx0 <= after.p[0] <= fx1 and fy0 <= after.p[1] <= fy1
+    speed = float(np.linalg.norm(after.p - before)) / (SETTLE_STEPS / world.base.control_freq)
+    force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(receptacle_id))
+    touching = bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
+    height_err = abs(bottom - rec.top_height)
+    ok = inside and touching and height_err < REST_TOL and speed < STILL_SPEED
+    return {"rests": ok, "inside_footprint": inside, "touching": touching, "height_error_m": round(height_err, 4),
+            "settle_speed_mps": round(speed, 4), "final_position": [round(float(v), 4) for v in after.p]}
+
+
+class SurfacePlacer:
+    """`surface`: place on the receptacle's top; success from the simulator (see the module docstring)."""
+
+    name = "surface"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.planning_time = float(config.get("planning_time", 1.0))
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+
+    def place(self, world, receptacle_id: str) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        steps0 = robot.steps
+        detail: dict = {"placer": self.name, "receptacle": receptacle_id}
+        held = robot.held
+        if held is None:
+            return SkillResult(False, "nothing is held", detail)
+        detail.update(entity=held.entity_id, kinematic=held.kinematic)
+        if "standoff_plan" not in robot.cache:
+            robot.cache["standoff_plan"] = standoff_plan(world.spec)
+        radius = world.spec.object(held.entity_id).radius
+        spots = place_spots(world, receptacle_id, radius, held.entity_id, robot.cache["standoff_plan"])
+        if not spots:
+            return SkillResult(False, f"no free spot on {receptacle_id} that the robot can reach", detail)
+        result = None
+        for k, (x, y, _) in enumerate(spots[:3]):
+            fail = approach_entity(world, robot, receptacle_id, (x, y), detail, self.drive)
+            if fail is not None:
+                result = fail
+                continue
+            result = self._put_down(world, robot, receptacle_id, (x, y), detail)
+            detail["spot"] = [round(x, 3), round(y, 3), k]
+            if result is not None:
+                break
+        detail.update(env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
+        if result is None:
+            return SkillResult(False, detail.get("reason", "could not put the object down"), detail)
+        return SkillResult(result.success, result.reason, detail)
+
+    def _put_down(self, world, robot: Robot, receptacle_id: str, spot, detail: dict) -> SkillResult | None:
+        held = robot.held
+        actor = held.actor
+        top = world.spec.receptacle(receptacle_id).top_height
+        planner = ArmPlanner(robot, self.cache_dir)
+        planner.set_scene(world, spot, exclude=(held.entity_id,))
+        offset = robot.tcp_pose().inv() * actor.pose.sp  # tcp -> object, as it hangs now
+        lo, hi = local_extents(actor)
+        planner.attach_box(list(hi - lo + 0.01), offset * sapien.Pose((lo + hi) / 2))
+        bottom_in_obj = np.array([0.0, 0.0, lo[2]])
+        base = robot.base_pose()
+        reach = math.atan2(spot[1] - base.y, spot[0] - base.x)
+        for yaw in (reach + math.pi / 2, reach - math.pi / 2, reach, reach + math.pi):
+            tcp = top_down(spot[0], spot[1], 0.0, yaw)
+            obj_pose = tcp * offset
+            bottom = obj_pose * sapien.Pose(bottom_in_obj)
+            # shift the hand so the object's bottom centre lands on the spot, DROP above the top
+            shift = np.array([spot[0], spot[1], top + DROP]) - bottom.p
+            release = sapien.Pose(tcp.p + shift, tcp.q)
+            above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
+            traj = planner.plan_pose(above, screw=False, use_attach=True, planning_time=self.planning_time)
+            if traj is None:
+                detail["reason"] = f"no path above the spot ({planner.last_status})"
+                continue
+            robot.follow(traj)
+            down = planner.plan_pose(release, rrt=False, use_attach=False)
+            if down is None:
+                down = np.array([robot.arm_target])
+            robot.follow(down, settle=10, tol=0.01)
+            detail["release_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4)
+            robot.release()
+            robot.set_gripper(GRIPPER_OPEN, steps=8)
+            up = planner.plan_pose(above, rrt=False)
+            robot.follow(up if up is not None else np.array([robot.arm_target]))
+            check = rests_on(world, held.entity_id, receptacle_id, lambda n: robot.step(n=n))
+            detail.update(check, **planner.stats())
+            self._retract(robot, planner)
+            ok = check["rests"]
+            return SkillResult(ok, "" if ok else "object does not rest on the receptacle", detail)
+        return None
+
+    def _retract(self, robot: Robot, planner: ArmPlanner) -> None:
+        traj = planner.plan_qpos(np.asarray(CARRY_ARM), planning_time=0.5)
+        if traj is not None:
+            robot.follow(traj, settle=0)
