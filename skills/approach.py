@@ -92,6 +92,19 @@ def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0
 
 def local_extents(actor) -> tuple[np.ndarray, np.ndarray]:
     """Bounds (lo, hi) of an object's collision shapes in its own frame, read from the simulator."""
+    pts = local_points(actor)
+    return pts.min(0), pts.max(0)
+
+
+def lowest_point(actor) -> float:
+    """World z of the object's lowest collision point as it lies now (upright or toppled)."""
+    pose = actor.pose.sp
+    m = pose.to_transformation_matrix()
+    return float((local_points(actor) @ m[:3, :3].T + m[:3, 3])[:, 2].min())
+
+
+def local_points(actor) -> np.ndarray:
+    """Corner points of the object's collision shapes (box corners, mesh vertices) in its own frame."""
     body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
     pts = []
     for shape in body.get_collision_shapes():
@@ -99,7 +112,8 @@ def local_extents(actor) -> tuple[np.ndarray, np.ndarray]:
         m = lp.to_transformation_matrix()
         if isinstance(shape, sapien.physx.PhysxCollisionShapeBox):
             h = shape.get_half_size()
-            corners = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            corners = np.array([[sx * h[0], sy * h[1], sz * h[2]]
+                                for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
         elif isinstance(shape, sapien.physx.PhysxCollisionShapeSphere):
             r = shape.get_radius()
             corners = np.array([[sx * r, sy * r, sz * r] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
@@ -110,8 +124,7 @@ def local_extents(actor) -> tuple[np.ndarray, np.ndarray]:
         else:  # convex mesh
             corners = np.asarray(shape.get_vertices()) * np.asarray(shape.get_scale())
         pts.append(corners @ m[:3, :3].T + m[:3, 3])
-    allp = np.concatenate(pts)
-    return allp.min(0), allp.max(0)
+    return np.concatenate(pts)
 
 
 @dataclass(frozen=True)
@@ -147,6 +160,7 @@ def grasp_candidates(actor, reach_yaw: float, surface_top: float,
             out.append((badness, GraspCandidate(top_down(centre[0], centre[1], z, cy), width, cy)))
             if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
                 for k, tilt in enumerate(TILTS):
-                    out.append((badness + 1.0 + k, GraspCandidate(top_down(centre[0], centre[1], z, cy, tilt), width, cy)))
+                    lean = top_down(centre[0], centre[1], z, cy, tilt)
+                    out.append((badness + 1.0 + k, GraspCandidate(lean, width, cy)))
     out.sort(key=lambda t: t[0])
     return [c for _, c in out], min(widths.values())

@@ -181,8 +181,7 @@ class KinematicAttachGrasper:
             if q is None:
                 continue
             robot.teleport_arm(q)
-            robot.gripper = GRIPPER_CLOSED
-            robot.attach(target_id, actor, kinematic=True)
+            robot.attach(target_id, actor, kinematic=True)  # the fingers stay open: nothing to squeeze
             robot.teleport_arm(np.asarray(CARRY_ARM))
             robot.step(n=2)
             moved = float(np.linalg.norm(actor.pose.sp.p - start))

@@ -55,7 +55,7 @@ def receptacle_boxes(spec) -> list[tuple[str, list[float], sapien.Pose]]:
         root = sapien.Pose([rec.position[0], rec.position[1], 0.0], q)
         for k, part in enumerate(kind.parts):
             local = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
-            size = [2 * max(part.half[0] * w, 0.005), 2 * max(part.half[1] * d, 0.005), 2 * max(part.half[2] * h, 0.005)]
+            size = [2 * max(half * dim, 0.005) for half, dim in zip(part.half, (w, d, h), strict=True)]
             out.append((f"{rec.id}_{k}", size, root * local))
     for wall in spec.walls:
         length = math.hypot(wall.x1 - wall.x0, wall.y1 - wall.y0) + wall.thickness

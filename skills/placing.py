@@ -18,7 +18,7 @@ import numpy as np
 import sapien
 
 from plugins.types import SkillResult
-from skills.approach import local_extents, stand_offs, standoff_plan, top_down
+from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan, top_down
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
@@ -28,6 +28,7 @@ DROP = 0.015  # object bottom this far above the top when released
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 REST_TOL = 0.02
 SETTLE_STEPS = 20  # 1 s at 20 Hz
+STILL_WINDOW = 6  # the last steps of the settle time, over which the object must be still
 STILL_SPEED = 0.02  # m/s
 
 
@@ -35,7 +36,7 @@ def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) ->
     """Free spots (x, y, reach) on the receptacle's top with a stand-off, easiest reach first."""
     rec = world.spec.receptacle(receptacle_id)
     sx0, sy0, sx1, sy1 = rec.surface
-    margin = radius + 0.02
+    margin = 0.8 * radius + 0.01  # a wide object may overhang the edge a little, its centre well inside
     others = []
     for obj in world.spec.objects:
         if obj.id == exclude:
@@ -43,10 +44,10 @@ def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) ->
         p = world.actor(obj.id).pose.sp.p
         others.append((float(p[0]), float(p[1]), obj.radius))
     spots = []
-    for lx in np.linspace(sx0 + margin, sx1 - margin, 7) if sx1 - sx0 > 2 * margin else [(sx0 + sx1) / 2]:
+    for lx in np.linspace(sx0 + margin, sx1 - margin, 9) if sx1 - sx0 > 2 * margin else [(sx0 + sx1) / 2]:
         for ly in np.linspace(sy0 + margin, sy1 - margin, 5) if sy1 - sy0 > 2 * margin else [(sy0 + sy1) / 2]:
             x, y = rec.to_world(float(lx), float(ly))
-            if any(math.dist((x, y), (ox, oy)) < radius + r + 0.03 for ox, oy, r in others):
+            if any(math.dist((x, y), (ox, oy)) < radius + r + 0.015 for ox, oy, r in others):
                 continue
             options = stand_offs(world.spec, receptacle_id, (x, y), plan)
             if options:
@@ -59,14 +60,14 @@ def rests_on(world, entity_id: str, receptacle_id: str, steps_run) -> dict:
     compare the object's pose before and after (simulator state only)."""
     actor = world.actor(entity_id)
     rec = world.spec.receptacle(receptacle_id)
+    steps_run(SETTLE_STEPS - STILL_WINDOW)
     before = actor.pose.sp.p.copy()
-    steps_run(SETTLE_STEPS)
+    steps_run(STILL_WINDOW)
     after = actor.pose.sp
-    lo, _ = local_extents(actor)
-    bottom = float(after.p[2] + lo[2]) if abs(after.to_transformation_matrix()[2, 2]) > 0.9 else float(after.p[2])
+    bottom = lowest_point(actor)
     fx0, fy0, fx1, fy1 = rec.footprint
     inside = fx0 <= after.p[0] <= fx1 and fy0 <= after.p[1] <= fy1
-    speed = float(np.linalg.norm(after.p - before)) / (SETTLE_STEPS / world.base.control_freq)
+    speed = float(np.linalg.norm(after.p - before)) / (STILL_WINDOW / world.base.control_freq)
     force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(receptacle_id))
     touching = bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
     height_err = abs(bottom - rec.top_height)
@@ -128,14 +129,16 @@ class SurfacePlacer:
         bottom_in_obj = np.array([0.0, 0.0, lo[2]])
         base = robot.base_pose()
         reach = math.atan2(spot[1] - base.y, spot[0] - base.x)
-        for yaw in (reach + math.pi / 2, reach - math.pi / 2, reach, reach + math.pi):
+        tries = [(yaw, above) for above in (ABOVE, 0.03)
+                 for yaw in (reach + math.pi / 2, reach - math.pi / 2, reach, reach + math.pi)]
+        for yaw, height in tries:
             tcp = top_down(spot[0], spot[1], 0.0, yaw)
             obj_pose = tcp * offset
             bottom = obj_pose * sapien.Pose(bottom_in_obj)
             # shift the hand so the object's bottom centre lands on the spot, DROP above the top
             shift = np.array([spot[0], spot[1], top + DROP]) - bottom.p
             release = sapien.Pose(tcp.p + shift, tcp.q)
-            above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
+            above = sapien.Pose(release.p + np.array([0.0, 0.0, height]), release.q)
             traj = planner.plan_pose(above, screw=False, use_attach=True, planning_time=self.planning_time)
             if traj is None:
                 detail["reason"] = f"no path above the spot ({planner.last_status})"
@@ -146,8 +149,9 @@ class SurfacePlacer:
                 down = np.array([robot.arm_target])
             robot.follow(down, settle=10, tol=0.01)
             detail["release_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4)
-            robot.release()
+            # open first: a kinematic object overlaps the fingers and must not collide with them when freed
             robot.set_gripper(GRIPPER_OPEN, steps=8)
+            robot.release()
             up = planner.plan_pose(above, rrt=False)
             robot.follow(up if up is not None else np.array([robot.arm_target]))
             check = rests_on(world, held.entity_id, receptacle_id, lambda n: robot.step(n=n))
