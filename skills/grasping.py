@@ -96,6 +96,7 @@ class MplibGrasper:
             detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
             return None
         robot.set_gripper(GRIPPER_OPEN, steps=3)
+        robot.unfold()
         planner.unstick(np.asarray(CARRY_ARM))
         for k, cand in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)

@@ -38,6 +38,11 @@ TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the 
 # held object hangs upright above the base's front. Found once with mplib's IK (collision-free) and kept as
 # data: cheaper than solving it in every episode.
 CARRY_ARM = (0.914, -0.865, 0.898, -1.567, 0.589, -1.991, 1.942)
+# From the tucked arm (worlds.env.TUCKED_ARM) to CARRY_ARM: straighten the wrist, raise the shoulder, then
+# unfold; every segment checked collision-free in the planner (the direct joint path hits the base).
+UNFOLD = ((1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0), (1.32, 0.0, -0.2, 1.72, 0.0, 0.0, 0.0),
+          (1.32, -0.8, 0.0, 0.0, 0.0, 0.0, 0.0), CARRY_ARM)
+TUCKED = (1.32, 1.40, -0.2, 1.72, 0.0, 1.66, 0.0)
 
 
 @dataclass
@@ -137,6 +142,13 @@ class Robot:
         goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
         n = max(2, int(math.ceil(np.abs(goal - start).max() / speed * self.control_freq)))
         return self.follow([start + (goal - start) * t for t in np.linspace(0, 1, n + 1)[1:]], settle)
+
+    def unfold(self, speed: float = 1.5) -> None:
+        """Bring the arm from the tucked pose to the carry pose along UNFOLD (no-op when not tucked)."""
+        if np.abs(self.arm_qpos() - np.asarray(TUCKED)).max() > 0.15:
+            return
+        for q in UNFOLD:
+            self.move_arm(np.asarray(q), speed=speed, settle=2)
 
     def set_gripper(self, value: float, steps: int = 12) -> None:
         self.gripper = value
