@@ -1,0 +1,25 @@
+"""Shared fixtures of the skills tests: ONE SAPIEN env per test session (a `WorldLoader`; building the env and
+compiling shaders costs seconds), and a world reloaded fresh for each test that drives it."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def skills_loader(tmp_path_factory):
+    """The session's WorldLoader; the prepared planning URDF goes to a session cache folder."""
+    from worlds.env import WorldLoader
+
+    os.environ.setdefault("FETCHCARRY_CACHE", str(tmp_path_factory.mktemp("fetchcarry-cache")))
+    loader = WorldLoader({})
+    yield loader
+    loader.close()
+
+
+@pytest.fixture
+def fresh_world(skills_loader):
+    """`fresh_world(world_id)` loads the world anew (objects back where the spec puts them)."""
+    return skills_loader.load

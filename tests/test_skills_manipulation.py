@@ -1,0 +1,103 @@
+"""Grasp and place, asserted from simulator state: the object is lifted off its surface and held; after
+placing it rests on the chosen receptacle. Also the plugin registration and the planning-URDF cache."""
+
+from __future__ import annotations
+
+import pytest
+
+from plugins.types import Pose2D
+from tests.fixtures_skills import fresh_world, skills_loader  # noqa: F401
+
+WORLD = "w5"
+TARGET = "obj9"  # a toy block on a table (graspable: 7 cm wide)
+RECEPTACLE = "rec7"
+
+
+def test_plugins_are_registered():
+    from plugins import Registry
+
+    reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
+    assert {"planar", "teleport"} <= set(reg.names("navigator"))
+    assert {"mplib", "kinematic-attach"} <= set(reg.names("grasper"))
+    assert "surface" in reg.names("placer")
+
+
+def test_planning_urdf_is_prepared_once(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from skills.planning_urdf import prepared_urdf
+
+    first = prepared_urdf(tmp_path)
+    assert prepared_urdf(tmp_path) == first  # cached
+    root = ET.parse(first).getroot()
+    kinds = {j.get("name"): j.get("type") for j in root.findall("joint")}
+    assert kinds["root_x_axis_joint"] == kinds["torso_lift_joint"] == "fixed"
+    assert "continuous" not in kinds.values()
+    assert first.with_suffix(".srdf").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == [first.parent.name]  # no temporary folders left
+
+
+def _episode(world, navigator, grasper, placer):
+    from skills.episode import run_episode
+
+    return run_episode(world, navigator, grasper, placer, TARGET, RECEPTACLE)
+
+
+@pytest.mark.slow
+def test_kinematic_attach_and_surface_place(fresh_world):  # noqa: F811
+    from skills.approach import lowest_point
+    from skills.grasping import KinematicAttachGrasper
+    from skills.navigation import TeleportNavigator
+    from skills.placing import SurfacePlacer
+
+    world = fresh_world(WORLD)
+    ep = _episode(world, TeleportNavigator(), KinematicAttachGrasper(), SurfacePlacer())
+    assert ep.grasped, ep.results["grasp"].reason
+    assert ep.results["grasp"].detail["lifted_m"] > 0.05
+    assert ep.placed, ep.results["place"].reason
+    pos = world.actor(TARGET).pose.sp.p
+    rec = world.spec.receptacle(RECEPTACLE)
+    x0, y0, x1, y1 = rec.footprint
+    assert x0 <= pos[0] <= x1 and y0 <= pos[1] <= y1
+    assert abs(lowest_point(world.actor(TARGET)) - rec.top_height) < 0.02
+
+
+@pytest.mark.slow
+def test_mplib_grasp_lifts_and_holds(fresh_world):  # noqa: F811
+    from skills.grasping import MplibGrasper
+    from skills.navigation import TeleportNavigator
+
+    world = fresh_world(WORLD)
+    obj = world.spec.object(TARGET)
+    top = world.spec.receptacle(obj.on).top_height
+    from skills.episode import image_pose_for
+
+    TeleportNavigator().navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room))
+    res = MplibGrasper().grasp(world, TARGET)
+    assert res.success, res.reason
+    actor = world.actor(TARGET)
+    assert float(actor.pose.sp.p[2]) > top + 0.05  # off its surface, in the carry pose
+    assert bool(world.base.agent.is_grasping(actor)[0])  # held by the fingers (ManiSkill's check)
+    assert res.detail["plan_s"] > 0 and res.detail["env_steps"] > 0
+
+
+def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):  # noqa: F811
+    from skills.grasping import MplibGrasper
+    from skills.navigation import TeleportNavigator
+
+    world = fresh_world(WORLD)
+    wide = next(o for o in world.spec.objects if o.category in ("plate", "ball", "book"))
+    from skills.episode import image_pose_for
+
+    TeleportNavigator().navigate(world, image_pose_for(world.spec, wide.position[:2], wide.room))
+    res = MplibGrasper().grasp(world, wide.id)
+    assert not res.success and "too wide" in res.reason
+
+
+def test_place_without_holding_fails(fresh_world):  # noqa: F811
+    from skills.placing import SurfacePlacer
+
+    world = fresh_world(WORLD)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    res = SurfacePlacer().place(world, RECEPTACLE)
+    assert not res.success and res.reason == "nothing is held"
