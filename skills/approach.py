@@ -43,8 +43,14 @@ class StandOff:
     reach: float  # horizontal distance from the shoulder to the target point
 
 
-def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: FloorPlan) -> list[StandOff]:
-    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first."""
+LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
+
+
+def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: FloorPlan,
+               lead_plan: FloorPlan | None = None) -> list[StandOff]:
+    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first. With `lead_plan`
+    (the navigation grid), the lead point LEAD further out must be free there too: the base turns on the
+    spot at the lead point, with the arm in its carry pose."""
     rec = spec.receptacle(receptacle_id)
     x0, y0, x1, y1 = rec.footprint
     px, py = point
@@ -63,6 +69,8 @@ def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: Floor
                 continue
             # face the target (not only the edge), so the arm reaches straight ahead
             yaw = math.atan2(py - sy, px - sx)
+            if lead_plan is not None and not lead_plan.is_free(sx - LEAD * math.cos(yaw), sy - LEAD * math.sin(yaw)):
+                continue
             shoulder = (sx + SHOULDER_FORWARD * math.cos(yaw), sy + SHOULDER_FORWARD * math.sin(yaw))
             out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point)))
             break

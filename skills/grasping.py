@@ -15,10 +15,10 @@ import time
 import numpy as np
 import sapien
 
-from plugins.types import SkillResult
-from skills.approach import grasp_candidates, stand_offs, standoff_plan
+from plugins.types import Pose2D, SkillResult
+from skills.approach import LEAD, MAX_OPENING, grasp_candidates, local_extents, stand_offs, standoff_plan
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams, drive
+from skills.navigation import DriveParams, drive, floor_plan
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
@@ -37,16 +37,20 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
     ran last (driving when none did). Returns a failed SkillResult, or None on success."""
     if "standoff_plan" not in robot.cache:
         robot.cache["standoff_plan"] = standoff_plan(world.spec)
-    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"])
+    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world))
     if not options:
         return SkillResult(False, f"no place to stand in front of {receptacle_id}", detail)
     best = options[0]
     detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
                                                       round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
-    if robot.approach is not None:
-        res = robot.approach(world, best.pose)
-    else:
-        res = drive(world, best.pose, drive_params)
+    go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+    # First to a point LEAD metres further out, turning there in open floor to face the target, then straight
+    # in: a base turning on the spot at the stand-off would sweep the carried arm over the furniture.
+    pose = best.pose
+    lead = Pose2D(pose.x - LEAD * math.cos(pose.yaw), pose.y - LEAD * math.sin(pose.yaw), pose.yaw)
+    res = go(world, lead)
+    if res.success:
+        res = go(world, pose)
     detail["approach"] = {k: v for k, v in res.detail.items() if k != "path"}
     if not res.success:
         return SkillResult(False, f"approach failed: {res.reason}", detail)
@@ -79,10 +83,17 @@ class MplibGrasper:
         detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
         top = world.spec.receptacle(obj.on).top_height
         p = actor.pose.sp.p
+        lo, hi = local_extents(actor)
+        width = float(min(hi[:2] - lo[:2]))
+        if width > MAX_OPENING:  # known before moving: no top-down grasp closes around it
+            detail["width"] = round(width, 3)
+            return SkillResult(False, f"object too wide for the gripper ({width:.3f} m)", detail)
+        # Unfold here, at the image pose in open floor: the unfolding arm sweeps wide of the base.
+        robot.raise_torso()
+        robot.unfold()
         fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
         if fail is not None:
             return fail
-        robot.raise_torso()
         planner = ArmPlanner(robot, self.cache_dir)
         planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
         cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
@@ -96,15 +107,14 @@ class MplibGrasper:
             detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
             return None
         robot.set_gripper(GRIPPER_OPEN, steps=3)
-        robot.unfold()
         planner.unstick(np.asarray(CARRY_ARM))
         for k, cand in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
-            traj = planner.plan_pose(pre, screw=False, planning_time=self.planning_time)
+            traj = planner.plan_pose(pre, planning_time=self.planning_time)
             if traj is None:
                 detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
                 continue
-            robot.follow(traj)
+            robot.follow(traj, settle=15, tol=0.01)
             detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
             down = planner.plan_pose(cand.pose, rrt=False)
             if down is None:
@@ -114,10 +124,16 @@ class MplibGrasper:
             robot.set_gripper(GRIPPER_CLOSED, steps=15)
             detail["candidate"] = k
             detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
-            up = planner.plan_pose(sapien.Pose(cand.pose.p + np.array([0.0, 0.0, LIFT]), cand.pose.q), rrt=False)
-            if up is None:  # straight up is blocked only by what the object touches; lift by the joints
-                up = np.array([robot.arm_target])
-            robot.follow(up)
+            lift = sapien.Pose(robot.tcp_pose().p + np.array([0.0, 0.0, LIFT]), robot.tcp_pose().q)
+            up = planner.plan_pose(lift, rrt=False)
+            detail["lift_plan"] = planner.last_status
+            if up is not None:
+                robot.follow(up, settle=10)
+            else:  # the screw motion can stall at a joint limit: a short joint-space move to an IK solution
+                q = planner.ik(lift)
+                detail["lift_ik"] = planner.last_status if q is None else "Success"
+                if q is not None:
+                    robot.move_arm(q, speed=0.6)
             lifted = float(actor.pose.sp.p[2]) - top
             grasping = bool(robot.agent.is_grasping(actor)[0])
             detail.update(lifted_m=round(lifted, 4), is_grasping=grasping)
@@ -140,11 +156,14 @@ class MplibGrasper:
         lo_hi = actor.pose.sp
         offset = robot.tcp_pose().inv() * lo_hi
         planner.attach_box([0.08, 0.08, 0.1], offset)
-        traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
+        # slowly and straight when that is free: a fast swing flings a friction-held object out
+        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.8)
+        if traj is None:
+            traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
         if traj is not None:
             robot.follow(traj)
         else:
-            robot.move_arm(np.asarray(CARRY_ARM), speed=0.8)
+            robot.move_arm(np.asarray(CARRY_ARM), speed=0.6)
 
 
 class KinematicAttachGrasper:

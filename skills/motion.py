@@ -184,24 +184,51 @@ class ArmPlanner:
 
     def plan_pose(self, pose: sapien.Pose, screw: bool = True, rrt: bool = True, use_attach: bool = False,
                   planning_time: float = 1.0) -> np.ndarray | None:
-        """Arm positions (one per control step) that take gripper_link to `pose`: a straight screw motion
-        when it is collision-free, else RRTConnect. None when neither finds a path."""
-        dt = 1.0 / self.robot.control_freq
-        target = np.concatenate([pose.p, pose.q])
+        """Arm positions (one per control step) that take gripper_link to `pose`: an IK solution near the
+        current configuration reached by a straight joint-space path when that path is collision-free (the
+        common case for short moves: descend, lift, retreat), else a screw motion, else RRTConnect
+        (`rrt=False` for moves that must stay short and straight). None when nothing was found."""
+        goal = self.ik(pose)
+        if goal is not None:
+            path = self.straight(goal, use_attach)
+            if path is not None:
+                return path
         if screw:
             full = self._sync()
-            res = self._timed(self.planner.plan_screw, target, full, time_step=dt, use_attach=use_attach)
+            res = self._timed(self.planner.plan_screw, np.concatenate([pose.p, pose.q]), full,
+                              time_step=1.0 / self.robot.control_freq, use_attach=use_attach)
             self.last_status = res["status"]
             if res["status"] == "Success" and len(res["position"]):
                 return np.asarray(res["position"])
-        if rrt:
-            full = self._sync()
-            res = self._timed(self.planner.plan_qpos_to_pose, target, full, time_step=dt, use_attach=use_attach,
-                              planning_time=planning_time)
-            self.last_status = res["status"]
-            if res["status"] == "Success" and len(res["position"]):
-                return np.asarray(res["position"])
+        if rrt and goal is not None:
+            return self.plan_qpos(goal, use_attach=use_attach, planning_time=planning_time)
         return None
+
+    def straight(self, goal: np.ndarray, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
+                 check_every: float = 0.05) -> np.ndarray | None:
+        """The straight joint-space path from the current arm configuration to `goal`, sampled one point
+        per control step, if every `check_every` rad along it is collision-free; else None."""
+        full = self._sync()
+        idx = self.planner.move_group_joint_indices
+        start = full[idx]
+        goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
+        span = float(np.abs(goal - start).max())
+        world = self.planner.planning_world
+        world.set_use_attach(use_attach)
+        t0 = time.perf_counter()
+        try:
+            for t in np.linspace(0.0, 1.0, max(2, int(span / check_every) + 1))[1:]:
+                world.set_qpos_all(start + (goal - start) * t)
+                if world.collide_full():
+                    self.last_status = "straight path collides"
+                    return None
+        finally:
+            world.set_use_attach(False)
+            self.plan_s += time.perf_counter() - t0
+        n = max(2, int(np.ceil(span / speed * self.robot.control_freq)))
+        s = np.linspace(0.0, 1.0, n + 1)[1:]
+        s = 0.5 - 0.5 * np.cos(np.pi * s)  # ease in and out: no velocity jumps at the ends
+        return start + (goal - start) * s[:, None]
 
     def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0) -> np.ndarray | None:
         full = self._sync()
@@ -210,6 +237,7 @@ class ArmPlanner:
         goal_full[idx] = goal
         res = self._timed(self.planner.plan_qpos_to_qpos, [goal_full], full, time_step=1.0 / self.robot.control_freq,
                           use_attach=use_attach, planning_time=planning_time)
+        self.last_status = res["status"]
         if res["status"] == "Success" and len(res["position"]):
             return np.asarray(res["position"])
         return None

@@ -171,9 +171,12 @@ class BaseDriver:
         self.robot.step(base=(self.v, w))
 
     def turn_to(self, yaw: float, budget: int) -> int:
+        # The yaw joint is continuous (unbounded): fix the absolute target once, so a half turn does not
+        # dither between +pi and -pi.
+        target = self.robot.base_pose().yaw + wrap(yaw - self.robot.base_pose().yaw)
         used = 0
         while used < budget:
-            err = wrap(yaw - self.robot.base_pose().yaw)
+            err = target - self.robot.base_pose().yaw
             if abs(err) < self.p.yaw_tol:
                 break
             w = float(np.clip(2.5 * err, -self.p.max_turn, self.p.max_turn))
@@ -201,8 +204,8 @@ class BaseDriver:
             sign = -1.0 if reverse else 1.0
             err = wrap(heading + (math.pi if reverse else 0.0) - pose.yaw)
             along = dist * math.cos(err)
-            if along < 0 and dist < 0.1:  # overshot the point: stop here rather than circle it
-                break
+            if (along < 0 and dist < 0.1) or (final and dist < 0.08 and abs(err) > 0.5):
+                break  # overshot, or beside the point: a base that cannot move sideways would circle it
             speed = min(self.p.max_speed, 1.5 * dist if final else self.p.max_speed, 1.0 * dist + 0.15)
             if abs(err) > 0.6:  # far off heading: turn on the spot first
                 speed = 0.0

@@ -21,7 +21,7 @@ from plugins.types import SkillResult
 from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan, top_down
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams
+from skills.navigation import DriveParams, floor_plan
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
 
 DROP = 0.015  # object bottom this far above the top when released
@@ -49,7 +49,7 @@ def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) ->
             x, y = rec.to_world(float(lx), float(ly))
             if any(math.dist((x, y), (ox, oy)) < radius + r + 0.015 for ox, oy, r in others):
                 continue
-            options = stand_offs(world.spec, receptacle_id, (x, y), plan)
+            options = stand_offs(world.spec, receptacle_id, (x, y), plan, floor_plan(world))
             if options:
                 spots.append((x, y, options[0].reach))
     return sorted(spots, key=lambda s: s[2])
@@ -139,7 +139,7 @@ class SurfacePlacer:
             shift = np.array([spot[0], spot[1], top + DROP]) - bottom.p
             release = sapien.Pose(tcp.p + shift, tcp.q)
             above = sapien.Pose(release.p + np.array([0.0, 0.0, height]), release.q)
-            traj = planner.plan_pose(above, screw=False, use_attach=True, planning_time=self.planning_time)
+            traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
             if traj is None:
                 detail["reason"] = f"no path above the spot ({planner.last_status})"
                 continue

@@ -34,10 +34,11 @@ GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully o
 GRIPPER_CLOSED = -1.0  # -1 = -0.01 m target: squeezes thin objects with force
 TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the torso here
 
-# Arm pose for carrying: gripper pointing down 0.35 m ahead of the base centre at 1.25 m (torso up), so a
-# held object hangs upright above the base's front. Found once with mplib's IK (collision-free) and kept as
-# data: cheaper than solving it in every episode.
-CARRY_ARM = (0.914, -0.865, 0.898, -1.567, 0.589, -1.991, 1.942)
+# Arm pose for carrying: gripper pointing down 0.22 m ahead of the base centre at 1.3 m (torso up), so a
+# held object hangs upright above the base's front and every arm link stays within 0.32 m of the base
+# centre, inside the margin the floor plan keeps (a wider carry pose hit walls when the base turned).
+# Found once with mplib's IK (collision-free) and kept as data: cheaper than solving it in every episode.
+CARRY_ARM = (1.19, -1.034, 0.572, -1.541, 0.316, -2.044, 1.843)
 # From the tucked arm (worlds.env.TUCKED_ARM) to CARRY_ARM: straighten the wrist, raise the shoulder, then
 # unfold; every segment checked collision-free in the planner (the direct joint path hits the base).
 UNFOLD = ((1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0), (1.32, 0.0, -0.2, 1.72, 0.0, 0.0, 0.0),
