@@ -41,7 +41,7 @@ def _episodes(world_ids: list[str], per_world: int, loader):
 
 def measure(pipeline: str, world_ids: list[str], per_world: int, loader, log=None) -> dict:
     from plugins import Registry
-    from skills.approach import MAX_OPENING
+    from skills.approach import MAX_OPENING, local_extents
     from skills.episode import run_episode
 
     names = {"mplib": ("planar", "mplib", "surface"), "fast": ("teleport", "kinematic-attach", "surface")}[pipeline]
@@ -51,9 +51,10 @@ def measure(pipeline: str, world_ids: list[str], per_world: int, loader, log=Non
     rows = []
     for wid, target, rec in _episodes(world_ids, per_world, loader):
         world = loader.load(wid)
+        lo, hi = local_extents(world.actor(target))  # before the episode moves it
+        width = float(min(hi[:2] - lo[:2]))
         ep = run_episode(world, nav, grasper, placer, target, rec)
         g = ep.results.get("grasp")
-        width = g.detail.get("width", 0.0) if g else 0.0
         rows.append({"world": wid, "target": target, "receptacle": rec, "skill_s": ep.skill_s,
                      "grasp_tried": g is not None, "grasped": ep.grasped, "graspable": width <= MAX_OPENING,
                      "place_tried": "place" in ep.results, "placed": ep.placed,

@@ -41,6 +41,7 @@ class StandOff:
     pose: Pose2D
     side: str
     reach: float  # horizontal distance from the shoulder to the target point
+    lead_free: bool = True  # the lead point LEAD further out is free on the navigation grid
 
 
 LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
@@ -69,12 +70,13 @@ def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: Floor
                 continue
             # face the target (not only the edge), so the arm reaches straight ahead
             yaw = math.atan2(py - sy, px - sx)
-            if lead_plan is not None and not lead_plan.is_free(sx - LEAD * math.cos(yaw), sy - LEAD * math.sin(yaw)):
-                continue
+            lead_free = lead_plan is None or lead_plan.is_free(sx - LEAD * math.cos(yaw), sy - LEAD * math.sin(yaw))
             shoulder = (sx + SHOULDER_FORWARD * math.cos(yaw), sy + SHOULDER_FORWARD * math.sin(yaw))
-            out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point)))
-            break
-    return sorted(out, key=lambda s: s.reach)
+            out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point), lead_free))
+            if lead_free:
+                break
+    # a free lead point first (turning there is safe), then the nearest reach
+    return sorted(out, key=lambda s: (not s.lead_free, s.reach))
 
 
 def standoff_plan(spec) -> FloorPlan:

@@ -48,8 +48,8 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
     # in: a base turning on the spot at the stand-off would sweep the carried arm over the furniture.
     pose = best.pose
     lead = Pose2D(pose.x - LEAD * math.cos(pose.yaw), pose.y - LEAD * math.sin(pose.yaw), pose.yaw)
-    res = go(world, lead)
-    if res.success:
+    res = go(world, lead) if best.lead_free else None
+    if res is None or res.success:
         res = go(world, pose)
     detail["approach"] = {k: v for k, v in res.detail.items() if k != "path"}
     if not res.success:
@@ -89,7 +89,9 @@ class MplibGrasper:
             detail["width"] = round(width, 3)
             return SkillResult(False, f"object too wide for the gripper ({width:.3f} m)", detail)
         # Unfold here, at the image pose in open floor: the unfolding arm sweeps wide of the base.
-        robot.raise_torso()
+        torso_err = robot.raise_torso()
+        if torso_err > 0.01:
+            return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
         robot.unfold()
         fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
         if fail is not None:

@@ -102,6 +102,7 @@ class SurfacePlacer:
         spots = place_spots(world, receptacle_id, radius, held.entity_id, robot.cache["standoff_plan"])
         if not spots:
             return SkillResult(False, f"no free spot on {receptacle_id} that the robot can reach", detail)
+        robot.raise_torso()  # a no-op after either grasper; plans assume the torso at its manipulation height
         result = None
         for k, (x, y, _) in enumerate(spots[:3]):
             fail = approach_entity(world, robot, receptacle_id, (x, y), detail, self.drive)

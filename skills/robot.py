@@ -34,11 +34,11 @@ GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully o
 GRIPPER_CLOSED = -1.0  # -1 = -0.01 m target: squeezes thin objects with force
 TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the torso here
 
-# Arm pose for carrying: gripper pointing down 0.22 m ahead of the base centre at 1.3 m (torso up), so a
-# held object hangs upright above the base's front and every arm link stays within 0.32 m of the base
-# centre, inside the margin the floor plan keeps (a wider carry pose hit walls when the base turned).
-# Found once with mplib's IK (collision-free) and kept as data: cheaper than solving it in every episode.
-CARRY_ARM = (1.19, -1.034, 0.572, -1.541, 0.316, -2.044, 1.843)
+# Arm pose for carrying: gripper pointing down 0.28 m ahead of the base centre at 1.2 m (torso up), so a
+# held object hangs upright above the base's front, every arm link stays within 0.32 m of the base centre
+# (inside the floor plan's margin: a wider pose hit walls when the base turned) and the fingers clear the
+# head, open or closed. Found once with mplib's IK (collision-free) and kept as data.
+CARRY_ARM = (1.22, -1.019, -2.307, 1.796, 0.404, 1.725, -1.101)
 # From the tucked arm (worlds.env.TUCKED_ARM) to CARRY_ARM: straighten the wrist, raise the shoulder, then
 # unfold; every segment checked collision-free in the planner (the direct joint path hits the base).
 UNFOLD = ((1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0), (1.32, 0.0, -0.2, 1.72, 0.0, 0.0, 0.0),
@@ -76,6 +76,7 @@ class Robot:
         self.gripper_idx = [self.index[n] for n in GRIPPER_JOINTS]
         self.base_idx = [self.index[n] for n in BASE_JOINTS]
         self.torso_idx = self.index["torso_lift_joint"]
+        self.torso_target = float(self.qpos()[self.torso_idx])
         self.arm_target = self.qpos()[self.arm_idx].copy()
         self.gripper = GRIPPER_OPEN if self.qpos()[self.gripper_idx].mean() > 0.02 else GRIPPER_CLOSED
         self.steps = 0
@@ -104,14 +105,16 @@ class Robot:
         return float(self.qpos()[self.gripper_idx].sum())
 
     # -- stepping -----------------------------------------------------------------------------------
-    def step(self, base: tuple[float, float] = (0.0, 0.0), torso_delta: float = 0.0, n: int = 1) -> None:
+    def step(self, base: tuple[float, float] = (0.0, 0.0), n: int = 1) -> None:
         action = np.zeros(13, dtype=np.float32)
         action[:7] = self.arm_target
         action[7] = self.gripper
-        action[10] = float(np.clip(torso_delta / 0.1, -1.0, 1.0))
         action[11] = float(np.clip(base[0], -1.0, 1.0))
         action[12] = float(np.clip(base[1] / 3.14, -1.0, 1.0))
         for _ in range(n):
+            # The body controller takes deltas from the current position, so a zero delta holds nothing and
+            # the torso sinks under the arm: command the remaining error to the torso target every step.
+            action[10] = float(np.clip((self.torso_target - self.qpos()[self.torso_idx]) / 0.1, -1.0, 1.0))
             self.base.step(action)
             self.steps += 1
             self._follow_attachment()
@@ -155,12 +158,15 @@ class Robot:
         self.gripper = value
         self.step(n=steps)
 
-    def raise_torso(self, height: float = TORSO_UP, max_steps: int = 40) -> None:
+    def raise_torso(self, height: float = TORSO_UP, max_steps: int = 120) -> float:
+        """Drive the torso to `height` (it moves at most 0.1 m/s: ~4 s from the bottom). The planning URDF
+        freezes the torso at TORSO_UP, so plans are only valid once it is there. Returns the final error."""
+        self.torso_target = height
         for _ in range(max_steps):
-            err = height - self.qpos()[self.torso_idx]
-            if abs(err) < 0.004:
+            if abs(height - self.qpos()[self.torso_idx]) < 0.003:
                 break
-            self.step(torso_delta=float(np.clip(err, -0.05, 0.05)))
+            self.step()
+        return float(abs(height - self.qpos()[self.torso_idx]))
 
     def settle_base(self, max_steps: int = 10) -> int:
         used = 0
@@ -192,6 +198,7 @@ class Robot:
         self.teleport_joints({i: float(v) for i, v in zip(self.arm_idx, q, strict=True)})
 
     def teleport_torso(self, height: float = TORSO_UP) -> None:
+        self.torso_target = height
         self.teleport_joints({self.torso_idx: height})
 
     # -- holding ------------------------------------------------------------------------------------
