@@ -16,7 +16,7 @@ import numpy as np
 import sapien
 
 from plugins.types import Pose2D, SkillResult
-from skills.approach import LEAD, MAX_OPENING, grasp_candidates, local_extents, stand_offs, standoff_plan
+from skills.approach import FINGER_TIP, LEAD, MAX_OPENING, grasp_candidates, local_extents, stand_offs, standoff_plan
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
@@ -198,8 +198,13 @@ class KinematicAttachGrasper:
         cands, width = grasp_candidates(actor, reach_yaw(robot, p), top, max_width=math.inf)
         detail["width"] = round(width, 3)
         start = actor.pose.sp.p.copy()
+        # The hand hovers with its finger tips just above the object's top: nothing of the gripper overlaps
+        # the object, so when it is let go it drops free instead of wedging between the fingers.
+        _, hi = local_extents(actor)
+        hover_z = float(start[2] + hi[2]) + FINGER_TIP + 0.01
         for k, cand in enumerate(cands[:MAX_CANDIDATES]):
-            q = planner.ik(cand.pose)
+            at = sapien.Pose([cand.pose.p[0], cand.pose.p[1], max(hover_z, float(cand.pose.p[2]))], cand.pose.q)
+            q = planner.ik(at)
             if q is None:
                 continue
             robot.teleport_arm(q)

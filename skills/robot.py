@@ -224,6 +224,7 @@ class Robot:
             body.kinematic = False
             body.set_linear_velocity([0.0, 0.0, 0.0])
             body.set_angular_velocity([0.0, 0.0, 0.0])
+            body.wake_up()  # a body that was kinematic may be asleep: it would hang in the air
         self.held = None
         return h
 
