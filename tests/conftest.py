@@ -24,7 +24,7 @@ from orchestrator.cluster import apply_safe_env  # noqa: E402
 
 apply_safe_env()
 
-pytest_plugins = ["tests.fixtures_sim"]
+pytest_plugins = ["tests.fixtures_sim", "tests.fixtures_skills"]
 
 
 @pytest.fixture(scope="session")

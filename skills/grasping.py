@@ -1,0 +1,221 @@
+"""Graspers: `mplib` (collision-aware planning, a real friction grasp checked by ManiSkill) and
+`kinematic-attach` (fast evaluation: the arm is set to an IK solution at the object and the object is then
+attached kinematically to the gripper; no contact physics is involved in holding it).
+
+Both start where the navigator left the base (the pose of the selected image), approach a stand-off in
+front of the receptacle holding the target (skills/approach.py), and end with the object held above the
+base in the carry pose, ready for the next navigation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import sapien
+
+from plugins.types import Pose2D, SkillResult
+from skills.approach import FINGER_TIP, LEAD, MAX_OPENING, grasp_candidates, local_extents, stand_offs, standoff_plan
+from skills.motion import ArmPlanner
+from skills.navigation import DriveParams, drive, floor_plan
+from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
+
+LIFT = 0.12  # metres the object is lifted straight up after closing
+PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
+MAX_CANDIDATES = 6
+
+
+def touching(world, actor, other_id: str) -> bool:
+    force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(other_id))
+    return bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
+
+
+def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
+                    drive_params: DriveParams | None = None) -> SkillResult | None:
+    """Bring the base to the best stand-off for reaching `point` on the receptacle, with the navigator that
+    ran last (driving when none did). Returns a failed SkillResult, or None on success."""
+    if "standoff_plan" not in robot.cache:
+        robot.cache["standoff_plan"] = standoff_plan(world.spec)
+    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world))
+    if not options:
+        return SkillResult(False, f"no place to stand in front of {receptacle_id}", detail)
+    best = options[0]
+    detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
+                                                      round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
+    go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+    # First to a point LEAD metres further out, turning there in open floor to face the target, then straight
+    # in: a base turning on the spot at the stand-off would sweep the carried arm over the furniture.
+    pose = best.pose
+    lead = Pose2D(pose.x - LEAD * math.cos(pose.yaw), pose.y - LEAD * math.sin(pose.yaw), pose.yaw)
+    res = go(world, lead) if best.lead_free else None
+    if res is None or res.success:
+        res = go(world, pose)
+    detail["approach"] = {k: v for k, v in res.detail.items() if k != "path"}
+    if not res.success:
+        return SkillResult(False, f"approach failed: {res.reason}", detail)
+    return None
+
+
+def reach_yaw(robot: Robot, point) -> float:
+    b = robot.base_pose()
+    return math.atan2(point[1] - b.y, point[0] - b.x)
+
+
+class MplibGrasper:
+    """`mplib`: plan to a pre-grasp above the object, screw down, close, lift straight up, plan to the carry
+    pose; success is ManiSkill's `is_grasping` plus the object raised above its surface."""
+
+    name = "mplib"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.planning_time = float(config.get("planning_time", 1.0))
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+
+    def grasp(self, world, target_id: str) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        steps0 = robot.steps
+        obj = world.spec.object(target_id)
+        actor = world.actor(target_id)
+        detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
+        top = world.spec.receptacle(obj.on).top_height
+        p = actor.pose.sp.p
+        lo, hi = local_extents(actor)
+        width = float(min(hi[:2] - lo[:2]))
+        if width > MAX_OPENING:  # known before moving: no top-down grasp closes around it
+            detail["width"] = round(width, 3)
+            return SkillResult(False, f"object too wide for the gripper ({width:.3f} m)", detail)
+        # Unfold here, at the image pose in open floor: the unfolding arm sweeps wide of the base.
+        torso_err = robot.raise_torso()
+        if torso_err > 0.01:
+            return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
+        robot.unfold()
+        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
+        if fail is not None:
+            return fail
+        planner = ArmPlanner(robot, self.cache_dir)
+        planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
+        cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
+        detail["width"] = round(width, 3)
+        result = self._attempt(world, robot, planner, actor, cands, top, detail)
+        detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
+        return result if result is not None else SkillResult(False, detail.get("reason", "no grasp"), detail)
+
+    def _attempt(self, world, robot: Robot, planner: ArmPlanner, actor, cands, top: float, detail: dict):
+        if not cands:
+            detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
+            return None
+        robot.set_gripper(GRIPPER_OPEN, steps=3)
+        planner.unstick(np.asarray(CARRY_ARM))
+        for k, cand in enumerate(cands[:MAX_CANDIDATES]):
+            pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
+            traj = planner.plan_pose(pre, planning_time=self.planning_time)
+            if traj is None:
+                detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
+                continue
+            robot.follow(traj, settle=15, tol=0.01)
+            detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
+            down = planner.plan_pose(cand.pose, rrt=False)
+            if down is None:
+                detail["reason"] = f"no straight descent to the grasp ({planner.last_status})"
+                continue
+            robot.follow(down, settle=10, tol=0.01)
+            robot.set_gripper(GRIPPER_CLOSED, steps=15)
+            detail["candidate"] = k
+            detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
+            lift = sapien.Pose(robot.tcp_pose().p + np.array([0.0, 0.0, LIFT]), robot.tcp_pose().q)
+            up = planner.plan_pose(lift, rrt=False)
+            detail["lift_plan"] = planner.last_status
+            if up is not None:
+                robot.follow(up, settle=10)
+            else:  # the screw motion can stall at a joint limit: a short joint-space move to an IK solution
+                q = planner.ik(lift)
+                detail["lift_ik"] = planner.last_status if q is None else "Success"
+                if q is not None:
+                    robot.move_arm(q, speed=0.6)
+            lifted = float(actor.pose.sp.p[2]) - top
+            grasping = bool(robot.agent.is_grasping(actor)[0])
+            detail.update(lifted_m=round(lifted, 4), is_grasping=grasping)
+            if not grasping or lifted < 0.05:
+                detail["reason"] = "object not held after closing and lifting"
+                robot.set_gripper(GRIPPER_OPEN, steps=10)
+                return None
+            robot.attach(detail["target"], actor, kinematic=False)
+            self._carry(robot, planner, actor)
+            still = bool(robot.agent.is_grasping(actor)[0])
+            detail["held_after_carry"] = still
+            if not still:
+                detail["reason"] = "object slipped on the way to the carry pose"
+                robot.release()
+                return None
+            return SkillResult(True, "", detail)
+        return None
+
+    def _carry(self, robot: Robot, planner: ArmPlanner, actor) -> None:
+        lo_hi = actor.pose.sp
+        offset = robot.tcp_pose().inv() * lo_hi
+        planner.attach_box([0.08, 0.08, 0.1], offset)
+        # slowly and straight when that is free: a fast swing flings a friction-held object out
+        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.8)
+        if traj is None:
+            traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
+        if traj is not None:
+            robot.follow(traj)
+        else:
+            robot.move_arm(np.asarray(CARRY_ARM), speed=0.6)
+
+
+class KinematicAttachGrasper:
+    """`kinematic-attach`: set the arm to a collision-free IK solution at the object, attach the object to the
+    gripper kinematically, set the arm to the carry pose. For fast evaluation only: it proves that the pose
+    was reachable, not that a real grasp would hold."""
+
+    name = "kinematic-attach"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+
+    def grasp(self, world, target_id: str) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        obj = world.spec.object(target_id)
+        actor = world.actor(target_id)
+        detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
+        top = world.spec.receptacle(obj.on).top_height
+        p = actor.pose.sp.p
+        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
+        if fail is not None:
+            return fail
+        robot.teleport_torso()
+        planner = ArmPlanner(robot, self.cache_dir)
+        planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
+        # No width limit: the fingers need not close around the object for a kinematic attachment.
+        cands, width = grasp_candidates(actor, reach_yaw(robot, p), top, max_width=math.inf)
+        detail["width"] = round(width, 3)
+        start = actor.pose.sp.p.copy()
+        # The hand hovers with its finger tips just above the object's top: nothing of the gripper overlaps
+        # the object, so when it is let go it drops free instead of wedging between the fingers.
+        _, hi = local_extents(actor)
+        hover_z = float(start[2] + hi[2]) + FINGER_TIP + 0.01
+        for k, cand in enumerate(cands[:MAX_CANDIDATES]):
+            at = sapien.Pose([cand.pose.p[0], cand.pose.p[1], max(hover_z, float(cand.pose.p[2]))], cand.pose.q)
+            q = planner.ik(at)
+            if q is None:
+                continue
+            robot.teleport_arm(q)
+            robot.attach(target_id, actor, kinematic=True)  # the fingers stay open: nothing to squeeze
+            robot.teleport_arm(np.asarray(CARRY_ARM))
+            robot.step(n=2)
+            moved = float(np.linalg.norm(actor.pose.sp.p - start))
+            off_surface = not touching(world, actor, obj.on)
+            ok = moved > 0.05 and off_surface
+            detail.update(candidate=k, moved_m=round(moved, 4), lifted_m=round(float(actor.pose.sp.p[2]) - top, 4),
+                          **planner.stats(), env_steps=robot.steps, wall_s=round(time.perf_counter() - t0, 3))
+            return SkillResult(ok, "" if ok else "object did not come off its surface", detail)
+        detail.update(planner.stats(), ik=planner.last_status, wall_s=round(time.perf_counter() - t0, 3))
+        return SkillResult(False, "no collision-free arm pose at the object", detail)
