@@ -74,13 +74,23 @@ class WorldHost:
             raise ContractError(f"explorer {choice['name']!r} collected no images in world {spec.world_id!r}")
         return exploration.to_dict()
 
-    def navigate(self, spec_dict: dict[str, Any], goal: dict[str, float], fresh: bool) -> dict[str, Any]:
-        """Drive to `goal`; `fresh` reloads the world first (a new attempt starts from the initial state)."""
+    def navigate(self, spec_dict: dict[str, Any], goal: dict[str, float], fresh: bool,
+                 record_to: str | None = None) -> dict[str, Any]:
+        """Drive to `goal`; `fresh` reloads the world first (a new attempt starts from the initial state).
+        `record_to`: start a video there, if the world supports it (`world.start_recording(path)`)."""
         spec = EpisodeSpec.from_dict(spec_dict)
         world = self._world(spec, fresh=fresh)
+        self.recorder = None
+        if record_to and hasattr(world, "start_recording"):
+            self.recorder = world.start_recording(record_to)
         choice = spec.plugins["navigator"].to_dict()
         result = self.plugins.get("navigator", choice).navigate(world, Pose2D.from_dict(goal))
         return _expect(result, SkillResult, f"navigator {choice['name']!r}").to_dict()
+
+    def stop_recording(self) -> str | None:
+        """Write the episode's video; its path, or None when nothing was recorded."""
+        recorder, self.recorder = getattr(self, "recorder", None), None
+        return str(recorder.close()) if recorder is not None else None
 
     def grasp(self, spec_dict: dict[str, Any]) -> dict[str, Any]:
         spec = EpisodeSpec.from_dict(spec_dict)

@@ -15,6 +15,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import ray
@@ -157,6 +158,7 @@ class _Attempt:
         self.spec: EpisodeSpec = self.store.spec(attempt.batch_id, attempt.episode_id)
         self.record = self.store.record(attempt.batch_id, attempt.episode_id)
         self.exploration: dict[str, Any] | None = None
+        self.recording = False
 
     async def _call(self, phase: str, actor: Any, method: str, *args: Any) -> Any:
         """Call `actor.method(*args)` under the phase's timeout; a hung actor is killed (Ray restarts it)."""
@@ -188,8 +190,10 @@ class _Attempt:
             except _PhaseFailed as failure:
                 entry.update(outcome="failed", wall_s=time.perf_counter() - t0, reason=failure.reason,
                              output=failure.output)
+                await self._stop_recording()
                 return self.fail(phase, failure.reason)
             entry.update(outcome="ok", wall_s=time.perf_counter() - t0, output=output)
+        await self._stop_recording()
         self.record["phase"] = "done"
         self._finish()
         return "done"
@@ -199,6 +203,14 @@ class _Attempt:
         self.record["failure"] = {"phase": phase, "reason": reason}
         self._finish()
         return "failed"
+
+    async def _stop_recording(self) -> None:
+        if self.recording:
+            self.recording = False
+            try:
+                self.record["recording"] = await self._call("placing", self.host, "stop_recording")
+            except (_PhaseFailed, _HostDied) as exc:  # a lost video must not change the episode's outcome
+                self.record["recording_error"] = str(exc)
 
     def _finish(self) -> None:
         meta = self.store.batch_meta(self.attempt.batch_id)
@@ -211,6 +223,7 @@ class _Attempt:
             "phases": {p: {k: v for k, v in e.items() if k in ("outcome", "wall_s", "reason", "output")}
                        for p, e in self.record["phases"].items()},
             "provenance": meta.get("provenance", {}),
+            "recording": self.record.get("recording"),
         }
         self.store.finish(self.attempt, self.record, result)
 
@@ -266,7 +279,12 @@ class _Attempt:
 
     async def navigate(self, spec: dict[str, Any]) -> dict[str, Any]:
         goal = self._chosen("target").base_pose.to_dict()
-        return self._skill(await self._call("navigating", self.host, "navigate", spec, goal, True))
+        record_to = None
+        if self.spec.record:
+            record_to = str(Path(self.runner.cfg.work_dir) / "recordings" / self.attempt.batch_id
+                            / f"{self.spec.episode_id}.mp4")
+            self.recording = True
+        return self._skill(await self._call("navigating", self.host, "navigate", spec, goal, True, record_to))
 
     async def grasp(self, spec: dict[str, Any]) -> dict[str, Any]:
         return self._skill(await self._call("grasping", self.host, "grasp", spec))

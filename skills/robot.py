@@ -118,6 +118,8 @@ class Robot:
             self.base.step(action)
             self.steps += 1
             self._follow_attachment()
+            for observe in self.world.step_observers:
+                observe()
 
     def _follow_attachment(self) -> None:
         h = self.held

@@ -256,6 +256,8 @@ class World:
         self.spec = spec
         self.base: HomeEnv = env.unwrapped
         self.seg_ids = spec.seg_ids()
+        # Called after every simulator step a skill makes (e.g. a Recorder sampling frames).
+        self.step_observers: list = []
         self._joint_index = {j.name: i for i, j in enumerate(self.base.agent.robot.get_active_joints())}
 
     @property
@@ -290,6 +292,12 @@ class World:
 
     def set_base_pose(self, pose: Pose2D) -> None:
         self.set_joints({BASE_JOINTS[0]: pose.x, BASE_JOINTS[1]: pose.y, BASE_JOINTS[2]: pose.yaw})
+
+    def start_recording(self, out: str):
+        """Start an overview video of what the skills do; the returned recorder's `close()` writes it."""
+        from worlds.recording import Recorder
+
+        return Recorder(self, Path(out))
 
     def head_camera(self):
         """The ManiSkill Camera on Fetch's head."""
