@@ -78,6 +78,7 @@ class Recorder:
             with imageio.get_writer(tmp, fps=FPS, codec="libx264", macro_block_size=16) as writer:
                 for frame in self.frames:
                     writer.append_data(frame)
+            os.chmod(tmp, 0o644)
             os.replace(tmp, self.out)
         finally:
             Path(tmp).unlink(missing_ok=True)
