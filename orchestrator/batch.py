@@ -19,7 +19,7 @@ SPEC_SCHEMA = 1
 DEFAULT_PLUGINS: dict[str, str] = {
     "world": "procedural",
     "explorer": "waypoints",
-    "retriever": "clip",
+    "retriever": "relaxformer",
     "selector": "oracle",
     "navigator": "planar",
     "grasper": "mplib",
@@ -66,9 +66,14 @@ def plugin_choices(from_file: dict[str, Any], overrides: dict[str, str | None],
 
 
 def check_choices(registry: Registry, choices: dict[str, PluginChoice]) -> None:
-    """Raise PluginError, naming what is available, for a plugin name that is not installed."""
+    """Raise PluginError (naming what is available) for a plugin that is not installed, SpecError for a
+    required config key that is missing."""
     for role, choice in choices.items():
-        registry.get(role, choice.name)
+        entry = registry.get(role, choice.name)
+        missing = [k for k in entry.provided.required if choice.config.get(k) in (None, "")]
+        if missing:
+            raise SpecError(f"{role} {choice.name!r} needs config {', '.join(missing)} "
+                            f"(e.g. --config {role}.{missing[0]}=VALUE)")
 
 
 def episodes_from_spec(data: dict[str, Any], choices: dict[str, PluginChoice], k: int | None) -> list[EpisodeSpec]:

@@ -21,3 +21,4 @@ class Provided:
     description: str = ""
     version: str | None = None  # None: the version of the distribution that registered the plugin
     defaults: dict[str, Any] = field(default_factory=dict)
+    required: tuple[str, ...] = ()  # config keys a user must give (checked before a batch starts)

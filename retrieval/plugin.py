@@ -53,5 +53,5 @@ def fetchcarry_retrievers() -> list[Provided]:
         Provided("clip", make_clip, "zero-shot open_clip: mode phrase vs image cosine",
                  defaults=CLIP_DEFAULTS),
         Provided("relaxformer", make_relaxformer, "RelaX-Former-like model from a checkpoint directory",
-                 defaults=RELAXFORMER_DEFAULTS),
+                 defaults=RELAXFORMER_DEFAULTS, required=("checkpoint",)),
     ]
