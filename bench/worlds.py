@@ -92,6 +92,26 @@ def bench_dataset(envs: int, workers: int) -> dict:
             "oracles": manifest["oracles"]["recall"]}
 
 
+def run(quick: bool = False) -> list:
+    """`make bench` entry (bench/__main__.py): the same measurements as figures; quick = 2 envs, else 20."""
+    from bench.figures import Figure
+
+    sim = bench_sim()
+    what = "one process, 256x256 RGB+depth+seg, Fetch head camera, lavapipe"
+    figures = [Figure("worlds", "world build (first)", sim["first_world_s"], "s", "env + renderer + shaders"),
+               Figure("worlds", "world switch (mean)", sim["switch_mean_s"], "s", "reconfigure to a new spec"),
+               Figure("worlds", "render fps", sim["render_fps"], "frames/s", what),
+               Figure("worlds", "explore fps", sim["explore_fps"], "frames/s", what + " + PNG + visibility")]
+    envs = 2 if quick else 20
+    for workers in (1, 2):
+        d = bench_dataset(envs, workers)
+        figures.append(Figure("worlds", f"dataset build {envs} envs, {workers} worker(s)", d["seconds"], "s",
+                              f"{d['images']} images, {d['instructions']} instructions, Ray"))
+        for name, value in d["oracles"].items():
+            figures.append(Figure("worlds", f"oracle R@10 {name} ({envs} envs)", value, "", "test split"))
+    return figures
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="dataset build with 20 environments")
