@@ -105,7 +105,8 @@ def run(quick: bool = False) -> list:
     envs = 2 if quick else 20
     for workers in (1, 2):
         d = bench_dataset(envs, workers)
-        figures.append(Figure("worlds", f"dataset build {envs} envs, {workers} worker(s)", d["seconds"], "s",
+        name = f"dataset build {envs} envs, {workers} worker(s)"
+        figures.append(Figure("worlds", name, d["seconds"], "s",
                               f"{d['images']} images, {d['instructions']} instructions, Ray"))
         for name, value in d["oracles"].items():
             figures.append(Figure("worlds", f"oracle R@10 {name} ({envs} envs)", value, "", "test split"))
