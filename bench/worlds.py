@@ -99,7 +99,7 @@ def run(quick: bool = False) -> list:
     sim = bench_sim()
     what = "one process, 256x256 RGB+depth+seg, Fetch head camera, lavapipe"
     figures = [Figure("worlds", "world build (first)", sim["first_world_s"], "s", "env + renderer + shaders"),
-               Figure("worlds", "world switch (mean)", sim["switch_mean_s"], "s", "reconfigure to a new spec"),
+               Figure("worlds", "world switch (mean)", sim["switch_mean_s"], "s", "reconfigure: new spec"),
                Figure("worlds", "render fps", sim["render_fps"], "frames/s", what),
                Figure("worlds", "explore fps", sim["explore_fps"], "frames/s", what + " + PNG + visibility")]
     envs = 2 if quick else 20
