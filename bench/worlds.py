@@ -92,6 +92,20 @@ def bench_dataset(envs: int, workers: int) -> dict:
             "oracles": manifest["oracles"]["recall"]}
 
 
+def oracle_trial(envs: int, seed: int, explore: dict) -> dict:
+    """Build `envs` worlds in this process and return both oracles' macro R@10 over all of them (steadier
+    than the test split alone) and over the test split."""
+    from worlds.dataset import BuildConfig, build_dataset
+    from worlds.oracles import macro
+
+    summaries: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="fc-bench-trial-") as tmp:
+        config = BuildConfig(seed=seed, explore=explore)
+        manifest = build_dataset(envs, tmp, config, progress=summaries.append)
+    return {"all": macro([s["oracles"] for s in summaries]), "test": manifest["oracles"]["recall"],
+            "images": manifest["stats"]["images"]}
+
+
 def run(quick: bool = False) -> list:
     """`make bench` entry (bench/__main__.py): the same measurements as figures; quick = 2 envs, else 20."""
     from bench.figures import Figure
@@ -118,7 +132,21 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="dataset build with 20 environments")
     parser.add_argument("--envs", type=int, default=None, help="environments per dataset build")
     parser.add_argument("--skip-dataset", action="store_true")
+    parser.add_argument("--oracle-trial", action="store_true",
+                        help="only build --envs worlds (default 8, dataset seed 1) in this process and "
+                             "print the oracles' R@10 over all of them; --waypoints/--headings/--tilts: views")
+    parser.add_argument("--waypoints", type=int, default=3)
+    parser.add_argument("--headings", type=int, default=8)
+    parser.add_argument("--tilts", type=str, default="0.0,0.3,0.6")
     args = parser.parse_args()
+    if args.oracle_trial:
+        explore = {"waypoints_per_room": args.waypoints, "headings": args.headings,
+                   "tilts": [float(t) for t in args.tilts.split(",")]}
+        r = oracle_trial(args.envs or 8, 1, explore)
+        print(f"views {explore}: {r['images']} images")
+        print("oracle R@10, all worlds: " + ", ".join(f"{k} {v:.3f}" for k, v in r["all"].items()))
+        print("oracle R@10, test split: " + ", ".join(f"{k} {v:.3f}" for k, v in r["test"].items()))
+        return
     envs = args.envs or (20 if args.full else 4)
     sim = bench_sim()
     load = os.getloadavg()[0]
