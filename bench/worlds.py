@@ -134,7 +134,7 @@ def main() -> None:
     parser.add_argument("--skip-dataset", action="store_true")
     parser.add_argument("--oracle-trial", action="store_true",
                         help="only build --envs worlds (default 8, dataset seed 1) in this process and "
-                             "print the oracles' R@10 over all of them; --waypoints/--headings/--tilts: views")
+                             "print the oracles R@10 over them; --waypoints, --headings, --tilts: views")
     parser.add_argument("--waypoints", type=int, default=3)
     parser.add_argument("--headings", type=int, default=8)
     parser.add_argument("--tilts", type=str, default="0.0,0.3,0.6")
