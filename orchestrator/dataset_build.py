@@ -33,7 +33,11 @@ def ray_runner(workers: int, address: str | None = None) -> Runner:
         from orchestrator.cluster import ray_session
 
         with ray_session(num_cpus=None, address=address):
-            builder = ray.remote(num_cpus=min(1.0, (os.cpu_count() or 2) / max(workers, 1)))(_Builder)
+            # Fractional CPUs sized to what the cluster has free: whole-CPU actors on a small (or shared,
+            # e.g. a test session's) cluster would wait forever for a CPU another actor holds.
+            free = float(ray.available_resources().get("CPU", 1.0))
+            share = max(0.01, min(1.0, free / (2 * workers)))
+            builder = ray.remote(num_cpus=share)(_Builder)
             actors = [builder.remote() for _ in range(workers)]
             pending: dict = {}
             queue = list(jobs)
@@ -53,6 +57,11 @@ def ray_runner(workers: int, address: str | None = None) -> Runner:
 class _Builder:
     """One simulator per actor; `build` is idempotent (a complete world is skipped), so a retried task is
     harmless."""
+
+    def __init__(self):
+        # Each worker is meant to keep one core busy; lavapipe would otherwise start a render thread per
+        # core in every worker (single-process render speed measured the same with 1 thread).
+        os.environ.setdefault("LP_NUM_THREADS", "1")
 
     def build(self, seed: int, world_id: str, out_dir: str, config: dict) -> dict:
         return build_world(seed, world_id, out_dir, config)

@@ -147,3 +147,13 @@ def test_dataset_build_over_two_ray_workers(tmp_path):
     assert manifest["stats"]["environments"] == 3
     assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001", "w900002"))
     assert np.isfinite(manifest["stats"]["images"])
+
+
+def test_world_loader_reads_dataset_worlds(small_dataset):
+    from worlds.env import WorldLoader
+    from worlds.spec import WorldSpec
+
+    out, manifest, _ = small_dataset
+    wid = manifest["splits"]["test"][0]
+    loader = WorldLoader({"dataset": str(out)})  # no env is built until load()
+    assert loader.spec(wid) == WorldSpec.from_json((out / "worlds" / wid / "world.json").read_text())

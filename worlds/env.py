@@ -249,6 +249,8 @@ class World:
     - `surface(receptacle_id)`: top height, usable rectangle and floor footprint.
     - `base_pose()` / `set_base_pose(Pose2D)`: read or teleport the robot base (virtual x, y, yaw joints).
     - `seg_ids`: entity id -> segmentation label used in the exploration files (0 = background).
+    - `floorplan`: where the base can stand (worlds.floorplan.FloorPlan: `is_free(x, y)`, `reachable()`).
+    - `head_camera()`: the ManiSkill Camera on Fetch's head; `set_joints({name: value})` teleports joints.
     """
 
     def __init__(self, env, spec: WorldSpec):
@@ -256,11 +258,21 @@ class World:
         self.spec = spec
         self.base: HomeEnv = env.unwrapped
         self.seg_ids = spec.seg_ids()
+        self._floorplan = None
         self._joint_index = {j.name: i for i, j in enumerate(self.base.agent.robot.get_active_joints())}
 
     @property
     def world_id(self) -> str:
         return self.spec.world_id
+
+    @property
+    def floorplan(self):
+        """Occupancy grid of this world for the base (walls and furniture grown by the base radius)."""
+        if self._floorplan is None:
+            from worlds.floorplan import FloorPlan
+
+            self._floorplan = FloorPlan(self.spec)
+        return self._floorplan
 
     def actor(self, entity_id: str):
         try:
