@@ -7,8 +7,9 @@ Layout (read by the retrieval library without importing worlds/; see worlds/READ
 
 `build_world` is a pure function of (world seed, world id, config) apart from the per-process simulator it
 reuses; it builds into a temp dir next to the final one, writes `.complete` last and renames the dir into
-place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete` is
-rebuilt. `build_dataset` runs the worlds through any runner (sequential here, Ray in
+place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete`,
+or whose `.complete` records another config, is rebuilt. Rerunning with a larger --envs keeps the worlds
+already built (ids depend on the index only) but draws the splits anew for the new size. `build_dataset` runs the worlds through any runner (sequential here, Ray in
 orchestrator/dataset_build.py), then writes the manifest (atomically) with splits, counts, the paper-style
 statistics and the oracle recalls on the test split.
 """
@@ -106,7 +107,10 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     root = Path(out_dir) / "worlds"
     final = root / world_id
     if is_complete(final):
-        return json.loads((final / COMPLETE).read_text())
+        done = json.loads((final / COMPLETE).read_text())
+        if done.get("config") == cfg.to_dict():
+            return done
+        # Built with other settings (e.g. an older tuning): rebuilt below, replaced atomically.
     start = time.perf_counter()
     root.mkdir(parents=True, exist_ok=True)
     tmp = root / f".tmp-{world_id}-{os.getpid()}"
@@ -134,6 +138,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
             "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
             "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
                         "total": round(time.perf_counter() - start, 3)},
+            "config": cfg.to_dict(),
         }
         write_json_atomic(tmp / COMPLETE, summary)
         if final.exists():  # an incomplete leftover of an interrupted build
@@ -165,9 +170,9 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError:
             old = {}
-        if old.get("kind") != KIND or old.get("config", {}).get("seed", config.seed) != config.seed:
-            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}); "
-                               "choose another --out")
+        if old.get("kind") != KIND or old.get("config") != config.to_dict():
+            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}, config "
+                               f"{old.get('config')!r}); choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
     jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
