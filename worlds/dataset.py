@@ -9,9 +9,11 @@ Layout (read by the retrieval library without importing worlds/; see worlds/READ
 reuses; it builds into a temp dir next to the final one, writes `.complete` last and renames the dir into
 place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete`,
 or whose `.complete` records another config, is rebuilt. Rerunning with a larger --envs keeps the worlds
-already built (ids depend on the index only) but draws the splits anew for the new size. `build_dataset` runs the worlds through any runner (sequential here, Ray in
-orchestrator/dataset_build.py), then writes the manifest (atomically) with splits, counts, the paper-style
-statistics and the oracle recalls on the test split.
+already built (ids depend on the index only) but draws the splits anew for the new size.
+
+`build_dataset` runs the worlds through any runner (sequential here, Ray in orchestrator/dataset_build.py),
+then writes the manifest (atomically) with splits, counts, the paper-style statistics and the oracle
+recalls on the test split.
 """
 
 from __future__ import annotations
