@@ -238,7 +238,10 @@ def make_instructions(spec: WorldSpec, exploration: Exploration, seed: int, coun
             continue
         t_imgs, t_best = ground_truth(exploration, obj.id, OBJECT_MIN_PIXELS)
         r_imgs, r_best = ground_truth(exploration, rec.id, RECEPTACLE_MIN_PIXELS)
-        template = TEMPLATES[int(rng.integers(len(TEMPLATES)))]
+        # "Put the mug on the table on the shelf" reads as nonsense: a target phrase that already says
+        # "on the ..." takes a template that names the destination with "to" / "onto".
+        shapes = [x for x in TEMPLATES if " on {r}" not in x] if " on the " in t[0] else list(TEMPLATES)
+        template = shapes[int(rng.integers(len(shapes)))]
         n = len(out)
         out.append({
             "id": f"{spec.world_id}_i{n:02d}",
