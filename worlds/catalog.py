@@ -67,6 +67,17 @@ FLOOR_FINISHES = (("wood", "brown"), ("wood", "beige"), ("marble", "white"), ("m
 
 
 @dataclass(frozen=True)
+class MeshAsset:
+    """A mesh file inside an installed package: `package`-relative path, which axis is up in the file, and
+    the height it should have at scale 1 (the file's own units vary)."""
+
+    package: str
+    path: str
+    up: str
+    height: float
+
+
+@dataclass(frozen=True)
 class Part:
     """One box of a receptacle, in unit coordinates of the receptacle's dims: centre and half extents as
     fractions of (width, depth, height); `accent` parts take the receptacle's accent colour."""
@@ -79,7 +90,10 @@ class Part:
 @dataclass(frozen=True)
 class ReceptacleKind:
     """A furniture kind: box recipe, where objects rest (`surface_z`, fraction of height; `surface`, the
-    usable rectangle (x0, y0, x1, y1) as fractions of width/depth) and which rooms and materials suit it."""
+    usable rectangle (x0, y0, x1, y1) as fractions of width/depth) and which rooms and materials suit it.
+
+    With `mesh`, the mesh (scaled to `dims`, longest side along the wall) is what renders and the parts are
+    collision only."""
 
     name: str
     dims: tuple[float, float, float]
@@ -89,6 +103,7 @@ class ReceptacleKind:
     surface_z: float = 1.0
     surface: tuple[float, float, float, float] = (-0.4, -0.38, 0.4, 0.38)
     accent: str = "black"
+    mesh: MeshAsset | None = None
 
 
 def _top(thickness: float = 0.06) -> Part:
@@ -139,6 +154,9 @@ RECEPTACLE_KINDS: dict[str, ReceptacleKind] = {k.name: k for k in (
     ReceptacleKind("washing machine", (0.6, 0.6, 0.85), (Part((0.0, 0.0, 0.5), (0.5, 0.5, 0.5)),
                    Part((0.0, 0.505, 0.55), (0.25, 0.01, 0.25), accent=True)), ("metal", "plastic"),
                    ("laundry room", "bathroom", "kitchen"), accent="black"),
+    ReceptacleKind("dining table", (1.6, 0.9, 0.76), (_top(0.06), *_legs(0.1)), ("wood", "marble"),
+                   ("dining room", "kitchen"), mesh=MeshAsset(
+                       "mani_skill", "utils/scene_builder/table/assets/Dining_Table_204_1.glb", "y", 0.76)),
     ReceptacleKind("coffee table", (1.0, 0.6, 0.42), (_top(0.08), *_legs(0.08)), ("wood", "glass", "marble"),
                    ("living room",)),
     ReceptacleKind("tv stand", (1.4, 0.45, 0.5), (*_block(accent_front=False),
@@ -158,7 +176,7 @@ ROOM_ANCHORS: dict[str, tuple[str, ...]] = {
     "bedroom": ("bed", "nightstand", "dresser"),
     "bathroom": ("sink counter", "cabinet"),
     "study": ("desk", "shelf"),
-    "dining room": ("table",),
+    "dining room": ("table", "dining table"),
     "hallway": ("shelf", "cabinet", "dresser"),
     "laundry room": ("washing machine", "cabinet"),
 }
@@ -174,17 +192,6 @@ class Shape:
     size: tuple[float, ...]
     centre: tuple[float, float, float]
     accent: bool = False
-
-
-@dataclass(frozen=True)
-class MeshAsset:
-    """A mesh file inside an installed package: `package`-relative path, which axis is up in the file, and
-    the height it should have at scale 1 (the file's own units vary)."""
-
-    package: str
-    path: str
-    up: str
-    height: float
 
 
 @dataclass(frozen=True)

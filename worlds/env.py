@@ -153,11 +153,15 @@ class HomeEnv(BaseEnv):
         body = _colour(rec.colour, rec.material)
         accent = _colour(kind.accent, "plastic")
         builder = self.scene.create_actor_builder()
+        if kind.mesh is not None:
+            pose, scale = _mesh_box_placement(kind.mesh, rec.dims)
+            builder.add_visual_from_file(str(catalog.mesh_path(kind.mesh)), pose, scale, material=body)
         for part in kind.parts:
             centre = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
             half = [max(part.half[0] * w, 0.005), max(part.half[1] * d, 0.005), max(part.half[2] * h, 0.005)]
             builder.add_box_collision(centre, half)
-            builder.add_box_visual(centre, half, accent if part.accent else body)
+            if kind.mesh is None:
+                builder.add_box_visual(centre, half, accent if part.accent else body)
         builder.initial_pose = sapien.Pose([rec.position[0], rec.position[1], 0.0], _yaw_quat(rec.yaw))
         return builder.build_static(name=rec.id)
 
@@ -228,6 +232,25 @@ def _mesh_placement(mesh: catalog.MeshAsset, scale: float) -> tuple[sapien.Pose,
         q = [1, 0, 0, 0]
         p = [-c[0] * s, -c[1] * s, -lo[2] * s]
     return sapien.Pose(p, q), [s, s, s]
+
+
+def _mesh_box_placement(mesh: catalog.MeshAsset, dims) -> tuple[sapien.Pose, list[float]]:
+    """Pose and per-axis scale that fit a furniture mesh into the box `dims` (width, depth, height) of the
+    receptacle frame: up axis to z, longest horizontal side along x, bottom on the floor, centred."""
+    lo, hi = (np.array(v) for v in catalog.mesh_bounds(mesh))
+    corners = np.array([[(lo, hi)[b >> k & 1][k] for k in range(3)] for b in range(8)])
+    rot = sapien.Pose(q=[0.7071068, 0.7071068, 0, 0]) if mesh.up == "y" else sapien.Pose()
+    turned = corners @ rot.to_transformation_matrix()[:3, :3].T
+    extent = turned.max(0) - turned.min(0)
+    if extent[0] < extent[1]:  # longest horizontal side along the wall (local x)
+        rot = sapien.Pose(q=[0.7071068, 0, 0, 0.7071068]) * rot
+    r = rot.to_transformation_matrix()[:3, :3]
+    local_axis = np.argmax(np.abs(r), axis=0)  # file axis f lands on local axis local_axis[f]
+    scale = np.array([dims[local_axis[f]] / (hi[f] - lo[f]) for f in range(3)])
+    placed = (corners * scale) @ r.T
+    shift = -(placed.max(0) + placed.min(0)) / 2
+    shift[2] = -placed[:, 2].min()
+    return sapien.Pose(shift.tolist(), rot.q.tolist()), scale.tolist()
 
 
 @dataclass(frozen=True)
