@@ -34,14 +34,14 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
     if camera_size < 32 or camera_size > 1024:
         _fail("--camera-size must be between 32 and 1024")
     from plugins.roles.worlds import WorldError
-    from worlds.env import WorldLoader
+    from worlds.dataset import process_loader
     from worlds.explore import WaypointExplorer
     from worlds.floorplan import FloorPlan
     from worlds.overview import montage, overview_image, write_png_atomic
 
     out.mkdir(parents=True, exist_ok=True)
     world_id = f"w{seed:06d}"
-    loader = WorldLoader({"camera_size": camera_size})
+    loader = process_loader(camera_size)
     try:
         world = loader.load(world_id)
     except WorldError as exc:
@@ -63,7 +63,6 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
     waypoints = FloorPlan(world.spec).waypoints(explorer.config.waypoints_per_room)
     write_png_atomic(out / "overview.png", overview_image(world, waypoints=waypoints))
     write_png_atomic(out / "montage.png", montage(exploration, world_dir))
-    loader.close()
     spec = world.spec
     typer.echo(f"{world_id}: {len(spec.rooms)} rooms ({', '.join(r.name for r in spec.rooms)}), "
                f"{len(spec.receptacles)} receptacles, {len(spec.objects)} objects, "

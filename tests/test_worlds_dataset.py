@@ -157,3 +157,17 @@ def test_world_loader_reads_dataset_worlds(small_dataset):
     wid = manifest["splits"]["test"][0]
     loader = WorldLoader({"dataset": str(out)})  # no env is built until load()
     assert loader.spec(wid) == WorldSpec.from_json((out / "worlds" / wid / "world.json").read_text())
+
+
+def test_cli_show_writes_overview_and_montage(world_loader, tmp_path):
+    import cv2
+
+    result = CliRunner().invoke(_cli(), ["worlds", "show", "--seed", "31", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "w000031:" in result.output
+    overview = cv2.imread(str(tmp_path / "overview.png"))
+    sheet = cv2.imread(str(tmp_path / "montage.png"))
+    assert overview.shape[0] > 200 and overview.shape[1] > 200 and overview.std() > 10
+    assert sheet.shape[1] == 8 * 160 and sheet.std() > 10
+    assert (tmp_path / "w000031" / "exploration.json").is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left behind

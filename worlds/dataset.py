@@ -80,16 +80,16 @@ def splits(ids: list[str], seed: int) -> dict[str, list[str]]:
     return {"train": sorted(train), "val": sorted(val), "test": sorted(test)}
 
 
-_LOADER = None  # one simulator per process, reused by every world this process builds
+_LOADERS: dict[int, object] = {}  # one simulator per process (per camera size), reused by every world
 
 
 def process_loader(camera_size: int = 256):
-    global _LOADER
-    if _LOADER is None:
+    """This process's WorldLoader for `camera_size` (built on first use; tests and the CLI share it)."""
+    if camera_size not in _LOADERS:
         from worlds.env import WorldLoader
 
-        _LOADER = WorldLoader({"camera_size": camera_size})
-    return _LOADER
+        _LOADERS[camera_size] = WorldLoader({"camera_size": camera_size})
+    return _LOADERS[camera_size]
 
 
 def is_complete(world_dir: Path) -> bool:
