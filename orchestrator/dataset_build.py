@@ -21,14 +21,23 @@ from worlds.dataset import BuildConfig, Runner, build_dataset, build_world, sequ
 PROJECT_ROOT = str(Path(__file__).resolve().parent.parent)
 
 
-def ray_runner(workers: int, address: str | None = None) -> Runner:
-    """A runner that builds worlds on `workers` Ray actors (a private local cluster unless `address`)."""
+MAX_ATTEMPTS = 3  # per world, counting only attempts whose worker process died
+
+
+def ray_runner(workers: int, address: str | None = None, actor_class: type | None = None) -> Runner:
+    """A runner that builds worlds on `workers` Ray actors (a private local cluster unless `address`).
+
+    A worker that dies (killed, out of memory, a crashing driver) is replaced and its world requeued, up to
+    MAX_ATTEMPTS per world; the half-built world is in a temp dir, which the retry discards. An exception
+    raised by the build itself is a bug or a bad config and ends the build (it is resumable)."""
+    actor_class = actor_class or _Builder
 
     def run(jobs: list[tuple[int, str, str, dict]]) -> Iterator[dict]:
         paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
         if PROJECT_ROOT not in paths:
             os.environ["PYTHONPATH"] = os.pathsep.join([PROJECT_ROOT, *paths])
         import ray
+        from ray.exceptions import RayActorError
 
         from orchestrator.cluster import ray_session
 
@@ -37,19 +46,29 @@ def ray_runner(workers: int, address: str | None = None) -> Runner:
             # e.g. a test session's) cluster would wait forever for a CPU another actor holds.
             free = float(ray.available_resources().get("CPU", 1.0))
             share = max(0.01, min(1.0, free / (2 * workers)))
-            builder = ray.remote(num_cpus=share)(_Builder)
-            actors = [builder.remote() for _ in range(workers)]
-            pending: dict = {}
+            builder = ray.remote(num_cpus=share, max_restarts=0)(actor_class)
+            idle = [builder.remote() for _ in range(min(workers, len(jobs)))]
+            pending: dict = {}  # object ref -> (actor, job)
             queue = list(jobs)
-            idle = list(actors)
+            attempts: dict[str, int] = {}
             while queue or pending:
                 while queue and idle:
-                    actor = idle.pop()
-                    pending[actor.build.remote(*queue.pop(0))] = actor
+                    actor, job = idle.pop(), queue.pop(0)
+                    attempts[job[1]] = attempts.get(job[1], 0) + 1
+                    pending[actor.build.remote(*job)] = (actor, job)
                 done, _ = ray.wait(list(pending), num_returns=1)
-                actor = pending.pop(done[0])
+                actor, job = pending.pop(done[0])
+                try:
+                    summary = ray.get(done[0])
+                except RayActorError:
+                    ray.kill(actor, no_restart=True)
+                    if attempts[job[1]] >= MAX_ATTEMPTS:
+                        raise
+                    queue.insert(0, job)
+                    idle.append(builder.remote())
+                    continue
                 idle.append(actor)
-                yield ray.get(done[0])
+                yield summary
 
     return run
 

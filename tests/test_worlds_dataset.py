@@ -171,3 +171,31 @@ def test_cli_show_writes_overview_and_montage(world_loader, tmp_path):
     assert sheet.shape[1] == 8 * 160 and sheet.std() > 10
     assert (tmp_path / "w000031" / "exploration.json").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left behind
+
+
+class CrashOnceBuilder:
+    """A dataset worker whose process dies on its first world (the marker file makes it happen once)."""
+
+    def __init__(self):
+        from orchestrator.dataset_build import _Builder
+
+        self.inner = _Builder()
+
+    def build(self, seed, world_id, out_dir, config):
+        marker = os.path.join(out_dir, "crashed-once")
+        if not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)
+        return self.inner.build(seed, world_id, out_dir, config)
+
+
+@pytest.mark.slow
+def test_dead_ray_worker_is_replaced_and_its_world_rebuilt(tmp_path):
+    from orchestrator.dataset_build import ray_runner
+
+    config = BuildConfig(seed=9, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
+                         generator={"rooms": [1, 1], "receptacles_per_room": [3, 3]})
+    manifest = build_dataset(2, tmp_path, config, runner=ray_runner(1, actor_class=CrashOnceBuilder))
+    assert (tmp_path / "crashed-once").exists()
+    assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001"))
+    assert manifest["stats"]["environments"] == 2
