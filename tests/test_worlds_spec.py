@@ -82,6 +82,18 @@ def test_object_not_on_a_surface_is_named():
         validate(_with(spec, objects=(off, *spec.objects[1:])))
 
 
+def test_robot_start_must_be_on_free_floor():
+    spec = generate(3)
+    rec = spec.receptacles[0]
+    with pytest.raises(WorldSpecError, match=f"robot start .* receptacle {rec.id}"):
+        validate(_with(spec, robot_start=(rec.position[0], rec.position[1], 0.0)))
+    with pytest.raises(WorldSpecError, match="robot start .* is in no room"):
+        validate(_with(spec, robot_start=(-5.0, -5.0, 0.0)))
+    for seed in range(60):  # the generator moves the start off furniture (a big bed may cover the centre)
+        s = generate(seed)
+        assert FloorPlan(s).is_free(*s.robot_start[:2])
+
+
 def test_bad_json_and_missing_fields_are_clear_errors():
     with pytest.raises(WorldSpecError, match="bad JSON"):
         WorldSpec.from_json("{not json")

@@ -114,8 +114,8 @@ class WaypointExplorer:
                   "depth": {"format": "png16", "unit": "mm"}}
         write_json_atomic(cache / "exploration.json", record)
         # The world's base returns to its start so the next user finds it where the spec says.
-        start = world.spec.robot_start
-        world.set_base_pose(Pose2D(*start))
+        world.set_base_pose(Pose2D(*world.spec.robot_start))
+        world.set_joints({"head_tilt_joint": 0.0, "head_pan_joint": 0.0})
         return exploration
 
     def _shoot(self, world, waypoints, out: Path) -> list[ImageRecord]:

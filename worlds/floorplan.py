@@ -87,6 +87,13 @@ class FloorPlan:
                     queue.append((a, b))
         return seen
 
+    def nearest_free(self, x: float, y: float) -> tuple[float, float] | None:
+        """Centre of the free cell nearest to (x, y), or None when nothing is free."""
+        i, j = self._nearest_free(x, y)
+        if i < 0:
+            return None
+        return round(float(self.cx[j]), 3), round(float(self.cy[i]), 3)
+
     def _nearest_free(self, x: float, y: float) -> tuple[int, int]:
         idx = np.argwhere(self.free)
         if len(idx) == 0:

@@ -11,6 +11,7 @@ generator is `numpy.random.default_rng(seed)` and nothing else is consulted).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -55,10 +56,16 @@ def generate(seed: int, world_id: str | None = None, params: GeneratorParams | N
     receptacles = _furnish(rng, params, rooms, walls)
     objects = _decorate(rng, params, rooms, receptacles)
     first = rooms[0]
-    start = ((first.x0 + first.x1) / 2, (first.y0 + first.y1) / 2, 0.0)
+    centre = ((first.x0 + first.x1) / 2, (first.y0 + first.y1) / 2, 0.0)
     spec = WorldSpec(world_id=world_id, seed=int(seed), rooms=tuple(rooms), walls=tuple(walls),
-                     receptacles=tuple(receptacles), objects=tuple(objects), robot_start=start,
+                     receptacles=tuple(receptacles), objects=tuple(objects), robot_start=centre,
                      meta={"generator": "procedural", "params": _params_dict(params)})
+    # The robot starts on the free floor nearest the first room's centre (a large bed may cover the centre).
+    from worlds.floorplan import FloorPlan
+
+    free = FloorPlan(spec).nearest_free(centre[0], centre[1])
+    if free is not None:
+        spec = dataclasses.replace(spec, robot_start=(free[0], free[1], 0.0))
     return validate(spec)
 
 
@@ -177,7 +184,6 @@ def _place_receptacle(rng: np.random.Generator, room: Room, kind_name: str, inde
             continue
         if any(_near_rect(door, fp, DOOR_CLEARANCE) for door in door_points):
             continue
-        # Leave the middle of the room free for the robot: no furniture deeper than 40% into the room.
         return rec
     return None
 

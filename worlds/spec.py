@@ -230,6 +230,7 @@ def _overlap(a: tuple[float, float, float, float], b: tuple[float, float, float,
 # -- validation --------------------------------------------------------------------------------------
 SURFACE_TOL = 0.01  # metres an object's bottom may sit off its receptacle's top
 OVERLAP_TOL = 0.005
+ROBOT_CLEARANCE = 0.3  # Fetch's base radius (about 0.28 m): the start pose must not touch furniture
 
 
 def validate(spec: WorldSpec) -> WorldSpec:
@@ -300,6 +301,15 @@ def validate(spec: WorldSpec) -> WorldSpec:
                                  f"{rec.id} at z={rec.top_height:.3f})")
         if obj.room != rec.room:
             raise WorldSpecError(f"{what}: room {obj.room} differs from its receptacle's room {rec.room}")
+    sx, sy = spec.robot_start[0], spec.robot_start[1]
+    if not any(r.contains(sx, sy) for r in spec.rooms):
+        raise WorldSpecError(f"world {spec.world_id}: robot start ({sx:.2f}, {sy:.2f}) is in no room")
+    for rec in recs:
+        fx0, fy0, fx1, fy1 = rec.footprint
+        c = ROBOT_CLEARANCE
+        if fx0 - c < sx < fx1 + c and fy0 - c < sy < fy1 + c:
+            raise WorldSpecError(f"world {spec.world_id}: robot start ({sx:.2f}, {sy:.2f}) is inside or "
+                                 f"against receptacle {rec.id} ({rec.kind})")
     objs = list(spec.objects)
     for i, a in enumerate(objs):
         for b in objs[i + 1:]:
