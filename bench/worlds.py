@@ -136,7 +136,7 @@ def main() -> None:
                         help="only build --envs worlds (default 8, dataset seed 1) in this process and "
                              "print the oracles R@10 over them; --waypoints, --headings, --tilts: views")
     parser.add_argument("--waypoints", type=int, default=3)
-    parser.add_argument("--headings", type=int, default=8)
+    parser.add_argument("--headings", type=int, default=10)
     parser.add_argument("--tilts", type=str, default="0.0,0.3,0.6")
     args = parser.parse_args()
     if args.oracle_trial:

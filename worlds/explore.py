@@ -42,7 +42,7 @@ class ExploreConfig:
     """How many views per world: rooms x waypoints_per_room x headings x len(tilts)."""
 
     waypoints_per_room: int = 3
-    headings: int = 8
+    headings: int = 10
     tilts: tuple[float, ...] = (0.0, 0.3, 0.6)  # head tilt (radians, down positive)
 
     @classmethod

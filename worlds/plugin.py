@@ -38,4 +38,4 @@ def fetchcarry_explorers():
     return [Provided("waypoints", _explorer,
                      description="Fetch head camera at reachable waypoints per room, several headings and "
                                  "tilts; RGB + depth + segmentation, cached per world",
-                     defaults={"waypoints_per_room": 3, "headings": 8, "tilts": [0.0, 0.3, 0.6]})]
+                     defaults={"waypoints_per_room": 3, "headings": 10, "tilts": [0.0, 0.3, 0.6]})]
