@@ -47,7 +47,8 @@ def ray_runner(workers: int, address: str | None = None, actor_class: type | Non
             free = float(ray.available_resources().get("CPU", 1.0))
             share = max(0.01, min(1.0, free / (2 * workers)))
             builder = ray.remote(num_cpus=share, max_restarts=0)(actor_class)
-            idle = [builder.remote() for _ in range(min(workers, len(jobs)))]
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            idle = [builder.remote(threads) for _ in range(min(workers, len(jobs)))]
             pending: dict = {}  # object ref -> (actor, job)
             queue = list(jobs)
             attempts: dict[str, int] = {}
@@ -65,7 +66,7 @@ def ray_runner(workers: int, address: str | None = None, actor_class: type | Non
                     if attempts[job[1]] >= MAX_ATTEMPTS:
                         raise
                     queue.insert(0, job)
-                    idle.append(builder.remote())
+                    idle.append(builder.remote(threads))
                     continue
                 idle.append(actor)
                 yield summary
@@ -77,10 +78,11 @@ class _Builder:
     """One simulator per actor; `build` is idempotent (a complete world is skipped), so a retried task is
     harmless."""
 
-    def __init__(self):
-        # Each worker is meant to keep one core busy; lavapipe would otherwise start a render thread per
-        # core in every worker (single-process render speed measured the same with 1 thread).
-        os.environ.setdefault("LP_NUM_THREADS", "1")
+    def __init__(self, render_threads: int = 0):
+        # lavapipe starts one render thread per core in every process: with W workers on C cores, give
+        # each C // W (one process alone rendered 256x256 faster with 2 threads than with 1 here).
+        if render_threads > 0:
+            os.environ.setdefault("LP_NUM_THREADS", str(render_threads))
 
     def build(self, seed: int, world_id: str, out_dir: str, config: dict) -> dict:
         return build_world(seed, world_id, out_dir, config)

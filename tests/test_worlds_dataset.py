@@ -176,10 +176,10 @@ def test_cli_show_writes_overview_and_montage(world_loader, tmp_path):
 class CrashOnceBuilder:
     """A dataset worker whose process dies on its first world (the marker file makes it happen once)."""
 
-    def __init__(self):
+    def __init__(self, render_threads: int = 0):
         from orchestrator.dataset_build import _Builder
 
-        self.inner = _Builder()
+        self.inner = _Builder(render_threads)
 
     def build(self, seed, world_id, out_dir, config):
         marker = os.path.join(out_dir, "crashed-once")
