@@ -24,6 +24,7 @@ import math
 import os
 import shutil
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -119,8 +120,6 @@ class WaypointExplorer:
         return exploration
 
     def _shoot(self, world, waypoints, out: Path) -> list[ImageRecord]:
-        import cv2
-
         images_dir = out / "images"
         images_dir.mkdir()
         labels = world.per_scene_labels()
@@ -134,29 +133,40 @@ class WaypointExplorer:
         # about half the frame time here.
         render_camera = cam.camera._render_cameras[0]
         scene = world.base.scene
-        records = []
-        for wp in waypoints:
-            phase = (hash_unit(wp.id) * 2 * math.pi) / self.config.headings
-            for h in range(self.config.headings):
-                yaw = _wrap(phase + h * 2 * math.pi / self.config.headings)
-                world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
-                for t, tilt in enumerate(self.config.tilts):
-                    world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
-                    scene.update_render(update_sensors=True, update_human_render_cameras=False)
-                    rgb, depth, seg = _picture(render_camera, lut)
-                    image_id = f"{world.world_id}_{wp.id}_h{h}_t{t}"
-                    base = f"images/{image_id}"
-                    cv2.imwrite(str(out / f"{base}.png"), rgb[..., ::-1])
-                    cv2.imwrite(str(out / f"{base}.seg.png"), seg)
-                    cv2.imwrite(str(out / f"{base}.depth.png"), depth)
-                    visible, bbox = visibility(seg, names)
-                    cam_pose = tuple(round(float(v), 5) for v in cam.camera.get_global_pose().raw_pose[0])
-                    records.append(ImageRecord(
-                        image_id=image_id, path=f"{base}.png", base_pose=Pose2D(wp.x, wp.y, round(yaw, 6)),
-                        waypoint=wp.id, camera_pose=cam_pose, visible=visible, bbox=bbox,
-                        meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", "room": wp.room,
-                              "heading": h, "head_tilt": tilt}))
+        records, writes = [], []
+        # PNG encoding (cv2 releases the GIL) overlaps the next render on a second thread.
+        with ThreadPoolExecutor(max_workers=1) as png_writer:
+            for wp in waypoints:
+                phase = (hash_unit(wp.id) * 2 * math.pi) / self.config.headings
+                for h in range(self.config.headings):
+                    yaw = _wrap(phase + h * 2 * math.pi / self.config.headings)
+                    world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
+                    for t, tilt in enumerate(self.config.tilts):
+                        world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
+                        scene.update_render(update_sensors=True, update_human_render_cameras=False)
+                        rgb, depth, seg = _picture(render_camera, lut)
+                        image_id = f"{world.world_id}_{wp.id}_h{h}_t{t}"
+                        base = f"images/{image_id}"
+                        writes.append(png_writer.submit(_write_pngs, out / base, rgb, seg, depth))
+                        visible, bbox = visibility(seg, names)
+                        pose = cam.camera.get_global_pose().raw_pose[0]
+                        records.append(ImageRecord(
+                            image_id=image_id, path=f"{base}.png",
+                            base_pose=Pose2D(wp.x, wp.y, round(yaw, 6)), waypoint=wp.id,
+                            camera_pose=tuple(round(float(v), 5) for v in pose), visible=visible, bbox=bbox,
+                            meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", "room": wp.room,
+                                  "heading": h, "head_tilt": tilt}))
+        for w in writes:
+            w.result()  # re-raise a failed write here
         return records
+
+
+def _write_pngs(base: Path, rgb: np.ndarray, seg: np.ndarray, depth: np.ndarray) -> None:
+    import cv2
+
+    for suffix, image in ((".png", rgb[..., ::-1]), (".seg.png", seg), (".depth.png", depth)):
+        if not cv2.imwrite(f"{base}{suffix}", image):
+            raise OSError(f"cannot write {base}{suffix}")
 
 
 def _picture(render_camera, lut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
