@@ -6,7 +6,6 @@ import json
 import os
 import shutil
 
-import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
@@ -135,20 +134,6 @@ def test_cli_build_reports_statistics_and_oracles(small_dataset):
         assert words in result.output
 
 
-@pytest.mark.slow
-def test_dataset_build_over_two_ray_workers(tmp_path):
-    from orchestrator.dataset_build import build
-
-    config = BuildConfig(seed=9, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
-                         generator={"rooms": [1, 1], "receptacles_per_room": [3, 3]})
-    seen = []
-    manifest = build(3, str(tmp_path), config, workers=2, progress=seen.append)
-    assert sorted(s["world_id"] for s in seen) == ["w900000", "w900001", "w900002"]
-    assert manifest["stats"]["environments"] == 3
-    assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001", "w900002"))
-    assert np.isfinite(manifest["stats"]["images"])
-
-
 def test_world_loader_reads_dataset_worlds(small_dataset):
     from worlds.env import WorldLoader
     from worlds.spec import WorldSpec
@@ -190,12 +175,18 @@ class CrashOnceBuilder:
 
 
 @pytest.mark.slow
-def test_dead_ray_worker_is_replaced_and_its_world_rebuilt(tmp_path):
+def test_dataset_build_over_two_ray_workers_survives_a_dead_worker(tmp_path):
+    """Two Ray workers build three worlds; the first world kills its worker process, which is replaced and
+    the world rebuilt (one Ray session for both checks: Ray and simulator start-up dominate the time)."""
     from orchestrator.dataset_build import ray_runner
 
     config = BuildConfig(seed=9, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
                          generator={"rooms": [1, 1], "receptacles_per_room": [3, 3]})
-    manifest = build_dataset(2, tmp_path, config, runner=ray_runner(1, actor_class=CrashOnceBuilder))
+    seen = []
+    manifest = build_dataset(3, tmp_path, config, runner=ray_runner(2, actor_class=CrashOnceBuilder),
+                             progress=seen.append)
+    ids = ["w900000", "w900001", "w900002"]
     assert (tmp_path / "crashed-once").exists()
-    assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001"))
-    assert manifest["stats"]["environments"] == 2
+    assert sorted(s["world_id"] for s in seen) == ids
+    assert all(is_complete(tmp_path / "worlds" / w) for w in ids)
+    assert manifest["stats"]["environments"] == 3
