@@ -39,7 +39,10 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
     from worlds.floorplan import FloorPlan
     from worlds.overview import montage, overview_image, write_png_atomic
 
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        _fail(f"cannot create --out {out}: {exc.strerror}")
     world_id = f"w{seed:06d}"
     loader = process_loader(camera_size)
     try:
@@ -89,9 +92,13 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from orchestrator.dataset_build import build as run_build
-    from worlds.dataset import BuildConfig, DatasetError
+    from worlds.dataset import BuildConfig, DatasetError, check_target
 
     config = BuildConfig(seed=seed, instructions_per_world=instructions)
+    try:
+        check_target(envs, out, config)  # before the progress bar, so an error is one line
+    except DatasetError as exc:
+        _fail(str(exc))
     start = time.perf_counter()
     with Progress(TextColumn("[bold]worlds"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   TextColumn("{task.description}")) as bar:
@@ -104,6 +111,8 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
             manifest = run_build(envs, str(out), config, workers, progress=step)
         except DatasetError as exc:
             _fail(str(exc))
+        except PermissionError as exc:
+            _fail(f"cannot write {exc.filename or out}: permission denied")
     elapsed = time.perf_counter() - start
     for line in report_lines(manifest):
         typer.echo(line)

@@ -117,12 +117,23 @@ def _cli():
     (["dataset", "build", "--envs", "0", "--out", "x"], "--envs must be >= 1"),
     (["dataset", "build", "--envs", "2", "--out", "x", "--workers", "-1"], "--workers must be >= 0"),
     (["worlds", "show", "--seed", "-3", "--out", "x"], "--seed must be >= 0"),
+    (["dataset", "build", "--envs", "100001", "--out", "x"], "at most 100000 environments per dataset seed"),
+    (["worlds", "show", "--seed", "1", "--out", "afile/x"], "cannot create --out afile/x: Not a directory"),
 ])
 def test_cli_user_errors_are_one_line(args, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("not a folder")
     result = CliRunner().invoke(_cli(), args)
     assert result.exit_code == 2
     assert result.output.strip() == f"error: {message}"
+
+
+def test_cli_refuses_an_out_dir_with_another_dataset_in_one_line(small_dataset):
+    out, _, _ = small_dataset
+    result = CliRunner().invoke(_cli(), ["dataset", "build", "--envs", "5", "--seed", "8", "--out", str(out)])
+    assert result.exit_code == 2
+    assert result.output.strip() == \
+        f"error: {out} holds another dataset (built with seed 7 or other settings); choose another --out"
 
 
 def test_cli_build_reports_statistics_and_oracles(small_dataset):

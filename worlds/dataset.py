@@ -60,8 +60,11 @@ class DatasetError(ValueError):
     """The output dir cannot hold this dataset (another dataset's manifest, bad arguments)."""
 
 
+WORLDS_PER_SEED = 100_000
+
+
 def world_seed(dataset_seed: int, index: int) -> int:
-    return dataset_seed * 100_000 + index
+    return dataset_seed * WORLDS_PER_SEED + index
 
 
 def world_ids(dataset_seed: int, n: int) -> list[str]:
@@ -160,21 +163,29 @@ def sequential_runner(jobs: list[tuple[int, str, str, dict]]) -> Iterator[dict]:
         yield build_world(*job)
 
 
-def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runner = sequential_runner,
-                  progress: Callable[[dict], None] | None = None) -> dict:
-    """Build `n` worlds (skipping complete ones) and write the manifest; return it."""
+def check_target(n: int, out_dir: str | Path, config: BuildConfig) -> None:
+    """Raise `DatasetError` when `n` worlds with `config` cannot go to `out_dir` (checked before any work)."""
     if n < 1:
         raise DatasetError("need at least one environment (--envs >= 1)")
-    out = Path(out_dir)
-    manifest_path = out / "manifest.json"
+    if n > WORLDS_PER_SEED:
+        raise DatasetError(f"at most {WORLDS_PER_SEED} environments per dataset seed")
+    manifest_path = Path(out_dir) / "manifest.json"
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError:
             old = {}
         if old.get("kind") != KIND or old.get("config") != config.to_dict():
-            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}, config "
-                               f"{old.get('config')!r}); choose another --out")
+            raise DatasetError(f"{out_dir} holds another dataset (built with seed {old.get('seed')!r} or "
+                               "other settings); choose another --out")
+
+
+def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runner = sequential_runner,
+                  progress: Callable[[dict], None] | None = None) -> dict:
+    """Build `n` worlds (skipping complete ones) and write the manifest; return it."""
+    check_target(n, out_dir, config)
+    out = Path(out_dir)
+    manifest_path = out / "manifest.json"
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
     jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
