@@ -6,7 +6,6 @@ import json
 import os
 import shutil
 
-import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
@@ -118,12 +117,23 @@ def _cli():
     (["dataset", "build", "--envs", "0", "--out", "x"], "--envs must be >= 1"),
     (["dataset", "build", "--envs", "2", "--out", "x", "--workers", "-1"], "--workers must be >= 0"),
     (["worlds", "show", "--seed", "-3", "--out", "x"], "--seed must be >= 0"),
+    (["dataset", "build", "--envs", "100001", "--out", "x"], "at most 100000 environments per dataset seed"),
+    (["worlds", "show", "--seed", "1", "--out", "afile/x"], "cannot create --out afile/x: Not a directory"),
 ])
 def test_cli_user_errors_are_one_line(args, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("not a folder")
     result = CliRunner().invoke(_cli(), args)
     assert result.exit_code == 2
     assert result.output.strip() == f"error: {message}"
+
+
+def test_cli_refuses_an_out_dir_with_another_dataset_in_one_line(small_dataset):
+    out, _, _ = small_dataset
+    result = CliRunner().invoke(_cli(), ["dataset", "build", "--envs", "5", "--seed", "8", "--out", str(out)])
+    assert result.exit_code == 2
+    assert result.output.strip() == \
+        f"error: {out} holds another dataset (built with seed 7 or other settings); choose another --out"
 
 
 def test_cli_build_reports_statistics_and_oracles(small_dataset):
@@ -135,15 +145,59 @@ def test_cli_build_reports_statistics_and_oracles(small_dataset):
         assert words in result.output
 
 
+def test_world_loader_reads_dataset_worlds(small_dataset):
+    from worlds.env import WorldLoader
+    from worlds.spec import WorldSpec
+
+    out, manifest, _ = small_dataset
+    wid = manifest["splits"]["test"][0]
+    loader = WorldLoader({"dataset": str(out)})  # no env is built until load()
+    assert loader.spec(wid) == WorldSpec.from_json((out / "worlds" / wid / "world.json").read_text())
+
+
+def test_cli_show_writes_overview_and_montage(world_loader, tmp_path):
+    import cv2
+
+    result = CliRunner().invoke(_cli(), ["worlds", "show", "--seed", "31", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "w000031:" in result.output
+    overview = cv2.imread(str(tmp_path / "overview.png"))
+    sheet = cv2.imread(str(tmp_path / "montage.png"))
+    assert overview.shape[0] > 200 and overview.shape[1] > 200 and overview.std() > 10
+    assert sheet.shape[1] == 8 * 160 and sheet.std() > 10
+    assert (tmp_path / "w000031" / "exploration.json").is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left behind
+
+
+class CrashOnceBuilder:
+    """A dataset worker whose process dies on its first world (the marker file makes it happen once)."""
+
+    def __init__(self, render_threads: int = 0):
+        from orchestrator.dataset_build import _Builder
+
+        self.inner = _Builder(render_threads)
+
+    def build(self, seed, world_id, out_dir, config):
+        marker = os.path.join(out_dir, "crashed-once")
+        if not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)
+        return self.inner.build(seed, world_id, out_dir, config)
+
+
 @pytest.mark.slow
-def test_dataset_build_over_two_ray_workers(tmp_path):
-    from orchestrator.dataset_build import build
+def test_dataset_build_over_two_ray_workers_survives_a_dead_worker(tmp_path):
+    """Two Ray workers build three worlds; the first world kills its worker process, which is replaced and
+    the world rebuilt (one Ray session for both checks: Ray and simulator start-up dominate the time)."""
+    from orchestrator.dataset_build import ray_runner
 
     config = BuildConfig(seed=9, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
                          generator={"rooms": [1, 1], "receptacles_per_room": [3, 3]})
     seen = []
-    manifest = build(3, str(tmp_path), config, workers=2, progress=seen.append)
-    assert sorted(s["world_id"] for s in seen) == ["w900000", "w900001", "w900002"]
+    manifest = build_dataset(3, tmp_path, config, runner=ray_runner(2, actor_class=CrashOnceBuilder),
+                             progress=seen.append)
+    ids = ["w900000", "w900001", "w900002"]
+    assert (tmp_path / "crashed-once").exists()
+    assert sorted(s["world_id"] for s in seen) == ids
+    assert all(is_complete(tmp_path / "worlds" / w) for w in ids)
     assert manifest["stats"]["environments"] == 3
-    assert all(is_complete(tmp_path / "worlds" / w) for w in ("w900000", "w900001", "w900002"))
-    assert np.isfinite(manifest["stats"]["images"])

@@ -7,10 +7,13 @@ Layout (read by the retrieval library without importing worlds/; see worlds/READ
 
 `build_world` is a pure function of (world seed, world id, config) apart from the per-process simulator it
 reuses; it builds into a temp dir next to the final one, writes `.complete` last and renames the dir into
-place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete` is
-rebuilt. `build_dataset` runs the worlds through any runner (sequential here, Ray in
-orchestrator/dataset_build.py), then writes the manifest (atomically) with splits, counts, the paper-style
-statistics and the oracle recalls on the test split.
+place, so an interrupted build never leaves a world that looks complete. A world dir without `.complete`,
+or whose `.complete` records another config, is rebuilt. Rerunning with a larger --envs keeps the worlds
+already built (ids depend on the index only) but draws the splits anew for the new size.
+
+`build_dataset` runs the worlds through any runner (sequential here, Ray in orchestrator/dataset_build.py),
+then writes the manifest (atomically) with splits, counts, the paper-style statistics and the oracle
+recalls on the test split.
 """
 
 from __future__ import annotations
@@ -57,8 +60,11 @@ class DatasetError(ValueError):
     """The output dir cannot hold this dataset (another dataset's manifest, bad arguments)."""
 
 
+WORLDS_PER_SEED = 100_000
+
+
 def world_seed(dataset_seed: int, index: int) -> int:
-    return dataset_seed * 100_000 + index
+    return dataset_seed * WORLDS_PER_SEED + index
 
 
 def world_ids(dataset_seed: int, n: int) -> list[str]:
@@ -77,16 +83,16 @@ def splits(ids: list[str], seed: int) -> dict[str, list[str]]:
     return {"train": sorted(train), "val": sorted(val), "test": sorted(test)}
 
 
-_LOADER = None  # one simulator per process, reused by every world this process builds
+_LOADERS: dict[int, object] = {}  # one simulator per process (per camera size), reused by every world
 
 
 def process_loader(camera_size: int = 256):
-    global _LOADER
-    if _LOADER is None:
+    """This process's WorldLoader for `camera_size` (built on first use; tests and the CLI share it)."""
+    if camera_size not in _LOADERS:
         from worlds.env import WorldLoader
 
-        _LOADER = WorldLoader({"camera_size": camera_size})
-    return _LOADER
+        _LOADERS[camera_size] = WorldLoader({"camera_size": camera_size})
+    return _LOADERS[camera_size]
 
 
 def is_complete(world_dir: Path) -> bool:
@@ -106,7 +112,10 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     root = Path(out_dir) / "worlds"
     final = root / world_id
     if is_complete(final):
-        return json.loads((final / COMPLETE).read_text())
+        done = json.loads((final / COMPLETE).read_text())
+        if done.get("config") == cfg.to_dict():
+            return done
+        # Built with other settings (e.g. an older tuning): rebuilt below, replaced atomically.
     start = time.perf_counter()
     root.mkdir(parents=True, exist_ok=True)
     tmp = root / f".tmp-{world_id}-{os.getpid()}"
@@ -134,6 +143,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
             "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
             "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
                         "total": round(time.perf_counter() - start, 3)},
+            "config": cfg.to_dict(),
         }
         write_json_atomic(tmp / COMPLETE, summary)
         if final.exists():  # an incomplete leftover of an interrupted build
@@ -153,21 +163,29 @@ def sequential_runner(jobs: list[tuple[int, str, str, dict]]) -> Iterator[dict]:
         yield build_world(*job)
 
 
-def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runner = sequential_runner,
-                  progress: Callable[[dict], None] | None = None) -> dict:
-    """Build `n` worlds (skipping complete ones) and write the manifest; return it."""
+def check_target(n: int, out_dir: str | Path, config: BuildConfig) -> None:
+    """Raise `DatasetError` when `n` worlds with `config` cannot go to `out_dir` (checked before any work)."""
     if n < 1:
         raise DatasetError("need at least one environment (--envs >= 1)")
-    out = Path(out_dir)
-    manifest_path = out / "manifest.json"
+    if n > WORLDS_PER_SEED:
+        raise DatasetError(f"at most {WORLDS_PER_SEED} environments per dataset seed")
+    manifest_path = Path(out_dir) / "manifest.json"
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError:
             old = {}
-        if old.get("kind") != KIND or old.get("config", {}).get("seed", config.seed) != config.seed:
-            raise DatasetError(f"{out} holds another dataset (seed {old.get('seed')!r}); "
-                               "choose another --out")
+        if old.get("kind") != KIND or old.get("config") != config.to_dict():
+            raise DatasetError(f"{out_dir} holds another dataset (built with seed {old.get('seed')!r} or "
+                               "other settings); choose another --out")
+
+
+def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runner = sequential_runner,
+                  progress: Callable[[dict], None] | None = None) -> dict:
+    """Build `n` worlds (skipping complete ones) and write the manifest; return it."""
+    check_target(n, out_dir, config)
+    out = Path(out_dir)
+    manifest_path = out / "manifest.json"
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
     jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
