@@ -14,48 +14,21 @@ import numpy as np
 
 from plugins.types import Exploration
 
-OVERVIEW_HEIGHT = 14.0  # metres above the floor
-
 
 def overview_image(world, pixels_per_metre: float = 60.0, waypoints=()) -> np.ndarray:
     """RGB top-down render of `world` with entity labels and waypoint markers."""
     import cv2
-    import sapien
 
-    from worlds.env import CEILING_HEIGHT
+    from worlds.topdown import TopDownCamera
 
     spec = world.spec
-    x0 = min(r.x0 for r in spec.rooms) - 0.3
-    x1 = max(r.x1 for r in spec.rooms) + 0.3
-    y0 = min(r.y0 for r in spec.rooms) - 0.3
-    y1 = max(r.y1 for r in spec.rooms) + 0.3
-    width, height = int((x1 - x0) * pixels_per_metre) // 4 * 4, int((y1 - y0) * pixels_per_metre) // 4 * 4
-    # Focal length so that the floor (distance OVERVIEW_HEIGHT) maps at pixels_per_metre.
-    f = pixels_per_metre * OVERVIEW_HEIGHT
-    camera = sapien.render.RenderCameraComponent(width, height)
-    near = OVERVIEW_HEIGHT - CEILING_HEIGHT + 0.05
-    camera.set_perspective_parameters(near, OVERVIEW_HEIGHT + 1.0, f, f, width / 2, height / 2, 0.0)
-    entity = sapien.Entity()
-    entity.add_component(camera)
-    # SAPIEN camera axes: x forward, y left, z up. Forward = world -z, image up = world +y, left = world -x:
-    # the rotation with columns (0,0,-1), (-1,0,0), (0,1,0), as a quaternion (w, x, y, z).
-    ex, ey = (x0 + x1) / 2, (y0 + y1) / 2
-    entity.set_pose(sapien.Pose([ex, ey, OVERVIEW_HEIGHT], [0.5, -0.5, 0.5, 0.5]))
-    sub_scene = world.base.scene.sub_scenes[0]
-    sub_scene.add_entity(entity)
+    view = TopDownCamera(world, pixels_per_metre)
     try:
-        sub_scene.update_render()
-        camera.take_picture()
-        rgb = np.ascontiguousarray(camera.get_picture("Color")[..., :3])
+        rgb = view.picture()
     finally:
-        sub_scene.remove_entity(entity)
-    if rgb.dtype != np.uint8:
-        rgb = (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+        view.remove()
     img = np.ascontiguousarray(rgb[..., ::-1])  # BGR for cv2 drawing
-
-    def px(x: float, y: float, z: float = 0.0) -> tuple[int, int]:
-        d = OVERVIEW_HEIGHT - z
-        return int(width / 2 + f * (x - ex) / d), int(height / 2 - f * (y - ey) / d)
+    px = view.pixel
 
     font = cv2.FONT_HERSHEY_SIMPLEX
     for room in spec.rooms:
