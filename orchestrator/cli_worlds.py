@@ -35,7 +35,7 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
         _fail("--camera-size must be between 32 and 1024")
     from plugins.roles.worlds import WorldError
     from worlds.dataset import process_loader
-    from worlds.explore import WaypointExplorer
+    from worlds.explore import WaypointExplorer, load_cached
     from worlds.floorplan import FloorPlan
     from worlds.overview import montage, overview_image, write_png_atomic
 
@@ -61,6 +61,7 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
             if world_dir.exists():
                 shutil.rmtree(world_dir)
             tmp.rename(world_dir)
+            exploration = load_cached(world_dir)  # paths into the final folder, not the renamed temp one
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     waypoints = FloorPlan(world.spec).waypoints(explorer.config.waypoints_per_room)
