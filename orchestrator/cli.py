@@ -25,6 +25,7 @@ from orchestrator.batch import (
     read_dataset_episodes,
     read_spec_file,
 )
+from orchestrator.cli_retrieval import eval_app, train_app
 from orchestrator.cli_worlds import dataset_app, worlds_app
 from orchestrator.cluster import ClusterError
 from orchestrator.episode import SpecError
@@ -40,6 +41,8 @@ plugins_app = typer.Typer(help="Installed plugins.", no_args_is_help=True)
 app.add_typer(plugins_app, name="plugins")
 app.add_typer(worlds_app, name="worlds")
 app.add_typer(dataset_app, name="dataset")
+app.add_typer(train_app, name="train")
+app.add_typer(eval_app, name="eval")
 console = Console()
 err_console = Console(stderr=True)
 

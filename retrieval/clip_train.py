@@ -46,6 +46,14 @@ class ClipTrainConfig:
     threads: int | None = None
 
 
+def tiny_clip_config(image_size: int = 128) -> dict[str, Any]:
+    """The feasibility notes' tiny open_clip (ModifiedResNet layers (1,1,1,1) width 16, text width 128 x 2
+    layers, embed 256): small enough to train from scratch on 2 CPU cores in minutes."""
+    return {"embed_dim": 256,
+            "vision_cfg": {"layers": [1, 1, 1, 1], "width": 16, "image_size": image_size},
+            "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 128, "heads": 2, "layers": 2}}
+
+
 def clip_pairs(dataset: Dataset, split: str) -> tuple[list[np.ndarray], list[tuple[int, str]]]:
     """(images, [(image index, phrase)]) of a split, the phrase lowercased."""
     images: list[np.ndarray] = []

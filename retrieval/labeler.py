@@ -13,6 +13,7 @@ read top-40). `quality` measures the accepted sets against true visibility.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from plugins.roles.retrieval import Retriever
 from plugins.types import MODES, ImageRecord, Mode, Query
-from retrieval.data import Instruction
+from retrieval.data import Dataset, Instruction
 
 Verifier = Callable[[Instruction, Mode, ImageRecord], bool]
 Key = tuple[str, str]  # (instruction id, mode)
@@ -95,3 +96,23 @@ def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instruction
         result.candidates[(ins.id, mode)] = ids
         result.accepted[(ins.id, mode)] = [i for i in ids if verifier(ins, mode, by_id[i])]
     return result
+
+
+def visibility_verifier(instruction: Instruction, mode: Mode, image: ImageRecord) -> bool:
+    """A simulated annotator: accepts an image iff the simulator says the mode's entity is visible in it
+    (the instruction's ground-truth image list). Stands in for the paper's human / VLM check."""
+    return image.image_id in instruction.images(mode)
+
+
+def label_split(dataset: Dataset, split: str, retriever: Retriever, top_k: int = 20,
+                verifier: Verifier = visibility_verifier) -> tuple[LabelerResult, dict[str, float]]:
+    """Dense-label every world of a dataset split; (result, its `quality` against true visibility)."""
+    result = LabelerResult(top_k)
+    truth: dict[Key, list[str]] = {}
+    for world in dataset.worlds(split):
+        images = [dataclasses.replace(r, path=str(world.image_path(r))) for r in world.images]
+        dense_label(retriever, images, world.instructions, verifier, top_k, result)
+        for ins in world.instructions:
+            for mode in MODES:
+                truth[(ins.id, mode)] = list(ins.images(mode))
+    return result, result.quality(truth)

@@ -1,0 +1,200 @@
+"""A training run, from a dataset directory to a checkpoint directory, and the checkpoints a run leaves.
+
+Why a module apart from `train`: `train` is the loop over tensors; a run also chooses the frozen encoders
+from stream names, builds the splits through the feature cache, and writes its directory atomically (it
+trains into a temp dir beside `out` and renames it into place, so a crashed run never leaves a directory
+that looks like a checkpoint). The CLI (`fetchcarry train relaxformer`) parses options into a `RunConfig`
+and calls `train_run`; a notebook can do the same.
+
+Streams are the model's image streams: `clip` (a CLIP-like image tower; needs weights from
+`fetchcarry train clip` since no pretrained CLIP exists offline), `effnet` (EfficientNet-Lite0 global
+vector), `effnet_tokens` (its 7×7 map; needs `effnet`), `sog` (the segmentation-overlay vector). The text
+side is always MiniLM, plus the CLIP text tower when clip weights are given.
+
+Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
+training config and the dataset in `extra`), history.json (per epoch: mean loss, validation R@K, seconds)
+and run.json (timings). With `seeds > 1` the directory holds one such checkpoint per seed, in
+`seed-<n>/` subdirectories; `checkpoints(dir)` lists either form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from retrieval.clip_train import clip_spec
+from retrieval.data import Dataset
+from retrieval.features import FeatureSpec, Featurizer
+from retrieval.model import CheckpointError, RelaXFormer, read_checkpoint_config
+from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, train
+
+STREAMS = ("clip", "effnet", "effnet_tokens", "sog")
+DEFAULT_STREAMS = ("effnet", "effnet_tokens", "sog")
+UNLABELED = ("truth", "labeler", "none")
+CLIP_WEIGHTS_FILE = "clip.safetensors"
+
+
+class RunError(ValueError):
+    """A run cannot start with what was asked (bad streams, missing weights, empty split, busy --out)."""
+
+
+def resolve_clip_weights(path: Path | str | None) -> Path | None:
+    """A `fetchcarry train clip` output: its directory or the .safetensors file in it."""
+    if path is None:
+        return None
+    path = Path(path)
+    if path.is_dir():
+        path = path / CLIP_WEIGHTS_FILE
+    if not path.is_file() or not path.with_suffix(".json").is_file():
+        raise RunError(f"{path}: no clip weights (expected <name>.safetensors and <name>.json from "
+                       "`fetchcarry train clip`)")
+    return path
+
+
+def check_streams(streams: Sequence[str], clip_weights: Path | None) -> tuple[str, ...]:
+    unknown = [s for s in streams if s not in STREAMS]
+    if unknown:
+        raise RunError(f"unknown stream(s) {', '.join(unknown)}; known: {', '.join(STREAMS)}")
+    if not streams:
+        raise RunError("at least one image stream is needed")
+    if "clip" in streams and clip_weights is None:
+        raise RunError("stream clip needs --clip-weights (from `fetchcarry train clip`)")
+    if "effnet_tokens" in streams and "effnet" not in streams:
+        raise RunError("stream effnet_tokens needs stream effnet")
+    return tuple(s for s in STREAMS if s in streams)
+
+
+def feature_spec(streams: Sequence[str], clip_weights: Path | None = None, effnet_size: int = 224,
+                 threads: int | None = None) -> FeatureSpec:
+    """The frozen encoders that feed `streams` (MiniLM always; CLIP text too when clip weights are given)."""
+    streams = check_streams(streams, clip_weights)
+    needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog"))
+    return FeatureSpec(clip=clip_spec(clip_weights) if clip_weights else None, clip_text=True,
+                       effnet={"image_size": effnet_size} if needs_effnet else None,
+                       effnet_map=7 if "effnet_tokens" in streams else 0, sog="sog" in streams,
+                       minilm=True, threads=threads)
+
+
+def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
+    """RelaXFormerConfig fields that switch off the image streams not in `streams` (the encoders may
+    still compute them: ablations share one featurizer)."""
+    off: dict[str, int] = {}
+    if "clip" not in streams:
+        off["clip_image_dim"] = 0
+    if "effnet" not in streams:
+        off.update(effnet_dim=0, effnet_tokens=0)
+    if "effnet_tokens" not in streams:
+        off["effnet_tokens"] = 0
+    if "sog" not in streams:
+        off.update(sog_dim=0, sog_tokens=0)
+    return off
+
+
+def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
+               labeler_positives: dict | None = None) -> SplitData:
+    """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
+    try:
+        return build_split(dataset, split, featurizer, positives, labeler_positives)
+    except ValueError as exc:
+        raise RunError(str(exc)) from None
+
+
+@dataclass
+class RunConfig:
+    """Everything a `fetchcarry train relaxformer` run depends on (stored in its config.json)."""
+
+    streams: tuple[str, ...] = DEFAULT_STREAMS
+    clip_weights: str | None = None
+    unlabeled: str = "truth"
+    effnet_size: int = 224
+    model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads: int | None = None,
+            labeler_positives: dict | None = None) -> tuple[Featurizer, SplitData, SplitData | None, float]:
+    """(featurizer, train split, val split or None, feature seconds) of a run."""
+    if run.unlabeled not in UNLABELED:
+        raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    weights = resolve_clip_weights(run.clip_weights)
+    spec = feature_spec(run.streams, weights, run.effnet_size, threads)
+    t0 = time.perf_counter()
+    fz = Featurizer(spec, cache=cache)
+    tr = load_split(dataset, "train", fz, run.unlabeled, labeler_positives)
+    va = load_split(dataset, "val", fz, "none") if dataset.splits.get("val") else None
+    return fz, tr, va, time.perf_counter() - t0
+
+
+def _busy(out: Path) -> bool:
+    return out.exists() and (not out.is_dir() or any(out.iterdir()))
+
+
+def train_run(dataset_dir: Path | str, out: Path | str, run: RunConfig, seeds: Sequence[int] = (46,),
+              cache: Path | str | None = None, force: bool = False,
+              log: Callable[[int, dict[str, Any]], None] | None = None,
+              prepared: tuple | None = None) -> dict[int, TrainResult]:
+    """Train one model per seed and write the checkpoint directory `out` atomically (one seed: `out` is the
+    checkpoint; several: `out/seed-<n>/`). `log(seed, epoch_row)` sees every epoch."""
+    out = Path(out)
+    if _busy(out) and not force:
+        raise RunError(f"--out {out} exists and is not empty (use --force to replace it)")
+    if not seeds:
+        raise RunError("no seed to train")
+    dataset = Dataset(dataset_dir)
+    fz, tr, va, t_feat = prepared or prepare(dataset, run, cache, run.train.threads)
+    model_cfg = fz.model_config(**{**stream_overrides(run.streams), **run.model})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{out.name}-", dir=out.parent))
+    results: dict[int, TrainResult] = {}
+    try:
+        for seed in seeds:
+            target = tmp if len(seeds) == 1 else tmp / f"seed-{seed}"
+            target.mkdir(parents=True, exist_ok=True)
+            tc = dataclasses.replace(run.train, seed=seed)
+            extra = {"features": fz.spec.to_dict(), "dataset": str(Path(dataset_dir).resolve()),
+                     "run": {**dataclasses.asdict(run), "train": dataclasses.asdict(tc)}}
+            t0 = time.perf_counter()
+            _, result = train(model_cfg, tr, va, tc, out_dir=target, extra=extra,
+                              log=(lambda row, s=seed: log(s, row)) if log else None)
+            results[seed] = result
+            timings = {"features_seconds": round(t_feat, 3), "train_seconds": round(time.perf_counter() - t0, 3),
+                       "train_samples": len(tr), "train_images": len(tr.image_ids),
+                       "val_samples": len(va) if va is not None else 0, "best_epoch": result.best_epoch,
+                       "best_val_R@10": result.best_metric}
+            (target / "run.json").write_text(json.dumps(timings, indent=2))
+        if out.exists():
+            shutil.rmtree(out) if out.is_dir() else out.unlink()
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return results
+
+
+def checkpoints(directory: Path | str) -> list[Path]:
+    """The checkpoint itself, or its `seed-<n>/` checkpoints in seed order; CheckpointError if neither."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise CheckpointError(f"{directory}: checkpoint directory missing")
+    if (directory / "config.json").exists():
+        return [directory]
+    subs = [p for p in directory.glob("seed-*") if p.is_dir() and p.name[5:].isdigit()]
+    if not subs:
+        raise CheckpointError(f"{directory}: no checkpoint (config.json) and no seed-<n>/ checkpoints")
+    return sorted(subs, key=lambda p: int(p.name[5:]))
+
+
+def load_checkpoint(directory: Path | str) -> tuple[RelaXFormer, FeatureSpec]:
+    """(model, the FeatureSpec it was trained on)."""
+    read_checkpoint_config(directory)
+    model, extra = RelaXFormer.load(directory)
+    if "features" not in extra:
+        raise CheckpointError(f"{directory}/config.json: no feature spec")
+    return model, FeatureSpec.from_dict(extra["features"])
