@@ -56,6 +56,11 @@ def _positive(**values: float) -> None:
             _fail(f"--{name.replace('_', '-')} must be > 0, got {value}")
 
 
+def _check_out(out: Path, force: bool) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        _fail(f"--out {out} exists and is not empty (use --force to replace it)")
+
+
 def _streams(text: str | None, clip_weights: Path | None) -> tuple[str, ...]:
     from retrieval.runs import DEFAULT_STREAMS
 
@@ -123,6 +128,7 @@ def train_relaxformer(
               d_model=d_model, layers=layers, threads=threads)
     if batch_size < 2:
         _fail("--batch-size must be >= 2 (a contrastive batch needs a negative)")
+    _check_out(out, force)
     import torch
 
     from retrieval.runs import RunConfig, prepare, train_run
@@ -209,8 +215,7 @@ def train_clip_cmd(
     `clip` retriever's config {"arch": null, "model_cfg": <OUT/clip.json model_cfg>, "pretrained":
     "OUT/clip.safetensors"}."""
     _positive(epochs=epochs, batch_size=batch_size, lr=lr, image_size=image_size, threads=threads)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        _fail(f"--out {out} exists and is not empty (use --force to replace it)")
+    _check_out(out, force)
     import os
     import shutil
     import tempfile
@@ -278,8 +283,10 @@ def eval_retrieval(
 
     torch.set_num_threads(threads)
     with _user_errors():
+        from retrieval.runs import require_split
+
         ds = _open_dataset(dataset)
-        ds.split(split)
+        require_split(ds, split)
         runs, first = _evaluate(ds, model, split, seeds, clip_weights, clip_arch, _cache(dataset, cache),
                                 threads)
     agg = ev.aggregate([ev.summary(r) for r in runs])
@@ -371,7 +378,7 @@ def eval_ablation(
 
     from retrieval import ablation as ab
     from retrieval import evaluation as ev
-    from retrieval.runs import RunConfig, load_split, prepare
+    from retrieval.runs import RunConfig, load_split, prepare, require_split
     from retrieval.train import TrainConfig
 
     torch.set_num_threads(threads)
@@ -382,6 +389,7 @@ def eval_ablation(
     t0 = time.perf_counter()
     with _user_errors():
         ds = _open_dataset(dataset)
+        require_split(ds, "test")
         fz, tr, va, _ = prepare(ds, run, _cache(dataset, cache), threads)
         te = load_split(ds, "test", fz, "none")
         variants = ab.applicable(ab.VARIANTS, run.streams)

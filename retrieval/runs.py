@@ -98,9 +98,18 @@ def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
     return off
 
 
+def require_split(dataset: Dataset, split: str) -> list[str]:
+    """The split's world ids; RunError when it has none (checked before any encoder loads)."""
+    worlds = dataset.split(split)
+    if not worlds:
+        raise RunError(f"{dataset.root}: split {split!r} is empty (no environments)")
+    return worlds
+
+
 def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
                labeler_positives: dict | None = None) -> SplitData:
     """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
+    require_split(dataset, split)
     try:
         return build_split(dataset, split, featurizer, positives, labeler_positives)
     except ValueError as exc:
@@ -124,6 +133,7 @@ def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads:
     """(featurizer, train split, val split or None, feature seconds) of a run."""
     if run.unlabeled not in UNLABELED:
         raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    require_split(dataset, "train")
     weights = resolve_clip_weights(run.clip_weights)
     spec = feature_spec(run.streams, weights, run.effnet_size, threads)
     t0 = time.perf_counter()
