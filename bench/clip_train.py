@@ -13,15 +13,9 @@ import argparse
 
 import torch
 
-from retrieval.clip_train import ClipTrainConfig, clip_pairs, save_clip, train_clip
+from retrieval.clip_train import ClipTrainConfig, clip_pairs, save_clip, tiny_clip_config, train_clip
 from retrieval.data import Dataset
 from retrieval.encoders import OpenCLIP
-
-
-def tiny_resnet_clip(image_size: int) -> dict:
-    return {"embed_dim": 256,
-            "vision_cfg": {"layers": [1, 1, 1, 1], "width": 16, "image_size": image_size},
-            "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 128, "heads": 2, "layers": 2}}
 
 
 def main() -> None:
@@ -35,7 +29,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = tiny_resnet_clip(args.image_size)
+    cfg = tiny_clip_config(args.image_size)
     images, pairs = clip_pairs(Dataset(args.dataset), "train")
     print(f"{len(images)} images, {len(pairs)} (image, phrase) pairs")
     enc = OpenCLIP(arch=None, model_cfg=cfg, seed=0)

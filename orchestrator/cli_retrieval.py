@@ -309,7 +309,7 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
               threads: int):
     """Rankings of `split` per seed (one entry per evaluated model / seed) and the first of them."""
     from retrieval import evaluation as ev
-    from retrieval.features import FeatureSpec, Featurizer
+    from retrieval.features import Featurizer
     from retrieval.runs import checkpoints, load_checkpoint, load_split, resolve_clip_weights
 
     runs = []
@@ -321,15 +321,14 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
             data = load_split(ds, split, Featurizer(spec, cache=cache), "none")
             runs.append(ev.rank_split(ev.BASELINES[model](s), data))
         return runs, runs[0]
-    featurizers: dict[str, tuple] = {}
+    split_by_spec: dict[str, object] = {}  # checkpoints of one run share their features
     for directory in checkpoints(Path(model))[:seeds]:
         net, spec = load_checkpoint(directory)
         spec.threads = threads
         key = json.dumps(spec.to_dict(), sort_keys=True)
-        if key not in featurizers:
-            featurizers[key] = load_split(ds, split, Featurizer(FeatureSpec.from_dict(spec.to_dict()),
-                                                                cache=cache), "none")
-        runs.append(ev.rank_split(ev.EmbeddingScorer(net), featurizers[key]))
+        if key not in split_by_spec:
+            split_by_spec[key] = load_split(ds, split, Featurizer(spec, cache=cache), "none")
+        runs.append(ev.rank_split(ev.EmbeddingScorer(net), split_by_spec[key]))
     return runs, runs[0]
 
 

@@ -14,5 +14,9 @@ orchestrator/ or Ray). Modules:
 - `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
 - `train`      seeded training loop and evaluation (library functions; a trainer program calls them)
 - `labeler`    Dense Labeler: unlabeled positives from a retriever's top-k and a verifier
+- `runs`       a training run: dataset dir + stream names -> checkpoint dir (atomic, seed-<n>/ for seeds)
+- `evaluation` ranking a split with any scorer; label / visible-set protocols; mean ± std over seeds
+- `ablation`   the paper's ablation as a table of variants (losses, streams removed)
+- `figures`    Recall@K curves and the top-k grid (positive / unlabeled positive / negative) as PNGs
 - `retriever`  the `clip` and `relaxformer` Retrievers of the plugin contract; `plugin` registers them
 """
