@@ -1,0 +1,90 @@
+"""`make demo`: the main job end to end, on embedded defaults (local Ray, embedded Redis), in runs/demo/.
+
+1. build a small dataset of procedural homes (Fetch explores each; instructions with ground truth);
+2. train the RelaX-Former-like retriever (DRC loss) on its train split;
+3. run the test split's episodes with 2 workers: retrieval → oracle user selection → planar navigation →
+   mplib grasp → surface placement, recording a video of the first episode;
+4. print the per-phase report and where the artifacts are.
+
+Each step is the CLI a user would type (shown before it runs), except the dataset build, which uses a
+smaller exploration (fewer views per waypoint) than `dataset build`'s defaults so the demo stays within a
+few minutes on 2 cores. Steps whose output exists are skipped, so a second `make demo` only reruns the
+episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import typer
+
+from orchestrator.cli import app
+
+DEMO = Path("runs/demo")
+WORLDS = 6
+SEED = 3
+EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
+
+
+def _cli(*args: str) -> None:
+    print(f"\n$ fetchcarry {shlex.join(args)}", flush=True)
+    # Not standalone: click returns the exit code of typer.Exit (a user error, already printed) instead.
+    code = typer.main.get_command(app).main(list(args), prog_name="fetchcarry", standalone_mode=False)
+    if code:
+        sys.exit(code)
+
+
+def build_dataset(out: Path) -> None:
+    from orchestrator.cli_worlds import report_lines
+    from orchestrator.dataset_build import build
+    from worlds.dataset import BuildConfig
+
+    print(f"\n# dataset: {WORLDS} procedural homes (seed {SEED}) into {out}", flush=True)
+    start = time.perf_counter()
+    manifest = build(WORLDS, str(out), BuildConfig(seed=SEED, explore=EXPLORE), workers=2,
+                     progress=lambda s: print(f"  {s['world_id']}: {s['images']} images", flush=True))
+    for line in report_lines(manifest):
+        print(f"  {line}")
+    print(f"  built in {time.perf_counter() - start:.1f} s", flush=True)
+
+
+def main() -> None:
+    start = time.perf_counter()
+    DEMO.mkdir(parents=True, exist_ok=True)
+    dataset, model, run_dir = DEMO / "dataset", DEMO / "model", DEMO / "run"
+    build_dataset(dataset)
+    if not (model / "config.json").is_file():
+        _cli("train", "relaxformer", "--dataset", str(dataset), "--loss", "drc", "--out", str(model),
+             "--epochs", "15", "--batch-size", "32", "--threads", "1")
+    out = DEMO / "batch.json"
+    print(f"\n$ fetchcarry run --dataset {dataset} --split test ... --json > {out}", flush=True)
+    args = ["run", "--dataset", str(dataset), "--split", "test", "--limit", "10", "--workers", "2",
+            "--retriever", "relaxformer", "--config", f"retriever.checkpoint={model.resolve()}",
+            "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
+            "--selector", "oracle", "--navigator", "planar", "--grasper", "mplib", "--placer", "surface",
+            "--k", "10", "--record", "1", "--run-dir", str(run_dir), "--json"]
+    from contextlib import redirect_stdout
+    from io import StringIO
+
+    captured = StringIO()
+    with redirect_stdout(captured):
+        _cli(*args)
+    out.write_text(captured.getvalue())
+    batch = json.loads(captured.getvalue().strip().splitlines()[-1])["batch_id"]
+    _cli("report", batch, "--run-dir", str(run_dir))
+    videos = sorted((run_dir / "work" / "recordings" / batch).glob("*.mp4"))
+    print("\nartifacts:")
+    print(f"  dataset (images, instructions): {dataset.resolve()}")
+    print(f"  retriever checkpoint:           {model.resolve()}")
+    print(f"  report chart:                   {(run_dir / 'reports' / f'{batch}.png').resolve()}")
+    for video in videos:
+        print(f"  episode video:                  {video.resolve()}")
+    print(f"\ndemo finished in {time.perf_counter() - start:.0f} s (batch {batch})")
+
+
+if __name__ == "__main__":
+    main()
