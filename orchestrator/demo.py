@@ -27,7 +27,7 @@ from orchestrator.cli import app
 DEMO = Path("runs/demo")
 WORLDS = 6
 SEED = 3
-EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
+EXPLORE = {"waypoints_per_room": 3, "headings": 8, "tilts": [0.3]}
 
 
 def _cli(*args: str) -> None:

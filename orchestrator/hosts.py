@@ -34,6 +34,22 @@ class _Plugins:
         return self._built[key]
 
 
+def _plain(value: Any, who: str) -> Any:
+    """`value` as plain JSON data: numpy scalars and arrays (common in skill measurements) become Python
+    numbers and lists; anything else that JSON cannot hold breaks the contract."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v, who) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v, who) for v in value]
+    if value is None or isinstance(value, str | bool | int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if hasattr(value, "tolist"):  # numpy scalar or array
+        return _plain(value.tolist(), who)
+    raise ContractError(f"{who} returned a {type(value).__name__}, which is not JSON data")
+
+
 def _expect(value: Any, cls: type, who: str) -> Any:
     if not isinstance(value, cls):
         raise ContractError(f"{who} returned {type(value).__name__}, expected {cls.__name__}")
@@ -72,7 +88,7 @@ class WorldHost:
                               f"explorer {choice['name']!r}")
         if not exploration.images:
             raise ContractError(f"explorer {choice['name']!r} collected no images in world {spec.world_id!r}")
-        return exploration.to_dict()
+        return _plain(exploration.to_dict(), f"explorer {choice['name']!r}")
 
     def navigate(self, spec_dict: dict[str, Any], goal: dict[str, float], fresh: bool,
                  record_to: str | None = None) -> dict[str, Any]:
@@ -85,7 +101,7 @@ class WorldHost:
             self.recorder = world.start_recording(record_to)
         choice = spec.plugins["navigator"].to_dict()
         result = self.plugins.get("navigator", choice).navigate(world, Pose2D.from_dict(goal))
-        return _expect(result, SkillResult, f"navigator {choice['name']!r}").to_dict()
+        return _plain(_expect(result, SkillResult, f"navigator {choice['name']!r}").to_dict(), choice["name"])
 
     def stop_recording(self) -> str | None:
         """Write the episode's video; its path, or None when nothing was recorded."""
@@ -96,7 +112,7 @@ class WorldHost:
         spec = EpisodeSpec.from_dict(spec_dict)
         choice = spec.plugins["grasper"].to_dict()
         result = self.plugins.get("grasper", choice).grasp(self._world(spec, fresh=False), spec.target)
-        return _expect(result, SkillResult, f"grasper {choice['name']!r}").to_dict()
+        return _plain(_expect(result, SkillResult, f"grasper {choice['name']!r}").to_dict(), choice["name"])
 
     def place(self, spec_dict: dict[str, Any], approach: dict[str, float]) -> dict[str, Any]:
         """Drive to the receptacle image's pose, then place: one phase, as the paper counts it."""
@@ -106,10 +122,11 @@ class WorldHost:
         moved = _expect(self.plugins.get("navigator", nav_choice).navigate(world, Pose2D.from_dict(approach)),
                         SkillResult, f"navigator {nav_choice['name']!r}")
         if not moved.success:
-            return SkillResult(False, f"could not reach the receptacle: {moved.reason}", moved.detail).to_dict()
+            return _plain(SkillResult(False, f"could not reach the receptacle: {moved.reason}",
+                                      moved.detail).to_dict(), nav_choice["name"])
         choice = spec.plugins["placer"].to_dict()
         result = self.plugins.get("placer", choice).place(world, spec.receptacle)
-        return _expect(result, SkillResult, f"placer {choice['name']!r}").to_dict()
+        return _plain(_expect(result, SkillResult, f"placer {choice['name']!r}").to_dict(), choice["name"])
 
 
 class RetrievalHost:
@@ -160,4 +177,4 @@ class SelectionHost:
         for mode, chosen in (("target", selection.target_image), ("receptacle", selection.receptacle_image)):
             if chosen is not None and chosen not in req.rankings[mode].image_ids():
                 raise ContractError(f"{who} chose {chosen!r}, which is not in the {mode} top-{req.k}")
-        return selection.to_dict()
+        return _plain(selection.to_dict(), who)

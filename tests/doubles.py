@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from PIL import Image
 
 from plugins import Provided, hookimpl
@@ -122,7 +123,9 @@ class Grasper:
         while time.perf_counter() < end:
             pass
         world.holding = target_id
-        return SkillResult(True)
+        # numpy values, as real skills measure them: the host must hand back plain JSON
+        return SkillResult(True, detail={"lifted": np.bool_(True), "height": np.float32(0.25),
+                                         "path": np.zeros(2)})
 
 
 class CrashOnceGrasper:

@@ -35,6 +35,7 @@ def test_episodes_walk_every_phase(embedded_redis_url, store_factory, work_dir):
         assert all(p["outcome"] == "ok" and p["wall_s"] >= 0 for p in r["phases"].values())
         assert r["provenance"]["retriever"]["name"] == "phrase"
         assert r["provenance"]["retriever"]["version"] == "0.0-test"
+        assert r["phases"]["grasping"]["output"]["detail"] == {"lifted": True, "height": 0.25, "path": [0.0, 0.0]}
         sel = r["phases"]["selecting"]["output"]
         assert sel["target_ok"] and sel["target_rank"] == 1
 
