@@ -80,28 +80,22 @@ def median_ms(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--repeats", type=int, default=50)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 10_000])
-    ap.add_argument("--no-text", action="store_true", help="skip the MiniLM timing")
-    args = ap.parse_args()
+def measure(threads: int = 1, repeats: int = 50, sizes=(100, 10_000), text: bool = True) -> list[dict]:
+    """Median ranking latency per gallery size: cached text features, and with MiniLM encoding."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     cfg = RelaXFormerConfig()
     model = RelaXFormer(cfg).eval()
     minilm = None
-    if not args.no_text:
+    if text:
         from retrieval.encoders import MiniLM
 
-        minilm = MiniLM(threads=args.threads)
-    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, model params "
-          f"{sum(p.numel() for p in model.parameters()) / 1e6:.1f}M, repeats {args.repeats}")
+        minilm = MiniLM(threads=threads)
     cached = text_features(cfg, None, rng)
-    for n in args.sizes:
+    rows = []
+    for n in sizes:
         feats = gallery_features(cfg, n, rng)
         t = time.perf_counter()
         with torch.no_grad():
@@ -109,14 +103,43 @@ def main() -> None:
                              for s in range(0, n, 256)])
         build_s = time.perf_counter() - t
         index = GalleryIndex([f"img{i}" for i in range(n)], emb)
-        ms = median_ms(lambda index=index: rank_once(model, cached, index), args.repeats)
-        line = f"N={n:>6}: cached {ms:7.2f} ms per instruction (2 modes)"
+        row = {"n": n, "cached_ms": median_ms(lambda index=index: rank_once(model, cached, index), repeats),
+               "gallery_ms_per_image": build_s * 1e3 / n,
+               "params_m": sum(p.numel() for p in model.parameters()) / 1e6}
         if minilm is not None:
-            ms_text = median_ms(lambda index=index: rank_once(model, text_features(cfg, minilm, rng), index),
-                                max(5, args.repeats // 5))
-            line += f" | +MiniLM {ms_text:7.2f} ms"
-        print(line + f" | gallery embedding (one-time) {build_s * 1e3 / n:.2f} ms/image, "
-              f"{build_s:.2f} s total")
+            row["minilm_ms"] = median_ms(lambda index=index: rank_once(model, text_features(cfg, minilm, rng), index),
+                                         max(5, repeats // 5))
+        rows.append(row)
+    return rows
+
+
+def run(quick: bool = False):
+    """For `make bench` (bench/__main__.py)."""
+    from bench.figures import Figure
+
+    figures = []
+    for row in measure(repeats=20 if quick else 50):
+        what = f"one instruction, both modes, cached image features, {row['params_m']:.1f}M-param model, 1 thread"
+        figures.append(Figure("ranking", f"latency, {row['n']} images", row["cached_ms"], "ms", what))
+        if "minilm_ms" in row:
+            figures.append(Figure("ranking", f"latency incl. MiniLM text, {row['n']} images", row["minilm_ms"],
+                                  "ms", "as above, plus encoding the instruction's texts with MiniLM"))
+    return figures
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 10_000])
+    ap.add_argument("--no-text", action="store_true", help="skip the MiniLM timing")
+    args = ap.parse_args()
+    print(f"torch {torch.__version__}, threads {args.threads}, repeats {args.repeats}")
+    for row in measure(args.threads, args.repeats, args.sizes, not args.no_text):
+        line = f"N={row['n']:>6}: cached {row['cached_ms']:7.2f} ms per instruction (2 modes)"
+        if "minilm_ms" in row:
+            line += f" | +MiniLM {row['minilm_ms']:7.2f} ms"
+        print(line + f" | gallery embedding (one-time) {row['gallery_ms_per_image']:.2f} ms/image")
 
 
 if __name__ == "__main__":
