@@ -27,12 +27,26 @@ class ClusterError(RuntimeError):
     """Ray could not be started or joined."""
 
 
-def apply_safe_env() -> None:
-    """Set the loopback-only Ray variables (kept if the user set them) and write the bootstrap file."""
+def set_safe_env() -> None:
+    """Set the loopback-only Ray variables, keeping any the user set."""
     for key, value in SAFE_RAY_ENV.items():
         os.environ.setdefault(key, value)
+
+
+def apply_safe_env() -> None:
+    """Set the loopback-only Ray variables and write the bootstrap file if missing."""
+    set_safe_env()
     if not BOOTSTRAP_FILE.exists():
         BOOTSTRAP_FILE.write_text("provider:\n  type: local\n")
+
+
+def _force_loopback() -> None:
+    """Ray reads RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER once, when its constants are first imported; a process
+    that imported Ray before this package would otherwise bind the cluster to the machine's network
+    address. The node address is looked up through this constant at start, so setting it here suffices."""
+    from ray._private import ray_constants
+
+    ray_constants.ENABLE_RAY_CLUSTER = False
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,9 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     apply_safe_env()
     _ensure_render_env()
     import ray
+
+    if not address:
+        _force_loopback()
 
     if ray.is_initialized():  # e.g. a test session's shared cluster: reuse it, leave it running
         yield RaySession(address=ray.get_runtime_context().gcs_address, started=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import sys
 import textwrap
 from pathlib import Path
@@ -109,3 +110,16 @@ def test_every_hook_is_documented_in_the_readme():
             obj = getattr(module, name)
             if name.startswith("fetchcarry_"):
                 assert obj.__doc__ and obj.__doc__.strip(), f"{name} has no docstring"
+
+
+def test_local_cluster_binds_loopback_even_if_ray_was_imported_first():
+    """A process that imports Ray before fetchcarry still gets a cluster on 127.0.0.1 only."""
+    import subprocess
+
+    code = ("import ray\nfrom orchestrator.cluster import ray_session\n"
+            "with ray_session(num_cpus=1) as s:\n    print({n['NodeManagerAddress'] for n in ray.nodes()}, s.address)")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env,
+                         cwd=str(ROOT))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().startswith("{'127.0.0.1'} 127.0.0.1:"), out.stdout
