@@ -24,6 +24,7 @@ from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_f
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
 MAX_CANDIDATES = 6
+MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
 
 def touching(world, actor, other_id: str) -> bool:
@@ -126,20 +127,20 @@ class MplibGrasper:
             robot.set_gripper(GRIPPER_CLOSED, steps=15)
             detail["candidate"] = k
             detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
-            lift = sapien.Pose(robot.tcp_pose().p + np.array([0.0, 0.0, LIFT]), robot.tcp_pose().q)
-            up = planner.plan_pose(lift, rrt=False)
-            detail["lift_plan"] = planner.last_status
-            if up is not None:
-                robot.follow(up, settle=10)
-            else:  # the screw motion can stall at a joint limit: a short joint-space move to an IK solution
-                q = planner.ik(lift)
-                detail["lift_ik"] = planner.last_status if q is None else "Success"
-                if q is not None:
-                    robot.move_arm(q, speed=0.6)
+            # Straight up; at the edge of the reach, up and back towards the base; then less high.
+            here = robot.tcp_pose()
+            back = -np.array([math.cos(reach_yaw(robot, here.p)), math.sin(reach_yaw(robot, here.p)), 0.0])
+            for dz, db in ((LIFT, 0.0), (LIFT, 0.08), (0.06, 0.1), (0.05, 0.0)):
+                lift = sapien.Pose(here.p + np.array([0.0, 0.0, dz]) + db * back, here.q)
+                up = planner.plan_pose(lift, rrt=False)
+                detail["lift_plan"] = planner.last_status
+                if up is not None:
+                    robot.follow(up, settle=10)
+                    break
             lifted = float(actor.pose.sp.p[2]) - top
             grasping = bool(robot.agent.is_grasping(actor)[0])
             detail.update(lifted_m=round(lifted, 4), is_grasping=grasping)
-            if not grasping or lifted < 0.05:
+            if not grasping or lifted < MIN_LIFT:
                 detail["reason"] = "object not held after closing and lifting"
                 robot.set_gripper(GRIPPER_OPEN, steps=10)
                 return None
@@ -159,7 +160,7 @@ class MplibGrasper:
         offset = robot.tcp_pose().inv() * lo_hi
         planner.attach_box([0.08, 0.08, 0.1], offset)
         # slowly and straight when that is free: a fast swing flings a friction-held object out
-        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.8)
+        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.5)
         if traj is None:
             traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
         if traj is not None:

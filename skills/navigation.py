@@ -214,6 +214,22 @@ class BaseDriver:
             used += 1
         return used
 
+    def back_out(self, free, max_distance: float = 0.6, speed: float = 0.3) -> float:
+        """Reverse in a straight line until `free(pose)` holds (plus a few centimetres) or `max_distance`."""
+        start = self.robot.base_pose()
+        extra = None
+        for _ in range(int(max_distance / speed * self.robot.control_freq) + 40):  # bounded if blocked
+            pose = self.robot.base_pose()
+            gone = math.hypot(pose.x - start.x, pose.y - start.y)
+            if gone >= max_distance or (extra is not None and gone >= extra):
+                break
+            if extra is None and free(pose):
+                extra = gone + 0.05
+            self._cmd(-speed, 0.0)
+        self.stop()
+        pose = self.robot.base_pose()
+        return math.hypot(pose.x - start.x, pose.y - start.y)
+
     def stop(self) -> int:
         used = 0
         while abs(self.v) > 1e-3 and used < 20:
@@ -249,7 +265,15 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
     if path is None:
         return SkillResult(False, "no path on the occupancy grid", detail)
     steps0 = robot.steps
-    BaseDriver(robot, params).follow(path, goal.yaw)
+    driver = BaseDriver(robot, params)
+    if not plan.is_free(start.x, start.y):
+        # Parked at furniture (after a grasp or place): back straight out onto the free grid before turning,
+        # so the arm does not sweep over the furniture.
+        backed = driver.back_out(lambda p: plan.is_free(p.x, p.y))
+        detail["backed_out_m"] = round(backed, 3)
+        start = robot.base_pose()
+        path = planner.plan_path((start.x, start.y), (goal.x, goal.y)) or path
+    driver.follow(path, goal.yaw)
     end = robot.base_pose()
     err = math.hypot(end.x - goal.x, end.y - goal.y)
     yaw_err = abs(wrap(end.yaw - goal.yaw))

@@ -18,7 +18,7 @@ import numpy as np
 import sapien
 
 from plugins.types import SkillResult
-from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan, top_down
+from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, floor_plan
@@ -127,18 +127,15 @@ class SurfacePlacer:
         offset = robot.tcp_pose().inv() * actor.pose.sp  # tcp -> object, as it hangs now
         lo, hi = local_extents(actor)
         planner.attach_box(list(hi - lo + 0.01), offset * sapien.Pose((lo + hi) / 2))
-        bottom_in_obj = np.array([0.0, 0.0, lo[2]])
-        base = robot.base_pose()
-        reach = math.atan2(spot[1] - base.y, spot[0] - base.x)
-        tries = [(yaw, above) for above in (ABOVE, 0.03)
-                 for yaw in (reach + math.pi / 2, reach - math.pi / 2, reach, reach + math.pi)]
+        # Target the object's pose, upright, and derive the hand's from the grip: correct for any grasp
+        # (a leaning one included), and the object lands on its bottom.
+        rot = actor.pose.sp.to_transformation_matrix()[:3, :3]
+        yaw0 = math.atan2(rot[1, 0], rot[0, 0])
+        tries = [(yaw0 + d, h) for h in (ABOVE, 0.03) for d in (0.0, math.pi / 2, -math.pi / 2, math.pi)]
         for yaw, height in tries:
-            tcp = top_down(spot[0], spot[1], 0.0, yaw)
-            obj_pose = tcp * offset
-            bottom = obj_pose * sapien.Pose(bottom_in_obj)
-            # shift the hand so the object's bottom centre lands on the spot, DROP above the top
-            shift = np.array([spot[0], spot[1], top + DROP]) - bottom.p
-            release = sapien.Pose(tcp.p + shift, tcp.q)
+            upright = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            obj_target = sapien.Pose([spot[0], spot[1], top + DROP - lo[2]], upright)
+            release = obj_target * offset.inv()
             above = sapien.Pose(release.p + np.array([0.0, 0.0, height]), release.q)
             traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
             if traj is None:
