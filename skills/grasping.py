@@ -24,6 +24,8 @@ from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_f
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
 MAX_CANDIDATES = 6
+STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach from the first
+MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
 
@@ -33,15 +35,16 @@ def touching(world, actor, other_id: str) -> bool:
 
 
 def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
-                    drive_params: DriveParams | None = None) -> SkillResult | None:
-    """Bring the base to the best stand-off for reaching `point` on the receptacle, with the navigator that
-    ran last (driving when none did). Returns a failed SkillResult, or None on success."""
+                    drive_params: DriveParams | None = None, choice: int = 0) -> SkillResult | None:
+    """Bring the base to the `choice`-th best stand-off (0: the best) for reaching `point` on the receptacle,
+    with the navigator that ran last (driving when none did). Returns a failed SkillResult, or None."""
     if "standoff_plan" not in robot.cache:
         robot.cache["standoff_plan"] = standoff_plan(world.spec)
     options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world))
-    if not options:
-        return SkillResult(False, f"no place to stand in front of {receptacle_id}", detail)
-    best = options[0]
+    if len(options) <= choice or (choice and options[choice].reach > MAX_REACH):
+        return SkillResult(False, f"no {'further ' if choice else ''}place to stand in front of {receptacle_id}",
+                           detail)
+    best = options[choice]
     detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
                                                       round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
     go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
@@ -94,16 +97,31 @@ class MplibGrasper:
         if torso_err > 0.01:
             return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
         robot.unfold()
-        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
-        if fail is not None:
-            return fail
         planner = ArmPlanner(robot, self.cache_dir)
-        planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
-        cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
-        detail["width"] = round(width, 3)
-        result = self._attempt(world, robot, planner, actor, cands, top, detail)
+        result = None
+        for choice in range(STANDOFF_TRIES):
+            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice)
+            if fail is not None:
+                result = fail if choice == 0 else None  # after the first: report why the first failed
+                break
+            planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
+            cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
+            detail["width"] = round(width, 3)
+            result = self._attempt(world, robot, planner, actor, cands, top, detail)
+            if result is not None or "candidate" in detail:
+                break  # done, or the fingers closed on it: the object may have moved, no second stand-off
+            self._back_to_carry(robot, planner)  # unreachable from here: try the next stand-off
         detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
-        return result if result is not None else SkillResult(False, detail.get("reason", "no grasp"), detail)
+        if result is None or not isinstance(result, SkillResult):
+            return SkillResult(False, detail.get("reason", "no grasp"), detail)
+        return result
+
+    def _back_to_carry(self, robot: Robot, planner: ArmPlanner) -> None:
+        traj = planner.straight(np.asarray(CARRY_ARM))
+        if traj is None:
+            traj = planner.plan_qpos(np.asarray(CARRY_ARM), planning_time=self.planning_time)
+        if traj is not None:
+            robot.follow(traj)
 
     def _attempt(self, world, robot: Robot, planner: ArmPlanner, actor, cands, top: float, detail: dict):
         if not cands:
@@ -189,11 +207,24 @@ class KinematicAttachGrasper:
         detail: dict = {"grasper": self.name, "target": target_id, "category": obj.category}
         top = world.spec.receptacle(obj.on).top_height
         p = actor.pose.sp.p
-        fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive)
-        if fail is not None:
-            return fail
         robot.teleport_torso()
         planner = ArmPlanner(robot, self.cache_dir)
+        for choice in range(STANDOFF_TRIES):
+            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice)
+            if fail is not None:
+                return fail if choice == 0 else SkillResult(False, "no collision-free arm pose at the object",
+                                                             detail)
+            result = self._attach(world, robot, planner, target_id, top, detail)
+            if result is not None:
+                detail.update(wall_s=round(time.perf_counter() - t0, 3))
+                return result
+        detail.update(planner.stats(), ik=planner.last_status, wall_s=round(time.perf_counter() - t0, 3))
+        return SkillResult(False, "no collision-free arm pose at the object", detail)
+
+    def _attach(self, world, robot: Robot, planner: ArmPlanner, target_id: str, top: float, detail: dict):
+        actor = world.actor(target_id)
+        obj = world.spec.object(target_id)
+        p = actor.pose.sp.p
         planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
         # No width limit: the fingers need not close around the object for a kinematic attachment.
         cands, width = grasp_candidates(actor, reach_yaw(robot, p), top, max_width=math.inf)
@@ -216,7 +247,6 @@ class KinematicAttachGrasper:
             off_surface = not touching(world, actor, obj.on)
             ok = moved > 0.05 and off_surface
             detail.update(candidate=k, moved_m=round(moved, 4), lifted_m=round(float(actor.pose.sp.p[2]) - top, 4),
-                          **planner.stats(), env_steps=robot.steps, wall_s=round(time.perf_counter() - t0, 3))
+                          **planner.stats(), env_steps=robot.steps)
             return SkillResult(ok, "" if ok else "object did not come off its surface", detail)
-        detail.update(planner.stats(), ik=planner.last_status, wall_s=round(time.perf_counter() - t0, 3))
-        return SkillResult(False, "no collision-free arm pose at the object", detail)
+        return None
