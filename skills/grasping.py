@@ -25,6 +25,7 @@ LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
 MAX_CANDIDATES = 6
 STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach from the first
+OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
@@ -45,6 +46,9 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
         return SkillResult(False, f"no {'further ' if choice else ''}place to stand in front of {receptacle_id}",
                            detail)
     best = options[choice]
+    if best.reach > OUT_OF_REACH:
+        return SkillResult(False, f"out of reach: {best.reach:.2f} m from the shoulder at the best stand-off in "
+                           f"front of {receptacle_id}", detail)
     detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
                                                       round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
     go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
