@@ -231,6 +231,9 @@ class ArmPlanner:
         return start + (goal - start) * s[:, None]
 
     def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0) -> np.ndarray | None:
+        if self.in_collision():  # RRT from a colliding start spends its whole time budget and fails
+            self.last_status = f"start in collision {self.in_collision()[:2]}"
+            return None
         full = self._sync()
         goal_full = full.copy()
         idx = self.planner.move_group_joint_indices

@@ -131,7 +131,8 @@ class SurfacePlacer:
         # (a leaning one included), and the object lands on its bottom.
         rot = actor.pose.sp.to_transformation_matrix()[:3, :3]
         yaw0 = math.atan2(rot[1, 0], rot[0, 0])
-        tries = [(yaw0 + d, h) for h in (ABOVE, 0.03) for d in (0.0, math.pi / 2, -math.pi / 2, math.pi)]
+        quarter = math.pi / 2
+        tries = [(yaw0, ABOVE), (yaw0 + quarter, ABOVE), (yaw0 - quarter, ABOVE), (yaw0, 0.03), (yaw0 + math.pi, ABOVE)]
         for yaw, height in tries:
             upright = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
             obj_target = sapien.Pose([spot[0], spot[1], top + DROP - lo[2]], upright)
@@ -160,6 +161,8 @@ class SurfacePlacer:
         return None
 
     def _retract(self, robot: Robot, planner: ArmPlanner) -> None:
-        traj = planner.plan_qpos(np.asarray(CARRY_ARM), planning_time=0.5)
+        traj = planner.straight(np.asarray(CARRY_ARM))
+        if traj is None:
+            traj = planner.plan_qpos(np.asarray(CARRY_ARM), planning_time=0.3)
         if traj is not None:
             robot.follow(traj, settle=0)
