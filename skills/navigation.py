@@ -292,7 +292,7 @@ def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
     robot = robot_for(world)
     robot.teleport_base(goal)
     end = robot.base_pose()
-    return SkillResult(True, "", {"navigator": navigator, "env_steps": robot.steps, "wall_s":
+    return SkillResult(True, "", {"navigator": navigator, "env_steps": 0, "wall_s":
                                   round(time.perf_counter() - t0, 4),
                                   "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
 

@@ -180,7 +180,10 @@ class Robot:
 
     # -- teleports (fast evaluation paths) ----------------------------------------------------------
     def teleport_joints(self, values: dict[int, float]) -> None:
+        """Set joints without physics. A held object (by friction too) is carried along with the gripper."""
         robot = self.agent.robot
+        held = self.held
+        rel = self.tcp_pose().inv() * held.actor.pose.sp if held is not None else None
         q = robot.get_qpos().clone()
         for i, v in values.items():
             q[0, i] = v
@@ -189,7 +192,11 @@ class Robot:
         # The PD targets must follow, or the next step drags the joints back.
         self.agent.controller.reset()
         self.arm_target = self.qpos()[self.arm_idx].copy()
-        self._follow_attachment()
+        if held is not None:
+            held.actor.set_pose(self.tcp_pose() * rel)
+            if not held.kinematic:
+                held.actor.set_linear_velocity(torch.zeros((1, 3)))
+                held.actor.set_angular_velocity(torch.zeros((1, 3)))
 
     def teleport_base(self, pose: Pose2D) -> None:
         self.teleport_joints({self.base_idx[0]: pose.x, self.base_idx[1]: pose.y, self.base_idx[2]: pose.yaw})
