@@ -2,8 +2,10 @@
 orchestrator's world host runs it, with the ground-truth target and receptacle standing in for the
 selected images: used by the skills benchmark and the slow tests.
 
-The navigation goals imitate an exploration image's base pose: the floor-plan waypoint (the same ones the
-explorer shoots from) nearest the entity, facing it.
+The navigation goals imitate the oracle's selected image: the base pose of an exploration image, i.e. a
+waypoint of the explorer (worlds/explore.py, its default config) in the entity's room, nearest the entity,
+at the explorer's heading that looks most directly at it (headings are 60 degrees apart, so the robot is
+not facing the entity exactly).
 """
 
 from __future__ import annotations
@@ -16,11 +18,18 @@ from plugins.types import Pose2D, SkillResult
 from worlds.floorplan import FloorPlan
 
 
-def image_pose_for(spec, entity_xy: tuple[float, float], room: str, per_room: int = 3) -> Pose2D:
-    """The waypoint of `room` nearest the entity, looking at it: where an image of it was taken from."""
-    wps = [w for w in FloorPlan(spec).waypoints(per_room) if w.room == room]
+def image_pose_for(spec, entity_xy: tuple[float, float], room: str) -> Pose2D:
+    """Where an exploration image showing the entity was taken from (see the module docstring)."""
+    from worlds.explore import ExploreConfig, hash_unit
+
+    config = ExploreConfig()
+    wps = [w for w in FloorPlan(spec).waypoints(config.waypoints_per_room) if w.room == room]
     wp = min(wps, key=lambda w: math.dist((w.x, w.y), entity_xy))
-    return Pose2D(wp.x, wp.y, math.atan2(entity_xy[1] - wp.y, entity_xy[0] - wp.x))
+    phase = (hash_unit(wp.id) * 2 * math.pi) / config.headings  # the explorer's own heading formula
+    want = math.atan2(entity_xy[1] - wp.y, entity_xy[0] - wp.x)
+    yaws = [phase + h * 2 * math.pi / config.headings for h in range(config.headings)]
+    yaw = min(yaws, key=lambda a: abs(math.remainder(a - want, 2 * math.pi)))
+    return Pose2D(wp.x, wp.y, math.remainder(yaw, 2 * math.pi))
 
 
 @dataclass
