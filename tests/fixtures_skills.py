@@ -1,5 +1,10 @@
 """Shared fixtures of the skills tests: ONE SAPIEN env per test session (a `WorldLoader`; building the env and
-compiling shaders costs seconds), and a world reloaded fresh for each test that drives it."""
+compiling shaders costs seconds), and a world reloaded fresh for each test that drives it.
+
+Registered as a plugin (tests/conftest.py: `pytest_plugins = ["tests.fixtures_skills"]`; or on the command
+line: `pytest -p tests.fixtures_skills`), never imported by test modules, so there is one fixture definition
+and hence one env per session.
+"""
 
 from __future__ import annotations
 

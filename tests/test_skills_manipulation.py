@@ -6,7 +6,6 @@ from __future__ import annotations
 import pytest
 
 from plugins.types import Pose2D
-from tests.fixtures_skills import fresh_world, skills_loader  # noqa: F401
 
 WORLD = "w5"
 TARGET = "obj9"  # a toy block on a table (graspable: 7 cm wide)
@@ -44,7 +43,7 @@ def _episode(world, navigator, grasper, placer):
 
 
 @pytest.mark.slow
-def test_kinematic_attach_and_surface_place(fresh_world):  # noqa: F811
+def test_kinematic_attach_and_surface_place(fresh_world):
     from skills.approach import lowest_point
     from skills.grasping import KinematicAttachGrasper
     from skills.navigation import TeleportNavigator
@@ -63,7 +62,7 @@ def test_kinematic_attach_and_surface_place(fresh_world):  # noqa: F811
 
 
 @pytest.mark.slow
-def test_mplib_grasp_lifts_and_holds(fresh_world):  # noqa: F811
+def test_mplib_grasp_lifts_and_holds(fresh_world):
     from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
 
@@ -81,7 +80,7 @@ def test_mplib_grasp_lifts_and_holds(fresh_world):  # noqa: F811
     assert res.detail["plan_s"] > 0 and res.detail["env_steps"] > 0
 
 
-def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):  # noqa: F811
+def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
     from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
 
@@ -94,7 +93,7 @@ def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):  # noqa: F8
     assert not res.success and "too wide" in res.reason
 
 
-def test_place_without_holding_fails(fresh_world):  # noqa: F811
+def test_place_without_holding_fails(fresh_world):
     from skills.placing import SurfacePlacer
 
     world = fresh_world(WORLD)

@@ -7,7 +7,6 @@ import math
 import pytest
 
 from plugins.types import Pose2D
-from tests.fixtures_skills import fresh_world, skills_loader  # noqa: F401
 
 
 def test_grid_path_avoids_occupied_cells():
@@ -39,7 +38,7 @@ def test_unreachable_goal_is_a_failure_not_an_exception():
 
 
 @pytest.mark.slow
-def test_planar_navigator_drives_to_the_goal(fresh_world):  # noqa: F811
+def test_planar_navigator_drives_to_the_goal(fresh_world):
     from skills.navigation import PlanarNavigator
     from worlds.floorplan import FloorPlan
 
@@ -55,7 +54,7 @@ def test_planar_navigator_drives_to_the_goal(fresh_world):  # noqa: F811
     assert res.detail["navigator"] == "planar" and res.detail["env_steps"] > 0
 
 
-def test_teleport_navigator_sets_the_pose(fresh_world):  # noqa: F811
+def test_teleport_navigator_sets_the_pose(fresh_world):
     from skills.navigation import TeleportNavigator
 
     world = fresh_world("w3")
