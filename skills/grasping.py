@@ -57,6 +57,8 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
     pose = best.pose
     lead = Pose2D(pose.x - LEAD * math.cos(pose.yaw), pose.y - LEAD * math.sin(pose.yaw), pose.yaw)
     res = go(world, lead) if best.lead_free else None
+    if res is not None:
+        detail["approach_lead"] = {k: v for k, v in res.detail.items() if k != "path"}
     if res is None or res.success:
         res = go(world, pose)
     detail["approach"] = {k: v for k, v in res.detail.items() if k != "path"}

@@ -239,12 +239,16 @@ class BaseDriver:
         return used + self.robot.settle_base()
 
     def follow(self, path: list[tuple[float, float]], yaw: float) -> int:
+        # A budget in proportion to the path (generous: ~6x the time at full speed, plus turns), so a base
+        # that is blocked gives up in seconds instead of spending max_steps.
+        length = sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
+        budget = min(self.p.max_steps, int(200 + 6 * length / self.p.max_speed * self.robot.control_freq))
         used = 0
         for k, (x, y) in enumerate(path[1:], start=1):
             final = k == len(path) - 1
-            used += self.go_to(x, y, final, self.p.max_steps - used, allow_reverse=(k == 1 or final))
+            used += self.go_to(x, y, final, budget - used, allow_reverse=(k == 1 or final))
         used += self.stop()
-        used += self.turn_to(yaw, self.p.max_steps - used)
+        used += self.turn_to(yaw, max(budget - used, 60))
         used += self.stop()
         return used
 
