@@ -214,6 +214,22 @@ class BaseDriver:
             used += 1
         return used
 
+    def back_out(self, free, max_distance: float = 0.6, speed: float = 0.3) -> float:
+        """Reverse in a straight line until `free(pose)` holds (plus a few centimetres) or `max_distance`."""
+        start = self.robot.base_pose()
+        extra = None
+        for _ in range(int(max_distance / speed * self.robot.control_freq) + 40):  # bounded if blocked
+            pose = self.robot.base_pose()
+            gone = math.hypot(pose.x - start.x, pose.y - start.y)
+            if gone >= max_distance or (extra is not None and gone >= extra):
+                break
+            if extra is None and free(pose):
+                extra = gone + 0.05
+            self._cmd(-speed, 0.0)
+        self.stop()
+        pose = self.robot.base_pose()
+        return math.hypot(pose.x - start.x, pose.y - start.y)
+
     def stop(self) -> int:
         used = 0
         while abs(self.v) > 1e-3 and used < 20:
@@ -223,12 +239,16 @@ class BaseDriver:
         return used + self.robot.settle_base()
 
     def follow(self, path: list[tuple[float, float]], yaw: float) -> int:
+        # A budget in proportion to the path (generous: ~6x the time at full speed, plus turns), so a base
+        # that is blocked gives up in seconds instead of spending max_steps.
+        length = sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
+        budget = min(self.p.max_steps, int(200 + 6 * length / self.p.max_speed * self.robot.control_freq))
         used = 0
         for k, (x, y) in enumerate(path[1:], start=1):
             final = k == len(path) - 1
-            used += self.go_to(x, y, final, self.p.max_steps - used, allow_reverse=(k == 1 or final))
+            used += self.go_to(x, y, final, budget - used, allow_reverse=(k == 1 or final))
         used += self.stop()
-        used += self.turn_to(yaw, self.p.max_steps - used)
+        used += self.turn_to(yaw, max(budget - used, 60))
         used += self.stop()
         return used
 
@@ -249,7 +269,15 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
     if path is None:
         return SkillResult(False, "no path on the occupancy grid", detail)
     steps0 = robot.steps
-    BaseDriver(robot, params).follow(path, goal.yaw)
+    driver = BaseDriver(robot, params)
+    if not plan.is_free(start.x, start.y):
+        # Parked at furniture (after a grasp or place): back straight out onto the free grid before turning,
+        # so the arm does not sweep over the furniture.
+        backed = driver.back_out(lambda p: plan.is_free(p.x, p.y))
+        detail["backed_out_m"] = round(backed, 3)
+        start = robot.base_pose()
+        path = planner.plan_path((start.x, start.y), (goal.x, goal.y)) or path
+    driver.follow(path, goal.yaw)
     end = robot.base_pose()
     err = math.hypot(end.x - goal.x, end.y - goal.y)
     yaw_err = abs(wrap(end.yaw - goal.yaw))
@@ -268,7 +296,7 @@ def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
     robot = robot_for(world)
     robot.teleport_base(goal)
     end = robot.base_pose()
-    return SkillResult(True, "", {"navigator": navigator, "env_steps": robot.steps, "wall_s":
+    return SkillResult(True, "", {"navigator": navigator, "env_steps": 0, "wall_s":
                                   round(time.perf_counter() - t0, 4),
                                   "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
 
