@@ -8,8 +8,8 @@ import pytest
 from plugins.types import Pose2D
 
 WORLD = "w5"
-TARGET = "obj9"  # a toy block on a table (graspable: 7 cm wide)
-RECEPTACLE = "rec7"
+TARGET = "obj4"  # a medium toy block on a table (graspable: 7 cm wide)
+RECEPTACLE = "rec11"  # a coffee table with one object: room to place
 
 
 def test_plugins_are_registered():
