@@ -120,6 +120,17 @@ def test_train_clip_then_use_it(ds, tmp_path):
     data = json.loads(_ok("eval", "retrieval", "--dataset", str(ds), "--model", "clip", "--clip-weights",
                           str(clip), "--json").stdout)
     assert data["seeds"] == 1  # trained weights: nothing random to average over
+    from plugins import Registry
+    from plugins.types import Query
+    from retrieval.data import Dataset
+
+    model_cfg = json.loads((clip / "clip.json").read_text())["model_cfg"]
+    world = Dataset(ds).world("w03")
+    retriever = Registry().create("retriever", "clip", {"arch": None, "model_cfg": model_cfg, "threads": 1,
+                                                        "pretrained": str(clip / "clip.safetensors"),
+                                                        "image_root": str(world.root)})
+    ranking = retriever.rank([Query("bring the red mug to the blue table", "target", "")], list(world.images), 3)
+    assert len(ranking[0].items) == 3
     ck = tmp_path / "with-clip"
     _ok("train", "relaxformer", "--dataset", str(ds), "--out", str(ck), "--epochs", "1", "--clip-weights",
         str(clip), *TINY)
