@@ -314,12 +314,12 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
 
     runs = []
     if model in ev.BASELINES:
-        weights = resolve_clip_weights(clip_weights) if model == "clip" else None
-        n = 1 if weights is not None else seeds
-        for s in range(n):
-            spec = ev.baseline_spec(model, weights, clip_arch, s, threads)
-            data = load_split(ds, split, Featurizer(spec, cache=cache), "none")
-            runs.append(ev.rank_split(ev.BASELINES[model](s), data))
+        baseline = ev.BASELINES[model]
+        weights = resolve_clip_weights(clip_weights) if baseline.uses_clip_weights else None
+        for s in range(1 if weights is not None else seeds):
+            data = load_split(ds, split, Featurizer(baseline.spec(weights, clip_arch, s, threads), cache=cache),
+                              "none")
+            runs.append(ev.rank_split(baseline.scorer(s), data))
         return runs, runs[0]
     split_by_spec: dict[str, object] = {}  # checkpoints of one run share their features
     for directory in checkpoints(Path(model))[:seeds]:

@@ -178,14 +178,15 @@ def markdown_table(agg: dict[str, Any], metrics: Sequence[str] = ("R@5", "R@10",
     return "\n".join(lines)
 
 
-def baseline_spec(name: str, clip_weights: Path | None = None, clip_arch: str = "ViT-B-32", seed: int = 0,
-                  threads: int | None = None) -> FeatureSpec:
-    """The features a baseline reads: `clip` its open_clip towers only (trained weights from
-    `fetchcarry train clip`, else `clip_arch` randomly initialised from `seed`); `random` none but MiniLM
-    (the split still needs query rows)."""
-    if name == "clip":
-        clip = clip_spec(clip_weights) if clip_weights else {"arch": clip_arch, "seed": seed}
-        return FeatureSpec(clip=clip, clip_text=True, effnet=None, sog=False, minilm=False, threads=threads)
+def clip_baseline_spec(clip_weights: Path | None, clip_arch: str, seed: int, threads: int | None) -> FeatureSpec:
+    """Only the open_clip towers: trained weights from `fetchcarry train clip`, else `clip_arch` randomly
+    initialised from `seed`."""
+    clip = clip_spec(clip_weights) if clip_weights else {"arch": clip_arch, "seed": seed}
+    return FeatureSpec(clip=clip, clip_text=True, effnet=None, sog=False, minilm=False, threads=threads)
+
+
+def text_only_spec(clip_weights: Path | None, clip_arch: str, seed: int, threads: int | None) -> FeatureSpec:
+    """No image encoder at all (MiniLM only: a split still needs its query rows)."""
     return FeatureSpec(clip=None, effnet=None, sog=False, minilm=True, threads=threads)
 
 
@@ -221,9 +222,18 @@ def example_rows(dataset: Dataset, split: str, rankings: Rankings, n: int, k: in
     return rows
 
 
-# Baselines a CLI offers by name next to checkpoint directories: name -> factory(seed) -> Scorer. `clip`
-# needs its split built with a clip-only FeatureSpec (see `clip_feature_spec`), the others any split.
-BASELINES: dict[str, Callable[[int], Scorer]] = {
-    "clip": lambda seed: EmbeddingScorer(ZeroShotClip()),
-    "random": lambda seed: RandomScorer(seed),
+@dataclass(frozen=True)
+class Baseline:
+    """A ranker offered by name next to checkpoint directories: the features its split needs
+    (`spec(clip_weights, clip_arch, seed, threads)`), its scorer per seed, and whether it reads clip
+    weights (then one run: trained weights leave nothing random to average)."""
+
+    spec: Callable[[Path | None, str, int, int | None], FeatureSpec]
+    scorer: Callable[[int], Scorer]
+    uses_clip_weights: bool = False
+
+
+BASELINES: dict[str, Baseline] = {
+    "clip": Baseline(clip_baseline_spec, lambda seed: EmbeddingScorer(ZeroShotClip()), uses_clip_weights=True),
+    "random": Baseline(text_only_spec, RandomScorer),
 }
