@@ -238,6 +238,7 @@ def train_clip_cmd(
     tc = ClipTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{out.name}-", dir=out.parent))
+    os.chmod(tmp, 0o755)
     try:
         with _progress() as bar:
             task = bar.add_task("", total=epochs, what="train clip")

@@ -19,6 +19,13 @@ from PIL import Image, ImageDraw
 STATUS_COLOURS = {"positive": (40, 170, 60), "unlabeled": (240, 170, 20), "negative": (210, 40, 40)}
 
 
+def _readable(tmp: str) -> None:
+    """mkstemp makes 0600 files; a figure is for everyone the umask allows."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+
+
 def _save_atomic(image: Image.Image, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -26,6 +33,7 @@ def _save_atomic(image: Image.Image, path: Path) -> Path:
     os.close(fd)
     try:
         image.save(tmp, format="PNG")
+        _readable(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -56,6 +64,7 @@ def recall_curves_png(curves: dict[str, Sequence[float]], path: Path | str, titl
     os.close(fd)
     try:
         fig.savefig(tmp)
+        _readable(tmp)
         os.replace(tmp, path)
     finally:
         plt.close(fig)

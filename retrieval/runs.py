@@ -33,7 +33,7 @@ from typing import Any
 from retrieval.clip_train import clip_spec
 from retrieval.data import Dataset
 from retrieval.features import FeatureSpec, Featurizer
-from retrieval.model import CheckpointError, RelaXFormer, read_checkpoint_config
+from retrieval.model import CheckpointError, RelaXFormer, current_umask, read_checkpoint_config
 from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, train
 
 STREAMS = ("clip", "effnet", "effnet_tokens", "sog")
@@ -163,6 +163,7 @@ def train_run(dataset_dir: Path | str, out: Path | str, run: RunConfig, seeds: S
     model_cfg = fz.model_config(**{**stream_overrides(run.streams), **run.model})
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{out.name}-", dir=out.parent))
+    os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp's 0700 would make the checkpoint private to its writer
     results: dict[int, TrainResult] = {}
     try:
         for seed in seeds:
