@@ -224,6 +224,7 @@ def train_clip_cmd(
 
     from retrieval.clip_train import ClipTrainConfig, clip_pairs, save_clip, tiny_clip_config, train_clip
     from retrieval.encoders import OpenCLIP
+    from retrieval.runs import replace_dir
 
     torch.set_num_threads(threads)
     with _user_errors():
@@ -246,9 +247,7 @@ def train_clip_cmd(
                 task, advance=1, description=f"epoch {r['epoch']}: loss {r['loss']:.4f} ({r['seconds']:.0f} s)"))
         save_clip(enc, tmp / "clip", cfg)
         (tmp / "history.json").write_text(json.dumps(history, indent=2))
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        os.replace(tmp, out)
+        replace_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     typer.echo(f"loss {history[0]['loss']:.4f} -> {history[-1]['loss']:.4f}; wrote {out / 'clip.safetensors'}")

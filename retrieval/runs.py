@@ -181,12 +181,17 @@ def train_run(dataset_dir: Path | str, out: Path | str, run: RunConfig, seeds: S
                        "val_samples": len(va) if va is not None else 0, "best_epoch": result.best_epoch,
                        "best_val_R@10": result.best_metric}
             (target / "run.json").write_text(json.dumps(timings, indent=2))
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        os.replace(tmp, out)
+        replace_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return results
+
+
+def replace_dir(tmp: Path, out: Path) -> None:
+    """Move a finished temp dir into place, replacing what `out` held (the caller checked it may)."""
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    os.replace(tmp, out)
 
 
 def checkpoints(directory: Path | str) -> list[Path]:
