@@ -12,19 +12,14 @@ the episodes after that (throughput = episodes finished after every host's first
 
 from __future__ import annotations
 
-import argparse
-import os
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-os.environ["FETCHCARRY_PLUGINS"] = "tests.doubles"
-os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-sys.path.insert(0, str(ROOT))
+from bench.doubles import use_test_doubles
+from bench.figures import Figure, main_for
 
-from bench.figures import Figure, markdown  # noqa: E402
+use_test_doubles()
 
 BENCH = "episodes"
 EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
@@ -107,11 +102,5 @@ def run(quick: bool = False) -> list[Figure]:
     return figures
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true")
-    print(markdown(run(parser.parse_args().quick)))
-
-
 if __name__ == "__main__":
-    main()
+    main_for(run, __doc__)

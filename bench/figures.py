@@ -33,3 +33,12 @@ def save(figures: list[Figure], path: Path) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(payload, indent=2))
     tmp.replace(path)
+
+
+def main_for(run, doc: str) -> None:
+    """The command line of a benchmark module: `python -m bench.NAME [--quick]` prints its table."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=doc)
+    parser.add_argument("--quick", action="store_true")
+    print(markdown(run(parser.parse_args().quick)))

@@ -7,19 +7,13 @@ Run: `python -m bench.orchestration [--quick]`.
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
 import tempfile
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-os.environ["FETCHCARRY_PLUGINS"] = "tests.doubles"
-os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-sys.path.insert(0, str(ROOT))
+from bench.doubles import use_test_doubles
+from bench.figures import Figure, main_for
 
-from bench.figures import Figure, markdown  # noqa: E402
+use_test_doubles()
 
 
 def _batch(store, registry, n, **plugins):
@@ -75,11 +69,5 @@ def run(quick: bool = False) -> list[Figure]:
     return figures
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true")
-    print(markdown(run(parser.parse_args().quick)))
-
-
 if __name__ == "__main__":
-    main()
+    main_for(run, __doc__)
