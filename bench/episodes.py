@@ -18,6 +18,7 @@ from pathlib import Path
 
 from bench.doubles import use_test_doubles
 from bench.figures import Figure, main_for
+from bench.memory import PeakMemory
 
 use_test_doubles()
 
@@ -73,7 +74,7 @@ def run(quick: bool = False) -> list[Figure]:
         store = Store.connect(f"redis://127.0.0.1:{server.port}/0")
         registry = Registry()
         n = 6 if quick else 12
-        with ray_session(num_cpus=2):
+        with ray_session(num_cpus=2), PeakMemory() as peak:
             for name, pipeline in PIPELINES.items():
                 if quick and name == "mplib":
                     continue
@@ -99,6 +100,12 @@ def run(quick: bool = False) -> list[Figure]:
                                       "same run, same cluster (2 CPUs)"))
     finally:
         server.stop()
+    notes = {"driver": "; the driver also built the dataset in-process (a simulator)",
+             "retrieval host": "; its retriever is the small test double, not a model"}
+    for kind, mib in sorted(peak.mib.items()):
+        figures.append(Figure(BENCH, f"peak RSS, {kind}", mib, "MiB", "largest resident set of one process of "
+                              "this kind during the episode batches above, sampled every 0.25 s"
+                              + notes.get(kind, "")))
     return figures
 
 
