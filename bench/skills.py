@@ -29,11 +29,14 @@ BENCH = "skills"
 def _episodes(world_ids: list[str], per_world: int, loader):
     import numpy as np
 
+    from skills.gripper import MAX_OPENING
+
     for wid in world_ids:
         spec = loader.spec(wid)
         rng = np.random.default_rng(spec.seed)
+        carryable = [o for o in spec.objects if o.grip_width <= MAX_OPENING]  # the episode source's rule
         for _ in range(per_world):
-            obj = spec.objects[int(rng.integers(len(spec.objects)))]
+            obj = carryable[int(rng.integers(len(carryable)))]
             others = [r for r in spec.receptacles if r.id != obj.on]
             rec = others[int(rng.integers(len(others)))]
             yield wid, obj.id, rec.id

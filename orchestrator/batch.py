@@ -106,13 +106,21 @@ def create_batch(store: Store, registry: Registry, specs: list[EpisodeSpec], met
     return batch_id
 
 
-def read_dataset_episodes(dataset: Path, split: str, limit: int | None) -> dict[str, Any]:
+def read_dataset_episodes(dataset: Path, split: str, limit: int | None,
+                          max_target_width: float | None = None) -> dict[str, Any]:
     """A batch spec (same shape as a spec file) from a dataset's instructions of one split.
 
     Only the instruction and the ground-truth ids go into episodes: the mode phrases are left for the
     retriever to extract (the dataset's own phrases are ground truth and would make retrieval easier
     than a user's free-form instruction allows).
+
+    With `max_target_width`, instructions whose target is wider than that everywhere (a plate, a bowl, a
+    book lying flat) are left out: no parallel gripper of that opening can hold them, so as episodes they
+    measure only the gripper's size. The dataset itself keeps them: retrieval is evaluated over all.
+    The result's "skipped" counts them.
     """
+    from worlds.spec import WorldSpec, WorldSpecError
+
     dataset = Path(dataset)
     try:
         manifest = json.loads((dataset / "manifest.json").read_text())
@@ -124,25 +132,36 @@ def read_dataset_episodes(dataset: Path, split: str, limit: int | None) -> dict[
     if not isinstance(splits, dict) or split not in splits:
         known = ", ".join(sorted(splits)) if isinstance(splits, dict) else "none"
         raise SpecError(f"dataset {dataset} has no split {split!r} (splits: {known})")
-    episodes = []
+    episodes: list[dict[str, Any]] = []
+    skipped = 0
     for world_id in splits[split]:
+        if limit is not None and len(episodes) >= limit:
+            break
         world_dir = dataset / "worlds" / world_id
         if not (world_dir / ".complete").is_file():
             raise SpecError(f"dataset world {world_id} is incomplete (rerun `fetchcarry dataset build`)")
-        for name in ("world.json", "exploration.json"):
-            try:
-                json.loads((world_dir / name).read_text())
-            except (OSError, ValueError) as exc:
-                raise SpecError(f"dataset world {world_id}: {name} is unreadable: {exc}") from None
+        try:
+            json.loads((world_dir / "exploration.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise SpecError(f"dataset world {world_id}: exploration.json is unreadable: {exc}") from None
+        try:
+            spec = WorldSpec.from_json((world_dir / "world.json").read_text())
+        except (OSError, WorldSpecError) as exc:
+            raise SpecError(f"dataset world {world_id}: world.json is unreadable: {exc}") from None
         path = world_dir / "instructions.json"
         try:
             items = json.loads(path.read_text())["instructions"]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise SpecError(f"dataset world {world_id}: cannot read {path.name}: {exc}") from None
+        widths = {o.id: o.grip_width for o in spec.objects}
         for item in items:
+            if limit is not None and len(episodes) >= limit:
+                break
+            if max_target_width is not None and widths.get(item["target_id"], 0.0) > max_target_width:
+                skipped += 1
+                continue
             episodes.append({"id": f"{world_id}-{item['id']}", "world_id": world_id,
                              "instruction": item["instruction"], "target": item["target_id"],
                              "receptacle": item["receptacle_id"]})
-            if limit is not None and len(episodes) >= limit:
-                return {"schema": SPEC_SCHEMA, "episodes": episodes}
+    return {"schema": SPEC_SCHEMA, "episodes": episodes, "skipped": skipped}
     return {"schema": SPEC_SCHEMA, "episodes": episodes}

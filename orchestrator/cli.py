@@ -35,6 +35,7 @@ from orchestrator.runner import DEFAULT_TIMEOUTS, RunConfig
 from orchestrator.session import RunDirError, open_store, run_dir
 from orchestrator.store import Store, StoreError
 from plugins import PluginError, Registry
+from skills.gripper import MAX_OPENING
 
 app = typer.Typer(help="Open-vocabulary fetch-and-carry: batch runs, reports, plugins.", no_args_is_help=True,
                   pretty_exceptions_enable=False)
@@ -162,6 +163,9 @@ def run(
                                                  "of a spec file.")] = None,
     split: Annotated[str, typer.Option("--split", help="Dataset split to run.")] = "test",
     limit: Annotated[int | None, typer.Option("--limit", help="At most this many episodes.")] = None,
+    all_targets: Annotated[bool, typer.Option(
+        "--all-targets", help="With --dataset: also run instructions whose target is wider than Fetch's "
+                              "gripper opens (skipped by default).")] = False,
     workers: Workers = 1,
     k: Annotated[int | None, typer.Option("--k", help="Top-K shown to the selector.")] = None,
     world: Annotated[str | None, typer.Option("--world")] = None,
@@ -188,7 +192,13 @@ def run(
     timeouts = _timeouts(phase_timeout)
     if (spec_file is None) == (dataset is None):
         raise UserError("give either a SPEC_FILE or --dataset DIR")
-    data = read_spec_file(spec_file) if spec_file else read_dataset_episodes(dataset, split, limit)
+    if spec_file:
+        data = read_spec_file(spec_file)
+    else:
+        data = read_dataset_episodes(dataset, split, limit, None if all_targets else MAX_OPENING)
+        if data["skipped"] and not as_json:
+            err_console.print(f"skipped {data['skipped']} instructions whose target is wider than the gripper's "
+                              f"{MAX_OPENING * 100:.1f} cm opening (--all-targets runs them)")
     # A dataset's worlds and explorations are loaded from the dataset itself (no re-rendering).
     configs = {"world": {"dataset": str(dataset.resolve())}, "explorer": {"dataset": str(dataset.resolve())}} \
         if dataset else {}

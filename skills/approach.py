@@ -25,12 +25,12 @@ import numpy as np
 import sapien
 
 from plugins.types import Pose2D
+from skills.gripper import MAX_OPENING
 from worlds.floorplan import FloorPlan
 
 STANDOFF = 0.36  # metres from the furniture edge to the base centre (base radius about 0.3)
 STANDOFF_RADIUS = 0.31  # clearance the base needs at the stand-off
 SHOULDER_FORWARD = 0.03  # shoulder_pan_link ahead of the base centre
-MAX_OPENING = 0.097  # widest object the fingers close around (0.1 m fully open)
 FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
 PALM = 0.030  # palm above gripper_link origin
 TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps

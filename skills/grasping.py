@@ -16,7 +16,8 @@ import numpy as np
 import sapien
 
 from plugins.types import Pose2D, SkillResult
-from skills.approach import FINGER_TIP, LEAD, MAX_OPENING, grasp_candidates, local_extents, stand_offs, standoff_plan
+from skills.approach import FINGER_TIP, LEAD, grasp_candidates, local_extents, stand_offs, standoff_plan
+from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for

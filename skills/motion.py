@@ -26,6 +26,10 @@ from worlds import catalog
 _SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
 PLAN_SPEED = 1.5  # joint velocity limit (rad/s) for time parametrisation
 PLAN_ACCEL = 2.0
+# mplib's screw planner integrates the Jacobian open loop and reports success when the twist is used up,
+# not when the gripper is there: near the edge of the reach it can end 10 cm off. Its result is kept
+# only when it ends this close to the goal (metres; see ArmPlanner.miss).
+SCREW_TOL = 0.01
 
 
 @cache
@@ -199,10 +203,26 @@ class ArmPlanner:
                               time_step=1.0 / self.robot.control_freq, use_attach=use_attach)
             self.last_status = res["status"]
             if res["status"] == "Success" and len(res["position"]):
-                return np.asarray(res["position"])
+                path = np.asarray(res["position"])
+                miss = self.miss(path[-1], pose)
+                if miss <= SCREW_TOL:
+                    return path
+                self.last_status = f"screw plan ends {miss:.3f} m off"
         if rrt and goal is not None:
             return self.plan_qpos(goal, use_attach=use_attach, planning_time=planning_time)
         return None
+
+    def miss(self, arm_q: np.ndarray, pose: sapien.Pose) -> float:
+        """Distance (m, plus 0.1 m per radian of rotation) between gripper_link at arm configuration `arm_q`
+        and `pose`, by the planner's own kinematics."""
+        full = self._sync()
+        full[self.planner.move_group_joint_indices] = arm_q
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(full)
+        got = model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])
+        want = self.planner.transform_goal_to_wrt_base(np.concatenate([pose.p, pose.q]))
+        dot = min(1.0, abs(float(np.dot(got[3:], want[3:]))))
+        return float(np.linalg.norm(got[:3] - want[:3])) + 0.1 * 2 * math.acos(dot)
 
     def straight(self, goal: np.ndarray, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
                  check_every: float = 0.05) -> np.ndarray | None:

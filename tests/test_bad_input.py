@@ -39,7 +39,7 @@ def space(tmp_path_factory):
         w.mkdir(parents=True)
         (d / "manifest.json").write_text(json.dumps({"schema": 1, "kind": "fetchcarry-dataset",
                                                      "splits": {"train": [], "val": [], "test": ["w1"]}}))
-        (w / "world.json").write_text("{}")
+        (w / "world.json").write_text(_world_json())
         (w / "exploration.json").write_text(json.dumps({"world_id": "w1", "images": []}))
         (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": [
             {"id": "i0", "instruction": "bring the mug to the table", "target_id": "obj0",
@@ -55,6 +55,15 @@ def space(tmp_path_factory):
         "dataset": dataset,
         "root": root,
     }
+
+
+def _world_json() -> str:
+    """A generated world whose obj0 is a can: an instruction about it is one the gripper can carry out."""
+    from worlds.generator import generate
+
+    data = generate(7, "w1").to_dict()
+    data["objects"][0]["category"] = "can"
+    return json.dumps(data)
 
 
 def _write(path: Path, data) -> str:

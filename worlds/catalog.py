@@ -12,6 +12,7 @@ wall into the room, +z up. `dims` = (width along x, depth along y, height) in me
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -216,6 +217,30 @@ class ObjectCategory:
             else:
                 tops.append(s.centre[2] + s.size[0])
         return max(tops)
+
+    @property
+    def grip_width(self) -> float:
+        """Narrowest horizontal extent at scale 1 (metres): what a top-down parallel grasp must span.
+
+        Known from the geometry alone, so whether a robot's gripper can hold an object is decided without a
+        simulator (episode selection reads it from a world spec); the env builds exactly these shapes."""
+        if self.mesh is not None:
+            lo, hi = mesh_bounds(self.mesh)
+            up = "xyz".index(self.mesh.up)
+            s = self.mesh.height / (hi[up] - lo[up])
+            return min(hi[a] - lo[a] for a in range(3) if a != up) * s
+        lo, hi = [math.inf, math.inf], [-math.inf, -math.inf]
+        for s in self.shapes:
+            if s.kind == "box":
+                half = s.size[:2]
+            elif s.kind in ("cylinder", "sphere"):
+                half = (s.size[0], s.size[0])
+            else:  # capsule along x
+                half = (s.size[0] + s.size[1], s.size[0])
+            for a in range(2):
+                lo[a] = min(lo[a], s.centre[a] - half[a])
+                hi[a] = max(hi[a], s.centre[a] + half[a])
+        return min(hi[a] - lo[a] for a in range(2))
 
 
 def _cyl(radius: float, height: float, z0: float = 0.0, accent: bool = False) -> Shape:

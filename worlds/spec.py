@@ -130,6 +130,11 @@ class WorldObject:
     def height(self) -> float:
         return catalog.OBJECT_CATEGORIES[self.category].height * self.scale
 
+    @property
+    def grip_width(self) -> float:
+        """Narrowest horizontal extent: the span a top-down parallel grasp must close around."""
+        return catalog.OBJECT_CATEGORIES[self.category].grip_width * self.scale
+
 
 @dataclass(frozen=True)
 class WorldSpec:

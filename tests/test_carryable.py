@@ -1,0 +1,87 @@
+"""Which instructions become episodes: targets wider than the gripper opens are skipped (by default), and
+the catalog's width (read without a simulator) is the width the simulator builds."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from orchestrator.batch import read_dataset_episodes
+from orchestrator.cli import app
+from skills.gripper import MAX_OPENING
+from worlds import catalog
+
+
+def _dataset(root, categories: dict[str, str]):
+    """A one-world dataset whose objects have the given categories, one instruction per object."""
+    from worlds.generator import generate
+
+    data = generate(11, "w1").to_dict()
+    for obj in data["objects"]:
+        obj["category"], obj["scale"] = categories.get(obj["id"], "can"), 1.0
+    w = root / "worlds" / "w1"
+    w.mkdir(parents=True)
+    (root / "manifest.json").write_text(json.dumps({"schema": 1, "kind": "fetchcarry-dataset",
+                                                    "splits": {"train": [], "val": [], "test": ["w1"]}}))
+    (w / "world.json").write_text(json.dumps(data))
+    (w / "exploration.json").write_text(json.dumps({"world_id": "w1", "images": []}))
+    items = [{"id": f"i{k}", "instruction": f"bring the {obj['category']}", "target_id": obj["id"],
+              "receptacle_id": data["receptacles"][0]["id"]} for k, obj in enumerate(data["objects"][:4])]
+    (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": items}))
+    (w / ".complete").write_text("{}")
+    return root, [o["id"] for o in data["objects"][:4]]
+
+
+def test_wide_targets_are_skipped_unless_asked(tmp_path):
+    root, ids = _dataset(tmp_path, {"obj0": "plate", "obj2": "bowl"})
+    assert ids[:3] == ["obj0", "obj1", "obj2"]
+    kept = read_dataset_episodes(root, "test", None, MAX_OPENING)
+    assert [e["target"] for e in kept["episodes"]] == [ids[1], ids[3]]
+    assert kept["skipped"] == 2
+    everything = read_dataset_episodes(root, "test", None, None)
+    assert [e["target"] for e in everything["episodes"]] == ids and everything["skipped"] == 0
+    # the limit counts episodes that run, not instructions read
+    assert [e["target"] for e in read_dataset_episodes(root, "test", 1, MAX_OPENING)["episodes"]] == [ids[1]]
+
+
+def test_cli_names_what_it_skipped(tmp_path):
+    root, _ = _dataset(tmp_path / "d", {"obj0": "plate", "obj1": "plate", "obj2": "book", "obj3": "jar"})
+    res = CliRunner().invoke(app, ["run", "--dataset", str(root), "--run-dir", str(tmp_path / "run")])
+    assert res.exit_code == 2
+    assert "skipped 4 instructions whose target is wider than the gripper's 9.7 cm opening" in res.output
+    assert "no episodes" in res.output.lower()
+
+
+@pytest.mark.parametrize("size", sorted(catalog.SIZES))
+def test_catalog_width_matches_the_simulator(world_loader, size):
+    """Every category, built by the env at each size: its narrowest horizontal collision extent equals the
+    catalog's `grip_width` (the rule must not drift from the geometry it stands for)."""
+    from skills.approach import local_extents
+    from worlds.generator import generate
+    from worlds.spec import WorldSpec
+
+    data = generate(5, "wgrip").to_dict()
+    cats = sorted(catalog.OBJECT_CATEGORIES)
+    # one object per receptacle, so that a wider category swapped in cannot overlap a neighbour
+    firsts = {}
+    for obj in data["objects"]:
+        firsts.setdefault(obj["on"], obj)
+    objects = data["objects"] = list(firsts.values())
+    assert len(objects) >= 6
+    scale = catalog.SIZES[size]
+    widths = {}
+    for start in range(0, len(cats), len(objects)):
+        chunk = cats[start:start + len(objects)]
+        for obj, cat in zip(objects, chunk, strict=False):
+            obj.update(category=cat, size=size, scale=scale)
+        spec = WorldSpec.from_dict(data)
+        world = world_loader.load_spec(spec)
+        for obj, cat in zip(spec.objects, chunk, strict=False):
+            lo, hi = local_extents(world.actor(obj.id))
+            widths[cat] = (float(min(hi[:2] - lo[:2])), obj.grip_width)
+    assert set(widths) == set(cats)
+    for cat, (simulated, catalogued) in widths.items():
+        assert math.isclose(simulated, catalogued, abs_tol=2e-3), (cat, simulated, catalogued)
