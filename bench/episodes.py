@@ -28,21 +28,23 @@ PIPELINES = {"fast": {"navigator": "teleport", "grasper": "kinematic-attach"},
              "mplib": {"navigator": "planar", "grasper": "mplib"}}
 
 
-def _specs(dataset: Path, n: int, pipeline: dict[str, str]):
-    from orchestrator.batch import episodes_from_spec, plugin_choices, read_dataset_episodes
+def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
+    """Episode specs for `data` (a batch spec read from `dataset`): ground-truth ranking, oracle selection,
+    K larger than any gallery (every episode reaches the skills)."""
+    from orchestrator.batch import episodes_from_spec, plugin_choices
 
-    data = read_dataset_episodes(dataset, "train", n)
     config = {"world": {"dataset": str(dataset)}, "explorer": {"dataset": str(dataset)}}
     choices = plugin_choices({}, {"retriever": "phrase", "selector": "oracle", "placer": "surface", **pipeline},
                              config)
-    return episodes_from_spec(data, choices, 10_000), choices
+    return episodes_from_spec(data, choices, 10_000)
 
 
 def _measure(store, registry, dataset, n, workers, pipeline, work):
-    from orchestrator.batch import create_batch
+    from orchestrator.batch import create_batch, read_dataset_episodes
     from orchestrator.runner import BatchRunner, RunConfig
+    from skills.gripper import MAX_OPENING
 
-    specs, _ = _specs(dataset, n, pipeline)
+    specs = episode_specs(dataset, read_dataset_episodes(dataset, "train", n, MAX_OPENING), pipeline)
     batch = create_batch(store, registry, specs, {"bench": BENCH})
     BatchRunner(store, batch, RunConfig(work, workers=workers)).run()
     finished = sorted(float(e["t"]) for _, e in store.events(batch, count=100000) if e["type"] == "finished")

@@ -6,9 +6,9 @@ place (skills/episode.py). Two pipelines:
 - `planar + mplib + surface` (the defaults: driven base, planned arm, friction grasp);
 - `teleport + kinematic-attach + surface` (fast evaluation).
 Timings are per episode, the four skill calls only, on one core (torch/OpenMP threads = 1; run under
-`taskset -c 0` for a single core). Grasp success is over all attempts, and over the attempts on objects the
-gripper can close around (narrowest width <= the fingers' opening); place success is over the attempts
-that followed a successful grasp.
+`taskset -c 0` for a single core). Targets are objects the gripper can span (narrowest width <= its
+opening), as `fetchcarry run --dataset` picks them. Grasp success is over all attempts; place success is
+over the episodes whose grasp succeeded, the drive to the receptacle included (as the report counts it).
 
     PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N]
 """
@@ -44,7 +44,6 @@ def _episodes(world_ids: list[str], per_world: int, loader):
 
 def measure(pipeline: str, world_ids: list[str], per_world: int, loader, log=None) -> dict:
     from plugins import Registry
-    from skills.approach import MAX_OPENING, local_extents
     from skills.episode import run_episode
 
     names = {"mplib": ("planar", "mplib", "surface"), "fast": ("teleport", "kinematic-attach", "surface")}[pipeline]
@@ -54,13 +53,10 @@ def measure(pipeline: str, world_ids: list[str], per_world: int, loader, log=Non
     rows = []
     for wid, target, rec in _episodes(world_ids, per_world, loader):
         world = loader.load(wid)
-        lo, hi = local_extents(world.actor(target))  # before the episode moves it
-        width = float(min(hi[:2] - lo[:2]))
         ep = run_episode(world, nav, grasper, placer, target, rec)
-        g = ep.results.get("grasp")
         rows.append({"world": wid, "target": target, "receptacle": rec, "skill_s": ep.skill_s,
-                     "grasp_tried": g is not None, "grasped": ep.grasped, "graspable": width <= MAX_OPENING,
-                     "place_tried": "place" in ep.results, "placed": ep.placed,
+                     "grasp_tried": "grasp" in ep.results, "grasped": ep.grasped,
+                     "place_tried": ep.grasped, "reached_place": "place" in ep.results, "placed": ep.placed,
                      "reasons": {k: v.reason for k, v in ep.results.items() if not v.success}})
         if log:
             log(f"{pipeline} {wid} {target}->{rec} {ep.skill_s:.2f}s grasp={ep.grasped} place={ep.placed} "
@@ -73,13 +69,10 @@ def summarise(rows: list[dict]) -> dict:
         return (sum(num) / len(den)) if den else float("nan")
 
     tried = [r for r in rows if r["grasp_tried"]]
-    graspable = [r for r in tried if r["graspable"]]
     placed_tried = [r for r in rows if r["place_tried"]]
-    full = [r["skill_s"] for r in rows if r["place_tried"]]
+    full = [r["skill_s"] for r in rows if r["reached_place"]]
     return {"episodes": len(rows), "worlds": len({r["world"] for r in rows}),
-            "grasp_rate": rate([r["grasped"] for r in tried], tried),
-            "grasp_rate_graspable": rate([r["grasped"] for r in graspable], graspable),
-            "graspable": len(graspable), "grasp_attempts": len(tried),
+            "grasp_rate": rate([r["grasped"] for r in tried], tried), "grasp_attempts": len(tried),
             "place_rate": rate([r["placed"] for r in placed_tried], placed_tried),
             "place_attempts": len(placed_tried),
             "episode_s_median": statistics.median(full) if full else float("nan"),
@@ -95,11 +88,9 @@ def figures(pipeline: str, s: dict) -> list[Figure]:
                f"{label}: navigate+grasp+navigate+place, episodes that reached place; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (max)", s["episode_s_max"], "s", f"{label}; {where}"),
         Figure(BENCH, f"{pipeline} grasp success", s["grasp_rate"], "ratio",
-               f"{label}: over {s['grasp_attempts']} grasp attempts (all target categories); {where}"),
-        Figure(BENCH, f"{pipeline} grasp success (graspable)", s["grasp_rate_graspable"], "ratio",
-               f"{label}: over {s['graspable']} attempts on objects no wider than the open gripper; {where}"),
+               f"{label}: over {s['grasp_attempts']} grasp attempts (targets the gripper can span); {where}"),
         Figure(BENCH, f"{pipeline} place success", s["place_rate"], "ratio",
-               f"{label}: over {s['place_attempts']} place attempts after a successful grasp; {where}"),
+               f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
     ]
 
 
