@@ -100,3 +100,42 @@ def test_place_without_holding_fails(fresh_world):
     world.set_base_pose(Pose2D(*world.spec.robot_start))
     res = SurfacePlacer().place(world, RECEPTACLE)
     assert not res.success and res.reason == "nothing is held"
+
+
+def test_planner_kinematics_agree_with_the_simulator(fresh_world):
+    """`ArmPlanner.miss` (used to reject mplib screw plans that end off target) measures with the planner's
+    kinematics what the simulator shows: zero at the gripper's pose, the offset when the goal is moved."""
+    import numpy as np
+    import sapien
+
+    from skills.motion import ArmPlanner
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    here = robot.tcp_pose()
+    q = robot.arm_qpos()
+    assert planner.miss(q, here) < 0.005
+    moved = sapien.Pose(here.p + np.array([0.0, 0.0, 0.1]), here.q)
+    assert abs(planner.miss(q, moved) - 0.1) < 0.005
+
+
+@pytest.mark.slow
+def test_grasp_at_the_edge_of_reach(fresh_world):
+    """A cup near the far edge of a washing machine (0.85 m from the shoulder): mplib's screw plan to the
+    pre-grasp ends 12 cm off there and must be rejected for a leaning grasp that gets there."""
+    from skills.episode import image_pose_for
+    from skills.grasping import MplibGrasper
+    from skills.navigation import PlanarNavigator
+
+    world = fresh_world("w100")
+    obj = world.spec.object("obj17")
+    assert obj.category == "cup" and world.spec.receptacle(obj.on).kind == "washing machine"
+    nav = PlanarNavigator()
+    assert nav.navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room)).success
+    res = MplibGrasper().grasp(world, "obj17")
+    assert res.success, res.reason
+    assert res.detail["standoff"]["reach"] > 0.8 and res.detail["tcp_error_m"] < 0.02
