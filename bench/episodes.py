@@ -75,7 +75,7 @@ def run(quick: bool = False) -> list[Figure]:
     try:
         store = Store.connect(f"redis://127.0.0.1:{server.port}/0")
         registry = Registry()
-        n = 6 if quick else 12
+        n = 6 if quick else 24  # 12 gave 2-vs-1 ratios from 1.2 to 1.9 for the fast pipeline across runs
         with ray_session(num_cpus=2), PeakMemory() as peak:
             for name, pipeline in PIPELINES.items():
                 if quick and name == "mplib":
