@@ -25,7 +25,7 @@ import typer
 from orchestrator.cli import app
 
 DEMO = Path("runs/demo")
-WORLDS = 6
+WORLDS = 10  # 2 test worlds: about 15 instructions, 10 of them with targets the gripper can span
 SEED = 3
 EXPLORE = {"waypoints_per_room": 3, "headings": 8, "tilts": [0.3]}
 
