@@ -6,6 +6,7 @@ Modules:
 - `navigation`: A* on the floor plan's occupancy grid + base velocity control (`planar`), and `teleport`;
   `drive()` is shared with the grasper and placer for their final approach.
 - `approach`: stand-off poses in front of furniture, grasp frames, object extents from the simulator.
+- `gripper`: the gripper's opening, readable without the simulator (episode selection skips wider targets).
 - `planning_urdf`: the Fetch URDF prepared for mplib, cached on disk; `motion`: mplib planning over it.
 - `grasping`: graspers `mplib` and `kinematic-attach`; `placing`: placer `surface`.
 - `episode`: navigate -> grasp -> navigate -> place with ground-truth goals (benchmark and slow tests).
