@@ -164,4 +164,3 @@ def read_dataset_episodes(dataset: Path, split: str, limit: int | None,
                              "instruction": item["instruction"], "target": item["target_id"],
                              "receptacle": item["receptacle_id"]})
     return {"schema": SPEC_SCHEMA, "episodes": episodes, "skipped": skipped}
-    return {"schema": SPEC_SCHEMA, "episodes": episodes}
