@@ -12,7 +12,6 @@ wall into the room, +z up. `dims` = (width along x, depth along y, height) in me
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -194,6 +193,18 @@ class Shape:
     centre: tuple[float, float, float]
     accent: bool = False
 
+    @property
+    def half_extents(self) -> tuple[float, float, float]:
+        """Half extents of the shape's axis-aligned box in the object frame."""
+        if self.kind == "box":
+            return self.size[0], self.size[1], self.size[2]
+        r = self.size[0]
+        if self.kind == "cylinder":
+            return r, r, self.size[1]
+        if self.kind == "capsule":
+            return r + self.size[1], r, r
+        return r, r, r  # sphere
+
 
 @dataclass(frozen=True)
 class ObjectCategory:
@@ -208,15 +219,7 @@ class ObjectCategory:
     def height(self) -> float:
         if self.mesh is not None:
             return self.mesh.height
-        tops = []
-        for s in self.shapes:
-            if s.kind == "box":
-                tops.append(s.centre[2] + s.size[2])
-            elif s.kind == "cylinder":
-                tops.append(s.centre[2] + s.size[1])
-            else:
-                tops.append(s.centre[2] + s.size[0])
-        return max(tops)
+        return max(s.centre[2] + s.half_extents[2] for s in self.shapes)
 
     @property
     def grip_width(self) -> float:
@@ -229,18 +232,8 @@ class ObjectCategory:
             up = "xyz".index(self.mesh.up)
             s = self.mesh.height / (hi[up] - lo[up])
             return min(hi[a] - lo[a] for a in range(3) if a != up) * s
-        lo, hi = [math.inf, math.inf], [-math.inf, -math.inf]
-        for s in self.shapes:
-            if s.kind == "box":
-                half = s.size[:2]
-            elif s.kind in ("cylinder", "sphere"):
-                half = (s.size[0], s.size[0])
-            else:  # capsule along x
-                half = (s.size[0] + s.size[1], s.size[0])
-            for a in range(2):
-                lo[a] = min(lo[a], s.centre[a] - half[a])
-                hi[a] = max(hi[a], s.centre[a] + half[a])
-        return min(hi[a] - lo[a] for a in range(2))
+        return min(max(s.centre[a] + s.half_extents[a] for s in self.shapes)
+                   - min(s.centre[a] - s.half_extents[a] for s in self.shapes) for a in range(2))
 
 
 def _cyl(radius: float, height: float, z0: float = 0.0, accent: bool = False) -> Shape:
