@@ -33,11 +33,10 @@ def _episodes(dataset: Path) -> dict:
     from orchestrator.batch import read_dataset_episodes
     from skills.gripper import MAX_OPENING
 
-    episodes, skipped = [], 0
+    episodes, skipped, per_world = [], 0, Counter()
     for split in ("train", "val", "test"):
         data = read_dataset_episodes(dataset, split, None, MAX_OPENING)
         skipped += data["skipped"]
-        per_world = Counter()
         for ep in data["episodes"]:
             if per_world[ep["world_id"]] < PER_WORLD:
                 per_world[ep["world_id"]] += 1

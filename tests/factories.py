@@ -1,7 +1,10 @@
-"""Episode specs for orchestrator tests, built on the test-double plugins of tests/doubles.py."""
+"""Episode specs for orchestrator tests, built on the test-double plugins of tests/doubles.py, and small
+hand-made datasets."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 from orchestrator.episode import EpisodeSpec, PluginChoice
@@ -34,3 +37,17 @@ def assert_exactly_once(store, batch_id: str, n: int) -> list[dict[str, Any]]:
     finished = [e["episode"] for _, e in store.events(batch_id, count=100000) if e["type"] == "finished"]
     assert len(finished) == len(set(finished)) == n
     return results
+
+
+def write_dataset(root: Path, world: dict[str, Any], instructions: list[dict[str, Any]]) -> Path:
+    """A complete one-world dataset (test split) with an empty exploration, as `dataset build` lays it out;
+    `world` is a world spec dict, its `world_id` the world's folder."""
+    w = root / "worlds" / world["world_id"]
+    w.mkdir(parents=True)
+    (root / "manifest.json").write_text(json.dumps({"schema": 1, "kind": "fetchcarry-dataset", "splits": {
+        "train": [], "val": [], "test": [world["world_id"]]}}))
+    (w / "world.json").write_text(json.dumps(world))
+    (w / "exploration.json").write_text(json.dumps({"world_id": world["world_id"], "images": []}))
+    (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": instructions}))
+    (w / ".complete").write_text("{}")
+    return w

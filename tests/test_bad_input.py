@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from orchestrator.cli import app
-from tests.factories import fake_specs
+from tests.factories import fake_specs, write_dataset
 
 runner = CliRunner()
 
@@ -35,16 +35,8 @@ def space(tmp_path_factory):
 
     def dataset(name, corrupt=None):
         d = root / name
-        w = d / "worlds" / "w1"
-        w.mkdir(parents=True)
-        (d / "manifest.json").write_text(json.dumps({"schema": 1, "kind": "fetchcarry-dataset",
-                                                     "splits": {"train": [], "val": [], "test": ["w1"]}}))
-        (w / "world.json").write_text(_world_json())
-        (w / "exploration.json").write_text(json.dumps({"world_id": "w1", "images": []}))
-        (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": [
-            {"id": "i0", "instruction": "bring the mug to the table", "target_id": "obj0",
-             "receptacle_id": "rec0"}]}))
-        (w / ".complete").write_text("{}")
+        w = write_dataset(d, _world(), [{"id": "i0", "instruction": "bring the mug to the table",
+                                         "target_id": "obj0", "receptacle_id": "rec0"}])
         if corrupt:
             corrupt(d, w)
         return str(d)
@@ -57,13 +49,13 @@ def space(tmp_path_factory):
     }
 
 
-def _world_json() -> str:
+def _world() -> dict:
     """A generated world whose obj0 is a can: an instruction about it is one the gripper can carry out."""
     from worlds.generator import generate
 
     data = generate(7, "w1").to_dict()
     data["objects"][0]["category"] = "can"
-    return json.dumps(data)
+    return data
 
 
 def _write(path: Path, data) -> str:

@@ -3,7 +3,6 @@ the catalog's width (read without a simulator) is the width the simulator builds
 
 from __future__ import annotations
 
-import json
 import math
 
 import pytest
@@ -12,6 +11,7 @@ from typer.testing import CliRunner
 from orchestrator.batch import read_dataset_episodes
 from orchestrator.cli import app
 from skills.gripper import MAX_OPENING
+from tests.factories import write_dataset
 from worlds import catalog
 
 
@@ -22,16 +22,9 @@ def _dataset(root, categories: dict[str, str]):
     data = generate(11, "w1").to_dict()
     for obj in data["objects"]:
         obj["category"], obj["scale"] = categories.get(obj["id"], "can"), 1.0
-    w = root / "worlds" / "w1"
-    w.mkdir(parents=True)
-    (root / "manifest.json").write_text(json.dumps({"schema": 1, "kind": "fetchcarry-dataset",
-                                                    "splits": {"train": [], "val": [], "test": ["w1"]}}))
-    (w / "world.json").write_text(json.dumps(data))
-    (w / "exploration.json").write_text(json.dumps({"world_id": "w1", "images": []}))
     items = [{"id": f"i{k}", "instruction": f"bring the {obj['category']}", "target_id": obj["id"],
               "receptacle_id": data["receptacles"][0]["id"]} for k, obj in enumerate(data["objects"][:4])]
-    (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": items}))
-    (w / ".complete").write_text("{}")
+    write_dataset(root, data, items)
     return root, [o["id"] for o in data["objects"][:4]]
 
 
