@@ -140,7 +140,8 @@ class RetrievalHost:
 
     def rank(self, choice: dict[str, Any], queries: list[dict[str, Any]], exploration: dict[str, Any],
              k: int) -> list[dict[str, Any]]:
-        images = Exploration.from_dict(exploration).images
+        # ground truth never reaches a retriever, whatever the caller sent
+        images = Exploration.from_dict(exploration).without_ground_truth().images
         qs = [Query(**q) for q in queries]
         rankings = self.plugins.get("retriever", choice).rank(qs, images, k)
         who = f"retriever {choice['name']!r}"

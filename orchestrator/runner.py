@@ -238,7 +238,8 @@ class _Attempt:
         return {"images": len(exploration["images"])}
 
     async def retrieve(self, spec: dict[str, Any]) -> dict[str, Any]:
-        exploration = await self._exploration(spec)
+        # the retrieval host gets the images as the robot knows them: no visibility or boxes
+        exploration = Exploration.from_dict(await self._exploration(spec)).without_ground_truth().to_dict()
         queries = [Query(self.spec.instruction, "target", self.spec.target_phrase).to_dict(),
                    Query(self.spec.instruction, "receptacle", self.spec.receptacle_phrase).to_dict()]
         choice = self.spec.plugins["retriever"].to_dict()

@@ -21,7 +21,7 @@ import pluggy
 
 from plugins.markers import ENTRY_POINT_GROUP, PROJECT
 from plugins.provided import Provided
-from plugins.roles import ROLES, SPEC_MODULES
+from plugins.roles import ALL_ROLES, SPEC_MODULES
 
 
 class PluginError(ValueError):
@@ -89,8 +89,8 @@ class Registry:
             self._entries = self._collect()
 
     def _collect(self) -> dict[str, dict[str, Entry]]:
-        entries: dict[str, dict[str, Entry]] = {role: {} for role in ROLES}
-        for role, hook_name in ROLES.items():
+        entries: dict[str, dict[str, Entry]] = {role: {} for role in ALL_ROLES}
+        for role, hook_name in ALL_ROLES.items():
             caller = getattr(self.pm.hook, hook_name)
             for impl in caller.get_hookimpls():
                 provided_list = impl.function() or []
@@ -107,14 +107,14 @@ class Registry:
         return entries
 
     def entries(self) -> list[Entry]:
-        return [e for role in ROLES for e in sorted(self._entries[role].values(), key=lambda e: e.name)]
+        return [e for role in ALL_ROLES for e in sorted(self._entries[role].values(), key=lambda e: e.name)]
 
     def names(self, role: str) -> list[str]:
         return sorted(self._entries[self._check_role(role)])
 
     def _check_role(self, role: str) -> str:
-        if role not in ROLES:
-            raise PluginError(f"unknown role {role!r}; roles: {', '.join(ROLES)}")
+        if role not in ALL_ROLES:
+            raise PluginError(f"unknown role {role!r}; roles: {', '.join(ALL_ROLES)}")
         return role
 
     def get(self, role: str, name: str) -> Entry:

@@ -53,8 +53,9 @@ class Pose2D:
 class ImageRecord:
     """One pre-exploration image and what is known about where it was taken.
 
-    `visible` maps an entity id (object or receptacle) to its visible pixel count and is ground truth
-    from the simulator's segmentation; retrievers must not read it (selectors like `oracle` may).
+    `visible` maps an entity id (object or receptacle) to its visible pixel count and `bbox` to its box;
+    both are ground truth from the simulator's segmentation. Retrievers never get them
+    (`without_ground_truth`); selectors like `oracle` and the evaluation may read them.
     """
 
     image_id: str
@@ -68,6 +69,10 @@ class ImageRecord:
 
     def shows(self, entity_id: str, min_pixels: int = 1) -> bool:
         return self.visible.get(entity_id, 0) >= min_pixels
+
+    def without_ground_truth(self) -> ImageRecord:
+        """The record as the robot knows it: `visible` and `bbox` emptied."""
+        return dataclasses.replace(self, visible={}, bbox={})
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -95,6 +100,10 @@ class Exploration:
 
     def by_id(self) -> dict[str, ImageRecord]:
         return {im.image_id: im for im in self.images}
+
+    def without_ground_truth(self) -> Exploration:
+        """Every record without `visible` / `bbox` (what a retriever may be given)."""
+        return dataclasses.replace(self, images=tuple(im.without_ground_truth() for im in self.images))
 
     def to_dict(self) -> dict[str, Any]:
         return {"world_id": self.world_id, "images": [im.to_dict() for im in self.images]}

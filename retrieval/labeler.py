@@ -89,7 +89,7 @@ def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instruction
     queries = [Query(ins.instruction, mode, ins.phrase(mode)) for ins in instructions for mode in MODES]
     if not queries:
         return result
-    rankings = retriever.rank(queries, images, top_k)
+    rankings = retriever.rank(queries, [im.without_ground_truth() for im in images], top_k)
     keys = [(ins, mode) for ins in instructions for mode in MODES]
     for (ins, mode), ranking in zip(keys, rankings, strict=True):
         ids = ranking.image_ids()

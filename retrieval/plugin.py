@@ -1,10 +1,13 @@
-"""fetchcarry plugin: the retrievers of this library (`retrieval = "retrieval.plugin"` in the
-`fetchcarry.plugins` entry-point group).
+"""fetchcarry plugin: the retrievers and segmenters of this library (`retrieval = "retrieval.plugin"` in
+the `fetchcarry.plugins` entry-point group).
 
 Configs (JSON, merged over the defaults below by the registry):
-- clip:        arch | model_cfg, pretrained (local weights file or null = random init), seed, image_root,
-               cache_dir, threads
-- relaxformer: checkpoint (directory, required), image_root, cache_dir, threads
+- retriever clip:        arch | model_cfg, pretrained (local weights file or null = random init), seed,
+                         image_root, cache_dir, threads
+- retriever relaxformer: checkpoint (directory, required), image_root, cache_dir, threads
+- segmenter oracle-masks: min_pixels, root (see `retrieval.segmenters.OracleMasks`)
+- segmenter rgbd:         fov_y, floor_height, jump, concave, colour, wall_height, wall_width, min_pixels,
+                          grow (see `retrieval.segmenters.RGBDSegmenter`)
 
 Importing this module is cheap (no torch): the registry imports every plugin at start, and the
 retrievers' modules load only when a factory runs.
@@ -25,11 +28,11 @@ RELAXFORMER_DEFAULTS: dict[str, Any] = {"checkpoint": None, "image_root": "", "c
                                         "threads": None}
 
 
-def _build(cls, name: str, config: dict[str, Any]):
+def _build(cls, name: str, config: dict[str, Any], role: str = "retriever"):
     allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "encoders"}
     unknown = sorted(set(config) - allowed)
     if unknown:
-        raise PluginError(f"retriever {name}: unknown config keys {unknown}; allowed: {sorted(allowed)}")
+        raise PluginError(f"{role} {name}: unknown config keys {unknown}; allowed: {sorted(allowed)}")
     return cls(**config)
 
 
@@ -54,4 +57,27 @@ def fetchcarry_retrievers() -> list[Provided]:
                  defaults=CLIP_DEFAULTS),
         Provided("relaxformer", make_relaxformer, "RelaX-Former-like model from a checkpoint directory",
                  defaults=RELAXFORMER_DEFAULTS, required=("checkpoint",)),
+    ]
+
+
+def make_oracle_masks(config: dict[str, Any]):
+    from retrieval.segmenters import OracleMasks
+
+    return _build(OracleMasks, "oracle-masks", config, role="segmenter")
+
+
+def make_rgbd(config: dict[str, Any]):
+    from retrieval.segmenters import RGBDSegmenter
+
+    return _build(RGBDSegmenter, "rgbd", config, role="segmenter")
+
+
+@hookimpl
+def fetchcarry_segmenters() -> list[Provided]:
+    return [
+        Provided("oracle-masks", make_oracle_masks,
+                 "oracle: the simulator's instance masks (ground truth), class- and identity-agnostic",
+                 defaults={"min_pixels": 8, "root": ""}),
+        Provided("rgbd", make_rgbd, "RGB + depth only: floor/wall removal, depth jumps, concave creases, "
+                 "colour edges, connected components"),
     ]

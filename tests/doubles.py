@@ -4,8 +4,8 @@ user adds an unpackaged plugin module.
 
 Conventions of the fake world: world ids look like "w<N>"; entity ids are plain strings; the explorer
 makes `images` records per world where image i shows entity `obj<i % 4>` and `rec<i % 3>`; the `phrase`
-retriever ranks images that show the entity named by the query phrase first (reading ground truth,
-which only a test double may do).
+retriever ranks images that show the entity named by the query phrase first. Retrievers never get
+`visible` (the hosts strip it), so it "sees" by that convention, from the image id's index.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ class FakeExplorer:
                 Image.new("RGB", (32, 32), ((60 * i) % 256, (100 + 40 * i) % 256, (200 - 30 * i) % 256)).save(path)
             images.append(ImageRecord(
                 image_id=f"{world.world_id}-{i:03d}", path=str(path), base_pose=Pose2D(float(i), 0.0, 0.0),
-                waypoint=f"wp{i // 4}", visible={f"obj{i % 4}": 100, f"rec{i % 3}": 500}))
+                waypoint=f"wp{i // 4}", visible=fake_shows(f"{world.world_id}-{i:03d}")))
         return Exploration(world.world_id, tuple(images))
 
 
@@ -78,10 +78,16 @@ class PhraseRetriever:
             pass
         out = []
         for q in queries:
-            scored = sorted(images, key=lambda im: (-im.visible.get(q.phrase, 0), im.image_id))
-            out.append(Ranking(q.mode, tuple(Ranked(im.image_id, float(im.visible.get(q.phrase, 0)))
-                                             for im in scored[:k])))
+            score = {im.image_id: float(fake_shows(im.image_id).get(q.phrase, 0)) for im in images}
+            scored = sorted(images, key=lambda im: (-score[im.image_id], im.image_id))
+            out.append(Ranking(q.mode, tuple(Ranked(im.image_id, score[im.image_id]) for im in scored[:k])))
         return out
+
+
+def fake_shows(image_id: str) -> dict[str, int]:
+    """What image `<world>-<i>` of the fake explorer shows (its `visible`), known by construction."""
+    i = int(image_id.rsplit("-", 1)[1])
+    return {f"obj{i % 4}": 100, f"rec{i % 3}": 500}
 
 
 class RaisingRetriever:

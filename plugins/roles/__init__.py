@@ -4,9 +4,9 @@ A role is a registration hook: a plugin answers it with `Provided` entries (name
 orchestrator then picks one entry per role by name — a dictionary lookup, never a branch on names.
 """
 
-from plugins.roles import explore, retrieval, selection, skills, worlds
+from plugins.roles import explore, retrieval, segmentation, selection, skills, worlds
 
-# role name -> (hookspec module, hook name). The CLI flag for a role is --<role>.
+# Episode roles: role name -> hook name. Every episode chooses one of each; the CLI flag is --<role>.
 ROLES: dict[str, str] = {
     "world": "fetchcarry_worlds",
     "explorer": "fetchcarry_explorers",
@@ -17,4 +17,12 @@ ROLES: dict[str, str] = {
     "placer": "fetchcarry_placers",
 }
 
-SPEC_MODULES = (worlds, explore, retrieval, selection, skills)
+# Component roles: role name -> hook name. Not chosen per episode: another plugin names one in its config
+# (a retriever names the segmenter its features were computed with) and builds it with `Registry.create`.
+COMPONENT_ROLES: dict[str, str] = {
+    "segmenter": "fetchcarry_segmenters",
+}
+
+ALL_ROLES: dict[str, str] = {**ROLES, **COMPONENT_ROLES}
+
+SPEC_MODULES = (worlds, explore, retrieval, selection, skills, segmentation)
