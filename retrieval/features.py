@@ -19,6 +19,7 @@ import torch
 
 from retrieval.cache import FeatureCache, cached_features
 from retrieval.model import RelaXFormerConfig
+from retrieval.segmenters import make_segmenter
 from retrieval.text import parse
 
 MODE_INDEX = {"target": 0, "receptacle": 1}
@@ -32,6 +33,7 @@ class FeatureSpec:
                  feeds the "clip" stream, its text tower the text side when `clip_text`.
     effnet:      EfficientNetLite0 kwargs (image_size); `effnet_map` = side of the pooled token map (0: none).
     sog:         the segmentation-overlay stream through EfficientNet (`sog_map` token map side, 0: none).
+    segmenter:   the `segmenter` plugin (name, config) whose masks the overlay paints.
     minilm:      MiniLM sentence embeddings on the text side.
     """
 
@@ -41,6 +43,7 @@ class FeatureSpec:
     effnet_map: int = 7
     sog: bool = True
     sog_map: int = 0
+    segmenter: dict[str, Any] = field(default_factory=lambda: {"name": "oracle-masks", "config": {}})
     minilm: bool = True
     max_noun_phrases: int = 4
     threads: int | None = None
@@ -56,7 +59,7 @@ class FeatureSpec:
 
 class Featurizer:
     """Builds the encoders of a `FeatureSpec`. `encoders` may supply ready ones by name ("clip", "effnet",
-    "minilm") instead of building them — for sharing between models, or test doubles."""
+    "minilm", "segmenter") instead of building them — for sharing between models, or test doubles."""
 
     def __init__(self, spec: FeatureSpec, cache: FeatureCache | Path | str | None = None,
                  encoders: dict[str, Any] | None = None):
@@ -78,7 +81,8 @@ class Featurizer:
         self.effnet = effnet
         if spec.sog:
             base = effnet.variant(bool(spec.sog_map), spec.sog_map) if hasattr(effnet, "variant") else effnet
-            self.sog = SegOverlay(base)
+            segmenter = given.get("segmenter") or make_segmenter(spec.segmenter)
+            self.sog = SegOverlay(base, segmenter=segmenter)
         else:
             self.sog = None
         self.minilm = given.get("minilm") or (MiniLM(threads=spec.threads) if spec.minilm else None)

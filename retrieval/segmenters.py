@@ -14,12 +14,25 @@ label says where a segment is, never which entity it is. Reads files, never impo
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from plugins.roles.segmentation import SegmentationError
 from plugins.types import ImageRecord
 from retrieval.data import DatasetError, load_seg
+
+
+def make_segmenter(choice: dict[str, Any] | str) -> Any:
+    """The segmenter `{"name": ..., "config": {...}}` (or a bare name) from the plugin registry."""
+    from plugins import Registry
+
+    if isinstance(choice, str):
+        choice = {"name": choice}
+    if not isinstance(choice, dict) or not isinstance(choice.get("name"), str):
+        raise SegmentationError(f"a segmenter choice is a name or {{'name': ..., 'config': {{...}}}}, "
+                                f"got {choice!r:.80}")
+    return Registry().create("segmenter", choice["name"], choice.get("config") or {})
 
 
 def relabel_spatial(labels: np.ndarray, min_pixels: int = 1) -> np.ndarray:

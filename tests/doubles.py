@@ -10,6 +10,7 @@ retriever ranks images that show the entity named by the query phrase first. Ret
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -88,6 +89,18 @@ def fake_shows(image_id: str) -> dict[str, int]:
     """What image `<world>-<i>` of the fake explorer shows (its `visible`), known by construction."""
     i = int(image_id.rsplit("-", 1)[1])
     return {f"obj{i % 4}": 100, f"rec{i % 3}": 500}
+
+
+class RecordingRetriever:
+    """Writes the records it is given to `config["out"]` (JSON), then ranks them in order: lets a test see
+    what a retriever receives, across processes."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.out = Path(config["out"])
+
+    def rank(self, queries, images, k):
+        self.out.write_text(json.dumps([im.to_dict() for im in images]))
+        return [Ranking(q.mode, tuple(Ranked(im.image_id, 0.0) for im in images[:k])) for q in queries]
 
 
 class RaisingRetriever:
@@ -188,6 +201,7 @@ def fetchcarry_explorers():
 @hookimpl
 def fetchcarry_retrievers():
     return [Provided("phrase", PhraseRetriever), Provided("raising", RaisingRetriever),
+            Provided("recording", RecordingRetriever, required=("out",)),
             Provided("malformed", MalformedRetriever)]
 
 

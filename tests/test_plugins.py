@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from plugins import PluginError, Provided, Registry, hookimpl
-from plugins.roles import ROLES, SPEC_MODULES
+from plugins.roles import ALL_ROLES, COMPONENT_ROLES, ROLES, SPEC_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,7 +102,7 @@ def test_every_hook_is_documented_in_the_readme():
     """Like datasette's test_docs: a hook that is not in the README's plugin section does not exist for users."""
     readme = (ROOT / "README.md").read_text()
     hooks = {name for module in SPEC_MODULES for name in dir(module) if name.startswith("fetchcarry_")}
-    assert hooks == set(ROLES.values())
+    assert hooks == set(ALL_ROLES.values())
     for hook in hooks:
         assert f"`{hook}()`" in readme, f"{hook} is not documented in README.md"
     for module in SPEC_MODULES:
@@ -110,6 +110,17 @@ def test_every_hook_is_documented_in_the_readme():
             obj = getattr(module, name)
             if name.startswith("fetchcarry_"):
                 assert obj.__doc__ and obj.__doc__.strip(), f"{name} has no docstring"
+
+
+def test_component_roles_are_listed_but_not_chosen_per_episode():
+    """A segmenter is named in a retriever's config, so episodes and `--config` never need one."""
+    from orchestrator.batch import DEFAULT_PLUGINS, plugin_choices
+
+    assert set(COMPONENT_ROLES) == {"segmenter"} and not set(COMPONENT_ROLES) & set(ROLES)
+    assert set(plugin_choices({}, {})) == set(ROLES) == set(DEFAULT_PLUGINS)
+    registry = Registry()
+    assert {e.role for e in registry.entries()} >= {"segmenter", "retriever"}
+    assert registry.create("segmenter", "oracle-masks").min_pixels == 8  # defaults apply as for any role
 
 
 def test_local_cluster_binds_loopback_even_if_ray_was_imported_first():

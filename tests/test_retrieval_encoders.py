@@ -94,7 +94,7 @@ def test_overlay_stream_reads_seg_files(tmp_path, effnet):
     f = sog.features(rgb, paths)
     assert f["global"].shape == (2, 1280)
     assert not np.allclose(f["global"], effnet.features(rgb)["global"])
-    assert sog.version.startswith("sog(segfile-v1") and effnet.version in sog.version
+    assert sog.version.startswith("sog2(oracle-masks-v1") and effnet.version in sog.version
     assert sog.content_key(rgb[0], paths[0]) != content_hash(rgb[0])
     with pytest.raises(ValueError, match="needs the image's path"):
         sog.features(rgb)

@@ -12,7 +12,8 @@ from retrieval.encoders.base import ImageEncoder, TextEncoder, content_hash
 from retrieval.encoders.efficientnet import EfficientNetLite0
 from retrieval.encoders.minilm import MiniLM
 from retrieval.encoders.openclip import OpenCLIP
-from retrieval.encoders.overlay import SegFileSegmenter, SegOverlay, overlay_masks
+from retrieval.encoders.overlay import PathSegmenter, SegFileSegmenter, SegOverlay, overlay_masks
 
-__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "SegFileSegmenter", "SegOverlay",
+__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "PathSegmenter", "SegFileSegmenter",
+           "SegOverlay",
            "TextEncoder", "content_hash", "overlay_masks"]
