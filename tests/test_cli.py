@@ -67,6 +67,7 @@ def test_plugins_list_shows_builtins_and_test_plugins():
     assert found[("selector", "oracle")]["source"] == "fetchcarry (entry point selectors)"
     assert found[("grasper", "hang")]["source"] == "module tests.doubles"
     assert found[("grasper", "hang")]["version"] == "0.0-test"
+    assert "oracle" in found[("segmenter", "oracle-masks")]["description"] and ("segmenter", "rgbd") in found
 
 
 @pytest.mark.parametrize("args, message", [
