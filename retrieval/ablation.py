@@ -37,6 +37,8 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("drc − effnet map", drop=("effnet_tokens",)),
     Variant("drc − effnet (global + map)", drop=("effnet", "effnet_tokens")),
     Variant("drc − sog", drop=("sog",)),
+    Variant("drc − regions", drop=("regions",)),
+    Variant("drc − whole-image streams (regions only)", drop=("effnet", "effnet_tokens", "sog", "clip")),
 )
 
 
@@ -45,7 +47,7 @@ def applicable(variants: Sequence[Variant], streams: Sequence[str]) -> list[Vari
     out = []
     for v in variants:
         left = [s for s in streams if s not in v.drop]
-        if all(s in streams for s in v.drop) and left and not ("effnet_tokens" in left and "effnet" not in left):
+        if (not v.drop or any(s in streams for s in v.drop)) and left and not ("effnet_tokens" in left and "effnet" not in left):
             out.append(v)
     return out
 

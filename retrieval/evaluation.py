@@ -30,6 +30,7 @@ from retrieval.clip_train import clip_spec
 from retrieval.data import Dataset
 from retrieval.features import FeatureSpec, take
 from retrieval.metrics import Report, Sample, evaluate
+from retrieval.model import Gallery
 from retrieval.train import SplitData
 
 PROTOCOLS = ("label", "visible")
@@ -55,8 +56,11 @@ class EmbeddingScorer:
             if hasattr(self.embedder, "eval"):
                 self.embedder.eval()
             c = self.chunk
-            img = torch.cat([self.embedder.embed_images(take(data.image_feats, slice(s, s + c)))
-                             for s in range(0, len(data.image_ids), c)])
+            if hasattr(self.embedder, "embed_split"):
+                img = self.embedder.embed_split(data.image_feats, len(data.image_ids), c)
+            else:
+                img = Gallery.cat([Gallery(self.embedder.embed_images(take(data.image_feats, slice(s, s + c))))
+                                   for s in range(0, len(data.image_ids), c)])
             txt = torch.cat([self.embedder.embed_queries(take(data.text_feats, slice(s, s + c)))
                              for s in range(0, len(data), c)])
             self._memo = (id(data), img, txt)
@@ -64,7 +68,8 @@ class EmbeddingScorer:
 
     def scores(self, data, samples, images):
         img, txt = self._embed(data)
-        return txt[samples] @ img[images].T
+        mix = self.embedder.mix() if hasattr(self.embedder, "mix") else None
+        return img.take(images).scores(txt[samples], data.text_feats["mode"][samples], mix)
 
 
 class ZeroShotClip:

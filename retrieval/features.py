@@ -32,6 +32,10 @@ class FeatureSpec:
                  feeds the "clip" stream, its text tower the text side when `clip_text`.
     effnet:      EfficientNetLite0 kwargs (image_size); `effnet_map` = side of the pooled token map (0: none).
     sog:         the segmentation-overlay stream through EfficientNet (`sog_map` token map side, 0: none).
+    regions:     RegionEncoder kwargs (image_size, map_size, max_regions, min_pixels, fov_y): one backbone
+                 pass gives the "effnet" global vector, its pooled "effnet_tokens" and the "regions" stream,
+                 replacing the plain effnet pass (whose `effnet_map` is then unused).
+    segmenter:   the segmenter plugin whose masks the region stream pools (see plugins/roles).
     minilm:      MiniLM sentence embeddings on the text side.
     """
 
@@ -41,6 +45,8 @@ class FeatureSpec:
     effnet_map: int = 7
     sog: bool = True
     sog_map: int = 0
+    regions: dict[str, Any] | None = None
+    segmenter: str = "oracle-masks"
     minilm: bool = True
     max_noun_phrases: int = 4
     threads: int | None = None
@@ -60,7 +66,7 @@ class Featurizer:
 
     def __init__(self, spec: FeatureSpec, cache: FeatureCache | Path | str | None = None,
                  encoders: dict[str, Any] | None = None):
-        from retrieval.encoders import EfficientNetLite0, MiniLM, OpenCLIP, SegOverlay
+        from retrieval.encoders import EfficientNetLite0, MiniLM, OpenCLIP, RegionEncoder, SegOverlay
 
         self.spec = spec
         self.cache = cache if isinstance(cache, FeatureCache) or cache is None else FeatureCache(cache)
@@ -76,6 +82,11 @@ class Featurizer:
             kwargs.update(with_map=bool(spec.effnet_map), map_size=spec.effnet_map or 7)
             effnet = EfficientNetLite0(**kwargs)
         self.effnet = effnet
+        self.regions = given.get("regions")
+        if self.regions is None and spec.regions is not None:
+            if effnet is None:
+                raise ValueError("the region stream needs the effnet encoder")
+            self.regions = RegionEncoder(effnet, given.get("segmenter"), threads=spec.threads, **spec.regions)
         if spec.sog:
             base = effnet.variant(bool(spec.sog_map), spec.sog_map) if hasattr(effnet, "variant") else effnet
             self.sog = SegOverlay(base)
@@ -90,7 +101,10 @@ class Featurizer:
         dims = dict(
             clip_image_dim=self.clip.dim if self.clip else 0,
             effnet_dim=self.effnet.dim if self.effnet else 0,
-            effnet_tokens=s.effnet_map ** 2 if self.effnet and s.effnet_map else 0,
+            effnet_tokens=(self.regions.map_size ** 2 if self.regions is not None
+                           else s.effnet_map ** 2 if self.effnet and s.effnet_map else 0),
+            region_dim=self.regions.region_dim if self.regions is not None else 0,
+            max_regions=self.regions.max_regions if self.regions is not None else 16,
             sog_dim=self.sog.dim if self.sog else 0,
             sog_tokens=s.sog_map ** 2 if self.sog and s.sog_map else 0,
             minilm_dim=self.minilm.dim if self.minilm else 0,
@@ -100,7 +114,8 @@ class Featurizer:
         return RelaXFormerConfig(**{**dims, **overrides}).validate()
 
     def versions(self) -> dict[str, str]:
-        encs = {"clip": self.clip, "effnet": self.effnet, "sog": self.sog, "minilm": self.minilm}
+        encs = {"clip": self.clip, "effnet": self.effnet, "regions": self.regions, "sog": self.sog,
+                "minilm": self.minilm}
         return {k: v.version for k, v in encs.items() if v is not None}
 
     # -- images ---------------------------------------------------------------------------------------------
@@ -109,7 +124,11 @@ class Featurizer:
         out: dict[str, np.ndarray] = {}
         if self.clip is not None:
             out["clip"] = cached_features(self.clip, images, self.cache, paths)["global"]
-        if self.effnet is not None:
+        if self.regions is not None:
+            f = cached_features(self.regions, images, self.cache, paths)
+            out.update(effnet=f["global"], effnet_tokens=f["tokens"], regions=f["regions"],
+                       region_mask=f["region_mask"])
+        elif self.effnet is not None:
             f = cached_features(self.effnet, images, self.cache, paths)
             out["effnet"] = f["global"]
             if "tokens" in f:

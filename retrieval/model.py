@@ -10,12 +10,19 @@ sentence encoder (MiniLM, CLIP text) the embeddings of the instruction, the stan
 mode's phrase and up to `max_noun_phrases` noun phrases (padded, masked), each with a field-type
 embedding; a small transformer; the mode token's output through an MLP → `embed_dim`.
 
-Both outputs are L2-normalised, so a query–image score is a cosine and the image side does not depend
-on the query: a gallery is embedded once (`embed_images`) and ranking is one matmul plus top-k
-(`GalleryIndex`). Any stream is disabled by setting its dimension to 0 (ablations).
+Region stream (`region_dim` > 0): each image's segments enter the same transformer as tokens (padding
+masked); their outputs go through a region head. A query's score for an image is then
+(1 − w)·cos(query, whole image) + w·max over regions cos(query, region), w = sigmoid of a learned weight
+per mode — so a small object can decide an image's rank, and the region's output still saw the rest of
+the image (its support, the room).
+
+All outputs are L2-normalised and the image side does not depend on the query: a gallery is embedded
+once (`embed_gallery`) and ranking is one matmul (and a max over regions) plus top-k (`GalleryIndex`).
+Any stream is disabled by setting its dimension to 0 (ablations).
 
 Feature dict keys (made by `retrieval.features`): images "clip" [B, Dc], "effnet" [B, 1280],
-"effnet_tokens" [B, T, 1280], "sog" [B, 1280], "sog_tokens" [B, T, 1280]; text "mode" [Q] (0 target,
+"effnet_tokens" [B, T, 1280], "sog" [B, 1280], "sog_tokens" [B, T, 1280],
+"regions" [B, R, D] with "region_mask" [B, R]; text "mode" [Q] (0 target,
 1 receptacle), "<enc>/instruction", "<enc>/standardized", "<enc>/phrase" [Q, D] and "<enc>/np" [Q, P, D]
 with "np_mask" [Q, P] (True where a noun phrase is present), for enc in ("minilm", "clip").
 
@@ -42,7 +49,7 @@ from torch import nn
 
 CHECKPOINT_SCHEMA = 1
 CHECKPOINT_KIND = "fetchcarry-relaxformer"
-IMAGE_STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "sog_tokens")
+IMAGE_STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "sog_tokens", "regions")
 TEXT_ENCODERS = ("minilm", "clip")
 TEXT_FIELDS = ("instruction", "standardized", "phrase", "np")
 
@@ -60,6 +67,8 @@ class RelaXFormerConfig:
     effnet_tokens: int = 49
     sog_dim: int = 1280
     sog_tokens: int = 0
+    region_dim: int = 0
+    max_regions: int = 16
     minilm_dim: int = 384
     clip_text_dim: int = 512
     max_noun_phrases: int = 4
@@ -75,7 +84,8 @@ class RelaXFormerConfig:
         """Enabled image streams -> input dimension."""
         dims = {"clip": self.clip_image_dim, "effnet": self.effnet_dim,
                 "effnet_tokens": self.effnet_dim if self.effnet_tokens else 0,
-                "sog": self.sog_dim, "sog_tokens": self.sog_dim if self.sog_tokens else 0}
+                "sog": self.sog_dim, "sog_tokens": self.sog_dim if self.sog_tokens else 0,
+                "regions": self.region_dim}
         return {k: v for k, v in dims.items() if v}
 
     def text_encoders(self) -> dict[str, int]:
@@ -126,6 +136,10 @@ class RelaXFormer(nn.Module):
         self.cls = nn.Parameter(torch.randn(d) * 0.02)
         self.image_encoder = _encoder(d, c.n_heads, c.image_layers, c.ff_mult, c.dropout)
         self.image_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, c.embed_dim))
+        if c.region_dim:
+            self.region_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, c.embed_dim))
+            # Per mode, the weight of the best region's score against the whole image's (sigmoid of it).
+            self.region_mix = nn.Parameter(torch.zeros(2))
         # text side
         self.mode_token = nn.Embedding(2, d)
         self.text_proj = nn.ModuleDict({k: _Proj(v, d) for k, v in c.text_encoders().items()})
@@ -135,9 +149,10 @@ class RelaXFormer(nn.Module):
         self.text_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, d), nn.GELU(), nn.Linear(d, c.embed_dim))
 
     # -- image side ---------------------------------------------------------------------------------------
-    def embed_images(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
-        """[B, embed_dim] unit vectors from the enabled image streams in `feats`."""
-        tokens = []
+    def embed_gallery(self, feats: dict[str, torch.Tensor]) -> Gallery:
+        """Unit vectors of the whole images [B, E] and, with the region stream, of each region [B, R, E]
+        (their outputs of the same transformer, so a region sees the rest of the image) with its mask."""
+        tokens, pad = [], []
         for name, proj in self.image_proj.items():
             x = _need(feats, name)
             t = proj(x if x.dim() == 3 else x.unsqueeze(1)) + self.image_type[name]
@@ -147,10 +162,35 @@ class RelaXFormer(nn.Module):
                     raise ValueError(f"{name}: {t.shape[1]} tokens, model expects {want}")
                 t = t + self.image_pos[name]
             tokens.append(t)
+            if name == "regions":
+                present = _need(feats, "region_mask")[:, : t.shape[1]] > 0.5
+                pad.append(~present)
+            else:
+                pad.append(torch.zeros(t.shape[:2], dtype=torch.bool, device=t.device))
         batch = tokens[0].shape[0]
         seq = torch.cat([self.cls.expand(batch, 1, -1), *tokens], dim=1)
-        out = self.image_encoder(seq)[:, 0]
-        return F.normalize(self.image_head(out), dim=-1)
+        mask = torch.cat([torch.zeros(batch, 1, dtype=torch.bool, device=seq.device), *pad], dim=1)
+        out = self.image_encoder(seq, src_key_padding_mask=mask)
+        whole = F.normalize(self.image_head(out[:, 0]), dim=-1)
+        if "regions" not in self.image_proj:
+            return Gallery(whole)
+        r = tokens[list(self.image_proj).index("regions")].shape[1]
+        regions = F.normalize(self.region_head(out[:, -r:]), dim=-1)
+        return Gallery(whole, regions, ~mask[:, -r:])
+
+    def embed_images(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[B, embed_dim] unit vectors of the whole images (the [CLS] output)."""
+        return self.embed_gallery(feats).whole
+
+    @torch.no_grad()
+    def embed_split(self, feats: dict[str, torch.Tensor], n: int, chunk: int = 512) -> Gallery:
+        """`embed_gallery` over `n` images in chunks (eval mode is the caller's business)."""
+        return Gallery.cat([self.embed_gallery({k: v[s:s + chunk] for k, v in feats.items()})
+                            for s in range(0, n, chunk)])
+
+    def mix(self) -> torch.Tensor | None:
+        """[2] weight of the best region's score per mode (target, receptacle); None without regions."""
+        return torch.sigmoid(self.region_mix) if hasattr(self, "region_mix") else None
 
     # -- text side ----------------------------------------------------------------------------------------
     def embed_queries(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -172,8 +212,9 @@ class RelaXFormer(nn.Module):
 
     def forward(self, text_feats: dict[str, torch.Tensor], image_feats: dict[str, torch.Tensor],
                 ) -> torch.Tensor:
-        """Cosine similarity matrix [Q, B]: rows = queries, columns = images (what the losses take)."""
-        return self.embed_queries(text_feats) @ self.embed_images(image_feats).T
+        """Similarity matrix [Q, B] in [-1, 1]: rows = queries, columns = images (what the losses take)."""
+        q = self.embed_queries(text_feats)
+        return self.embed_gallery(image_feats).scores(q, _need(text_feats, "mode"), self.mix())
 
     # -- checkpoints --------------------------------------------------------------------------------------
     def save(self, directory: Path | str, extra: dict[str, Any] | None = None) -> Path:
@@ -257,19 +298,61 @@ def current_umask() -> int:
 
 
 @dataclass
+class Gallery:
+    """Embeddings of a set of images: whole images [N, E]; with regions, [N, R, E] and a mask [N, R]."""
+
+    whole: torch.Tensor
+    regions: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.whole.shape[0]
+
+    def scores(self, queries: torch.Tensor, modes: torch.Tensor | None = None,
+               mix: torch.Tensor | None = None) -> torch.Tensor:
+        """[Q, N]: the cosine with the whole image, blended per query's mode with the cosine of the image's
+        best region (weight `mix[mode]`): an image scores high when any one region matches the phrase."""
+        whole = queries @ self.whole.T
+        if self.regions is None or mix is None:
+            return whole
+        per_region = torch.einsum("qe,nre->qnr", queries, self.regions)
+        present = self.mask.bool() if self.mask is not None else torch.ones(per_region.shape[1:], dtype=torch.bool)
+        best = per_region.masked_fill(~present.unsqueeze(0), -1.0).amax(dim=2)
+        best = torch.where(present.any(dim=1).unsqueeze(0), best, whole)
+        w = mix[modes.long()].unsqueeze(1) if modes is not None else mix.mean()
+        return (1 - w) * whole + w * best
+
+    def take(self, index) -> Gallery:
+        return Gallery(self.whole[index], None if self.regions is None else self.regions[index],
+                       None if self.mask is None else self.mask[index])
+
+    @staticmethod
+    def cat(parts: list[Gallery]) -> Gallery:
+        regions = None if parts[0].regions is None else torch.cat([p.regions for p in parts])
+        mask = None if parts[0].mask is None else torch.cat([p.mask for p in parts])
+        return Gallery(torch.cat([p.whole for p in parts]), regions, mask)
+
+
+@dataclass
 class GalleryIndex:
-    """Precomputed, normalised image embeddings of one gallery; ranking is one matmul + top-k."""
+    """Precomputed, normalised embeddings of one gallery (a tensor [N, E] of whole images, or a `Gallery`
+    with regions and the model's per-mode `mix`); ranking is one matmul (+ a max over regions) + top-k."""
 
     image_ids: list[str]
-    embeddings: torch.Tensor  # [N, E], unit rows
+    embeddings: torch.Tensor | Gallery
     meta: dict[str, Any] = field(default_factory=dict)
+    mix: torch.Tensor | None = None
 
     def __post_init__(self):
-        if self.embeddings.dim() != 2 or self.embeddings.shape[0] != len(self.image_ids):
-            shape = tuple(self.embeddings.shape)
-            raise ValueError(f"{len(self.image_ids)} ids but embeddings of shape {shape}")
+        if isinstance(self.embeddings, torch.Tensor):
+            self.embeddings = Gallery(self.embeddings)
+        whole = self.embeddings.whole
+        if whole.dim() != 2 or whole.shape[0] != len(self.image_ids):
+            raise ValueError(f"{len(self.image_ids)} ids but embeddings of shape {tuple(whole.shape)}")
 
-    def search(self, queries: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(scores [Q, k'], indices [Q, k']) with k' = min(k, N), best first."""
-        scores = queries @ self.embeddings.T
+    def search(self, queries: torch.Tensor, k: int, modes: torch.Tensor | None = None,
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(scores [Q, k'], indices [Q, k']) with k' = min(k, N), best first; `modes` [Q] (0 target,
+        1 receptacle) picks each query's region weight."""
+        scores = self.embeddings.scores(queries, modes, self.mix)
         return torch.topk(scores, min(k, len(self.image_ids)), dim=1)

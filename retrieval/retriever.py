@@ -33,7 +33,7 @@ from retrieval.cache import FeatureCache, cached_features
 from retrieval.data import DatasetError, load_rgb
 from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
-from retrieval.model import CheckpointError, GalleryIndex, RelaXFormer
+from retrieval.model import CheckpointError, Gallery, GalleryIndex, RelaXFormer
 from retrieval.text import parse
 
 
@@ -65,8 +65,12 @@ class GalleryRetriever:
         self._memo = memo_galleries
 
     # subclasses provide these two
-    def embed_images(self, images: list[np.ndarray], paths: list[Path]) -> torch.Tensor:
+    def embed_images(self, images: list[np.ndarray], paths: list[Path]) -> torch.Tensor | Gallery:
         raise NotImplementedError
+
+    def mix(self) -> torch.Tensor | None:
+        """Per-mode region weight of a region model (None: whole-image scores only)."""
+        return None
 
     def embed_queries(self, queries: Sequence[Query]) -> torch.Tensor:
         raise NotImplementedError
@@ -88,8 +92,8 @@ class GalleryRetriever:
         except DatasetError as exc:
             raise RetrievalError(str(exc)) from None
         emb = self.embed_images(pixels, paths)
-        _finite(emb, "image features")
-        index = GalleryIndex([im.image_id for im in images], emb)
+        _finite(emb.whole if isinstance(emb, Gallery) else emb, "image features")
+        index = GalleryIndex([im.image_id for im in images], emb, mix=self.mix())
         self._galleries[key] = index
         while len(self._galleries) > self._memo:
             self._galleries.popitem(last=False)
@@ -107,7 +111,8 @@ class GalleryRetriever:
         with torch.no_grad():
             q = self.embed_queries(queries)
             _finite(q, "query features")
-            scores, idx = index.search(q, k)
+            modes = torch.tensor([MODES.index(query.mode) for query in queries])
+            scores, idx = index.search(q, k, modes)
         rankings = []
         for query, srow, irow in zip(queries, scores.tolist(), idx.tolist(), strict=True):
             items = tuple(Ranked(index.image_ids[i], float(s)) for s, i in zip(srow, irow, strict=True))
@@ -160,10 +165,10 @@ class RelaXFormerRetriever(GalleryRetriever):
 
     def embed_images(self, images, paths):
         feats = to_torch(self.featurizer.image_features(images, paths))
-        with torch.no_grad():
-            out = [self.model.embed_images({k: v[s:s + self.batch_size] for k, v in feats.items()})
-                   for s in range(0, len(images), self.batch_size)]
-        return torch.cat(out)
+        return self.model.embed_split(feats, len(images), self.batch_size)
+
+    def mix(self):
+        return self.model.mix()
 
     def embed_queries(self, queries):
         try:

@@ -8,7 +8,9 @@ and calls `train_run`; a notebook can do the same.
 
 Streams are the model's image streams: `clip` (a CLIP-like image tower; needs weights from
 `fetchcarry train clip` since no pretrained CLIP exists offline), `effnet` (EfficientNet-Lite0 global
-vector), `effnet_tokens` (its 7×7 map; needs `effnet`), `sog` (the segmentation-overlay vector). The text
+vector), `effnet_tokens` (its pooled map; needs `effnet`), `sog` (the segmentation-overlay vector, a
+second backbone pass), `regions` (one token per segment, see `retrieval.encoders.regions`; with it the
+effnet vector and a 3×3 map come from the same single pass). The text
 side is always MiniLM, plus the CLIP text tower when clip weights are given.
 
 Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
@@ -36,8 +38,8 @@ from retrieval.features import FeatureSpec, Featurizer
 from retrieval.model import CheckpointError, RelaXFormer, current_umask, read_checkpoint_config
 from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, train
 
-STREAMS = ("clip", "effnet", "effnet_tokens", "sog")
-DEFAULT_STREAMS = ("effnet", "effnet_tokens", "sog")
+STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "regions")
+DEFAULT_STREAMS = ("effnet", "effnet_tokens", "regions")
 UNLABELED = ("truth", "labeler", "none")
 CLIP_WEIGHTS_FILE = "clip.safetensors"
 
@@ -69,18 +71,21 @@ def check_streams(streams: Sequence[str], clip_weights: Path | None) -> tuple[st
         raise RunError("stream clip needs --clip-weights (from `fetchcarry train clip`)")
     if "effnet_tokens" in streams and "effnet" not in streams:
         raise RunError("stream effnet_tokens needs stream effnet")
+    if "regions" in streams and "effnet" not in streams:
+        raise RunError("stream regions needs stream effnet (they share one backbone pass)")
     return tuple(s for s in STREAMS if s in streams)
 
 
 def feature_spec(streams: Sequence[str], clip_weights: Path | None = None, effnet_size: int = 224,
-                 threads: int | None = None) -> FeatureSpec:
+                 threads: int | None = None, segmenter: str = "oracle-masks") -> FeatureSpec:
     """The frozen encoders that feed `streams` (MiniLM always; CLIP text too when clip weights are given)."""
     streams = check_streams(streams, clip_weights)
-    needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog"))
+    needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog", "regions"))
+    regions = {"image_size": effnet_size, "map_size": 3} if "regions" in streams else None
     return FeatureSpec(clip=clip_spec(clip_weights) if clip_weights else None, clip_text=True,
                        effnet={"image_size": effnet_size} if needs_effnet else None,
                        effnet_map=7 if "effnet_tokens" in streams else 0, sog="sog" in streams,
-                       minilm=True, threads=threads)
+                       regions=regions, segmenter=segmenter, minilm=True, threads=threads)
 
 
 def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
@@ -95,6 +100,8 @@ def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
         off["effnet_tokens"] = 0
     if "sog" not in streams:
         off.update(sog_dim=0, sog_tokens=0)
+    if "regions" not in streams:
+        off["region_dim"] = 0
     return off
 
 

@@ -115,16 +115,17 @@ def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 
                    chunk: int = 512, modes: Sequence[str] = MODES) -> Report:
     """Macro Recall@K / MRR: each sample (of `modes`) ranked over its own world's gallery."""
     model.eval()
-    img = torch.cat([model.embed_images(take(data.image_feats, slice(s, s + chunk)))
-                     for s in range(0, len(data.image_ids), chunk)])
+    img = model.embed_split(data.image_feats, len(data.image_ids), chunk)
     txt = torch.cat([model.embed_queries(take(data.text_feats, slice(s, s + chunk)))
                      for s in range(0, len(data), chunk)])
+    modes_of = data.text_feats["mode"]
+    mix = model.mix()
     samples = []
     for world, idx in data.world_images.items():
         members = [i for i, w in enumerate(data.world) if w == world and data.keys[i][1] in modes]
         if not members:
             continue
-        scores = txt[members] @ img[idx].T
+        scores = img.take(idx).scores(txt[members], modes_of[members], mix)
         order = scores.argsort(dim=1, descending=True)
         for row, i in enumerate(members):
             ranked = [data.image_ids[idx[j]] for j in order[row].tolist()]
@@ -144,8 +145,28 @@ class TrainConfig:
     weight_decay: float = 0.2
     seed: int = 46
     select_k: int = 10  # checkpoint selection: best validation macro R@select_k
+    # "world": each batch holds whole worlds' samples, so the other label images of a batch are mostly views
+    # of the same home (hard negatives: the same furniture, look-alike objects) as ranking meets them;
+    # "random": samples shuffled across worlds (the seed code's batches).
+    batching: str = "world"
     threads: int | None = None  # torch intra-op threads while training (None: leave as set). On a busy
     # 2-core machine small models run far faster with 1 thread (2 threads measured 20-70x slower per step).
+
+
+def batch_order(data: SplitData, size: int, batching: str, gen: torch.Generator) -> list[torch.Tensor]:
+    """One epoch's batches of sample indices (see `TrainConfig.batching`)."""
+    if batching == "random":
+        order = torch.randperm(len(data), generator=gen)
+    elif batching == "world":
+        by_world: dict[str, list[int]] = {}
+        for i, w in enumerate(data.world):
+            by_world.setdefault(w, []).append(i)
+        groups = list(by_world.values())
+        order = torch.tensor([groups[g][j] for g in torch.randperm(len(groups), generator=gen).tolist()
+                              for j in torch.randperm(len(groups[g]), generator=gen).tolist()], dtype=torch.long)
+    else:
+        raise ValueError(f"batching must be world or random, got {batching!r}")
+    return [order[s:s + size] for s in range(0, len(order), size)]
 
 
 @dataclass
@@ -185,14 +206,11 @@ def _train(model_config, train_data, val_data, config, out_dir, extra, log):
     out = Path(out_dir) if out_dir is not None else None
     history: list[dict[str, Any]] = []
     best_metric, best_epoch, best_state = -math.inf, -1, None
-    n = len(train_data)
     for epoch in range(1, config.epochs + 1):
         model.train()
         t0 = time.perf_counter()
-        order = torch.randperm(n, generator=gen)
         losses = []
-        for s in range(0, n, config.batch_size):
-            batch = order[s:s + config.batch_size]
+        for batch in batch_order(train_data, config.batch_size, config.batching, gen):
             if len(batch) < 2:
                 continue  # a contrastive batch needs at least one negative column
             images = take(train_data.image_feats, train_data.label[batch])

@@ -13,6 +13,7 @@ from retrieval.encoders.efficientnet import EfficientNetLite0
 from retrieval.encoders.minilm import MiniLM
 from retrieval.encoders.openclip import OpenCLIP
 from retrieval.encoders.overlay import SegFileSegmenter, SegOverlay, overlay_masks
+from retrieval.encoders.regions import RegionEncoder
 
-__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "SegFileSegmenter", "SegOverlay",
+__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "RegionEncoder", "SegFileSegmenter", "SegOverlay",
            "TextEncoder", "content_hash", "overlay_masks"]
