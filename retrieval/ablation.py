@@ -47,7 +47,8 @@ def applicable(variants: Sequence[Variant], streams: Sequence[str]) -> list[Vari
     out = []
     for v in variants:
         left = [s for s in streams if s not in v.drop]
-        if (not v.drop or any(s in streams for s in v.drop)) and left and not ("effnet_tokens" in left and "effnet" not in left):
+        drops = not v.drop or any(s in streams for s in v.drop)
+        if drops and left and not ("effnet_tokens" in left and "effnet" not in left):
             out.append(v)
     return out
 

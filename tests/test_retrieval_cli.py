@@ -158,7 +158,7 @@ def test_ablation_table(ds, tmp_path):
     result = _ok("eval", "ablation", "--dataset", str(ds), "--epochs", "1", *TINY, "--out", str(md))
     text = result.stdout
     for row in ("drc (α=γ=λ=0.7)", "infonce", "reco", "up-as-positive", "α=0.999999", "− effnet map",
-                "− sog", "random ranking"):
+                "− regions", "random ranking"):
         assert row in text
     assert "− clip" not in text  # no clip stream without clip weights
     assert "labelled image (paper protocol)" in text and "true visible set" in text
