@@ -28,6 +28,14 @@ DatasetOpt = Annotated[Path, typer.Option("--dataset", help="dataset folder (fro
 CacheOpt = Annotated[Path | None, typer.Option("--cache", help="feature cache folder "
                                                "(default <dataset>/.features-cache)")]
 ThreadsOpt = Annotated[int, typer.Option("--threads", help="torch threads (1 is fastest on a busy 2-core box)")]
+UnlabeledOpt = Annotated[str, typer.Option("--unlabeled", help="unlabeled positives: labeler (Dense Labeler), "
+                                           "none, or oracle-truth (simulator visibility: an upper bound)")]
+LabelerOpt = Annotated[str | None, typer.Option("--labeler", help="with --unlabeled labeler: the Dense Labeler's "
+                                                "ranker, a checkpoint folder or a retriever name (default: the "
+                                                "relaxformer retriever's shipped checkpoint)")]
+LabelerConfigOpt = Annotated[str | None, typer.Option("--labeler-config", help="JSON config of that retriever")]
+LabelerVerifierOpt = Annotated[str, typer.Option("--labeler-verifier", help="score (calibrated retriever score, "
+                                                 "no ground truth) or oracle-visibility")]
 ClipWeightsOpt = Annotated[Path | None, typer.Option("--clip-weights", help="output of `fetchcarry train clip` "
                                                      "(its folder or .safetensors file)")]
 
@@ -101,13 +109,10 @@ def train_relaxformer(
         epochs: Annotated[int, typer.Option("--epochs")] = 20,
         batch_size: Annotated[int, typer.Option("--batch-size")] = 128,
         lr: Annotated[float, typer.Option("--lr")] = 1e-4,
-        unlabeled: Annotated[str, typer.Option("--unlabeled", help="unlabeled positives: truth (simulator "
-                                               "visibility), labeler (Dense Labeler) or none")] = "truth",
-        labeler: Annotated[str | None, typer.Option("--labeler", help="with --unlabeled labeler: the Dense "
-                                                    "Labeler's ranker: a checkpoint folder or a retriever "
-                                                    "name")] = None,
-        labeler_config: Annotated[str | None, typer.Option("--labeler-config", help="JSON config of that "
-                                                           "retriever")] = None,
+        unlabeled: UnlabeledOpt = "labeler",
+        labeler: LabelerOpt = None,
+        labeler_config: LabelerConfigOpt = None,
+        labeler_verifier: LabelerVerifierOpt = "score",
         clip_weights: ClipWeightsOpt = None,
         streams: Annotated[str | None, typer.Option("--streams", help="image streams, comma-separated, of "
                                                     "clip, effnet, effnet_tokens, sog (default: effnet,"
@@ -131,17 +136,20 @@ def train_relaxformer(
     _check_out(out, force)
     import torch
 
-    from retrieval.runs import RunConfig, prepare, train_run
+    from retrieval.runs import RunConfig, check_run, prepare, require_split, train_run
     from retrieval.train import TrainConfig
 
     torch.set_num_threads(threads)
     tc = TrainConfig(loss=loss, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
     model = {"d_model": d_model, "image_layers": layers, "text_layers": layers, "embed_dim": d_model}
     run = RunConfig(streams=_streams(streams, clip_weights), unlabeled=unlabeled, effnet_size=effnet_size,
+                    labeler_verifier=labeler_verifier,
                     clip_weights=str(clip_weights) if clip_weights else None, model=model, train=tc)
     with _user_errors():
         ds = _open_dataset(dataset)
-        labels = (_dense_labels(ds, labeler, labeler_config, _cache(dataset, cache), threads)
+        check_run(run)
+        require_split(ds, "train")
+        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads)
                   if unlabeled == "labeler" else None)
         typer.echo(f"features: {', '.join(run.streams)} (cache {_cache(dataset, cache)})")
         prepared = prepare(ds, run, _cache(dataset, cache), threads, labeler_positives=labels)
@@ -165,34 +173,36 @@ def train_relaxformer(
     typer.echo(f"wrote {out}")
 
 
-def _dense_labels(ds, labeler: str | None, labeler_config: str | None, cache: Path, threads: int) -> dict:
+def _dense_labels(ds, labeler: str | None, labeler_config: str | None, verifier: str, cache: Path,
+                  threads: int) -> dict:
     """--unlabeled labeler: the Dense Labeler's accepted images per (instruction id, mode) of the train
     split, ranked by a retriever from the plugin registry (a checkpoint folder means the `relaxformer`
-    retriever on it). Its verifier is a simulated annotator: it accepts a candidate iff the simulator says
-    the entity is visible there."""
+    retriever on it; none given: the `relaxformer` retriever's shipped default checkpoint) and checked
+    by `verifier` (retrieval.labeler.VERIFIERS: `score` reads no ground truth, `oracle-visibility` does)."""
     from plugins import PluginError, Registry
     from plugins.roles.retrieval import RetrievalError
-    from retrieval.labeler import label_split
+    from retrieval.labeler import VERIFIERS, label_split
     from retrieval.runs import RunError
 
-    if not labeler:
-        raise RunError("--unlabeled labeler needs --labeler (a checkpoint folder or a retriever name)")
+    if verifier not in VERIFIERS:
+        raise RunError(f"unknown --labeler-verifier {verifier!r}; known: {', '.join(VERIFIERS)}")
     try:
         config = json.loads(labeler_config) if labeler_config else {}
     except json.JSONDecodeError as exc:
         raise RunError(f"--labeler-config is not JSON ({exc})") from None
-    name = labeler
-    if Path(labeler).is_dir():
+    name = labeler or "relaxformer"
+    if labeler and Path(labeler).is_dir():
         name, config = "relaxformer", {"checkpoint": labeler, **config}
     try:
         retriever = Registry().create("retriever", name, {"cache_dir": str(cache), "threads": threads,
                                                           **config})
-        result, quality = label_split(ds, "train", retriever)
-    except (PluginError, RetrievalError) as exc:
+        result, quality = label_split(ds, "train", retriever, verifier=verifier)
+    except (PluginError, RetrievalError, ValueError) as exc:
         raise RunError(f"dense labeler: {exc}") from None
-    typer.echo(f"dense labeler (top {result.top_k}, {labeler}): precision {quality['precision']:.3f}, "
-               f"recall {quality['recall']:.3f} vs visibility (candidate recall "
-               f"{quality['candidate_recall']:.3f}; {quality['accepted']} accepted of {quality['true']} true)")
+    typer.echo(f"dense labeler (top {result.top_k}, {labeler or 'default checkpoint'}, verifier {verifier}): "
+               f"precision {quality['precision']:.3f}, recall {quality['recall']:.3f} vs visibility (candidate "
+               f"recall {quality['candidate_recall']:.3f}; {quality['accepted']} accepted of {quality['true']} "
+               "true)")
     return result.accepted
 
 
@@ -366,6 +376,10 @@ def eval_ablation(
         d_model: Annotated[int, typer.Option("--d-model")] = 256,
         layers: Annotated[int, typer.Option("--layers")] = 2,
         out: Annotated[Path | None, typer.Option("--out", help="also write the markdown here")] = None,
+        unlabeled: UnlabeledOpt = "labeler",
+        labeler: LabelerOpt = None,
+        labeler_config: LabelerConfigOpt = None,
+        labeler_verifier: LabelerVerifierOpt = "score",
         cache: CacheOpt = None,
         threads: ThreadsOpt = 1,
 ) -> None:
@@ -377,19 +391,24 @@ def eval_ablation(
 
     from retrieval import ablation as ab
     from retrieval import evaluation as ev
-    from retrieval.runs import RunConfig, load_split, prepare, require_split
+    from retrieval.runs import RunConfig, check_run, load_split, prepare, require_split
     from retrieval.train import TrainConfig
 
     torch.set_num_threads(threads)
     tc = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, threads=threads)
     run = RunConfig(streams=_streams(streams, clip_weights), effnet_size=effnet_size, train=tc,
-                    clip_weights=str(clip_weights) if clip_weights else None)
+                    clip_weights=str(clip_weights) if clip_weights else None, unlabeled=unlabeled,
+                    labeler_verifier=labeler_verifier)
     model = {"d_model": d_model, "image_layers": layers, "text_layers": layers, "embed_dim": d_model}
     t0 = time.perf_counter()
     with _user_errors():
         ds = _open_dataset(dataset)
         require_split(ds, "test")
-        fz, tr, va, _ = prepare(ds, run, _cache(dataset, cache), threads)
+        check_run(run)
+        require_split(ds, "train")
+        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads)
+                  if unlabeled == "labeler" else None)
+        fz, tr, va, _ = prepare(ds, run, _cache(dataset, cache), threads, labeler_positives=labels)
         te = load_split(ds, "test", fz, "none")
         variants = ab.applicable(ab.VARIANTS, run.streams)
         with _progress() as bar:

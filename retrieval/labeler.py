@@ -2,9 +2,16 @@
 
 A dataset labels one image per (instruction, mode), but usually several images show the same entity.
 The Dense Labeler ranks each world's gallery with a pretrained retriever, keeps the top `top_k` (20 by
-default) and asks a `verifier(instruction, mode, image) -> bool` (a human, a VLM, a detector, a simulated
-annotator) about each candidate; accepted images become that query's unlabeled positives
+default) and asks a `verifier(instruction, mode, image, score) -> bool` (a human, a VLM, a detector, a
+simulated annotator) about each candidate; accepted images become that query's unlabeled positives
 (`retrieval.train.build_split(..., positives="labeler", labeler_positives=result.accepted)`).
+
+Verifiers (`VERIFIERS`, chosen by name):
+- `score` (default): reads no ground truth. It accepts a candidate whose retriever score reaches the
+  `quantile` (default 0.5) of the scores the same retriever gives the split's *labelled* images in that
+  mode — the dataset's one annotation per query calibrates how sure "shows it" looks, the role the
+  paper's MLLM check plays.
+- `oracle-visibility`: a simulated annotator reading the simulator's visibility; an upper bound.
 
 `LabelerResult` stores `top_k` with its candidates and is saved / loaded as one JSON file, so the step that
 reads the candidates can never read another cut than the one written (the seed pipeline wrote top-20 and
@@ -21,11 +28,13 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from plugins.roles.retrieval import Retriever
 from plugins.types import MODES, ImageRecord, Mode, Query
 from retrieval.data import Dataset, Instruction
 
-Verifier = Callable[[Instruction, Mode, ImageRecord], bool]
+Verifier = Callable[[Instruction, Mode, ImageRecord, float], bool]
 Key = tuple[str, str]  # (instruction id, mode)
 SCHEMA = 1
 KIND = "fetchcarry-dense-labels"
@@ -92,26 +101,76 @@ def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instruction
     rankings = retriever.rank(queries, images, top_k)
     keys = [(ins, mode) for ins in instructions for mode in MODES]
     for (ins, mode), ranking in zip(keys, rankings, strict=True):
-        ids = ranking.image_ids()
-        result.candidates[(ins.id, mode)] = ids
-        result.accepted[(ins.id, mode)] = [i for i in ids if verifier(ins, mode, by_id[i])]
+        result.candidates[(ins.id, mode)] = ranking.image_ids()
+        result.accepted[(ins.id, mode)] = [r.image_id for r in ranking.items
+                                           if verifier(ins, mode, by_id[r.image_id], r.score)]
     return result
 
 
-def visibility_verifier(instruction: Instruction, mode: Mode, image: ImageRecord) -> bool:
-    """A simulated annotator: accepts an image iff the simulator says the mode's entity is visible in it
-    (the instruction's ground-truth image list). Stands in for the paper's human / VLM check."""
+def visibility_verifier(instruction: Instruction, mode: Mode, image: ImageRecord, score: float = 0.0) -> bool:
+    """Oracle: a simulated annotator that accepts an image iff the simulator says the mode's entity is
+    visible in it (the instruction's ground-truth image list)."""
     return image.image_id in instruction.images(mode)
 
 
+@dataclass(frozen=True)
+class ScoreVerifier:
+    """Accepts a candidate whose score reaches its mode's threshold (see the module docstring)."""
+
+    thresholds: dict[str, float]
+
+    def __call__(self, instruction: Instruction, mode: Mode, image: ImageRecord, score: float) -> bool:
+        return score >= self.thresholds[mode]
+
+
+def label_scores(retriever: Retriever, dataset: Dataset, split: str) -> dict[str, list[float]]:
+    """Per mode, the retriever's score of each query's labelled image over its own world's gallery."""
+    out: dict[str, list[float]] = {m: [] for m in MODES}
+    for world in dataset.worlds(split):
+        images = _gallery(world)
+        queries = [(ins, m) for ins in world.instructions for m in MODES if ins.label_image(m)]
+        if not queries:
+            continue
+        rankings = retriever.rank([Query(ins.instruction, m, ins.phrase(m)) for ins, m in queries], images,
+                                  len(images))
+        for (ins, m), ranking in zip(queries, rankings, strict=True):
+            scores = {r.image_id: r.score for r in ranking.items}
+            if ins.label_image(m) in scores:
+                out[m].append(scores[ins.label_image(m)])
+    return out
+
+
+def score_verifier(retriever: Retriever, dataset: Dataset, split: str, quantile: float = 0.5) -> ScoreVerifier:
+    scores = label_scores(retriever, dataset, split)
+    if not all(scores.values()):
+        raise ValueError(f"split {split!r}: no labelled image to calibrate the score verifier on")
+    return ScoreVerifier({m: float(np.quantile(v, quantile)) for m, v in scores.items()})
+
+
+# name -> builder(retriever, dataset, split) of a verifier for that split
+VERIFIERS: dict[str, Callable[[Retriever, Dataset, str], Verifier]] = {
+    "score": score_verifier,
+    "oracle-visibility": lambda retriever, dataset, split: visibility_verifier,
+}
+
+
+def _gallery(world) -> list[ImageRecord]:
+    return [dataclasses.replace(r, path=str(world.image_path(r)), visible={}, bbox={}) for r in world.images]
+
+
 def label_split(dataset: Dataset, split: str, retriever: Retriever, top_k: int = 20,
-                verifier: Verifier = visibility_verifier) -> tuple[LabelerResult, dict[str, float]]:
-    """Dense-label every world of a dataset split; (result, its `quality` against true visibility)."""
+                verifier: str = "score") -> tuple[LabelerResult, dict[str, float]]:
+    """Dense-label every world of a dataset split; (result, its `quality` against true visibility —
+    scoring only, after the fact)."""
+    try:
+        build = VERIFIERS[verifier]
+    except KeyError:
+        raise ValueError(f"unknown verifier {verifier!r}; known: {', '.join(VERIFIERS)}") from None
+    check = build(retriever, dataset, split)
     result = LabelerResult(top_k)
     truth: dict[Key, list[str]] = {}
     for world in dataset.worlds(split):
-        images = [dataclasses.replace(r, path=str(world.image_path(r))) for r in world.images]
-        dense_label(retriever, images, world.instructions, verifier, top_k, result)
+        dense_label(retriever, _gallery(world), world.instructions, check, top_k, result)
         for ins in world.instructions:
             for mode in MODES:
                 truth[(ins.id, mode)] = list(ins.images(mode))

@@ -4,7 +4,8 @@
 Configs (JSON, merged over the defaults below by the registry):
 - clip:        arch | model_cfg, pretrained (local weights file or null = random init), seed, image_root,
                cache_dir, threads
-- relaxformer: checkpoint (directory, required), image_root, cache_dir, threads
+- relaxformer: checkpoint (directory; default: the checkpoint shipped in `retrieval/checkpoints/default/`,
+               trained as its provenance.json says), image_root, cache_dir, threads
 
 Importing this module is cheap (no torch): the registry imports every plugin at start, and the
 retrievers' modules load only when a factory runs.
@@ -13,11 +14,14 @@ retrievers' modules load only when a factory runs.
 from __future__ import annotations
 
 import inspect
+from pathlib import Path
 from typing import Any
 
 from plugins import PluginError, Provided, hookimpl
 
 __version__ = "0.1.0"
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default"
 
 CLIP_DEFAULTS: dict[str, Any] = {"arch": "ViT-B-32", "model_cfg": None, "pretrained": None, "seed": 0,
                                  "image_root": "", "cache_dir": None, "threads": None}
@@ -43,7 +47,10 @@ def make_relaxformer(config: dict[str, Any]):
     from retrieval.retriever import RelaXFormerRetriever
 
     if not config.get("checkpoint"):
-        raise PluginError("retriever relaxformer: config needs 'checkpoint' (a checkpoint directory)")
+        if not (DEFAULT_CHECKPOINT / "config.json").is_file():
+            raise PluginError("retriever relaxformer: no 'checkpoint' given and the shipped default "
+                              f"({DEFAULT_CHECKPOINT}) is missing")
+        config = {**config, "checkpoint": str(DEFAULT_CHECKPOINT)}
     return _build(RelaXFormerRetriever, "relaxformer", config)
 
 
@@ -52,6 +59,6 @@ def fetchcarry_retrievers() -> list[Provided]:
     return [
         Provided("clip", make_clip, "zero-shot open_clip: mode phrase vs image cosine",
                  defaults=CLIP_DEFAULTS),
-        Provided("relaxformer", make_relaxformer, "RelaX-Former-like model from a checkpoint directory",
-                 defaults=RELAXFORMER_DEFAULTS, required=("checkpoint",)),
+        Provided("relaxformer", make_relaxformer, "RelaX-Former-like model (regions + whole-image streams); "
+                 "the shipped checkpoint unless config.checkpoint names another", defaults=RELAXFORMER_DEFAULTS),
     ]

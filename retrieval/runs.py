@@ -40,7 +40,7 @@ from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, tr
 
 STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "regions")
 DEFAULT_STREAMS = ("effnet", "effnet_tokens", "regions")
-UNLABELED = ("truth", "labeler", "none")
+UNLABELED = ("labeler", "none", "oracle-truth")
 CLIP_WEIGHTS_FILE = "clip.safetensors"
 
 
@@ -113,7 +113,7 @@ def require_split(dataset: Dataset, split: str) -> list[str]:
     return worlds
 
 
-def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
+def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
                labeler_positives: dict | None = None) -> SplitData:
     """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
     require_split(dataset, split)
@@ -129,17 +129,24 @@ class RunConfig:
 
     streams: tuple[str, ...] = DEFAULT_STREAMS
     clip_weights: str | None = None
-    unlabeled: str = "truth"
+    unlabeled: str = "labeler"
+    labeler_verifier: str = "score"
     effnet_size: int = 224
     model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
+def check_run(run: RunConfig) -> None:
+    """The run's own mistakes (unlabeled mode, streams, clip weights), before anything costly starts."""
+    if run.unlabeled not in UNLABELED:
+        raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    check_streams(run.streams, resolve_clip_weights(run.clip_weights))
+
+
 def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads: int | None = None,
             labeler_positives: dict | None = None) -> tuple[Featurizer, SplitData, SplitData | None, float]:
     """(featurizer, train split, val split or None, feature seconds) of a run."""
-    if run.unlabeled not in UNLABELED:
-        raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    check_run(run)
     require_split(dataset, "train")
     weights = resolve_clip_weights(run.clip_weights)
     spec = feature_spec(run.streams, weights, run.effnet_size, threads)

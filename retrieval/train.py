@@ -8,8 +8,9 @@ batch's, a defect of the seed code).
 
 Samples: one per (instruction, mode) whose label image is in the gallery. In a batch of B samples, the
 similarity matrix pairs each query with the B label images; (i, j) is an *unlabeled positive* when image j
-is among query i's positives — the dataset's true images of the mode's entity (`positives="truth"`), the
-Dense Labeler's accepted images (`positives="labeler"`, see `retrieval.labeler`), or none (`"none"`).
+is among query i's positives — the Dense Labeler's accepted images (`positives="labeler"`, see
+`retrieval.labeler`), none (`"none"`), or the dataset's true images of the mode's entity
+(`positives="oracle-truth"`: simulator visibility, an upper bound).
 """
 
 from __future__ import annotations
@@ -54,12 +55,12 @@ class SplitData:
         return len(self.label)
 
 
-def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
+def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
                 labeler_positives: dict[tuple[str, str], Sequence[str]] | None = None) -> SplitData:
     """Features and samples of `split`. `labeler_positives` maps (instruction id, mode) -> accepted image
     ids, used when `positives == "labeler"`."""
-    if positives not in ("truth", "labeler", "none"):
-        raise ValueError(f"positives must be truth, labeler or none, got {positives!r}")
+    if positives not in ("oracle-truth", "labeler", "none"):
+        raise ValueError(f"positives must be oracle-truth, labeler or none, got {positives!r}")
     if positives == "labeler" and labeler_positives is None:
         raise ValueError("positives='labeler' needs labeler_positives")
     image_ids: list[str] = []
@@ -83,7 +84,7 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
                 queries.append((ins.instruction, mode, ins.phrase(mode)))
                 labels.append(index[label])
                 rel.append(truth or frozenset({index[label]}))
-                if positives == "truth":
+                if positives == "oracle-truth":
                     pos.append(truth)
                 elif positives == "labeler":
                     accepted = labeler_positives.get((ins.id, mode), ())

@@ -19,7 +19,7 @@ from retrieval.encoders.base import torch_threads
 from tests.retrieval_synth import make_dataset
 
 runner = CliRunner()
-TINY = ("--effnet-size", "64", "--d-model", "32", "--layers", "1", "--batch-size", "8", "--threads", "1")
+TINY = ("--unlabeled", "none", "--effnet-size", "64", "--d-model", "32", "--layers", "1", "--batch-size", "8", "--threads", "1")
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -149,7 +149,8 @@ def test_streams_and_unlabeled_none(ds, tmp_path):
 def test_labeler_pipeline(ds, checkpoint, tmp_path):
     out = tmp_path / "labeled"
     result = _ok("train", "relaxformer", "--dataset", str(ds), "--out", str(out), "--epochs", "1",
-                 "--unlabeled", "labeler", "--labeler", str(checkpoint), *TINY)
+                 *TINY, "--unlabeled", "labeler", "--labeler", str(checkpoint), "--labeler-verifier",
+                 "oracle-visibility")
     assert "dense labeler (top 20" in result.stdout and "precision 1.000" in result.stdout
 
 
@@ -197,7 +198,7 @@ def test_bad_numbers_loss_streams(ds, tmp_path):
     assert "unknown stream(s) vit" in _error(*base, "--streams", "effnet,vit")
     assert "needs --clip-weights" in _error(*base, "--streams", "clip")
     assert "--unlabeled must be one of" in _error(*base, "--unlabeled", "maybe")
-    assert "needs --labeler" in _error(*base, "--unlabeled", "labeler")
+    assert "unknown --labeler-verifier 'psychic'" in _error(*base, "--labeler-verifier", "psychic")
     assert "no clip weights" in _error(*base, "--clip-weights", str(tmp_path))
 
 

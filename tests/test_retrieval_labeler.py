@@ -7,7 +7,7 @@ from plugins.types import Ranked, Ranking
 from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import Featurizer
-from retrieval.labeler import LabelerResult, dense_label
+from retrieval.labeler import LabelerResult, dense_label, label_split, score_verifier
 from retrieval.train import build_split
 from tests.retrieval_synth import make_dataset
 from tests.test_retrieval_train import SPEC
@@ -25,7 +25,7 @@ class ReverseRetriever:
         return [Ranking(q.mode, tuple(Ranked(i, -n) for n, i in enumerate(ids))) for q in queries]
 
 
-def oracle(instruction, mode, image):
+def oracle(instruction, mode, image, score=0.0):
     """Test double for a human verifier: reads the simulator's visibility (only a test may)."""
     entity = instruction.target_id if mode == "target" else instruction.receptacle_id
     return image.shows(entity)
@@ -69,3 +69,39 @@ def test_labeler_positives_feed_training(tmp_path):
                             labeler_positives=res.accepted)
     for n, key in enumerate(split.keys):
         assert {split.image_ids[i] for i in split.positives[n]} == set(res.accepted[key])
+
+
+class ScriptedRetriever:
+    """Test double: scores an image 1 when the query's mode entity is in it, else 0 (it stands for a good
+    retriever; the score verifier under test never reads visibility itself)."""
+
+    def __init__(self, world_instructions):
+        self.by_text = {}  # the same sentence may occur in two worlds: image ids never clash
+        for i in world_instructions:
+            for m in ("target", "receptacle"):
+                self.by_text.setdefault((i.instruction, m), set()).update(i.images(m))
+
+    def rank(self, queries, images, k):
+        out = []
+        for q in queries:
+            shows = self.by_text[(q.instruction, q.mode)]
+            ranked = sorted(images, key=lambda im: (im.image_id not in shows, im.image_id))[:k]
+            out.append(Ranking(q.mode, tuple(Ranked(im.image_id, float(im.image_id in shows)) for im in ranked)))
+        return out
+
+
+def test_score_verifier_reads_scores_not_visibility(tmp_path):
+    ds = Dataset(make_dataset(tmp_path / "ds", n_worlds=2, images_per_world=8, splits={"train": [0, 1]}))
+    instructions = [i for w in ds.worlds("train") for i in w.instructions]
+    retriever = ScriptedRetriever(instructions)
+    verifier = score_verifier(retriever, ds, "train")
+    assert verifier.thresholds == {"target": 1.0, "receptacle": 1.0}  # labelled images all score 1
+    result, quality = label_split(ds, "train", retriever, top_k=20)  # default verifier: score
+    assert quality["precision"] == 1.0 and quality["recall"] == 1.0
+    # the galleries handed to the retriever carry no visibility
+    seen = []
+    retriever.rank = lambda queries, images, k, _r=retriever.rank: seen.extend(images) or _r(queries, images, k)
+    label_split(ds, "train", retriever, top_k=5)
+    assert seen and all(not im.visible and not im.bbox for im in seen)
+    with pytest.raises(ValueError, match="unknown verifier"):
+        label_split(ds, "train", retriever, verifier="psychic")

@@ -47,11 +47,14 @@ def _check_contract(rankings, queries, images, k):
         assert all(math.isfinite(s) for s in scores) and scores == sorted(scores, reverse=True)
 
 
-def test_registry_lists_both(registry):
+def test_registry_lists_both(registry, monkeypatch, tmp_path):
     assert {"clip", "relaxformer"} <= set(registry.names("retriever"))
     with pytest.raises(PluginError, match="unknown config keys"):
         registry.create("retriever", "clip", {**CLIP_CFG, "bogus": 1})
-    with pytest.raises(PluginError, match="needs 'checkpoint'"):
+    import retrieval.plugin
+
+    monkeypatch.setattr(retrieval.plugin, "DEFAULT_CHECKPOINT", tmp_path / "nowhere")
+    with pytest.raises(PluginError, match="shipped default .* is missing"):
         registry.create("retriever", "relaxformer", {})
 
 
