@@ -19,7 +19,8 @@ from retrieval.encoders.base import torch_threads
 from tests.retrieval_synth import make_dataset
 
 runner = CliRunner()
-TINY = ("--unlabeled", "none", "--effnet-size", "64", "--d-model", "32", "--layers", "1", "--batch-size", "8", "--threads", "1")
+TINY = ("--unlabeled", "none", "--effnet-size", "64", "--d-model", "32", "--layers", "1", "--batch-size", "8",
+        "--threads", "1")
 
 
 @pytest.fixture(autouse=True, scope="module")
