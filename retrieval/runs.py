@@ -8,7 +8,9 @@ and calls `train_run`; a notebook can do the same.
 
 Streams are the model's image streams: `clip` (a CLIP-like image tower; needs weights from
 `fetchcarry train clip` since no pretrained CLIP exists offline), `effnet` (EfficientNet-Lite0 global
-vector), `effnet_tokens` (its 7×7 map; needs `effnet`), `sog` (the segmentation-overlay vector). The text
+vector), `effnet_tokens` (its pooled map; needs `effnet`), `sog` (the segmentation-overlay vector, a
+second backbone pass), `regions` (one token per segment, see `retrieval.encoders.regions`; with it the
+effnet vector and a 3×3 map come from the same single pass). The text
 side is always MiniLM, plus the CLIP text tower when clip weights are given.
 
 Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
@@ -36,9 +38,9 @@ from retrieval.features import FeatureSpec, Featurizer
 from retrieval.model import CheckpointError, RelaXFormer, current_umask, read_checkpoint_config
 from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, train
 
-STREAMS = ("clip", "effnet", "effnet_tokens", "sog")
-DEFAULT_STREAMS = ("effnet", "effnet_tokens", "sog")
-UNLABELED = ("truth", "labeler", "none")
+STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "regions")
+DEFAULT_STREAMS = ("effnet", "effnet_tokens", "regions")
+UNLABELED = ("labeler", "none", "oracle-truth")
 CLIP_WEIGHTS_FILE = "clip.safetensors"
 
 
@@ -69,17 +71,21 @@ def check_streams(streams: Sequence[str], clip_weights: Path | None) -> tuple[st
         raise RunError("stream clip needs --clip-weights (from `fetchcarry train clip`)")
     if "effnet_tokens" in streams and "effnet" not in streams:
         raise RunError("stream effnet_tokens needs stream effnet")
+    if "regions" in streams and "effnet" not in streams:
+        raise RunError("stream regions needs stream effnet (they share one backbone pass)")
     return tuple(s for s in STREAMS if s in streams)
 
 
 def feature_spec(streams: Sequence[str], clip_weights: Path | None = None, effnet_size: int = 224,
-                 threads: int | None = None) -> FeatureSpec:
+                 threads: int | None = None, segmenter: dict[str, Any] | None = None) -> FeatureSpec:
     """The frozen encoders that feed `streams` (MiniLM always; CLIP text too when clip weights are given)."""
     streams = check_streams(streams, clip_weights)
-    needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog"))
+    needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog", "regions"))
+    regions = {"image_size": effnet_size, "map_size": 3} if "regions" in streams else None
     return FeatureSpec(clip=clip_spec(clip_weights) if clip_weights else None, clip_text=True,
                        effnet={"image_size": effnet_size} if needs_effnet else None,
                        effnet_map=7 if "effnet_tokens" in streams else 0, sog="sog" in streams,
+                       regions=regions, segmenter=segmenter or {"name": "oracle-masks", "config": {}},
                        minilm=True, threads=threads)
 
 
@@ -95,6 +101,8 @@ def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
         off["effnet_tokens"] = 0
     if "sog" not in streams:
         off.update(sog_dim=0, sog_tokens=0)
+    if "regions" not in streams:
+        off["region_dim"] = 0
     return off
 
 
@@ -106,7 +114,7 @@ def require_split(dataset: Dataset, split: str) -> list[str]:
     return worlds
 
 
-def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "truth",
+def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
                labeler_positives: dict | None = None) -> SplitData:
     """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
     require_split(dataset, split)
@@ -122,17 +130,24 @@ class RunConfig:
 
     streams: tuple[str, ...] = DEFAULT_STREAMS
     clip_weights: str | None = None
-    unlabeled: str = "truth"
+    unlabeled: str = "labeler"
+    labeler_verifier: str = "score"
     effnet_size: int = 224
     model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
+def check_run(run: RunConfig) -> None:
+    """The run's own mistakes (unlabeled mode, streams, clip weights), before anything costly starts."""
+    if run.unlabeled not in UNLABELED:
+        raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    check_streams(run.streams, resolve_clip_weights(run.clip_weights))
+
+
 def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads: int | None = None,
             labeler_positives: dict | None = None) -> tuple[Featurizer, SplitData, SplitData | None, float]:
     """(featurizer, train split, val split or None, feature seconds) of a run."""
-    if run.unlabeled not in UNLABELED:
-        raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
+    check_run(run)
     require_split(dataset, "train")
     weights = resolve_clip_weights(run.clip_weights)
     spec = feature_spec(run.streams, weights, run.effnet_size, threads)

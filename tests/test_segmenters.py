@@ -230,7 +230,8 @@ def test_dense_labeler_ranks_without_ground_truth(tmp_path):
     images = _exploration(tmp_path).images
     ins = Instruction("i0", "bring the mug to the table", "obj0", "rec1")
     result = dense_label(RecordingRetriever({"out": str(out)}), images, [ins],
-                         lambda ins, mode, rec: rec.shows(ins.target_id if mode == "target" else ins.receptacle_id),
+                         lambda ins, mode, rec, score: rec.shows(ins.target_id if mode == "target"
+                                                                 else ins.receptacle_id),
                          top_k=2)
     assert all(r["visible"] == {} for r in json.loads(out.read_text()))
     assert result.accepted[("i0", "target")] == ["w0-000", "w0-001"]  # the verifier still sees the truth

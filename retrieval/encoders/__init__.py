@@ -13,7 +13,8 @@ from retrieval.encoders.efficientnet import EfficientNetLite0
 from retrieval.encoders.minilm import MiniLM
 from retrieval.encoders.openclip import OpenCLIP
 from retrieval.encoders.overlay import PathSegmenter, SegFileSegmenter, SegOverlay, overlay_masks
+from retrieval.encoders.regions import RegionEncoder
 
-__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "PathSegmenter", "SegFileSegmenter",
-           "SegOverlay",
+__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "PathSegmenter", "RegionEncoder",
+           "SegFileSegmenter", "SegOverlay",
            "TextEncoder", "content_hash", "overlay_masks"]
