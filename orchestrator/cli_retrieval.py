@@ -279,6 +279,10 @@ def eval_retrieval(
         clip_arch: Annotated[str, typer.Option("--clip-arch", help="open_clip arch of a random-init "
                                                "clip")] = "ViT-B-32",
         examples: Annotated[int, typer.Option("--examples", help="instructions in top5.png")] = 4,
+        phrases: Annotated[str, typer.Option("--phrases", help="extracted (the project's extractor, as "
+                                             "`fetchcarry run`) or dataset (the generator's phrases)")] = "extracted",
+        segmenter: Annotated[str | None, typer.Option("--segmenter", help="a segmenter plugin to use instead "
+                                                      "of the checkpoint's (e.g. rgbd)")] = None,
         cache: CacheOpt = None,
         threads: ThreadsOpt = 1,
 ) -> None:
@@ -287,6 +291,10 @@ def eval_retrieval(
     _positive(seeds=seeds, threads=threads)
     if examples < 0:
         _fail("--examples must be >= 0")
+    from retrieval.train import PHRASES
+
+    if phrases not in PHRASES:
+        _fail(f"--phrases must be one of {', '.join(PHRASES)}, got {phrases!r}")
     import torch
 
     from retrieval import evaluation as ev
@@ -297,10 +305,16 @@ def eval_retrieval(
 
         ds = _open_dataset(dataset)
         require_split(ds, split)
+        if segmenter is not None:
+            from plugins import Registry
+
+            if segmenter not in Registry().names("segmenter"):
+                _fail(f"unknown --segmenter {segmenter!r}; known: {', '.join(Registry().names('segmenter'))}")
         runs, first = _evaluate(ds, model, split, seeds, clip_weights, clip_arch, _cache(dataset, cache),
-                                threads)
+                                threads, phrases, segmenter)
     agg = ev.aggregate([ev.summary(r) for r in runs])
-    result = {"model": model, "dataset": str(dataset), "split": split, "seeds": len(runs), "metrics": agg,
+    result = {"model": model, "dataset": str(dataset), "split": split, "seeds": len(runs), "phrases": phrases,
+              "segmenter": segmenter or "checkpoint's", "metrics": agg,
               "n_samples": len(first.ranked), "environments": len(first.data.world_images)}
     if out is not None:
         result["figures"] = _figures(ds, split, model, first, runs, out, examples)
@@ -308,7 +322,7 @@ def eval_retrieval(
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
-    typer.echo(f"{model} on {split}: {result['environments']} environments, {result['n_samples']} samples, "
+    typer.echo(f"{model} on {split} ({phrases} phrases): {result['environments']} environments, {result['n_samples']} samples, "
                f"{len(runs)} seed(s)")
     typer.echo(ev.markdown_table(agg))
     for path in result.get("figures", {}).values():
@@ -316,7 +330,7 @@ def eval_retrieval(
 
 
 def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: str, cache: Path,
-              threads: int):
+              threads: int, phrases: str = "extracted", segmenter: str | None = None):
     """Rankings of `split` per seed (one entry per evaluated model / seed) and the first of them."""
     from retrieval import evaluation as ev
     from retrieval.features import Featurizer
@@ -328,16 +342,18 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
         weights = resolve_clip_weights(clip_weights) if baseline.uses_clip_weights else None
         for s in range(1 if weights is not None else seeds):
             data = load_split(ds, split, Featurizer(baseline.spec(weights, clip_arch, s, threads), cache=cache),
-                              "none")
+                              "none", phrases=phrases)
             runs.append(ev.rank_split(baseline.scorer(s), data))
         return runs, runs[0]
     split_by_spec: dict[str, object] = {}  # checkpoints of one run share their features
     for directory in checkpoints(Path(model))[:seeds]:
         net, spec = load_checkpoint(directory)
         spec.threads = threads
+        if segmenter is not None:
+            spec.segmenter = {"name": segmenter, "config": {}}
         key = json.dumps(spec.to_dict(), sort_keys=True)
         if key not in split_by_spec:
-            split_by_spec[key] = load_split(ds, split, Featurizer(spec, cache=cache), "none")
+            split_by_spec[key] = load_split(ds, split, Featurizer(spec, cache=cache), "none", phrases=phrases)
         runs.append(ev.rank_split(ev.EmbeddingScorer(net), split_by_spec[key]))
     return runs, runs[0]
 

@@ -115,11 +115,11 @@ def require_split(dataset: Dataset, split: str) -> list[str]:
 
 
 def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
-               labeler_positives: dict | None = None) -> SplitData:
+               labeler_positives: dict | None = None, phrases: str = "extracted") -> SplitData:
     """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
     require_split(dataset, split)
     try:
-        return build_split(dataset, split, featurizer, positives, labeler_positives)
+        return build_split(dataset, split, featurizer, positives, labeler_positives, phrases)
     except ValueError as exc:
         raise RunError(str(exc)) from None
 

@@ -55,10 +55,18 @@ class SplitData:
         return len(self.label)
 
 
+PHRASES = ("extracted", "dataset")
+
+
 def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
-                labeler_positives: dict[tuple[str, str], Sequence[str]] | None = None) -> SplitData:
+                labeler_positives: dict[tuple[str, str], Sequence[str]] | None = None,
+                phrases: str = "extracted") -> SplitData:
     """Features and samples of `split`. `labeler_positives` maps (instruction id, mode) -> accepted image
-    ids, used when `positives == "labeler"`."""
+    ids, used when `positives == "labeler"`. `phrases="extracted"` (default) gives the model the mode
+    phrases the project's own extractor finds in the instruction, as `fetchcarry run` does; "dataset"
+    gives it the generator's phrases (ground truth, for comparison)."""
+    if phrases not in PHRASES:
+        raise ValueError(f"phrases must be one of {', '.join(PHRASES)}, got {phrases!r}")
     if positives not in ("oracle-truth", "labeler", "none"):
         raise ValueError(f"positives must be oracle-truth, labeler or none, got {positives!r}")
     if positives == "labeler" and labeler_positives is None:
@@ -81,7 +89,7 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
                 label = ins.label_image(mode) or (ins.images(mode)[0] if ins.images(mode) else "")
                 if label not in index:
                     continue
-                queries.append((ins.instruction, mode, ins.phrase(mode)))
+                queries.append((ins.instruction, mode, ins.phrase(mode) if phrases == "dataset" else ""))
                 labels.append(index[label])
                 rel.append(truth or frozenset({index[label]}))
                 if positives == "oracle-truth":
