@@ -322,7 +322,8 @@ def eval_retrieval(
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
-    typer.echo(f"{model} on {split} ({phrases} phrases): {result['environments']} environments, {result['n_samples']} samples, "
+    typer.echo(f"{model} on {split} ({phrases} phrases): {result['environments']} environments, "
+               f"{result['n_samples']} samples, "
                f"{len(runs)} seed(s)")
     typer.echo(ev.markdown_table(agg))
     for path in result.get("figures", {}).values():
