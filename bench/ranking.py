@@ -2,9 +2,9 @@
 
 Run:  HF_HUB_OFFLINE=1 PYTHONPATH=. python bench/ranking.py [--threads 1] [--repeats 50] [--no-text]
 
-Setup: the default (paper-sized) model config with every stream on (CLIP-like image 512-d, EfficientNet
-1280-d + 7×7 map tokens, SOG 1280-d; MiniLM 384-d + CLIP text 512-d), untrained weights (latency does not
-depend on them). Gallery image features are cached (random arrays of the real shapes), embedded once per
+Setup: the shipped default streams (EfficientNet 1280-d + 3×3 map tokens + 16 region tokens of
+`retrieval.encoders.regions.REGION_DIM`; MiniLM 384-d text), untrained weights (latency does not depend on
+them); a query's score takes the best of an image's 16 regions. Gallery image features are cached (random arrays of the real shapes), embedded once per
 gallery (the one-time cost is printed too). One instruction = two queries (target and receptacle modes).
 
 Figures printed, median over `--repeats`:
@@ -33,11 +33,18 @@ from retrieval.text import parse
 INSTRUCTION = "take the red mug on the wooden table and put it on the white cabinet by the window"
 
 
+def default_config() -> RelaXFormerConfig:
+    from retrieval.encoders.regions import REGION_DIM
+
+    return RelaXFormerConfig(clip_image_dim=0, clip_text_dim=0, sog_dim=0, effnet_tokens=9, region_dim=REGION_DIM,
+                             max_regions=16)
+
+
 def gallery_features(cfg: RelaXFormerConfig, n: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-    f = {"clip": rng.standard_normal((n, cfg.clip_image_dim)),
-         "effnet": rng.standard_normal((n, cfg.effnet_dim)),
+    f = {"effnet": rng.standard_normal((n, cfg.effnet_dim)),
          "effnet_tokens": rng.standard_normal((n, cfg.effnet_tokens, cfg.effnet_dim)),
-         "sog": rng.standard_normal((n, cfg.sog_dim))}
+         "regions": rng.standard_normal((n, cfg.max_regions, cfg.region_dim)),
+         "region_mask": (rng.random((n, cfg.max_regions)) < 0.6)}
     return to_torch({k: v.astype(np.float32) for k, v in f.items()})
 
 
@@ -56,16 +63,13 @@ def text_features(cfg: RelaXFormerConfig, minilm, rng) -> dict[str, torch.Tensor
     npv[:, : len(nps)] = emb[4:]
     out.update({"minilm/instruction": emb[[0, 0]], "minilm/standardized": emb[[1, 1]],
                 "minilm/phrase": emb[[2, 3]], "minilm/np": npv})
-    c = rng.standard_normal((2, 3 + cfg.max_noun_phrases, cfg.clip_text_dim)).astype(np.float32)
-    out.update({"clip/instruction": c[:, 0], "clip/standardized": c[:, 1], "clip/phrase": c[:, 2],
-                "clip/np": c[:, 3:]})
     return to_torch(out)
 
 
 def rank_once(model, feats, index: GalleryIndex, k=10) -> list[Ranking]:
     with torch.no_grad():
         q = model.embed_queries(feats)
-        scores, idx = index.search(q, k)
+        scores, idx = index.search(q, k, feats["mode"])
     return [Ranking(mode=m, items=tuple(Ranked(index.image_ids[i], s) for s, i in zip(sr, ir, strict=True)))
             for m, sr, ir in zip(("target", "receptacle"), scores.tolist(), idx.tolist(), strict=True)]
 
@@ -86,7 +90,7 @@ def measure(threads: int = 1, repeats: int = 50, sizes=(100, 10_000), text: bool
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    cfg = RelaXFormerConfig()
+    cfg = default_config()
     model = RelaXFormer(cfg).eval()
     minilm = None
     if text:
@@ -98,11 +102,9 @@ def measure(threads: int = 1, repeats: int = 50, sizes=(100, 10_000), text: bool
     for n in sizes:
         feats = gallery_features(cfg, n, rng)
         t = time.perf_counter()
-        with torch.no_grad():
-            emb = torch.cat([model.embed_images({k: v[s:s + 256] for k, v in feats.items()})
-                             for s in range(0, n, 256)])
+        emb = model.embed_split(feats, n, 256)
         build_s = time.perf_counter() - t
-        index = GalleryIndex([f"img{i}" for i in range(n)], emb)
+        index = GalleryIndex([f"img{i}" for i in range(n)], emb, mix=model.mix().detach())
         row = {"n": n, "cached_ms": median_ms(lambda index=index: rank_once(model, cached, index), repeats),
                "gallery_ms_per_image": build_s * 1e3 / n,
                "params_m": sum(p.numel() for p in model.parameters()) / 1e6}
