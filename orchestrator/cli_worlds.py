@@ -135,3 +135,85 @@ def report_lines(manifest: dict) -> list[str]:
         lines.append(f"oracle R@{o['k']} ({o['split']}) {name}: {value:.3f} "
                      f"({verdict}, must be <= {o['threshold']})")
     return lines
+
+
+@dataset_app.command("check")
+def check(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset folder")],
+          as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+          out: Annotated[Path | None, typer.Option("--out", help="also write the JSON here (atomically)")] = None,
+          max_crops: Annotated[int, typer.Option("--max-crops-per-split",
+                                                 help="crops per split and entity group, drawn at random")] = 2000,
+          crop_size: Annotated[int, typer.Option("--crop-size", help="encoder input, pixels")] = 96,
+          seed: Annotated[int, typer.Option("--seed", help="crop sampling and probe seed")] = 0,
+          threads: Annotated[int, typer.Option("--threads", help="torch threads")] = 1) -> None:
+    """Perceptual check: can a probe on crop features tell each attribute slot (category, colour, material,
+    size) on unseen homes? Plus label-image pixels, instruction and vocabulary counts, the oracles."""
+    if max_crops < 1:
+        _fail("--max-crops-per-split must be >= 1")
+    if crop_size < 32 or crop_size > 512:
+        _fail("--crop-size must be between 32 and 512")
+    if threads < 1:
+        _fail("--threads must be >= 1")
+    if out is not None and not out.parent.is_dir():
+        _fail(f"--out {out}: folder {out.parent} does not exist")
+    import json
+
+    from worlds.check import CheckConfig, CheckError, run_check, write_json_atomic
+
+    config = CheckConfig(max_crops_per_split=max_crops, crop_size=crop_size, seed=seed, threads=threads)
+    progress = None if as_json else (lambda line: typer.echo(line, err=True))
+    try:
+        result = run_check(directory, config, progress=progress)
+    except CheckError as exc:
+        _fail(str(exc))
+    if out is not None:
+        try:
+            write_json_atomic(out, result)
+        except OSError as exc:
+            _fail(f"cannot write --out {out}: {exc.strerror}")
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    _print_check(result)
+    if out is not None:
+        typer.echo(f"wrote {out}")
+
+
+def _print_check(r: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    for key, title in (("attributes", "objects"), ("receptacle_attributes", "receptacles")):
+        if not r.get(key):
+            continue
+        crops = r["crops"] if key == "attributes" else r.get("receptacle_crops", {})
+        slots = r[key]
+        groups = list(dict.fromkeys(g for s in slots.values() for g in s["by_features"] if g != "all"))
+        table = Table(title=f"{title}: balanced accuracy on the test split "
+                            f"({crops.get('train', 0)} train / {crops.get('test', 0)} test crops)")
+        for col in ["slot", "all features", "chance", "usable", *[f"{g} alone" for g in groups]]:
+            table.add_column(col)
+        for slot, s in slots.items():
+            table.add_row(slot, f"{s['balanced_accuracy']:.3f}", f"{s['chance']:.3f}",
+                          "yes" if s["usable"] else "no",
+                          *[f"{s['by_features'][g]:.3f}" if g in s["by_features"] else "" for g in groups])
+        console.print(table)
+        for slot, s in slots.items():
+            values = ", ".join(f"{v} {a:.2f}{'*' if a >= 0.9 else ''}" for v, a in s["values"].items())
+            unseen = f" (not in train: {', '.join(s['unseen_in_train'])})" if s["unseen_in_train"] else ""
+            console.print(f"  {title} {slot} per value (* usable): {values}{unseen}", markup=False,
+                          highlight=False)
+    lp = r["label_pixels"]
+    ins = r["instructions"]
+    lines = [f"label-image pixels: target median {lp['target']['median']}, p10 {lp['target']['p10']}; "
+             f"receptacle median {lp['receptacle']['median']}, p10 {lp['receptacle']['p10']}",
+             f"instructions: train {ins['train']}, val {ins['val']}, test {ins['test']}, "
+             f"per world {ins['per_world_mean']}",
+             f"vocabulary: {r['vocabulary']} words; mean instruction length {r['mean_length']} words"]
+    recall = r["oracles"].get("recall", {})
+    lines += [f"oracle R@{r['oracles'].get('k', 10)} {name}: {v if v is None else round(v, 3)}"
+              for name, v in recall.items()]
+    lines.append(f"checked in {r['seconds']} s")
+    for line in lines:
+        console.print(line, markup=False, highlight=False)

@@ -134,11 +134,29 @@ class World:
         p = self.image_path(record)
         return p.with_name(p.name.removesuffix(".png") + ".seg.png")
 
+    def depth_path(self, record: ImageRecord) -> Path:
+        """`meta["depth"]` (relative to the world dir) when the record names it, else `<image>.depth.png`."""
+        if isinstance(record.meta.get("depth"), str):
+            return self.root / record.meta["depth"]
+        p = self.image_path(record)
+        return p.with_name(p.name.removesuffix(".png") + ".depth.png")
+
+    @cached_property
+    def camera(self) -> dict[str, Any]:
+        """The exploration's camera block (`width`, `height`, `fov_y`, `intrinsic` 3×3); {} when absent."""
+        camera = self._exploration.get("camera", {})
+        _require(isinstance(camera, dict), self.root / "exploration.json", "'camera' is not an object")
+        return camera
+
     def load_rgb(self, record: ImageRecord) -> np.ndarray:
         return load_rgb(self.image_path(record))
 
     def load_seg(self, record: ImageRecord) -> np.ndarray:
         return load_seg(self.seg_path(record))
+
+    def load_depth(self, record: ImageRecord) -> np.ndarray:
+        """Depth in metres along the optical axis, float32 H×W (0 = nothing); from the 16-bit mm PNG."""
+        return load_depth(self.depth_path(record))
 
 
 def load_rgb(path: Path | str) -> np.ndarray:
@@ -165,6 +183,20 @@ def load_seg(path: Path | str) -> np.ndarray:
         raise DatasetError(f"{path}: not a readable segmentation image ({exc})") from None
     _require(arr.ndim == 2, path, f"segmentation must be single-channel, got shape {arr.shape}")
     return arr.astype(np.int32)
+
+
+def load_depth(path: Path | str) -> np.ndarray:
+    """A 16-bit depth PNG (millimetres) as float32 metres H×W (0 = nothing)."""
+    path = Path(path)
+    try:
+        with Image.open(path) as im:
+            arr = np.asarray(im)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: depth image missing") from None
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: not a readable depth image ({exc})") from None
+    _require(arr.ndim == 2, path, f"depth must be single-channel, got shape {arr.shape}")
+    return arr.astype(np.float32) / 1000.0
 
 
 class Dataset:
@@ -202,4 +234,4 @@ class Dataset:
         return [self.world(w) for w in self.split(split)]
 
 
-__all__ = ["MODES", "Dataset", "DatasetError", "Instruction", "World", "load_rgb", "load_seg"]
+__all__ = ["MODES", "Dataset", "DatasetError", "Instruction", "World", "load_depth", "load_rgb", "load_seg"]
