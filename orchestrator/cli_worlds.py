@@ -161,11 +161,15 @@ def check(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset
     from worlds.check import CheckConfig, CheckError, run_check, write_json_atomic
 
     config = CheckConfig(max_crops_per_split=max_crops, crop_size=crop_size, seed=seed, threads=threads)
-    progress = None if as_json else (lambda line: typer.echo(line, err=True))
-    try:
-        result = run_check(directory, config, progress=progress)
-    except CheckError as exc:
-        _fail(str(exc))
+    from rich.console import Console
+
+    # A transient status line on a terminal only: an error stays the one line on stderr.
+    with Console(stderr=True).status("checking: reading the dataset") as status:
+        try:
+            result = run_check(directory, config, progress=lambda line: status.update(f"checking: {line}"))
+        except CheckError as exc:
+            status.stop()
+            _fail(str(exc))
     if out is not None:
         try:
             write_json_atomic(out, result)

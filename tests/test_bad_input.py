@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from orchestrator.cli import app
+from tests.check_synth import make_check_dataset
 from tests.factories import fake_specs, write_dataset
 
 runner = CliRunner()
@@ -41,10 +42,19 @@ def space(tmp_path_factory):
             corrupt(d, w)
         return str(d)
 
+    def check_dataset(name, corrupt=None):
+        d = make_check_dataset(root / name, n_worlds=3, images_per_world=3,
+                               splits={"train": [0], "val": [1], "test": [2]})
+        if corrupt:
+            corrupt(d)
+        return str(d)
+
+    (root / "not-a-dataset").mkdir()
     return {
         "run": str(root / "run"),
         "spec": lambda name, data: _write(root / name, data),
         "dataset": dataset,
+        "check_dataset": check_dataset,
         "root": root,
     }
 
@@ -77,6 +87,23 @@ def _world_bad(d, w):
 
 def _instructions_bad(d, w):
     (w / "instructions.json").write_text(json.dumps({"nope": []}))
+
+
+def _test_split_empty(d):
+    manifest = json.loads((d / "manifest.json").read_text())
+    manifest["splits"]["test"] = []
+    (d / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _seg_unreadable(d):
+    for seg in (d / "worlds" / "w00" / "images").glob("*.seg.png"):
+        seg.write_bytes(b"not a png")
+
+
+def _attributes_missing(d):
+    world = json.loads((d / "worlds" / "w02" / "world.json").read_text())
+    del world["objects"][0]["colour"]
+    (d / "worlds" / "w02" / "world.json").write_text(json.dumps(world))
 
 
 CASES = [
@@ -155,6 +182,23 @@ CASES = [
     ("answer-unknown-batch", lambda s: ["answer", "b-nope"], "unknown batch 'b-nope'"),
     ("worlds-show-negative-seed", lambda s: ["worlds", "show", "--seed", "-1", "--out", str(s["root"] / "show")],
      "--seed must be >= 0"),
+    ("check-missing-dir", lambda s: ["dataset", "check", str(s["root"] / "nowhere")], "does not exist"),
+    ("check-not-a-dataset", lambda s: ["dataset", "check", str(s["root"] / "not-a-dataset")],
+     "is not a dataset (no manifest.json)"),
+    ("check-manifest-corrupt", lambda s: ["dataset", "check", s["dataset"]("m5", _manifest_bad)],
+     "manifest.json: not readable JSON"),
+    ("check-test-split-empty", lambda s: ["dataset", "check", s["check_dataset"]("c1", _test_split_empty)],
+     "the test split is empty"),
+    ("check-train-split-empty", lambda s: ["dataset", "check", s["dataset"]("ok3")], "the train split is empty"),
+    ("check-seg-unreadable", lambda s: ["dataset", "check", s["check_dataset"]("c2", _seg_unreadable)],
+     "not a readable segmentation image"),
+    ("check-attribute-missing", lambda s: ["dataset", "check", s["check_dataset"]("c3", _attributes_missing)],
+     "an entry of 'objects' lacks colour"),
+    ("check-max-crops-0", lambda s: ["dataset", "check", s["check_dataset"]("c4"), "--max-crops-per-split", "0"],
+     "--max-crops-per-split must be >= 1"),
+    ("check-out-folder-missing",
+     lambda s: ["dataset", "check", s["check_dataset"]("c5"), "--out", str(s["root"] / "no" / "x.json")],
+     "does not exist"),
     ("dataset-build-zero-envs",
      lambda s: ["dataset", "build", "--envs", "0", "--seed", "1", "--out", str(s["root"] / "ds")], "--envs"),
 ]

@@ -225,11 +225,12 @@ def _focal(world: World, shape: tuple[int, int]) -> tuple[float, float]:
 
 
 def collect_crops(ds: Dataset, split: str, group: str, config: CheckConfig, encoder,
-                  progress: Callable[[str], None] | None = None) -> Crops:
+                  progress: Callable[[str], None] | None = None,
+                  candidates: list[tuple[World, int, str]] | None = None) -> Crops:
     """Sample, crop and featurise one split's entities of one group (appearance batched through
     `encoder`, an object with `encode_images`; None leaves the appearance group out)."""
     list_name, slots, _ = GROUPS[group]
-    cands = _candidates(ds, split, group)
+    cands = _candidates(ds, split, group) if candidates is None else candidates
     rng = np.random.default_rng([config.seed, len(split), sum(map(ord, split + group))])
     if len(cands) > config.max_crops_per_split:
         keep = np.sort(rng.choice(len(cands), config.max_crops_per_split, replace=False))
@@ -264,7 +265,7 @@ def collect_crops(ds: Dataset, split: str, group: str, config: CheckConfig, enco
                 labels[s].append(attrs[wid][eid][s])
             world_of.append(wid)
     if progress:
-        progress(f"{split} {group}: {len(crops)} crops")
+        progress(f"encoding {len(crops)} {split} crops of {group}")
     features = {"colour": np.array(colour, np.float32).reshape(len(crops), -1),
                 "size": np.array(size, np.float32).reshape(len(crops), -1)}
     if encoder is not None:
@@ -456,24 +457,27 @@ def run_check(path: str | Path, config: CheckConfig = CheckConfig(), encoder: An
     start = time.perf_counter()
     ds = open_dataset(path)
     try:
+        # Every JSON file is read and checked before any image work, so a bad one fails at once.
+        result: dict[str, Any] = {}
+        text = text_stats(ds)
+        cands = {(g, sp): _candidates(ds, sp, g) for g in config.groups for sp in ("train", "test")}
+        for sp in ("train", "test"):
+            if "objects" in config.groups and not cands[("objects", sp)]:
+                raise CheckError(f"{path}: no object visible with >= {GROUPS['objects'][2]} pixels "
+                                 f"in the {sp} split")
         if encoder == "default":
             from retrieval.encoders.efficientnet import EfficientNetLite0
 
             encoder = EfficientNetLite0(image_size=config.crop_size, batch_size=config.batch_size,
                                         threads=config.threads)
-        result: dict[str, Any] = {}
         crops: dict[str, dict[str, int]] = {}
         for group in config.groups:
-            train = collect_crops(ds, "train", group, config, encoder, progress)
-            test = collect_crops(ds, "test", group, config, encoder, progress)
-            if group == "objects" and not len(test):
-                raise CheckError(f"{path}: no object visible with >= {GROUPS[group][2]} pixels in the test split")
-            if group == "objects" and not len(train):
-                raise CheckError(f"{path}: no object visible with >= {GROUPS[group][2]} pixels in the train split")
+            train, test = (collect_crops(ds, sp, group, config, encoder, progress, cands[(group, sp)])
+                           for sp in ("train", "test"))
             key = "attributes" if group == "objects" else f"{group[:-1]}_attributes"
             result[key] = check_group(train, test, config) if len(train) and len(test) else {}
             crops[group] = {"train": len(train), "test": len(test)}
-        result.update(text_stats(ds))
+        result.update(text)
     except DatasetError as exc:
         raise CheckError(str(exc)) from None
     result["oracles"] = ds.manifest.get("oracles", {})
