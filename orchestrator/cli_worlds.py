@@ -195,8 +195,9 @@ def _print_check(r: dict) -> None:
         slots = r[key]
         groups = list(dict.fromkeys(g for s in slots.values() for g in s["by_features"] if g != "all"))
         table = Table(title=f"{title}: balanced accuracy on the test split "
-                            f"({crops.get('train', 0)} train / {crops.get('test', 0)} test crops)")
-        for col in ["slot", "all features", "chance", "usable", *[f"{g} alone" for g in groups]]:
+                            f"({crops.get('train', 0)} train / {crops.get('test', 0)} test crops); "
+                            "then each feature group alone")
+        for col in ["slot", "all", "chance", "usable", *[g.replace("_", " ") for g in groups]]:
             table.add_column(col)
         for slot, s in slots.items():
             table.add_row(slot, f"{s['balanced_accuracy']:.3f}", f"{s['chance']:.3f}",
