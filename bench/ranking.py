@@ -5,7 +5,8 @@ Run:  HF_HUB_OFFLINE=1 PYTHONPATH=. python bench/ranking.py [--threads 1] [--rep
 Setup: the shipped default streams (EfficientNet 1280-d + 3×3 map tokens + 16 region tokens of
 `retrieval.encoders.regions.REGION_DIM`; MiniLM 384-d text), untrained weights (latency does not depend on
 them); a query's score takes the best of an image's 16 regions. Gallery image features are cached
-(random arrays of the real shapes), embedded once per gallery (the one-time cost is printed too). One instruction = two queries (target and receptacle modes).
+(random arrays of the real shapes), embedded once per gallery (the one-time cost is printed too). One
+instruction = two queries (target and receptacle modes).
 
 Figures printed, median over `--repeats`:
 - "cached": text features of the instruction already computed (e.g. memoised): query side of the model
