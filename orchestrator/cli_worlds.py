@@ -79,7 +79,7 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
           out: Annotated[Path, typer.Option("--out", help="dataset folder (resumable)")],
           seed: Annotated[int, typer.Option("--seed", help="dataset seed")] = 0,
           workers: Annotated[int, typer.Option("--workers", help="Ray workers; 0: in this process")] = 2,
-          instructions: Annotated[int, typer.Option("--instructions", help="instructions per world")] = 10,
+          instructions: Annotated[int, typer.Option("--instructions", help="instructions per world")] = 20,
           ) -> None:
     """Generate, explore and instruct N worlds in parallel; skip finished ones; write manifest.json."""
     if envs < 1:
@@ -127,6 +127,11 @@ def report_lines(manifest: dict) -> list[str]:
              f"instructions: {s['instructions']}", f"vocabulary size: {s['vocabulary']}",
              f"total words: {s['total_words']}",
              f"mean instruction length: {s['mean_instruction_length']} words"]
+    if "sentence_shapes_used" in s:
+        per = s["instructions_per_world"]
+        lines.append(f"sentence shapes: {s['sentence_shapes_used']} of {s['sentence_shapes']}; instructions per "
+                     f"world: {per['min']}-{per['max']} (mean {per['mean']}, asked {per['requested']}), "
+                     f"{s['worlds_short']} world(s) short of pairs")
     splits = manifest["splits"]
     lines.append("splits (environments): " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
     o = manifest["oracles"]

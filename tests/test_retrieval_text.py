@@ -2,7 +2,7 @@
 
 import pytest
 
-from retrieval.text import parse
+from retrieval.text import head_noun, parse, score, token_f1
 
 CASES = [
     ("take the red mug on the wooden table and put it on the white cabinet by the window",
@@ -63,29 +63,60 @@ def test_floor_is_a_receptacle_and_rooms_are_not():
     assert parse("put the cup in the kitchen on the table").receptacle_phrase == "the table"
 
 
-# The instruction templates and phrase shapes of the worlds' generator (worlds/instructions.py), restated
-# here because retrieval/ does not import worlds/.
-TEMPLATES = (
-    "Bring {t} to {r}.", "Take {t} and put it on {r}.", "Could you move {t} onto {r}?",
-    "Please put {t} on {r}.", "Move {t} to {r}.", "Carry {t} over to {r}.",
-    "Pick up {t} and place it on {r}.", "I need {t} on {r}, please.", "Would you take {t} to {r}?",
-    "Put {t} onto {r}.",
-    "Go get {t} and leave it on {r}.", "Can you bring {t} over to {r}?",
-)
-TARGETS = ("the mug", "the small red ceramic mug", "the bowl on the white table", "the cup in the kitchen",
-           "the bottle next to the green box", "the apple to the left of the black bowl",
-           "the can to the right of the red cup and in the living room",
-           "the blue plastic bottle on the shelf")
-RECEPTACLES = ("the table", "the large wooden cabinet", "the shelf in the study",
-               "the sofa next to the table", "the white counter in the dining room and next to the fridge")
+def test_generated_instructions():
+    """The worlds' generator (worlds/instructions.py) against the extractor: retrieval/ does not import
+    worlds/, the test does. 40 worlds, ~800 instructions, every sentence shape."""
+    from plugins.types import Exploration, ImageRecord, Pose2D
+    from worlds.generator import generate
+    from worlds.instructions import make_instructions
+
+    cases = []
+    for seed in range(40):
+        spec = generate(seed)
+        ex = Exploration(spec.world_id, (ImageRecord("im0", "images/im0.png", Pose2D(0, 0, 0),
+                                                     visible={e: 500 for e in spec.entity_ids()}),))
+        cases += [{"instruction": i["instruction"], "target": i["target_phrase"],
+                   "receptacle": i["receptacle_phrase"]}
+                  for i in make_instructions(spec, ex, seed)["instructions"]]
+    s = score(cases)
+    assert s["cases"] > 700
+    assert s["target_exact"] >= 0.99 and s["receptacle_exact"] >= 0.99, s
+    assert s["target_head"] >= 0.99 and s["receptacle_head"] >= 0.99, s
 
 
-@pytest.mark.parametrize("template", TEMPLATES)
-def test_worlds_templates(template):
-    for t in TARGETS:
-        for r in RECEPTACLES:
-            p = parse(template.format(t=t, r=r))
-            assert (p.target_phrase, p.receptacle_phrase) == (t, r), template.format(t=t, r=r)
+def test_more_shapes():
+    cases = [
+        ("Could the orange cup on the windowsill be moved to the nightstand?", "the orange cup on the windowsill",
+         "the nightstand"),
+        ("Would you mind bringing the pink ball over to the couch?", "the pink ball", "the couch"),
+        ("I'd like the large white vase moved onto the shelf next to the sofa", "the large white vase",
+         "the shelf next to the sofa"),
+        ("See the purple candle on the nightstand? Move it to the dining table.",
+         "the purple candle on the nightstand", "the dining table"),
+        ("The can by the washer: put it on the counter please.", "the can by the washer", "the counter"),
+        ("Books don't belong on the bed. Put the green book on the desk please.", "the green book", "the desk"),
+        ("Put the cup on the shelf by the door to the kitchen", "the cup", "the shelf by the door to the kitchen"),
+        ("mug to the sink pls", "mug", "the sink"),
+        ("Drop off the tin at the dining table that is in the dining area and near the door",
+         "the tin", "the dining table that is in the dining area and near the door"),
+        ("Move the mug onto the desk as a favour, I'm heading out to the gym later.", "the mug", "the desk"),
+    ]
+    for text, target, receptacle in cases:
+        p = parse(text)
+        assert (p.target_phrase, p.receptacle_phrase) == (target, receptacle), text
+
+
+def test_head_noun_and_f1():
+    assert head_noun("the small red mug on the table") == "mug"
+    assert head_noun("The remote control") == "control"
+    assert head_noun("my phone off the nightstand") == "phone"
+    assert head_noun("the book i was reading, the red one") == "book"
+    assert token_f1("the red mug", "a red mug") == 1.0
+    assert token_f1("the red mug", "the blue mug") == 0.5
+    assert token_f1("", "the mug") == 0.0
+    # The score is not trivially 1: a wrong expectation lowers it.
+    s = score([{"instruction": "put the red mug on the table", "target": "the blue cup", "receptacle": "the table"}])
+    assert s["target_head"] == 0.0 and s["receptacle_head"] == 1.0 and s["target_f1"] == 0.0
 
 
 def test_noun_phrases_of_relations():

@@ -44,12 +44,18 @@ class BuildConfig:
     seed: int = 0
     explore: dict[str, Any] = field(default_factory=dict)
     generator: dict[str, Any] = field(default_factory=dict)
-    instructions_per_world: int = 10
+    instructions_per_world: int = 20
     camera_size: int = 256
+    # Clause slots instructions may use (worlds.instructions: names, or slot -> allowed values); None: all.
+    slots: Any = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "explore": self.explore, "generator": self.generator,
-                "instructions_per_world": self.instructions_per_world, "camera_size": self.camera_size}
+        d = {"seed": self.seed, "explore": self.explore, "generator": self.generator,
+             "instructions_per_world": self.instructions_per_world, "camera_size": self.camera_size}
+        if self.slots is not None:  # absent when unrestricted, so datasets built before the field still match
+            d["slots"] = ({k: (list(v) if v is not None else None) for k, v in self.slots.items()}
+                          if isinstance(self.slots, dict) else list(self.slots))
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> BuildConfig:
@@ -132,7 +138,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         exploration = WaypointExplorer(cfg.explore).explore(world, str(tmp))
         t_explore = time.perf_counter() - t0
         exploration = load_cached(tmp) or exploration
-        instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world)
+        instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world, slots=cfg.slots)
         write_json_atomic(tmp / "instructions.json", instructions)
         texts = [i["instruction"] for i in instructions["instructions"]]
         words = [WORD.findall(t.lower()) for t in texts]
@@ -140,6 +146,8 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
             "world_id": world_id, "seed": seed, "images": len(exploration.images),
             "instructions": len(texts), "words": sum(len(w) for w in words),
             "vocabulary": sorted({x for w in words for x in w}),
+            "shapes": sorted({i["shape"] for i in instructions["instructions"]}),
+            "requested": cfg.instructions_per_world, "short": instructions["stats"]["short"],
             "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
             "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
                         "total": round(time.perf_counter() - start, 3)},
@@ -213,9 +221,19 @@ def make_manifest(config: BuildConfig, ids: list[str], summaries: dict[str, dict
     total_words = sum(s["words"] for s in summaries.values())
     n_instr = sum(s["instructions"] for s in summaries.values())
     vocab = {w for s in summaries.values() for w in s["vocabulary"]}
+    from worlds.instructions import SHAPES
+
+    per_world = [s["instructions"] for s in summaries.values()]
     stats = {"environments": len(ids), "images": sum(s["images"] for s in summaries.values()),
              "instructions": n_instr, "vocabulary": len(vocab), "total_words": total_words,
-             "mean_instruction_length": round(total_words / n_instr, 2) if n_instr else 0.0}
+             "mean_instruction_length": round(total_words / n_instr, 2) if n_instr else 0.0,
+             "sentence_shapes_used": len({x for s in summaries.values() for x in s.get("shapes", [])}),
+             "sentence_shapes": len(SHAPES),
+             "instructions_per_world": {"requested": config.instructions_per_world,
+                                        "min": min(per_world, default=0), "max": max(per_world, default=0),
+                                        "mean": round(n_instr / len(per_world), 2) if per_world else 0.0},
+             # worlds with fewer visible, referable (target, receptacle) pairs than requested
+             "worlds_short": sum(1 for s in summaries.values() if s.get("short"))}
     test = [summaries[w]["oracles"] for w in split["test"]]
     oracles = {"k": 10, "split": "test", "recall": macro(test),
                "tie_break": "permutation from default_rng(sha256('<world seed>:<oracle>:<instruction id>'))",
