@@ -117,7 +117,10 @@ def train_relaxformer(
         streams: Annotated[str | None, typer.Option("--streams", help="image streams, comma-separated, of "
                                                     "clip, effnet, effnet_tokens, sog (default: effnet,"
                                                     "effnet_tokens,sog, plus clip with --clip-weights)")] = None,
-        effnet_size: Annotated[int, typer.Option("--effnet-size", help="EfficientNet input side")] = 224,
+        effnet_size: Annotated[int, typer.Option("--effnet-size", help="EfficientNet input side")] = 256,
+        segmenter: Annotated[str, typer.Option("--segmenter", help="segmenter plugin whose masks the region "
+                                               "and overlay streams use (oracle-masks: simulator masks; "
+                                               "rgbd: RGB-D only)")] = "oracle-masks",
         d_model: Annotated[int, typer.Option("--d-model", help="transformer width")] = 256,
         layers: Annotated[int, typer.Option("--layers", help="transformer layers per side")] = 2,
         cache: CacheOpt = None,
@@ -143,7 +146,7 @@ def train_relaxformer(
     tc = TrainConfig(loss=loss, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
     model = {"d_model": d_model, "image_layers": layers, "text_layers": layers, "embed_dim": d_model}
     run = RunConfig(streams=_streams(streams, clip_weights), unlabeled=unlabeled, effnet_size=effnet_size,
-                    labeler_verifier=labeler_verifier,
+                    labeler_verifier=labeler_verifier, segmenter=segmenter,
                     clip_weights=str(clip_weights) if clip_weights else None, model=model, train=tc)
     with _user_errors():
         ds = _open_dataset(dataset)
@@ -389,7 +392,7 @@ def eval_ablation(
         clip_weights: ClipWeightsOpt = None,
         streams: Annotated[str | None, typer.Option("--streams", help="image streams of the full model "
                                                     "(as in train relaxformer)")] = None,
-        effnet_size: Annotated[int, typer.Option("--effnet-size")] = 224,
+        effnet_size: Annotated[int, typer.Option("--effnet-size")] = 256,
         d_model: Annotated[int, typer.Option("--d-model")] = 256,
         layers: Annotated[int, typer.Option("--layers")] = 2,
         out: Annotated[Path | None, typer.Option("--out", help="also write the markdown here")] = None,

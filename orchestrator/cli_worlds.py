@@ -142,6 +142,61 @@ def report_lines(manifest: dict) -> list[str]:
     return lines
 
 
+@dataset_app.command("features")
+def features(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset folder")],
+             workers: Annotated[int, typer.Option("--workers", help="Ray workers (0: this process)")] = 2,
+             streams: Annotated[str | None, typer.Option("--streams", help="image streams, as in train "
+                                                         "relaxformer (default: its default)")] = None,
+             effnet_size: Annotated[int, typer.Option("--effnet-size", help="EfficientNet input side")] = 256,
+             segmenter: Annotated[str, typer.Option("--segmenter", help="segmenter plugin for the region "
+                                                    "and overlay streams")] = "oracle-masks",
+             split: Annotated[list[str] | None, typer.Option("--split", help="only these splits "
+                                                             "(repeatable; default all)")] = None,
+             cache: Annotated[Path | None, typer.Option("--cache", help="feature cache folder (default: "
+                                                        "DIR/.features-cache, as train/eval use)")] = None,
+             ) -> None:
+    """Fill the feature cache of a dataset (what `train relaxformer` and `eval retrieval` read) over Ray
+    workers, one world per task; resumable: cached images are not recomputed."""
+    if workers < 0:
+        _fail("--workers must be >= 0")
+    if effnet_size < 32 or effnet_size > 1024:
+        _fail("--effnet-size must be between 32 and 1024")
+    from plugins import Registry
+    from retrieval.data import Dataset, DatasetError
+    from retrieval.runs import DEFAULT_STREAMS, RunError, feature_spec
+
+    if segmenter not in Registry().names("segmenter"):
+        _fail(f"unknown --segmenter {segmenter!r}; known: {', '.join(Registry().names('segmenter'))}")
+    try:
+        ds = Dataset(directory)
+        names = split or sorted(ds.splits)
+        unknown = [s for s in names if s not in ds.splits]
+        if unknown:
+            _fail(f"unknown split(s) {', '.join(unknown)}; the dataset has {', '.join(sorted(ds.splits))}")
+        world_ids = [w for s in names for w in ds.split(s)]
+        chosen = tuple(x.strip() for x in streams.split(",") if x.strip()) if streams else DEFAULT_STREAMS
+        spec = feature_spec(chosen, None, effnet_size, segmenter={"name": segmenter, "config": {}})
+    except (DatasetError, RunError) as exc:
+        _fail(str(exc))
+    if not world_ids:
+        _fail(f"{directory}: no worlds in split(s) {', '.join(names)}")
+    from orchestrator.features_build import run
+
+    folder = cache if cache is not None else directory / ".features-cache"
+    typer.echo(f"features ({', '.join(chosen)}; segmenter {segmenter}) of {len(world_ids)} worlds into {folder}, "
+               f"{workers} worker(s)")
+    done = [0]
+
+    def progress(summary: dict) -> None:
+        done[0] += 1
+        typer.echo(f"  [{done[0]}/{len(world_ids)}] {summary['world_id']}: {summary['images']} images, "
+                   f"{summary['computed']} computed, {summary['seconds']:.1f} s")
+
+    totals = run(directory, world_ids, spec.to_dict(), folder, workers, progress)
+    typer.echo(f"{totals['images']} images ({totals['computed']} computed, {totals['cached']} cached) in "
+               f"{totals['seconds']:.1f} s: {totals['computed_per_second']:.1f} computed images/s")
+
+
 @dataset_app.command("check")
 def check(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset folder")],
           as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,

@@ -132,7 +132,8 @@ class RunConfig:
     clip_weights: str | None = None
     unlabeled: str = "labeler"
     labeler_verifier: str = "score"
-    effnet_size: int = 224
+    segmenter: str = "oracle-masks"
+    effnet_size: int = 256
     model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
     train: TrainConfig = field(default_factory=TrainConfig)
 
@@ -142,6 +143,11 @@ def check_run(run: RunConfig) -> None:
     if run.unlabeled not in UNLABELED:
         raise RunError(f"--unlabeled must be one of {', '.join(UNLABELED)}, got {run.unlabeled!r}")
     check_streams(run.streams, resolve_clip_weights(run.clip_weights))
+    from plugins import Registry
+
+    known = Registry().names("segmenter")
+    if run.segmenter not in known:
+        raise RunError(f"unknown segmenter {run.segmenter!r}; known: {', '.join(known)}")
 
 
 def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads: int | None = None,
@@ -150,7 +156,8 @@ def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads:
     check_run(run)
     require_split(dataset, "train")
     weights = resolve_clip_weights(run.clip_weights)
-    spec = feature_spec(run.streams, weights, run.effnet_size, threads)
+    spec = feature_spec(run.streams, weights, run.effnet_size, threads,
+                        segmenter={"name": run.segmenter, "config": {}})
     t0 = time.perf_counter()
     fz = Featurizer(spec, cache=cache)
     tr = load_split(dataset, "train", fz, run.unlabeled, labeler_positives)
