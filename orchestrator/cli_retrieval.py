@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -168,7 +169,10 @@ def train_relaxformer(
                 bar.update(task, advance=1, description=f"seed {s} epoch {row['epoch']}: loss {row['loss']:.4f}"
                            + (f", val R@10 {val:.3f}" if val is not None else "") + f" ({row['seconds']:.1f} s)")
 
-            results = train_run(dataset, out, run, seed_list, _cache(dataset, cache), force, log, prepared)
+            # The command line as typed (None when called in-process, e.g. by the demo or a test).
+            command = ["fetchcarry", *sys.argv[1:]] if Path(sys.argv[0]).name in ("fetchcarry", "cli.py") else None
+            results = train_run(dataset, out, run, seed_list, _cache(dataset, cache), force, log, prepared,
+                                command=command)
     for s, r in results.items():
         per_epoch = sum(h["seconds"] for h in r.history) / max(len(r.history), 1)
         typer.echo(f"seed {s}: best epoch {r.best_epoch}, val R@10 {r.best_metric:.3f}, "

@@ -15,7 +15,8 @@ side is always MiniLM, plus the CLIP text tower when clip weights are given.
 
 Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
 training config and the dataset in `extra`), history.json (per epoch: mean loss, validation R@K, seconds)
-and run.json (timings). With `seeds > 1` the directory holds one such checkpoint per seed, in
+run.json (timings) and provenance.json (the command, the dataset and its seed, a hash of the model and
+feature config, the source commit: what it takes to train the same checkpoint again). With `seeds > 1` the directory holds one such checkpoint per seed, in
 `seed-<n>/` subdirectories; `checkpoints(dir)` lists either form.
 """
 
@@ -172,7 +173,7 @@ def _busy(out: Path) -> bool:
 def train_run(dataset_dir: Path | str, out: Path | str, run: RunConfig, seeds: Sequence[int] = (46,),
               cache: Path | str | None = None, force: bool = False,
               log: Callable[[int, dict[str, Any]], None] | None = None,
-              prepared: tuple | None = None) -> dict[int, TrainResult]:
+              prepared: tuple | None = None, command: Sequence[str] | None = None) -> dict[int, TrainResult]:
     """Train one model per seed and write the checkpoint directory `out` atomically (one seed: `out` is the
     checkpoint; several: `out/seed-<n>/`). `log(seed, epoch_row)` sees every epoch."""
     out = Path(out)
@@ -203,10 +204,29 @@ def train_run(dataset_dir: Path | str, out: Path | str, run: RunConfig, seeds: S
                        "val_samples": len(va) if va is not None else 0, "best_epoch": result.best_epoch,
                        "best_val_R@10": result.best_metric}
             (target / "run.json").write_text(json.dumps(timings, indent=2))
+            (target / "provenance.json").write_text(json.dumps(provenance(target, dataset, command), indent=2))
         replace_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return results
+
+
+def provenance(checkpoint: Path, dataset: Dataset, command: Sequence[str] | None) -> dict[str, Any]:
+    """Where a checkpoint came from; `config_sha256` hashes its config.json (model, features, training)."""
+    import hashlib
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, text=True,
+                                capture_output=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    manifest = dataset.manifest
+    return {"command": list(command) if command else None, "dataset": str(dataset.root),
+            "dataset_seed": manifest.get("seed"), "dataset_config": manifest.get("config"),
+            "dataset_splits": {k: len(v) for k, v in dataset.splits.items()},
+            "config_sha256": hashlib.sha256((checkpoint / "config.json").read_bytes()).hexdigest(),
+            "commit": commit}
 
 
 def replace_dir(tmp: Path, out: Path) -> None:
