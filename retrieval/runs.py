@@ -16,8 +16,8 @@ side is always MiniLM, plus the CLIP text tower when clip weights are given.
 Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
 training config and the dataset in `extra`), history.json (per epoch: mean loss, validation R@K, seconds)
 run.json (timings) and provenance.json (the command, the dataset and its seed, a hash of the model and
-feature config, the source commit: what it takes to train the same checkpoint again). With `seeds > 1` the directory holds one such checkpoint per seed, in
-`seed-<n>/` subdirectories; `checkpoints(dir)` lists either form.
+feature config, the source commit: what it takes to train the same checkpoint again). With `seeds > 1`
+the directory holds one such checkpoint per seed, in `seed-<n>/` subdirectories; `checkpoints(dir)` lists either form.
 """
 
 from __future__ import annotations

@@ -61,9 +61,14 @@ def checkpoint(ds, tmp_path_factory):
 
 def test_train_writes_checkpoint_and_log(checkpoint):
     assert {p.name for p in checkpoint.iterdir()} == {"config.json", "model.safetensors", "history.json",
-                                                      "run.json"}
+                                                      "run.json", "provenance.json"}
     history = json.loads((checkpoint / "history.json").read_text())
     assert [h["epoch"] for h in history] == [1, 2]
+    prov = json.loads((checkpoint / "provenance.json").read_text())
+    import hashlib
+
+    assert prov["config_sha256"] == hashlib.sha256((checkpoint / "config.json").read_bytes()).hexdigest()
+    assert prov["dataset_splits"]["train"] >= 1 and "commit" in prov
     assert all("loss" in h and 0.0 <= h["val_R@10"] <= 1.0 for h in history)
     meta = json.loads((checkpoint / "config.json").read_text())
     run = meta["extra"]["run"]
