@@ -1,10 +1,11 @@
 """`make demo`: the main job end to end, on embedded defaults (local Ray, embedded Redis), in runs/demo/.
 
 1. build a small dataset of procedural homes (Fetch explores each; instructions with ground truth);
-2. train the RelaX-Former-like retriever (DRC loss) on its train split;
-3. run the test split's episodes with 2 workers: retrieval → oracle user selection → planar navigation →
-   mplib grasp → surface placement, recording a video of the first episode;
-4. print the per-phase report and where the artifacts are.
+2. run the test split's episodes with 2 workers: retrieval with the project's shipped `relaxformer`
+   checkpoint (no training step: `retrieval/checkpoints/default/`, trained on other homes as its
+   provenance.json says) → oracle user selection → planar navigation → mplib grasp → surface placement,
+   recording a video of the first episode;
+3. print the per-phase report and where the artifacts are.
 
 Each step is the CLI a user would type (shown before it runs), except the dataset build, which uses a
 smaller exploration (fewer views per waypoint) than `dataset build`'s defaults so the demo stays within a
@@ -55,16 +56,14 @@ def build_dataset(out: Path) -> None:
 def main() -> None:
     start = time.perf_counter()
     DEMO.mkdir(parents=True, exist_ok=True)
-    dataset, model, run_dir = DEMO / "dataset", DEMO / "model", DEMO / "run"
+    from retrieval.plugin import DEFAULT_CHECKPOINT
+
+    dataset, model, run_dir = DEMO / "dataset", DEFAULT_CHECKPOINT, DEMO / "run"
     build_dataset(dataset)
-    if not (model / "config.json").is_file():
-        _cli("train", "relaxformer", "--dataset", str(dataset), "--loss", "drc", "--out", str(model),
-             "--epochs", "15", "--batch-size", "32", "--threads", "1")
     out = DEMO / "batch.json"
     print(f"\n$ fetchcarry run --dataset {dataset} --split test ... --json > {out}", flush=True)
     args = ["run", "--dataset", str(dataset), "--split", "test", "--limit", "10", "--workers", "2",
-            "--retriever", "relaxformer", "--config", f"retriever.checkpoint={model.resolve()}",
-            "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
+            "--retriever", "relaxformer", "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
             "--selector", "oracle", "--navigator", "planar", "--grasper", "mplib", "--placer", "surface",
             "--k", "10", "--record", "1", "--run-dir", str(run_dir), "--json"]
     from contextlib import redirect_stdout
