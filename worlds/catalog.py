@@ -280,6 +280,29 @@ OBJECT_CATEGORIES: dict[str, ObjectCategory] = {c.name: c for c in (
     ObjectCategory("banana", ("plastic",), (Shape("capsule", (0.02, 0.07), (0.0, 0.0, 0.02)),), radius=0.09,
                    colours=("yellow", "green")),
     ObjectCategory("vase", ("ceramic", "glass"), (_cyl(0.05, 0.2), _cyl(0.03, 0.05, 0.2)), radius=0.06),
+    # meshes shipped in pybullet's pybullet_data package (loaded from the installed package)
+    ObjectCategory("teddy bear", ("fabric",), mesh=MeshAsset("pybullet_data", "teddy2_VHACD_CHs.obj", "y", 0.2),
+                   radius=0.12, colours=("brown", "beige", "grey", "red", "blue")),
+    ObjectCategory("toy duck", ("plastic",), mesh=MeshAsset("pybullet_data", "duck_vhacd.obj", "y", 0.09),
+                   radius=0.08, colours=("yellow", "orange", "white", "pink")),
+    ObjectCategory("toy brick", ("plastic",), mesh=MeshAsset("pybullet_data", "lego/lego.obj", "y", 0.05),
+                   radius=0.05, colours=("red", "blue", "yellow", "green", "white")),
+    # shaped primitives
+    ObjectCategory("tray", ("wood", "metal", "plastic"), (_box(0.34, 0.24, 0.008),
+                   _box(0.34, 0.012, 0.03, 0.008), Shape("box", (0.17, 0.006, 0.015), (0.0, -0.114, 0.023)),
+                   Shape("box", (0.006, 0.108, 0.015), (0.164, 0.0, 0.023)),
+                   Shape("box", (0.006, 0.108, 0.015), (-0.164, 0.0, 0.023))), radius=0.2),
+    ObjectCategory("cereal box", ("paper",), (_box(0.19, 0.07, 0.27),), radius=0.11,
+                   colours=("red", "yellow", "blue", "green", "orange")),
+    ObjectCategory("tissue box", ("paper",), (_box(0.22, 0.12, 0.09), _box(0.1, 0.03, 0.004, 0.09, True)),
+                   radius=0.12, colours=("white", "blue", "green", "yellow", "purple")),
+    ObjectCategory("glasses case", ("leather", "plastic", "metal"), (_box(0.16, 0.06, 0.04),), radius=0.09),
+    ObjectCategory("kettle", ("metal", "plastic"), (_cyl(0.08, 0.16), _cyl(0.05, 0.03, 0.16),
+                   Shape("box", (0.012, 0.05, 0.015), (0.0, 0.0, 0.205), accent=True),
+                   Shape("box", (0.035, 0.012, 0.012), (0.105, 0.0, 0.12))), radius=0.11),
+    ObjectCategory("spray bottle", ("plastic",), (_cyl(0.035, 0.17), _cyl(0.015, 0.03, 0.17, True),
+                   Shape("box", (0.03, 0.015, 0.02), (0.015, 0.0, 0.215), accent=True)), radius=0.06,
+                   colours=("white", "blue", "green", "orange", "pink")),
 )}
 
 

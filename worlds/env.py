@@ -32,7 +32,7 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
 from plugins.roles.worlds import WorldError  # noqa: E402
 from plugins.types import Pose2D  # noqa: E402
-from worlds import catalog  # noqa: E402
+from worlds import catalog, textures, visuals  # noqa: E402
 from worlds.spec import Receptacle, WorldObject, WorldSpec, validate  # noqa: E402
 
 ENV_ID = "FetchCarryHome-v1"
@@ -41,6 +41,7 @@ HEAD_CAMERA = "fetch_head"
 HEAD_FOV = 1.3  # radians, vertical; wide enough that a view shows several pieces of furniture
 CAMERA_SIZE = 256
 CEILING_HEIGHT = 2.4
+AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
 # Fetch's standard "tucked" arm: folded beside the torso, out of the head camera's view.
 TUCKED_ARM = {"shoulder_pan_joint": 1.32, "shoulder_lift_joint": 1.40, "upperarm_roll_joint": -0.2,
@@ -62,11 +63,14 @@ class FetchHeadCam(Fetch):
                              entity_uid="head_camera_link")]
 
 
-def _colour(name: str, material: str, scale: float = 1.0) -> sapien.render.RenderMaterial:
-    r, g, b = catalog.COLOURS[name]
-    m = catalog.MATERIALS[material]
-    return sapien.render.RenderMaterial(base_color=[r * scale, g * scale, b * scale, 1.0],
-                                        roughness=m.roughness, metallic=m.metallic)
+def _colour(name: str, material: str, scale: float = 1.0, glow: float = 0.0) -> sapien.render.RenderMaterial:
+    """Flat (untextured) material: accents and the ceiling. Surfaces take `textures.render_material`."""
+    return textures.flat_material(name, material, scale, glow)
+
+
+def _surface(name: str, material: str) -> sapien.render.RenderMaterial:
+    """The textured material of a surface (`worlds.textures`): pattern of `material` tinted by colour `name`."""
+    return textures.render_material(material, name)
 
 
 def _placeholder_spec() -> WorldSpec:
@@ -101,9 +105,13 @@ class HomeEnv(BaseEnv):
         super()._load_agent(options, sapien.Pose())  # root at the origin: base joints are world x, y, yaw
 
     def _load_lighting(self, options: dict):
-        self.scene.set_ambient_light([0.45, 0.45, 0.45])
+        # Less flat ambient than before: the environment map (`textures.environment_map`) adds image-based
+        # light from a bright ceiling and pale walls, and is what glossy materials reflect.
+        self.scene.set_ambient_light([AMBIENT] * 3)
         self.scene.add_directional_light([0.3, 0.6, -1.0], [1.0, 0.97, 0.9], shadow=False)
         self.scene.add_directional_light([-0.4, -0.3, -1.0], [0.35, 0.35, 0.4], shadow=False)
+        for sub in self.scene.sub_scenes:
+            sub.render_system.cubemap = textures.environment_map()
 
     def _load_scene(self, options: dict):
         if options.get("world") is not None:
@@ -113,10 +121,13 @@ class HomeEnv(BaseEnv):
         for wall in spec.walls:
             self._build_wall(wall)
         self.entity_actors = {}
-        for rec in spec.receptacles:
+        # Translucent (glass) entities last: the minimal shader has no separate transparent pass, so glass
+        # blends over whatever was drawn before it.
+        for rec in sorted(spec.receptacles, key=lambda r: textures.is_translucent(r.material)):
             self.entity_actors[rec.id] = self._build_receptacle(rec)
-        for obj in spec.objects:
+        for obj in sorted(spec.objects, key=lambda o: textures.is_translucent(o.material)):
             self.entity_actors[obj.id] = self._build_object(obj)
+        self.entity_actors = {e.id: self.entity_actors[e.id] for e in (*spec.receptacles, *spec.objects)}
 
     def _build_ground(self, spec: WorldSpec):
         builder = self.scene.create_actor_builder()
@@ -124,12 +135,14 @@ class HomeEnv(BaseEnv):
         for room in spec.rooms:
             half = [(room.x1 - room.x0) / 2 + 0.05, (room.y1 - room.y0) / 2 + 0.05, 0.005]
             centre = [(room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2, -0.005]
-            builder.add_box_visual(sapien.Pose(centre), half, _colour(room.floor_colour, room.floor_material))
+            builder._procedural_shapes.append(visuals.primitive(
+                "box", half, centre, _surface(room.floor_colour, room.floor_material),
+                visuals.tile_for(room.floor_material, small=False)))
         # A ceiling (visual only, lights cast no shadows) so upward views are not black sky.
         for room in spec.rooms:
             half = [(room.x1 - room.x0) / 2 + 0.1, (room.y1 - room.y0) / 2 + 0.1, 0.01]
             centre = [(room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2, CEILING_HEIGHT]
-            builder.add_box_visual(sapien.Pose(centre), half, _colour("white", "plastic", 0.9))
+            builder.add_box_visual(sapien.Pose(centre), half, _colour("white", "plastic", 0.9, glow=0.45))
         builder.initial_pose = sapien.Pose()
         ground = builder.build_static(name="ground")
         # Fetch's wheels ignore a ground without this bit (as ManiSkill's own scenes set it).
@@ -141,58 +154,62 @@ class HomeEnv(BaseEnv):
         along_x = wall.y0 == wall.y1
         half = [length / 2, wall.thickness / 2, wall.height / 2] if along_x else \
             [wall.thickness / 2, length / 2, wall.height / 2]
-        pose = sapien.Pose([(wall.x0 + wall.x1) / 2, (wall.y0 + wall.y1) / 2, wall.height / 2])
-        builder.add_box_collision(half_size=half)
-        builder.add_box_visual(half_size=half, material=_colour(wall.colour, "plastic"))
-        builder.initial_pose = pose
+        centre = [(wall.x0 + wall.x1) / 2, (wall.y0 + wall.y1) / 2, wall.height / 2]
+        builder.add_box_collision(sapien.Pose(centre), half)
+        # Shapes placed in the world frame (actor at the origin): UVs are world coordinates, so the paint's
+        # stipple lines up across walls.
+        builder._procedural_shapes.append(visuals.primitive(
+            "box", half, centre, _surface(wall.colour, textures.WALL_FINISH),
+            visuals.tile_for(textures.WALL_FINISH, small=False)))
+        builder.initial_pose = sapien.Pose()
         builder.build_static(name=wall.id)
 
     def _build_receptacle(self, rec: Receptacle):
         kind = catalog.RECEPTACLE_KINDS[rec.kind]
         w, d, h = rec.dims
-        body = _colour(rec.colour, rec.material)
+        body = _surface(rec.colour, rec.material)
         accent = _colour(kind.accent, "plastic")
+        tile = visuals.tile_for(rec.material, small=False)
         builder = self.scene.create_actor_builder()
         if kind.mesh is not None:
             pose, scale = _mesh_box_placement(kind.mesh, rec.dims)
-            builder.add_visual_from_file(str(catalog.mesh_path(kind.mesh)), pose, scale, material=body)
+            builder._procedural_shapes.append(visuals.mesh(kind.mesh, pose, scale, body, tile))
         for part in kind.parts:
-            centre = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
+            centre = [part.centre[0] * w, part.centre[1] * d, part.centre[2] * h]
             half = [max(part.half[0] * w, 0.005), max(part.half[1] * d, 0.005), max(part.half[2] * h, 0.005)]
-            builder.add_box_collision(centre, half)
+            builder.add_box_collision(sapien.Pose(centre), half)
             if kind.mesh is None:
-                builder.add_box_visual(centre, half, accent if part.accent else body)
+                builder._procedural_shapes.append(
+                    visuals.primitive("box", half, centre, accent if part.accent else body, tile))
         builder.initial_pose = sapien.Pose([rec.position[0], rec.position[1], 0.0], _yaw_quat(rec.yaw))
         return builder.build_static(name=rec.id)
 
     def _build_object(self, obj: WorldObject):
         cat = catalog.OBJECT_CATEGORIES[obj.category]
         s = obj.scale
-        body = _colour(obj.colour, obj.material)
+        body = _surface(obj.colour, obj.material)
         accent = _colour("black" if obj.colour != "black" else "white", "plastic")
+        tile = visuals.tile_for(obj.material, small=True)
         builder = self.scene.create_actor_builder()
         if cat.mesh is not None:
             pose, scale = _mesh_placement(cat.mesh, s)
-            path = str(catalog.mesh_path(cat.mesh))
-            builder.add_visual_from_file(path, pose, scale, material=body)
-            builder.add_convex_collision_from_file(path, pose, scale)
+            builder._procedural_shapes.append(visuals.mesh(cat.mesh, pose, scale, body, tile))
+            builder.add_convex_collision_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
         for shape in cat.shapes:
             mat = accent if shape.accent else body
             centre = [c * s for c in shape.centre]
             if shape.kind == "box":
                 half = [v * s for v in shape.size]
                 builder.add_box_collision(sapien.Pose(centre), half)
-                builder.add_box_visual(sapien.Pose(centre), half, mat)
             elif shape.kind == "cylinder":  # SAPIEN cylinders lie along x: stand them up
                 pose = sapien.Pose(centre, [0.7071068, 0, -0.7071068, 0])
                 builder.add_cylinder_collision(pose, shape.size[0] * s, shape.size[1] * s)
-                builder.add_cylinder_visual(pose, shape.size[0] * s, shape.size[1] * s, mat)
             elif shape.kind == "sphere":
                 builder.add_sphere_collision(sapien.Pose(centre), shape.size[0] * s)
-                builder.add_sphere_visual(sapien.Pose(centre), shape.size[0] * s, mat)
             else:  # capsule along x
                 builder.add_capsule_collision(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s)
-                builder.add_capsule_visual(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s, mat)
+            builder._procedural_shapes.append(
+                visuals.primitive(shape.kind, [v * s for v in shape.size], centre, mat, tile))
         builder.initial_pose = sapien.Pose(list(obj.position), _yaw_quat(obj.yaw))
         return builder.build(name=obj.id)
 
