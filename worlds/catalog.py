@@ -69,12 +69,16 @@ FLOOR_FINISHES = (("wood", "brown"), ("wood", "beige"), ("marble", "white"), ("m
 @dataclass(frozen=True)
 class MeshAsset:
     """A mesh file inside an installed package: `package`-relative path, which axis is up in the file, and
-    the height it should have at scale 1 (the file's own units vary)."""
+    the height it should have at scale 1 (the file's own units vary). Collision is the convex hull of the
+    whole mesh, or with `parts` one convex shape per connected part of the file."""
 
     package: str
     path: str
     up: str
     height: float
+    parts: bool = False  # the file is a convex decomposition: collide with each part, not with one hull
+    seat: float = 0.0  # > 0: an invisible flat collision box this fraction of the footprint, 1 cm tall, at
+    #                    the bottom (a soft toy that would roll onto its back sits upright on it)
 
 
 @dataclass(frozen=True)
@@ -281,7 +285,8 @@ OBJECT_CATEGORIES: dict[str, ObjectCategory] = {c.name: c for c in (
                    colours=("yellow", "green")),
     ObjectCategory("vase", ("ceramic", "glass"), (_cyl(0.05, 0.2), _cyl(0.03, 0.05, 0.2)), radius=0.06),
     # meshes shipped in pybullet's pybullet_data package (loaded from the installed package)
-    ObjectCategory("teddy bear", ("fabric",), mesh=MeshAsset("pybullet_data", "teddy2_VHACD_CHs.obj", "y", 0.2),
+    ObjectCategory("teddy bear", ("fabric",), mesh=MeshAsset("pybullet_data", "teddy2_VHACD_CHs.obj", "y", 0.2,
+                                                                             parts=True, seat=0.7),
                    radius=0.12, colours=("brown", "beige", "grey", "red", "blue")),
     ObjectCategory("toy duck", ("plastic",), mesh=MeshAsset("pybullet_data", "duck_vhacd.obj", "y", 0.09),
                    radius=0.08, colours=("yellow", "orange", "white", "pink")),

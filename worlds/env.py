@@ -194,7 +194,14 @@ class HomeEnv(BaseEnv):
         if cat.mesh is not None:
             pose, scale = _mesh_placement(cat.mesh, s)
             builder._procedural_shapes.append(visuals.mesh(cat.mesh, pose, scale, body, tile))
-            builder.add_convex_collision_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
+            if cat.mesh.parts:
+                builder.add_multiple_convex_collisions_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
+            else:
+                builder.add_convex_collision_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
+            if cat.mesh.seat:
+                lo, hi = _placed_bounds(cat.mesh, s)
+                half = [(hi[a] - lo[a]) * cat.mesh.seat / 2 for a in range(2)] + [0.005]
+                builder.add_box_collision(sapien.Pose([(hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, 0.005]), half)
         for shape in cat.shapes:
             mat = accent if shape.accent else body
             centre = [c * s for c in shape.centre]
@@ -249,6 +256,15 @@ def _mesh_placement(mesh: catalog.MeshAsset, scale: float) -> tuple[sapien.Pose,
         q = [1, 0, 0, 0]
         p = [-c[0] * s, -c[1] * s, -lo[2] * s]
     return sapien.Pose(p, q), [s, s, s]
+
+
+def _placed_bounds(mesh: catalog.MeshAsset, scale: float) -> tuple[list[float], list[float]]:
+    """Bounds (lo, hi) of the mesh in the object frame once placed by `_mesh_placement`."""
+    pose, s = _mesh_placement(mesh, scale)
+    lo, hi = (np.array(v) for v in catalog.mesh_bounds(mesh))
+    corners = np.array([[(lo, hi)[b >> k & 1][k] for k in range(3)] for b in range(8)]) * s
+    placed = corners @ pose.to_transformation_matrix()[:3, :3].T + pose.p
+    return placed.min(0).tolist(), placed.max(0).tolist()
 
 
 def _mesh_box_placement(mesh: catalog.MeshAsset, dims) -> tuple[sapien.Pose, list[float]]:

@@ -216,7 +216,7 @@ PATTERNS = {"wood": _wood, "metal": _metal, "plastic": _plastic, "fabric": _fabr
 
 # How strongly each pattern modulates the colour (fraction of the colour's own brightness).
 AMPLITUDE = {"wood": 0.4, "metal": 0.3, "plastic": 1.0, "fabric": 0.35, "ceramic": 1.0, "glass": 0.25,
-             "marble": 0.3, "leather": 0.22, "paper": 0.25, "plaster": 0.06}
+             "marble": 0.3, "leather": 0.22, "paper": 0.5, "plaster": 0.06}
 
 
 @cache
@@ -237,7 +237,7 @@ def base_colour(material: str, colour: str) -> np.ndarray:
     """The flat colour a material shows for a colour name (glass is the colour mixed with white: pale)."""
     rgb = np.array(catalog.COLOURS[colour], dtype=np.float32)
     if material == "glass":
-        rgb = 0.45 * rgb + 0.55 * np.array([0.85, 0.93, 0.95], dtype=np.float32)
+        rgb = 0.6 * rgb + 0.4 * np.array([0.85, 0.93, 0.95], dtype=np.float32)
     elif material == "ceramic":  # the glaze: a little lighter than the paint of plastic
         rgb = 0.88 * rgb + 0.12
     return rgb
