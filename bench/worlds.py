@@ -2,9 +2,10 @@
 
     python bench/worlds.py            # quick: 4 environments per dataset build
     python bench/worlds.py --full     # the figure: 20 environments with 1 and 2 workers
-    python bench/worlds.py --envs 8 --skip-dataset
+    python bench/worlds.py --envs 8 --skip-dataset [--camera-size 384]
 
-Frames per second are for 256x256 RGB + depth + segmentation from Fetch's head camera, in one process:
+Frames per second are for RGB + depth + segmentation from Fetch's head camera (default worlds.env.CAMERA_SIZE
+square, --camera-size to compare), in one process:
 "render" counts pose change + render + reading the three textures; "explore" is the whole explorer
 (plus PNG encoding, visibility and bounding boxes, JSON). Dataset builds use Ray workers
 (orchestrator/dataset_build.py) into fresh temp dirs; each worker creates its own simulator, which is
@@ -29,16 +30,17 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
 
-def bench_sim(switches: int = 5) -> dict:
+def bench_sim(switches: int = 5, camera_size: int | None = None) -> dict:
     t = time.perf_counter()
-    from worlds.env import WorldLoader  # imports sapien and mani_skill, sets VK_ICD_FILENAMES
+    from worlds.env import CAMERA_SIZE, WorldLoader  # imports sapien and mani_skill, sets VK_ICD_FILENAMES
 
     t_import = time.perf_counter() - t
+    camera_size = camera_size or CAMERA_SIZE
     from plugins.types import Pose2D
     from worlds.explore import WaypointExplorer
     from worlds.generator import generate
 
-    loader = WorldLoader({"camera_size": 256})
+    loader = WorldLoader({"camera_size": camera_size})
     t = time.perf_counter()
     world = loader.load_spec(generate(0))
     t_first = time.perf_counter() - t
@@ -71,7 +73,9 @@ def bench_sim(switches: int = 5) -> dict:
         WaypointExplorer({}).explore(world, tmp)
         cached_s = time.perf_counter() - t
     loader.close()
-    return {"import_s": t_import, "first_world_s": t_first, "switch_mean_s": statistics.mean(times),
+    close = sum(im.meta.get("view") == "close" for im in ex.images)
+    return {"camera_size": camera_size, "explore_close": close, "import_s": t_import,
+            "first_world_s": t_first, "switch_mean_s": statistics.mean(times),
             "switch_max_s": max(times), "render_fps": render_fps, "explore_images": len(ex.images),
             "explore_fps": len(ex.images) / explore_s, "explore_cached_s": cached_s}
 
@@ -111,7 +115,8 @@ def run(quick: bool = False) -> list:
     from bench.figures import Figure
 
     sim = bench_sim()
-    what = "one process, 256x256 RGB+depth+seg, Fetch head camera, lavapipe"
+    size = sim["camera_size"]
+    what = f"one process, {size}x{size} RGB+depth+seg, Fetch head camera, lavapipe"
     figures = [Figure("worlds", "world build (first)", sim["first_world_s"], "s", "env + renderer + shaders"),
                Figure("worlds", "world switch (mean)", sim["switch_mean_s"], "s", "reconfigure: new spec"),
                Figure("worlds", "render fps", sim["render_fps"], "frames/s", what),
@@ -132,6 +137,8 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="dataset build with 20 environments")
     parser.add_argument("--envs", type=int, default=None, help="environments per dataset build")
     parser.add_argument("--skip-dataset", action="store_true")
+    parser.add_argument("--camera-size", type=int, default=None, help="simulator part only (default: "
+                        "worlds.env.CAMERA_SIZE)")
     parser.add_argument("--oracle-trial", action="store_true",
                         help="only build --envs worlds (default 8, dataset seed 1) in this process and "
                              "print the oracles R@10 over them; --waypoints, --headings, --tilts: views")
@@ -148,16 +155,18 @@ def main() -> None:
         print("oracle R@10, test split: " + ", ".join(f"{k} {v:.3f}" for k, v in r["test"].items()))
         return
     envs = args.envs or (20 if args.full else 4)
-    sim = bench_sim()
+    sim = bench_sim(camera_size=args.camera_size)
     load = os.getloadavg()[0]
     print(f"machine: {os.cpu_count()} CPUs, load average {load:.1f} at start of the dataset part; "
           f"VK_ICD_FILENAMES={os.environ.get('VK_ICD_FILENAMES', '(unset)')}")
     print(f"import sapien+mani_skill: {sim['import_s']:.2f} s")
     print(f"world build (first, incl. renderer start and shader warm-up): {sim['first_world_s']:.2f} s")
     print(f"world switch: mean {sim['switch_mean_s']:.2f} s, max {sim['switch_max_s']:.2f} s (goal <= 2 s)")
-    print(f"render 256x256 rgb+depth+seg: {sim['render_fps']:.1f} frames/s (one process)")
+    size = sim["camera_size"]
+    print(f"render {size}x{size} rgb+depth+seg: {sim['render_fps']:.1f} frames/s (one process)")
     print(f"explore (render + PNG + visibility): {sim['explore_fps']:.1f} frames/s over "
-          f"{sim['explore_images']} images; cached rerun {sim['explore_cached_s'] * 1000:.0f} ms")
+          f"{sim['explore_images']} images ({sim['explore_close']} close views); cached rerun "
+          f"{sim['explore_cached_s'] * 1000:.0f} ms")
     if args.skip_dataset:
         return
     for workers in (1, 2):

@@ -27,7 +27,7 @@ def _fail(message: str) -> None:
 @worlds_app.command("show")
 def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world id is w<seed>)")],
          out: Annotated[Path, typer.Option("--out", help="folder for overview.png, montage.png, the world")],
-         camera_size: Annotated[int, typer.Option("--camera-size", help="image size, pixels")] = 256) -> None:
+         camera_size: Annotated[int, typer.Option("--camera-size", help="image size, pixels")] = 320) -> None:
     """Generate world w<seed>, explore it and write an overview and a montage of its images."""
     if seed < 0:
         _fail("--seed must be >= 0")

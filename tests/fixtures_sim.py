@@ -16,7 +16,7 @@ TINY_EXPLORE = {"waypoints_per_room": 1, "headings": 3, "tilts": [0.3]}
 def world_loader():
     from worlds.dataset import process_loader
 
-    loader = process_loader(256)
+    loader = process_loader()  # worlds.env.CAMERA_SIZE, as the dataset builder's default
     yield loader
     loader.close()
 

@@ -34,6 +34,8 @@ SCHEMA = 1
 KIND = "fetchcarry-dataset"
 COMPLETE = ".complete"
 SPLIT_FRACTIONS = {"train": 0.7, "val": 0.15, "test": 0.15}
+CAMERA_SIZE = 320  # = worlds.env.CAMERA_SIZE (not imported: that module starts the simulator)
+TRAIN_EXPLORE = {"headings": 6}  # default BuildConfig.train_explore (see there)
 WORD = re.compile(r"[a-z]+")
 
 
@@ -45,17 +47,26 @@ class BuildConfig:
     explore: dict[str, Any] = field(default_factory=dict)
     generator: dict[str, Any] = field(default_factory=dict)
     instructions_per_world: int = 20
-    camera_size: int = 256
+    camera_size: int = CAMERA_SIZE
     # Clause slots instructions may use (worlds.instructions: names, or slot -> allowed values); None: all.
     slots: Any = None
+    # Explorer overrides for train-split worlds only (merged over `explore`): train galleries need no oracle
+    # margin (the hardness check runs on test), so fewer sweep headings there keep a 700-world build
+    # inside 90 minutes on 2 cores; close views stay, since they are the pictures a model learns objects from.
+    train_explore: dict[str, Any] = field(default_factory=lambda: dict(TRAIN_EXPLORE))
 
     def to_dict(self) -> dict[str, Any]:
         d = {"seed": self.seed, "explore": self.explore, "generator": self.generator,
-             "instructions_per_world": self.instructions_per_world, "camera_size": self.camera_size}
+             "instructions_per_world": self.instructions_per_world, "camera_size": self.camera_size,
+             "train_explore": self.train_explore}
         if self.slots is not None:  # absent when unrestricted, so datasets built before the field still match
             d["slots"] = ({k: (list(v) if v is not None else None) for k, v in self.slots.items()}
                           if isinstance(self.slots, dict) else list(self.slots))
         return d
+
+    def explore_for(self, split: str | None) -> dict[str, Any]:
+        """The explorer config of a world in `split` (None: not part of a split, e.g. a single world)."""
+        return {**self.explore, **self.train_explore} if split == "train" else dict(self.explore)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> BuildConfig:
@@ -92,7 +103,7 @@ def splits(ids: list[str], seed: int) -> dict[str, list[str]]:
 _LOADERS: dict[int, object] = {}  # one simulator per process (per camera size), reused by every world
 
 
-def process_loader(camera_size: int = 256):
+def process_loader(camera_size: int = CAMERA_SIZE):
     """This process's WorldLoader for `camera_size` (built on first use; tests and the CLI share it)."""
     if camera_size not in _LOADERS:
         from worlds.env import WorldLoader
@@ -108,19 +119,23 @@ def is_complete(world_dir: Path) -> bool:
 def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str, Any] | None = None) -> dict:
     """Generate, explore and instruct one world into `out_dir/worlds/<world_id>`; return its summary.
 
-    Skips the work (and returns the stored summary) when the world is already complete."""
+    `config` is a `BuildConfig.to_dict()`, optionally with `split` (the world's split: train worlds take
+    `train_explore`). Skips the work (and returns the stored summary) when the world is already complete
+    with the same config and exploration."""
     from worlds.explore import WaypointExplorer, load_cached, write_json_atomic
     from worlds.generator import GeneratorParams, generate
     from worlds.instructions import make_instructions
     from worlds.oracles import world_oracle_recalls
 
     cfg = BuildConfig.from_dict(config or {})
+    split = (config or {}).get("split")
+    explore = cfg.explore_for(split)
     root = Path(out_dir) / "worlds"
     final = root / world_id
     if is_complete(final):
         done = json.loads((final / COMPLETE).read_text())
-        if done.get("config") == cfg.to_dict():
-            return done
+        if done.get("config") == cfg.to_dict() and done.get("explore") == explore:
+            return {**done, "split": split}
         # Built with other settings (e.g. an older tuning): rebuilt below, replaced atomically.
     start = time.perf_counter()
     root.mkdir(parents=True, exist_ok=True)
@@ -135,7 +150,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         world = loader.load_spec(spec)
         t_load = time.perf_counter() - t0
         t0 = time.perf_counter()
-        exploration = WaypointExplorer(cfg.explore).explore(world, str(tmp))
+        exploration = WaypointExplorer(explore).explore(world, str(tmp))
         t_explore = time.perf_counter() - t0
         exploration = load_cached(tmp) or exploration
         instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world, slots=cfg.slots)
@@ -149,9 +164,11 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
             "shapes": sorted({i["shape"] for i in instructions["instructions"]}),
             "requested": cfg.instructions_per_world, "short": instructions["stats"]["short"],
             "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
+            "label_pixels": label_pixels(exploration, instructions["instructions"]),
+            "disk_bytes": sum(p.stat().st_size for p in tmp.rglob("*") if p.is_file()),
             "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
                         "total": round(time.perf_counter() - start, 3)},
-            "config": cfg.to_dict(),
+            "config": cfg.to_dict(), "explore": explore,
         }
         write_json_atomic(tmp / COMPLETE, summary)
         if final.exists():  # an incomplete leftover of an interrupted build
@@ -159,7 +176,28 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         os.replace(tmp, final)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return summary
+    return {**summary, "split": split}
+
+
+def label_pixels(exploration, instructions: list[dict]) -> dict[str, list[int]]:
+    """Per instruction, the visible pixels of the target in its `target_label_image` and of the receptacle
+    in its `receptacle_label_image` (how large the labelled best views show them)."""
+    by_id = exploration.by_id()
+    out: dict[str, list[int]] = {"target": [], "receptacle": []}
+    for ins in instructions:
+        for mode, entity in (("target", ins["target_id"]), ("receptacle", ins["receptacle_id"])):
+            image = ins[f"{mode}_label_image"]
+            out[mode].append(int(by_id[image].visible.get(entity, 0)) if image in by_id else 0)
+    return out
+
+
+def pixel_stats(values: list[int]) -> dict[str, float | int]:
+    """Median and 10th percentile (numpy's linear interpolation) of pixel counts; zeros when empty."""
+    if not values:
+        return {"n": 0, "median": 0.0, "p10": 0.0}
+    a = np.asarray(values, float)
+    return {"n": len(values), "median": round(float(np.median(a)), 1),
+            "p10": round(float(np.percentile(a, 10)), 1)}
 
 
 Runner = Callable[[list[tuple[int, str, str, dict]]], Iterator[dict]]
@@ -196,7 +234,9 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
     manifest_path = out / "manifest.json"
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
-    jobs = [(world_seed(config.seed, i), wid, str(out), config.to_dict()) for i, wid in enumerate(ids)]
+    split_of = {w: name for name, members in splits(ids, config.seed).items() for w in members}
+    jobs = [(world_seed(config.seed, i), wid, str(out), {**config.to_dict(), "split": split_of[wid]})
+            for i, wid in enumerate(ids)]
     summaries: dict[str, dict] = {}
     for summary in runner(jobs):
         summaries[summary["world_id"]] = summary
@@ -233,7 +273,10 @@ def make_manifest(config: BuildConfig, ids: list[str], summaries: dict[str, dict
                                         "min": min(per_world, default=0), "max": max(per_world, default=0),
                                         "mean": round(n_instr / len(per_world), 2) if per_world else 0.0},
              # worlds with fewer visible, referable (target, receptacle) pairs than requested
-             "worlds_short": sum(1 for s in summaries.values() if s.get("short"))}
+             "worlds_short": sum(1 for s in summaries.values() if s.get("short")),
+             "label_pixels": {mode: pixel_stats([v for s in summaries.values()
+                                                 for v in s.get("label_pixels", {}).get(mode, [])])
+                              for mode in ("target", "receptacle")}}
     test = [summaries[w]["oracles"] for w in split["test"]]
     oracles = {"k": 10, "split": "test", "recall": macro(test),
                "tie_break": "permutation from default_rng(sha256('<world seed>:<oracle>:<instruction id>'))",

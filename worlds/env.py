@@ -39,7 +39,7 @@ ENV_ID = "FetchCarryHome-v1"
 AGENT_UID = "fetch_headcam"
 HEAD_CAMERA = "fetch_head"
 HEAD_FOV = 1.3  # radians, vertical; wide enough that a view shows several pieces of furniture
-CAMERA_SIZE = 256
+CAMERA_SIZE = 320  # square head images; see worlds/README.md (render cost vs pixels)
 CEILING_HEIGHT = 2.4
 AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
@@ -52,7 +52,7 @@ BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint"
 
 @register_agent()
 class FetchHeadCam(Fetch):
-    """ManiSkill's Fetch with only its head camera (256x256 by default, FOV HEAD_FOV)."""
+    """ManiSkill's Fetch with only its head camera (CAMERA_SIZE square by default, FOV HEAD_FOV)."""
 
     uid = AGENT_UID
 

@@ -1,5 +1,18 @@
 """Pre-exploration: Fetch visits waypoints in every room and takes head-camera images at several headings
-and head tilts, with ground-truth visibility from segmentation.
+and head tilts (room sweeps), then stands in front of every piece of furniture and looks down onto its top
+(close views), with ground-truth visibility from segmentation.
+
+Why close views: from a room waypoint an object on furniture is a few pixels (a banana about 20x5 at 256x256),
+too small for any retriever. Close views are planned from the spec's furniture geometry only (position, yaw,
+dims: what a robot's map holds), never from the objects' poses: for each receptacle, aim points spread along
+its top (left / centre / right), a stand-off base pose on its +y (room) side facing the aim point, free and
+reachable on the FloorPlan (other distances and lateral shifts are tried when the first is blocked), and the
+head tilted so the optical axis meets the aim point. Deep furniture (a bed) also gets views from its sides.
+
+Image ids:
+- room sweep: `<world_id>_<room>p<n>_h<heading>_t<tilt index>` (waypoint `<room>p<n>`);
+- close view: `<world_id>_<rec_id>c<n>` (waypoint `<rec_id>c<n>`; `meta.view` = "close", `meta.receptacle`).
+`parse_image_id` reads both.
 
 Files written under the world's cache dir (the dataset's world dir):
 - `images/<image_id>.png`        RGB, 8 bit
@@ -23,6 +36,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -35,27 +49,127 @@ import numpy as np
 from plugins.roles.explore import ExplorationError
 from plugins.types import Exploration, ImageRecord, Pose2D
 from worlds.floorplan import FloorPlan
+from worlds.spec import Receptacle, WorldSpec
 
 SCHEMA = 1
+SWEEP_ID = re.compile(r"^(?P<world>.+)_(?P<waypoint>(?P<room>[^_]+)p(?P<n>\d+))_h(?P<heading>\d+)_t(?P<tilt>\d+)$")
+CLOSE_ID = re.compile(r"^(?P<world>.+)_(?P<waypoint>(?P<receptacle>[^_]+)c(?P<n>\d+))$")
+# Close views (metres): the ideal stand-off of the base centre from the furniture's edge (the floor plan
+# keeps the base BASE_RADIUS = 0.42 from it), how far from that ideal a free cell may be, and the least
+# distance between two close views' bases of one receptacle.
+STANDOFF = 0.45
+MAX_SHIFT = 1.2
+MIN_SPACING = 0.35
+AIM_ABOVE_TOP = 0.05  # metres above the surface: objects stand on it
+SIDE_VIEW_DEPTH = 1.2  # furniture deeper than this (a bed) is also looked at from its sides
 
 
 @dataclass(frozen=True)
 class ExploreConfig:
-    """How many views per world: rooms x waypoints_per_room x headings x len(tilts)."""
+    """How many views per world: rooms x waypoints_per_room x headings x len(tilts) room-sweep images, plus
+    up to `close_views` close views per receptacle (aim points along its top) and, for deep furniture, up to
+    two from its sides."""
 
     waypoints_per_room: int = 3
     headings: int = 10
     tilts: tuple[float, ...] = (0.0, 0.3, 0.6)  # head tilt (radians, down positive)
+    close_views: int = 3  # per receptacle, 0: room sweeps only
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ExploreConfig:
         return cls(waypoints_per_room=int(data.get("waypoints_per_room", cls.waypoints_per_room)),
                    headings=int(data.get("headings", cls.headings)),
-                   tilts=tuple(float(t) for t in data.get("tilts", cls.tilts)))
+                   tilts=tuple(float(t) for t in data.get("tilts", cls.tilts)),
+                   close_views=int(data.get("close_views", cls.close_views)))
 
     def to_dict(self) -> dict[str, Any]:
         return {"waypoints_per_room": self.waypoints_per_room, "headings": self.headings,
-                "tilts": list(self.tilts)}
+                "tilts": list(self.tilts), "close_views": self.close_views}
+
+
+@dataclass(frozen=True)
+class CloseView:
+    """A planned close view: where the base stands (facing the aim point) and the point on the furniture's
+    top the camera's optical axis goes through."""
+
+    id: str  # `<rec_id>c<n>`
+    receptacle: str
+    room: str
+    base: Pose2D
+    aim: tuple[float, float, float]
+
+
+def parse_image_id(image_id: str) -> dict[str, Any]:
+    """The parts of an exploration image id: {"kind": "sweep", world, waypoint, room, heading, tilt} or
+    {"kind": "close", world, waypoint, receptacle, n}. Raises ValueError for anything else."""
+    m = SWEEP_ID.match(image_id)
+    if m:
+        return {"kind": "sweep", "world": m["world"], "waypoint": m["waypoint"], "room": m["room"],
+                "heading": int(m["heading"]), "tilt": int(m["tilt"])}
+    m = CLOSE_ID.match(image_id)
+    if m:
+        return {"kind": "close", "world": m["world"], "waypoint": m["waypoint"], "receptacle": m["receptacle"],
+                "n": int(m["n"])}
+    raise ValueError(f"not an exploration image id: {image_id!r}")
+
+
+def _aims(rec: Receptacle, n: int) -> list[tuple[float, float, float, float]]:
+    """(aim lx, aim ly, ideal base lx, ideal base ly) in the receptacle's local frame for its close views.
+
+    Front views: `n` aim points spread along the top's width at its depth centre, the base STANDOFF in front
+    of each (fanned out to at least MIN_SPACING apart on narrow furniture, so the views differ). Side views
+    (deep furniture only): aim at the half of the top nearer the wall, from beyond its left and right ends."""
+    sx0, sy0, sx1, sy1 = rec.surface
+    w, d = rec.dims[0], rec.dims[1]
+    cx, cy = (sx0 + sx1) / 2, (sy0 + sy1) / 2
+    step = (sx1 - sx0) / n
+    out = []
+    for k in range(n):
+        off = k - (n - 1) / 2
+        out.append((cx + off * step, cy, cx + off * max(step, MIN_SPACING), d / 2 + STANDOFF))
+    if n and d > SIDE_VIEW_DEPTH:
+        far = (sy0 + cy) / 2
+        out += [(sx0 + 0.25 * (sx1 - sx0), far, -(w / 2 + STANDOFF), far),
+                (sx1 - 0.25 * (sx1 - sx0), far, w / 2 + STANDOFF, far)]
+    return out
+
+
+def plan_close_views(spec: WorldSpec, plan: FloorPlan, per_receptacle: int,
+                     reach: np.ndarray | None = None) -> list[CloseView]:
+    """Close views of every receptacle, from the spec's furniture geometry only (see the module docstring).
+
+    Each view's base stands on the free cell, reachable from the robot's start and inside the receptacle's
+    room, nearest its ideal stand-off (at most MAX_SHIFT away; so a blocked front is seen at an angle from
+    beside the obstacle) and at least MIN_SPACING from the receptacle's other views, facing the aim point.
+    A view with no such cell is left out."""
+    if per_receptacle <= 0:
+        return []
+    reach = plan.reachable() if reach is None else reach
+    gx, gy = np.meshgrid(plan.cx, plan.cy)
+    out: list[CloseView] = []
+    for rec in spec.receptacles:
+        room = spec.room(rec.room)
+        mask = reach & (gx >= room.x0) & (gx <= room.x1) & (gy >= room.y0) & (gy <= room.y1)
+        pts = np.stack([gx[mask], gy[mask]], axis=1)
+        z = rec.top_height + AIM_ABOVE_TOP
+        used: list[np.ndarray] = []
+        for ax, ay, bx, by in _aims(rec, per_receptacle):
+            if len(pts) == 0:
+                break
+            aim = rec.to_world(ax, ay)
+            d2 = ((pts - np.asarray(rec.to_world(bx, by))) ** 2).sum(1)
+            ok = d2 <= MAX_SHIFT ** 2
+            for u in used:
+                ok &= ((pts - u) ** 2).sum(1) >= MIN_SPACING ** 2 - 1e-9
+            if not ok.any():
+                continue
+            x, y = (float(v) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
+            used.append(np.array([x, y]))
+            yaw = math.atan2(aim[1] - y, aim[0] - x)
+            out.append(CloseView(f"{rec.id}c{len(used) - 1}", rec.id, rec.room,
+                                 Pose2D(round(x, 4), round(y, 4), round(yaw, 6)),
+                                 (round(aim[0], 4), round(aim[1], 4), round(z, 4))))
+    return out
 
 
 def cache_key(spec_json: str, config: ExploreConfig, camera_size: int) -> str:
@@ -123,10 +237,11 @@ class WaypointExplorer:
         waypoints = plan.waypoints(self.config.waypoints_per_room)
         if not waypoints:
             raise ExplorationError(f"world {world.world_id}: no reachable waypoint")
+        close = plan_close_views(world.spec, plan, self.config.close_views)
         cache.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".explore-", dir=cache))
         try:
-            images = self._shoot(world, waypoints, tmp)
+            images = self._shoot(world, waypoints, close, tmp)
             final = cache / "images"
             if final.exists():
                 shutil.rmtree(final)
@@ -146,7 +261,7 @@ class WaypointExplorer:
         world.set_joints({"head_tilt_joint": 0.0, "head_pan_joint": 0.0})
         return absolute(exploration, cache)
 
-    def _shoot(self, world, waypoints, out: Path) -> list[ImageRecord]:
+    def _shoot(self, world, waypoints, close: list[CloseView], out: Path) -> list[ImageRecord]:
         images_dir = out / "images"
         images_dir.mkdir()
         labels = world.per_scene_labels()
@@ -161,6 +276,19 @@ class WaypointExplorer:
         render_camera = cam.camera._render_cameras[0]
         scene = world.base.scene
         records, writes = [], []
+
+        def capture(image_id: str, base_pose: Pose2D, waypoint: str, meta: dict[str, Any]) -> None:
+            scene.update_render(update_sensors=True, update_human_render_cameras=False)
+            rgb, depth, seg = _picture(render_camera, lut)
+            base = f"images/{image_id}"
+            writes.append(png_writer.submit(_write_pngs, out / base, rgb, seg, depth))
+            visible, bbox = visibility(seg, names)
+            pose = cam.camera.get_global_pose().raw_pose[0]
+            records.append(ImageRecord(
+                image_id=image_id, path=f"{base}.png", base_pose=base_pose, waypoint=waypoint,
+                camera_pose=tuple(round(float(v), 5) for v in pose), visible=visible, bbox=bbox,
+                meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", **meta}))
+
         # PNG encoding (cv2 releases the GIL) overlaps the next render on a second thread.
         with ThreadPoolExecutor(max_workers=1) as png_writer:
             for wp in waypoints:
@@ -170,22 +298,46 @@ class WaypointExplorer:
                     world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
                     for t, tilt in enumerate(self.config.tilts):
                         world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
-                        scene.update_render(update_sensors=True, update_human_render_cameras=False)
-                        rgb, depth, seg = _picture(render_camera, lut)
-                        image_id = f"{world.world_id}_{wp.id}_h{h}_t{t}"
-                        base = f"images/{image_id}"
-                        writes.append(png_writer.submit(_write_pngs, out / base, rgb, seg, depth))
-                        visible, bbox = visibility(seg, names)
-                        pose = cam.camera.get_global_pose().raw_pose[0]
-                        records.append(ImageRecord(
-                            image_id=image_id, path=f"{base}.png",
-                            base_pose=Pose2D(wp.x, wp.y, round(yaw, 6)), waypoint=wp.id,
-                            camera_pose=tuple(round(float(v), 5) for v in pose), visible=visible, bbox=bbox,
-                            meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", "room": wp.room,
-                                  "heading": h, "head_tilt": tilt}))
+                        capture(f"{world.world_id}_{wp.id}_h{h}_t{t}", Pose2D(wp.x, wp.y, round(yaw, 6)),
+                                wp.id, {"view": "sweep", "room": wp.room, "heading": h, "head_tilt": tilt})
+            head = head_geometry(world) if close else None
+            for view in close:
+                tilt = aim_tilt(head, view.base, view.aim)
+                world.set_base_pose(view.base)
+                world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
+                capture(f"{world.world_id}_{view.id}", view.base, view.id,
+                        {"view": "close", "room": view.room, "receptacle": view.receptacle, "heading": None,
+                         "head_tilt": tilt, "aim": list(view.aim)})
         for w in writes:
             w.result()  # re-raise a failed write here
         return records
+
+
+HEAD_TILT_LIMITS = (-0.76, 1.45)  # Fetch's head_tilt_joint range (radians, down positive)
+
+
+def head_geometry(world) -> tuple[float, float, float]:
+    """(forward offset, height) of the head tilt axis in the base frame and the camera's offset from that
+    axis perpendicular to the optical axis (up), read from the robot at pan 0 / tilt 0."""
+    world.set_base_pose(Pose2D(0.0, 0.0, 0.0))
+    world.set_joints({"head_tilt_joint": 0.0, "head_pan_joint": 0.0})
+    links = world.base.agent.robot.links_map
+    axis = links["head_tilt_link"].pose.p[0].numpy()
+    cam = world.head_camera().camera.get_global_pose().p[0].numpy()
+    return float(axis[0]), float(axis[2]), float(cam[2] - axis[2])
+
+
+def aim_tilt(head: tuple[float, float, float], base: Pose2D, aim: tuple[float, float, float]) -> float:
+    """Head tilt (pan 0, the base facing the aim point) whose optical axis passes through `aim`.
+
+    In the vertical plane through the base heading, with the aim at (D, -H) from the tilt axis and the camera
+    `e` above the axis along the camera's up: D sin(t) - H cos(t) = e, so t = atan2(H, D) + asin(e / r)."""
+    forward, height, e = head
+    dist = math.hypot(aim[0] - base.x, aim[1] - base.y) - forward
+    drop = height - aim[2]
+    r = math.hypot(dist, drop)
+    tilt = math.atan2(drop, dist) + math.asin(max(-1.0, min(1.0, e / r)))
+    return round(min(max(tilt, HEAD_TILT_LIMITS[0]), HEAD_TILT_LIMITS[1]), 4)
 
 
 def _write_pngs(base: Path, rgb: np.ndarray, seg: np.ndarray, depth: np.ndarray) -> None:

@@ -43,8 +43,11 @@ from plugins.types import Exploration
 from worlds.spec import Receptacle, WorldObject, WorldSpec
 
 SCHEMA = 1
-OBJECT_MIN_PIXELS = 30  # at 256x256: a recognisable object (about 6x6 pixels)
-RECEPTACLE_MIN_PIXELS = 120  # about 11x11 pixels of furniture
+# "Truly shows" thresholds, set at 256x256 (30: a recognisable object, about 6x6 pixels; 120: about 11x11
+# pixels of furniture) and scaled by image area to IMAGE_SIZE (= worlds.env.CAMERA_SIZE, checked by a test).
+IMAGE_SIZE = 320
+OBJECT_MIN_PIXELS = round(30 * (IMAGE_SIZE / 256) ** 2)  # 47 at 320x320
+RECEPTACLE_MIN_PIXELS = round(120 * (IMAGE_SIZE / 256) ** 2)  # 188 at 320x320
 NEAR = 0.6  # metres: "next to" for objects on the same surface
 NEAR_FURNITURE = 1.6  # metres between furniture footprints for "next to the <furniture>"
 SIDE_MARGIN = 0.08  # metres along the furniture's width before "left of" / "right of" applies

@@ -53,16 +53,20 @@ def overview_image(world, pixels_per_metre: float = 60.0, waypoints=()) -> np.nd
 
 def montage(exploration: Exploration, world_dir: Path, columns: int = 8, tile: int = 160,
             limit: int = 96) -> np.ndarray:
-    """Exploration images in a grid (first `limit`), each captioned with its waypoint, heading and tilt."""
+    """Exploration images in a grid, each captioned with its waypoint, heading and tilt: up to half of
+    `limit` close views first, then room sweeps in exploration order up to `limit`."""
     import cv2
 
-    images = list(exploration.images)[:limit]
+    close = [im for im in exploration.images if im.meta.get("view") == "close"][:limit // 2]
+    sweeps = [im for im in exploration.images if im.meta.get("view") != "close"]
+    images = (close + sweeps)[:limit]
     rows = max(1, math.ceil(len(images) / columns))
     sheet = np.full((rows * tile, columns * tile, 3), 255, np.uint8)
     for n, rec in enumerate(images):
         im = cv2.imread(str(Path(world_dir) / rec.path))
         im = cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA)
-        caption = f"{rec.waypoint} h{rec.meta.get('heading')} t{rec.meta.get('head_tilt')}"
+        heading = "" if rec.meta.get("heading") is None else f" h{rec.meta['heading']}"
+        caption = f"{rec.waypoint}{heading} t{rec.meta.get('head_tilt')}"
         cv2.putText(im, caption, (3, tile - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255), 1,
                     cv2.LINE_AA)
         r, c = divmod(n, columns)

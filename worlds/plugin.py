@@ -3,7 +3,8 @@ group exactly like third-party ones (pyproject: `worlds = "worlds.plugin"`).
 
 - world `procedural`: `WorldLoader(config)`; config `dataset` (a dataset dir whose `worlds/<id>/world.json`
   are loaded), `params` (generator knobs for `w<seed>` ids), `camera_size`.
-- explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`, or
+- explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`,
+  `close_views` (per receptacle), or
   `dataset` (read the dataset's stored exploration of the world instead of rendering).
 
 Imports of the simulator happen inside the factories, so listing plugins stays cheap.
@@ -31,13 +32,14 @@ def fetchcarry_worlds():
     return [Provided("procedural", _world_loader,
                      description="Seeded procedural homes (1-3 rooms, look-alike furniture and objects) in "
                                  "SAPIEN/ManiSkill with Fetch; ids 'w<seed>' or a dataset's worlds",
-                     defaults={"dataset": None, "params": {}, "camera_size": 256})]
+                     defaults={"dataset": None, "params": {}, "camera_size": 320})]
 
 
 @hookimpl
 def fetchcarry_explorers():
     return [Provided("waypoints", _explorer,
                      description="Fetch head camera at reachable waypoints per room, several headings and "
-                                 "tilts; RGB + depth + segmentation, cached per world",
+                                 "tilts, plus close views of every piece of furniture's top; RGB + depth + "
+                                 "segmentation, cached per world",
                      defaults={"waypoints_per_room": 3, "headings": 10, "tilts": [0.0, 0.3, 0.6],
-                               "dataset": None})]
+                               "close_views": 3, "dataset": None})]
