@@ -14,8 +14,10 @@ from plugins import Registry
 from plugins.roles.worlds import WorldError
 from plugins.types import Exploration, Pose2D
 from tests.fixtures_sim import SMALL, TINY_EXPLORE
-from worlds.explore import WaypointExplorer, absolute
+from worlds.env import CAMERA_SIZE
+from worlds.explore import WaypointExplorer, absolute, parse_image_id
 from worlds.generator import generate
+from worlds.instructions import IMAGE_SIZE, OBJECT_MIN_PIXELS
 
 
 def _digest(folder: Path) -> str:
@@ -86,7 +88,7 @@ def test_exploration_is_deterministic_cached_and_labelled(world_loader, tmp_path
         rgb = cv2.imread(str(tmp_path / "a" / im.path), cv2.IMREAD_UNCHANGED)
         seg = cv2.imread(str(tmp_path / "a" / im.meta["seg"]), cv2.IMREAD_UNCHANGED)
         depth = cv2.imread(str(tmp_path / "a" / im.meta["depth"]), cv2.IMREAD_UNCHANGED)
-        assert rgb.shape == (256, 256, 3) and seg.dtype == np.uint16 and depth.dtype == np.uint16
+        assert rgb.shape == (CAMERA_SIZE, CAMERA_SIZE, 3) and seg.dtype == np.uint16 and depth.dtype == np.uint16
         assert 300 < np.median(depth) < 15000  # millimetres, indoors
         labels, counts = np.unique(seg, return_counts=True)
         from_seg = {names[int(lab)]: int(c) for lab, c in zip(labels, counts, strict=True) if lab}
@@ -114,3 +116,50 @@ def test_arm_is_out_of_the_head_cameras_view(world_loader):
             seg = cam.get_picture("PositionSegmentation")[..., 3]
             worst = max(worst, float(np.isin(seg, list(robot_ids)).mean()))
     assert worst < 0.01, f"robot covers {worst:.1%} of a head image"
+
+
+def test_thresholds_are_for_the_camera_size():
+    assert IMAGE_SIZE == CAMERA_SIZE, "scale instructions.OBJECT/RECEPTACLE_MIN_PIXELS to the new image size"
+
+
+def test_close_views_show_the_objects_on_each_receptacle_large(world_loader, tmp_path):
+    """Every object on reachable furniture is big in one of that furniture's close views (not a few pixels
+    as from a room waypoint), each close view's aim point lies near the image centre, ids are unique and
+    parse, and the base pose is free floor the navigator can return to."""
+    spec = generate(26, "w000026", SMALL)
+    world = world_loader.load_spec(spec)
+    ex = WaypointExplorer(TINY_EXPLORE).explore(world, str(tmp_path))
+    ids = [im.image_id for im in ex.images]
+    assert len(ids) == len(set(ids))
+    close = [im for im in ex.images if im.meta["view"] == "close"]
+    assert {parse_image_id(i)["kind"] for i in ids} == {"sweep", "close"}
+    assert len(close) >= 2.5 * len(spec.receptacles)
+    doc = json.loads((tmp_path / "exploration.json").read_text())
+    k = np.array(doc["camera"]["intrinsic"])
+    best_close, best_sweep = [], []
+    for rec in spec.receptacles:
+        views = [im for im in close if im.meta["receptacle"] == rec.id]
+        assert views, rec.id  # (a corner can leave room for one stand-off only)
+        for im in views:
+            assert parse_image_id(im.image_id)["receptacle"] == rec.id
+            assert world.floorplan.is_free(im.base_pose.x, im.base_pose.y)
+            assert im.visible.get(rec.id, 0) > 0.08 * CAMERA_SIZE ** 2, "the furniture fills much of the view"
+            # Project the aim point with the recorded camera pose (SAPIEN: x forward, y left, z up).
+            x, y, z, qw, qx, qy, qz = im.camera_pose
+            rot = _quat_matrix(qw, qx, qy, qz)
+            fwd, left, up = rot.T @ (np.array(im.meta["aim"]) - np.array([x, y, z]))
+            u = k[0, 0] * (-left / fwd) + k[0, 2]
+            v = k[1, 1] * (-up / fwd) + k[1, 2]
+            assert abs(u - CAMERA_SIZE / 2) < 0.1 * CAMERA_SIZE and abs(v - CAMERA_SIZE / 2) < 0.1 * CAMERA_SIZE
+        for obj in (o for o in spec.objects if o.on == rec.id):
+            best_close.append(max(im.visible.get(obj.id, 0) for im in views))
+            best_sweep.append(max(im.visible.get(obj.id, 0) for im in ex.images if im.meta["view"] == "sweep"))
+    assert min(best_close) >= 2 * OBJECT_MIN_PIXELS, best_close
+    assert np.median(best_close) >= 400 and np.median(best_close) > 2 * np.median(best_sweep), \
+        (best_close, best_sweep)
+
+
+def _quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])

@@ -126,3 +126,48 @@ def test_waypoints_are_free_reachable_and_in_their_room():
                 dx = max(fp[0] - w.x, 0, w.x - fp[2])
                 dy = max(fp[1] - w.y, 0, w.y - fp[3])
                 assert math.hypot(dx, dy) > 0.3
+
+
+def test_close_views_stand_on_free_reachable_floor_facing_their_receptacle():
+    from worlds.explore import parse_image_id, plan_close_views
+
+    per_rec, total = [], 0
+    for seed in range(12):
+        spec = generate(seed)
+        plan = FloorPlan(spec)
+        reach = plan.reachable()
+        views = plan_close_views(spec, plan, 3)
+        assert len({v.id for v in views}) == len(views), "view ids are unique"
+        for v in views:
+            rec = spec.receptacle(v.receptacle)
+            i, j = plan.cell(v.base.x, v.base.y)
+            assert plan.is_free(v.base.x, v.base.y) and reach[i, j], "the navigator can drive there"
+            assert spec.room(rec.room).contains(v.base.x, v.base.y) and v.room == rec.room
+            # Facing the aim point, which lies on the receptacle's top (the spec's geometry, not objects).
+            assert math.atan2(v.aim[1] - v.base.y, v.aim[0] - v.base.x) == pytest.approx(v.base.yaw, abs=1e-5)
+            lx, ly = rec.to_local(v.aim[0], v.aim[1])
+            sx0, sy0, sx1, sy1 = rec.surface
+            assert sx0 - 1e-6 <= lx <= sx1 + 1e-6 and sy0 - 1e-6 <= ly <= sy1 + 1e-6
+            assert v.aim[2] == pytest.approx(rec.top_height + 0.05, abs=1e-3)
+            # Close: well inside a room sweep's distances (the base keeps 0.42 m from the furniture).
+            assert math.dist((v.base.x, v.base.y), v.aim[:2]) < 2.0
+            assert parse_image_id(f"{spec.world_id}_{v.id}") == {
+                "kind": "close", "world": spec.world_id, "waypoint": v.id, "receptacle": rec.id,
+                "n": int(v.id.rsplit("_c", 1)[1])}
+        counts = [sum(v.receptacle == r.id for v in views) for r in spec.receptacles]
+        per_rec += counts
+        total += len(views)
+    assert sum(c >= 3 for c in per_rec) >= 0.9 * len(per_rec), "most furniture gets 3 close views"
+    assert total > 200
+
+
+def test_image_ids_parse_in_both_forms():
+    from worlds.explore import parse_image_id
+
+    assert parse_image_id("w000012_room1p2_h9_t0") == {"kind": "sweep", "world": "w000012", "waypoint": "room1p2",
+                                                       "room": "room1", "heading": 9, "tilt": 0}
+    assert parse_image_id("w000012_rec10_c2")["receptacle"] == "rec10"
+    assert parse_image_id("w_placeholder_rec1_c0")["world"] == "w_placeholder"
+    for bad in ("w000012_rec10", "w000012_rec10c2", "w000012_room1p2_h9"):
+        with pytest.raises(ValueError):
+            parse_image_id(bad)

@@ -11,7 +11,7 @@ head tilted so the optical axis meets the aim point. Deep furniture (a bed) also
 
 Image ids:
 - room sweep: `<world_id>_<room>p<n>_h<heading>_t<tilt index>` (waypoint `<room>p<n>`);
-- close view: `<world_id>_<rec_id>c<n>` (waypoint `<rec_id>c<n>`; `meta.view` = "close", `meta.receptacle`).
+- close view: `<world_id>_<rec_id>_c<n>` (waypoint `<rec_id>_c<n>`; `meta.view` = "close", `meta.receptacle`).
 `parse_image_id` reads both.
 
 Files written under the world's cache dir (the dataset's world dir):
@@ -53,7 +53,7 @@ from worlds.spec import Receptacle, WorldSpec
 
 SCHEMA = 1
 SWEEP_ID = re.compile(r"^(?P<world>.+)_(?P<waypoint>(?P<room>[^_]+)p(?P<n>\d+))_h(?P<heading>\d+)_t(?P<tilt>\d+)$")
-CLOSE_ID = re.compile(r"^(?P<world>.+)_(?P<waypoint>(?P<receptacle>[^_]+)c(?P<n>\d+))$")
+CLOSE_ID = re.compile(r"^(?P<world>.+)_(?P<waypoint>(?P<receptacle>[^_]+)_c(?P<n>\d+))$")
 # Close views (metres): the ideal stand-off of the base centre from the furniture's edge (the floor plan
 # keeps the base BASE_RADIUS = 0.42 from it), how far from that ideal a free cell may be, and the least
 # distance between two close views' bases of one receptacle.
@@ -92,7 +92,7 @@ class CloseView:
     """A planned close view: where the base stands (facing the aim point) and the point on the furniture's
     top the camera's optical axis goes through."""
 
-    id: str  # `<rec_id>c<n>`
+    id: str  # `<rec_id>_c<n>`
     receptacle: str
     room: str
     base: Pose2D
@@ -163,12 +163,11 @@ def plan_close_views(spec: WorldSpec, plan: FloorPlan, per_receptacle: int,
                 ok &= ((pts - u) ** 2).sum(1) >= MIN_SPACING ** 2 - 1e-9
             if not ok.any():
                 continue
-            x, y = (float(v) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
+            x, y = (round(float(v), 4) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
             used.append(np.array([x, y]))
-            yaw = math.atan2(aim[1] - y, aim[0] - x)
-            out.append(CloseView(f"{rec.id}c{len(used) - 1}", rec.id, rec.room,
-                                 Pose2D(round(x, 4), round(y, 4), round(yaw, 6)),
-                                 (round(aim[0], 4), round(aim[1], 4), round(z, 4))))
+            aim = (round(aim[0], 4), round(aim[1], 4), round(z, 4))
+            yaw = round(math.atan2(aim[1] - y, aim[0] - x), 6)
+            out.append(CloseView(f"{rec.id}_c{len(used) - 1}", rec.id, rec.room, Pose2D(x, y, yaw), aim))
     return out
 
 
