@@ -97,17 +97,18 @@ def bench_dataset(envs: int, workers: int) -> dict:
 
 
 def oracle_trial(envs: int, seed: int, explore: dict) -> dict:
-    """Build `envs` worlds in this process and return both oracles' macro R@10 over all of them (steadier
-    than the test split alone) and over the test split."""
+    """Build `envs` worlds in this process, all with the views `explore` (train worlds too: no lighter train
+    exploration here), and return both oracles' macro R@10 over all of them (steadier than the test split
+    alone) and over the test split, and the label-pixel statistics."""
     from worlds.dataset import BuildConfig, build_dataset
     from worlds.oracles import macro
 
     summaries: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="fc-bench-trial-") as tmp:
-        config = BuildConfig(seed=seed, explore=explore)
+        config = BuildConfig(seed=seed, explore=explore, train_explore={})
         manifest = build_dataset(envs, tmp, config, progress=summaries.append)
     return {"all": macro([s["oracles"] for s in summaries]), "test": manifest["oracles"]["recall"],
-            "images": manifest["stats"]["images"]}
+            "images": manifest["stats"]["images"], "label_pixels": manifest["stats"]["label_pixels"]}
 
 
 def run(quick: bool = False) -> list:
@@ -145,14 +146,17 @@ def main() -> None:
     parser.add_argument("--waypoints", type=int, default=3)
     parser.add_argument("--headings", type=int, default=10)
     parser.add_argument("--tilts", type=str, default="0.0,0.3,0.6")
+    parser.add_argument("--close-views", type=int, default=3, help="per receptacle (0: room sweeps only)")
     args = parser.parse_args()
     if args.oracle_trial:
         explore = {"waypoints_per_room": args.waypoints, "headings": args.headings,
-                   "tilts": [float(t) for t in args.tilts.split(",")]}
+                   "tilts": [float(t) for t in args.tilts.split(",")], "close_views": args.close_views}
         r = oracle_trial(args.envs or 8, 1, explore)
         print(f"views {explore}: {r['images']} images")
         print("oracle R@10, all worlds: " + ", ".join(f"{k} {v:.3f}" for k, v in r["all"].items()))
         print("oracle R@10, test split: " + ", ".join(f"{k} {v:.3f}" for k, v in r["test"].items()))
+        print("label-image pixels: " + ", ".join(f"{k} median {v['median']:.0f} p10 {v['p10']:.0f}"
+                                                 for k, v in r["label_pixels"].items()))
         return
     envs = args.envs or (20 if args.full else 4)
     sim = bench_sim(camera_size=args.camera_size)

@@ -132,6 +132,9 @@ def report_lines(manifest: dict) -> list[str]:
         lines.append(f"sentence shapes: {s['sentence_shapes_used']} of {s['sentence_shapes']}; instructions per "
                      f"world: {per['min']}-{per['max']} (mean {per['mean']}, asked {per['requested']}), "
                      f"{s['worlds_short']} world(s) short of pairs")
+    for mode, p in (s.get("label_pixels") or {}).items():
+        lines.append(f"{mode} pixels in its label image: median {p['median']:.0f}, 10th percentile {p['p10']:.0f} "
+                     f"({p['n']} instructions)")
     splits = manifest["splits"]
     lines.append("splits (environments): " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
     o = manifest["oracles"]

@@ -19,6 +19,7 @@ from worlds.dataset import (
     is_complete,
     iter_complete,
 )
+from worlds.explore import ExploreConfig
 from worlds.oracles import macro
 
 
@@ -49,6 +50,26 @@ def test_layout_matches_the_retrieval_contract(small_dataset):
     stats = manifest["stats"]
     assert stats["environments"] == 5 and stats["images"] > 300 and stats["instructions"] >= 30
     assert stats["vocabulary"] > 40 and stats["mean_instruction_length"] > 6
+
+
+def test_label_images_show_targets_large_and_train_worlds_explore_lighter(small_dataset):
+    out, manifest, summaries = small_dataset
+    pixels = manifest["stats"]["label_pixels"]
+    assert pixels["target"]["n"] == pixels["receptacle"]["n"] == manifest["stats"]["instructions"]
+    # The issue's goals. Room sweeps alone (dataset seed 1, 8 worlds) gave a target median of 180 px at 256x256
+    # and 312 px at 320x320; with close views 1,018 px.
+    assert pixels["target"]["median"] >= 400 and pixels["target"]["p10"] >= 150, pixels
+    assert pixels["receptacle"]["median"] >= 2000, pixels
+    config = BuildConfig.from_dict(manifest["config"])
+    for name, members in manifest["splits"].items():
+        for wid in members:
+            ex = json.loads((out / "worlds" / wid / "exploration.json").read_text())
+            assert ex["config"] == {**ExploreConfig().to_dict(), **config.explore_for(name)}
+            assert any(im["meta"]["view"] == "close" for im in ex["images"])
+            headings = {im["meta"]["heading"] for im in ex["images"] if im["meta"]["view"] == "sweep"}
+            assert len(headings) == (6 if name == "train" else 10)
+    for s in summaries:  # what was measured for the issue: disk and seconds per world
+        assert s["disk_bytes"] > 0 and s["seconds"]["explore"] > 0
 
 
 def test_oracles_ignoring_part_of_the_expression_stay_below_half(small_dataset):
@@ -141,7 +162,8 @@ def test_cli_build_reports_statistics_and_oracles(small_dataset):
     result = CliRunner().invoke(_cli(), ["dataset", "build", "--envs", "5", "--seed", "7", "--out", str(out),
                                          "--workers", "0"])
     assert result.exit_code == 0, result.output
-    for words in ("environments: 5", "vocabulary size", "mean instruction length", "oracle R@10 (test)"):
+    for words in ("environments: 5", "vocabulary size", "mean instruction length", "oracle R@10 (test)",
+                  "target pixels in its label image: median"):
         assert words in result.output
 
 
