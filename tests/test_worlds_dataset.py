@@ -119,6 +119,18 @@ def test_interrupted_world_build_leaves_no_complete_world(world_loader, tmp_path
     assert list(worlds_dir.iterdir()) == []  # the temp dir is gone too
 
 
+def test_a_world_whose_split_changes_is_rebuilt_with_that_splits_exploration(world_loader, tmp_path):
+    config = BuildConfig(seed=7, explore={"waypoints_per_room": 1, "headings": 2, "tilts": [0.3]},
+                         train_explore={"headings": 1}).to_dict()
+    first = build_world(700002, "w700002", tmp_path, {**config, "split": "train"})
+    again = build_world(700002, "w700002", tmp_path, {**config, "split": "train"})
+    assert again["seconds"] == first["seconds"], "same split: skipped"
+    moved = build_world(700002, "w700002", tmp_path, {**config, "split": "test"})
+    assert moved["explore"]["headings"] == 2 and first["explore"]["headings"] == 1
+    ex = json.loads((tmp_path / "worlds" / "w700002" / "exploration.json").read_text())
+    assert ex["config"]["headings"] == 2 and moved["images"] > first["images"]
+
+
 def test_other_dataset_in_out_dir_is_refused(small_dataset):
     out, _, _ = small_dataset
     with pytest.raises(DatasetError, match="another dataset"):

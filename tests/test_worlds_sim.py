@@ -163,3 +163,21 @@ def _quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def test_the_navigator_reaches_close_view_base_poses(world_loader):
+    """The pose a selected close view hands the navigator (ImageRecord.base_pose) can be driven to."""
+    import math
+
+    from skills.navigation import PlanarNavigator
+    from worlds.explore import plan_close_views
+    from worlds.floorplan import FloorPlan
+
+    spec = generate(27, "w000027", SMALL)
+    views = plan_close_views(spec, FloorPlan(spec), 3)
+    for view in (views[0], views[-1]):
+        world = world_loader.load_spec(spec)  # from the spec's start pose
+        res = PlanarNavigator({}).navigate(world, view.base)
+        assert res.success, (view.id, res.reason)
+        end = world.base_pose()
+        assert math.hypot(end.x - view.base.x, end.y - view.base.y) < 0.1
