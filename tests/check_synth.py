@@ -16,8 +16,9 @@ from PIL import Image
 COLOURS = {"red": (200, 30, 30), "green": (30, 170, 40), "blue": (30, 60, 200), "yellow": (220, 210, 40),
            "purple": (130, 40, 170)}
 MATERIALS = ("wood", "metal", "plastic")
-SHAPES = {("mug", "small"): (6, 6), ("mug", "large"): (12, 12), ("bottle", "small"): (10, 4),
-          ("bottle", "large"): (20, 8)}  # (height, width) in pixels at DEPTH_MM
+# (height, width) in pixels at DEPTH_MM; the small ones stay above instructions.OBJECT_MIN_PIXELS (47 at 320²)
+SHAPES = {("mug", "small"): (8, 8), ("mug", "large"): (16, 16), ("bottle", "small"): (12, 5),
+          ("bottle", "large"): (24, 10)}
 DEPTH_MM = 2000
 SIZE = 64
 FOCAL = 60.0
