@@ -56,8 +56,8 @@ def test_label_images_show_targets_large_and_train_worlds_explore_lighter(small_
     out, manifest, summaries = small_dataset
     pixels = manifest["stats"]["label_pixels"]
     assert pixels["target"]["n"] == pixels["receptacle"]["n"] == manifest["stats"]["instructions"]
-    # The goals. Room sweeps alone (dataset seed 1, 8 worlds) gave a target median of 180 px at 256x256
-    # and 312 px at 320x320; with close views 1,018 px.
+    # The goals. Room sweeps alone (dataset seed 1, 8 worlds) gave a target median of 130 px at 256x256
+    # and 215 px at 320x320; with close views 904 px.
     assert pixels["target"]["median"] >= 400 and pixels["target"]["p10"] >= 150, pixels
     assert pixels["receptacle"]["median"] >= 2000, pixels
     config = BuildConfig.from_dict(manifest["config"])
