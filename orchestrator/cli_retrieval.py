@@ -78,6 +78,18 @@ def _streams(text: str | None, clip_weights: Path | None) -> tuple[str, ...]:
     return tuple(s.strip() for s in text.split(",") if s.strip())
 
 
+def _categories(text: str | None) -> tuple[str, ...]:
+    """Object category names from a comma list, each checked against the worlds' catalog."""
+    from worlds.catalog import OBJECT_CATEGORIES
+
+    names = tuple(c.strip() for c in text.split(",") if c.strip()) if text else ()
+    unknown = [c for c in names if c not in OBJECT_CATEGORIES]
+    if unknown:
+        _fail(f"unknown object categor{'y' if len(unknown) == 1 else 'ies'} {', '.join(unknown)}; known: "
+              f"{', '.join(sorted(OBJECT_CATEGORIES))}")
+    return names
+
+
 def _open_dataset(path: Path):
     from retrieval.data import Dataset
 
@@ -122,6 +134,9 @@ def train_relaxformer(
         segmenter: Annotated[str, typer.Option("--segmenter", help="segmenter plugin whose masks the region "
                                                "and overlay streams use (oracle-masks: simulator masks; "
                                                "rgbd: RGB-D only)")] = "oracle-masks",
+        hold_out: Annotated[str | None, typer.Option("--hold-out-categories", help="object categories, comma-"
+                                                     "separated, never trained on as targets (open-vocabulary "
+                                                     "split; test with eval retrieval --held-out-categories)")] = None,
         d_model: Annotated[int, typer.Option("--d-model", help="transformer width")] = 256,
         layers: Annotated[int, typer.Option("--layers", help="transformer layers per side")] = 2,
         cache: CacheOpt = None,
@@ -148,6 +163,7 @@ def train_relaxformer(
     model = {"d_model": d_model, "image_layers": layers, "text_layers": layers, "embed_dim": d_model}
     run = RunConfig(streams=_streams(streams, clip_weights), unlabeled=unlabeled, effnet_size=effnet_size,
                     labeler_verifier=labeler_verifier, segmenter=segmenter,
+                    hold_out_categories=_categories(hold_out),
                     clip_weights=str(clip_weights) if clip_weights else None, model=model, train=tc)
     with _user_errors():
         ds = _open_dataset(dataset)
@@ -290,6 +306,8 @@ def eval_retrieval(
                                              "`fetchcarry run`) or dataset (the generator's phrases)")] = "extracted",
         segmenter: Annotated[str | None, typer.Option("--segmenter", help="a segmenter plugin to use instead "
                                                       "of the checkpoint's (e.g. rgbd)")] = None,
+        held_out: Annotated[str | None, typer.Option("--held-out-categories", help="score only target-mode "
+                                                     "samples whose target is of these categories")] = None,
         cache: CacheOpt = None,
         threads: ThreadsOpt = 1,
 ) -> None:
@@ -318,10 +336,11 @@ def eval_retrieval(
             if segmenter not in Registry().names("segmenter"):
                 _fail(f"unknown --segmenter {segmenter!r}; known: {', '.join(Registry().names('segmenter'))}")
         runs, first = _evaluate(ds, model, split, seeds, clip_weights, clip_arch, _cache(dataset, cache),
-                                threads, phrases, segmenter)
+                                threads, phrases, segmenter, _categories(held_out))
     agg = ev.aggregate([ev.summary(r) for r in runs])
     result = {"model": model, "dataset": str(dataset), "split": split, "seeds": len(runs), "phrases": phrases,
-              "segmenter": segmenter or "checkpoint's", "metrics": agg,
+              "segmenter": segmenter or "checkpoint's", "held_out_categories": list(_categories(held_out)),
+              "metrics": agg,
               "n_samples": len(first.ranked), "environments": len(first.data.world_images)}
     if out is not None:
         result["figures"] = _figures(ds, split, model, first, runs, out, examples)
@@ -338,7 +357,8 @@ def eval_retrieval(
 
 
 def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: str, cache: Path,
-              threads: int, phrases: str = "extracted", segmenter: str | None = None):
+              threads: int, phrases: str = "extracted", segmenter: str | None = None,
+              held_out: tuple[str, ...] = ()):
     """Rankings of `split` per seed (one entry per evaluated model / seed) and the first of them."""
     from retrieval import evaluation as ev
     from retrieval.features import Featurizer
@@ -350,7 +370,7 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
         weights = resolve_clip_weights(clip_weights) if baseline.uses_clip_weights else None
         for s in range(1 if weights is not None else seeds):
             data = load_split(ds, split, Featurizer(baseline.spec(weights, clip_arch, s, threads), cache=cache),
-                              "none", phrases=phrases)
+                              "none", phrases=phrases, categories=held_out, held_out="only")
             runs.append(ev.rank_split(baseline.scorer(s), data))
         return runs, runs[0]
     split_by_spec: dict[str, object] = {}  # checkpoints of one run share their features
@@ -361,7 +381,8 @@ def _evaluate(ds, model: str, split: str, seeds: int, clip_weights, clip_arch: s
             spec.segmenter = {"name": segmenter, "config": {}}
         key = json.dumps(spec.to_dict(), sort_keys=True)
         if key not in split_by_spec:
-            split_by_spec[key] = load_split(ds, split, Featurizer(spec, cache=cache), "none", phrases=phrases)
+            split_by_spec[key] = load_split(ds, split, Featurizer(spec, cache=cache), "none", phrases=phrases,
+                                            categories=held_out, held_out="only")
         runs.append(ev.rank_split(ev.EmbeddingScorer(net), split_by_spec[key]))
     return runs, runs[0]
 

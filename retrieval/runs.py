@@ -116,11 +116,13 @@ def require_split(dataset: Dataset, split: str) -> list[str]:
 
 
 def load_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
-               labeler_positives: dict | None = None, phrases: str = "extracted") -> SplitData:
+               labeler_positives: dict | None = None, phrases: str = "extracted", categories: Sequence[str] = (),
+               held_out: str = "exclude") -> SplitData:
     """`build_split`, its input mistakes (no usable sample, unknown split) raised as RunError."""
     require_split(dataset, split)
     try:
-        return build_split(dataset, split, featurizer, positives, labeler_positives, phrases)
+        return build_split(dataset, split, featurizer, positives, labeler_positives, phrases, categories,
+                           held_out)
     except ValueError as exc:
         raise RunError(str(exc)) from None
 
@@ -134,6 +136,7 @@ class RunConfig:
     unlabeled: str = "labeler"
     labeler_verifier: str = "score"
     segmenter: str = "oracle-masks"
+    hold_out_categories: tuple[str, ...] = ()  # target categories never trained on (open-vocabulary split)
     effnet_size: int = 256
     model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -161,8 +164,9 @@ def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads:
                         segmenter={"name": run.segmenter, "config": {}})
     t0 = time.perf_counter()
     fz = Featurizer(spec, cache=cache)
-    tr = load_split(dataset, "train", fz, run.unlabeled, labeler_positives)
-    va = load_split(dataset, "val", fz, "none") if dataset.splits.get("val") else None
+    held = tuple(run.hold_out_categories)
+    tr = load_split(dataset, "train", fz, run.unlabeled, labeler_positives, categories=held)
+    va = load_split(dataset, "val", fz, "none", categories=held) if dataset.splits.get("val") else None
     return fz, tr, va, time.perf_counter() - t0
 
 

@@ -60,11 +60,19 @@ PHRASES = ("extracted", "dataset")
 
 def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives: str = "none",
                 labeler_positives: dict[tuple[str, str], Sequence[str]] | None = None,
-                phrases: str = "extracted") -> SplitData:
+                phrases: str = "extracted", categories: Sequence[str] = (), held_out: str = "exclude",
+                ) -> SplitData:
     """Features and samples of `split`. `labeler_positives` maps (instruction id, mode) -> accepted image
     ids, used when `positives == "labeler"`. `phrases="extracted"` (default) gives the model the mode
     phrases the project's own extractor finds in the instruction, as `fetchcarry run` does; "dataset"
-    gives it the generator's phrases (ground truth, for comparison)."""
+    gives it the generator's phrases (ground truth, for comparison).
+
+    Open vocabulary: with `categories`, target-mode samples whose target is of one of those object
+    categories are left out (`held_out="exclude"`, for training), or are the only samples kept
+    (`held_out="only"`, for testing: the model never trained on such a target)."""
+    if held_out not in ("exclude", "only"):
+        raise ValueError(f"held_out must be exclude or only, got {held_out!r}")
+    held = frozenset(categories)
     if phrases not in PHRASES:
         raise ValueError(f"phrases must be one of {', '.join(PHRASES)}, got {phrases!r}")
     if positives not in ("oracle-truth", "labeler", "none"):
@@ -83,8 +91,13 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
         world_images[world.world_id] = list(range(start, len(image_ids)))
         feats.append(featurizer.image_features([world.load_rgb(r) for r in records],
                                                [world.image_path(r) for r in records]))
+        category = _object_categories(world.spec) if held else {}
         for ins in world.instructions:
             for mode in MODES:
+                if held:
+                    unseen = mode == "target" and category.get(ins.target_id) in held
+                    if unseen != (held_out == "only"):
+                        continue
                 truth = frozenset(index[i] for i in ins.images(mode) if i in index)
                 label = ins.label_image(mode) or (ins.images(mode)[0] if ins.images(mode) else "")
                 if label not in index:
@@ -106,6 +119,11 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
     image_feats = {k: torch.from_numpy(np.concatenate([f[k] for f in feats])) for k in feats[0]}
     return SplitData(image_ids, image_feats, world_images, to_torch(featurizer.text_features(queries)),
                      torch.tensor(labels), pos, rel, worlds, keys)
+
+
+def _object_categories(spec: dict) -> dict[str, str]:
+    """Object id -> category from a world.json (WorldSpec "objects"; hand-made datasets list "entities")."""
+    return {o.get("id"): o.get("category") for o in spec.get("objects") or spec.get("entities") or []}
 
 
 def unlabeled_mask(data: SplitData, batch: torch.Tensor) -> torch.Tensor:

@@ -237,3 +237,15 @@ def test_missing_corrupt_checkpoint_and_busy_out(ds, checkpoint, tmp_path):
     assert "exists and is not empty" in _error("train", "relaxformer", "--dataset", str(ds), "--out",
                                                str(checkpoint), "--epochs", "1", *TINY)
     assert "exists and is not empty" in _error("train", "clip", "--dataset", str(ds), "--out", str(checkpoint))
+
+
+def test_held_out_categories(ds, tmp_path):
+    out = tmp_path / "held"
+    _ok("train", "relaxformer", "--dataset", str(ds), "--out", str(out), "--epochs", "1", *TINY,
+        "--hold-out-categories", "mug")
+    result = json.loads(_ok("eval", "retrieval", "--dataset", str(ds), "--model", str(out), "--json",
+                            "--held-out-categories", "mug", "--threads", "1").stdout)
+    assert result["held_out_categories"] == ["mug"]
+    assert result["n_samples"] > 0 and set(result["metrics"]) == {"target"}  # only unseen targets
+    assert "unknown object category teapotx" in _error("eval", "retrieval", "--dataset", str(ds), "--model",
+                                                        str(out), "--held-out-categories", "teapotx")
