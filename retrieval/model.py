@@ -129,6 +129,12 @@ class RelaXFormer(nn.Module):
         d = c.d_model
         # image side
         self.image_proj = nn.ModuleDict({k: _Proj(v, d) for k, v in c.image_streams().items()})
+        # Per-dimension standardisation of each image stream, from the training set (`set_input_stats`):
+        # frozen features mix scales (block activations in the tens, colour histograms in [0, 1], depths in
+        # metres), and one Linear over the raw concatenation would hear only the loudest group.
+        for k, v in c.image_streams().items():
+            self.register_buffer(f"in_mean_{k}", torch.zeros(v))
+            self.register_buffer(f"in_std_{k}", torch.ones(v))
         self.image_type = nn.ParameterDict({k: nn.Parameter(torch.zeros(d)) for k in c.image_streams()})
         self.image_pos = nn.ParameterDict({
             k: nn.Parameter(torch.randn(n, d) * 0.02)
@@ -155,6 +161,7 @@ class RelaXFormer(nn.Module):
         tokens, pad = [], []
         for name, proj in self.image_proj.items():
             x = _need(feats, name)
+            x = (x - getattr(self, f"in_mean_{name}")) / getattr(self, f"in_std_{name}")
             t = proj(x if x.dim() == 3 else x.unsqueeze(1)) + self.image_type[name]
             if name in self.image_pos:
                 if t.shape[1] != self.image_pos[name].shape[0]:
@@ -177,6 +184,19 @@ class RelaXFormer(nn.Module):
         r = tokens[list(self.image_proj).index("regions")].shape[1]
         regions = F.normalize(self.region_head(out[:, -r:]), dim=-1)
         return Gallery(whole, regions, ~mask[:, -r:])
+
+    @torch.no_grad()
+    def set_input_stats(self, feats: dict[str, torch.Tensor]) -> None:
+        """Set each image stream's standardisation from (training) features; regions count where present."""
+        for name in self.image_proj:
+            x = _need(feats, name).float()
+            if name == "regions":
+                x = x[_need(feats, "region_mask") > 0.5]
+            x = x.reshape(-1, x.shape[-1])
+            if len(x) < 2:
+                continue
+            getattr(self, f"in_mean_{name}").copy_(x.mean(0))
+            getattr(self, f"in_std_{name}").copy_(x.std(0).clamp_min(1e-3))
 
     def embed_images(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
         """[B, embed_dim] unit vectors of the whole images (the [CLS] output)."""

@@ -225,6 +225,7 @@ def train(model_config: RelaXFormerConfig, train_data: SplitData, val_data: Spli
 def _train(model_config, train_data, val_data, config, out_dir, extra, log):
     _seed_all(config.seed)
     model = RelaXFormer(model_config)
+    model.set_input_stats(train_data.image_feats)
     loss_fn = build_loss(config.loss, **config.loss_args)
     params = list(model.parameters()) + list(loss_fn.parameters())
     opt = torch.optim.AdamW(params, lr=config.lr, betas=tuple(config.betas), eps=config.eps,
