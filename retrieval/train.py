@@ -139,8 +139,9 @@ def unlabeled_mask(data: SplitData, batch: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 5, 10, 20),
-                   chunk: int = 512, modes: Sequence[str] = MODES) -> Report:
-    """Macro Recall@K / MRR: each sample (of `modes`) ranked over its own world's gallery."""
+                   chunk: int = 512, modes: Sequence[str] = MODES, protocol: str = "visible") -> Report:
+    """Macro Recall@K / MRR: each sample (of `modes`) ranked over its own world's gallery, against its
+    true images (`protocol="visible"`) or its labelled image only ("label")."""
     model.eval()
     img = model.embed_split(data.image_feats, len(data.image_ids), chunk)
     txt = torch.cat([model.embed_queries(take(data.text_feats, slice(s, s + chunk)))
@@ -156,7 +157,8 @@ def evaluate_model(model: RelaXFormer, data: SplitData, ks: Sequence[int] = (1, 
         order = scores.argsort(dim=1, descending=True)
         for row, i in enumerate(members):
             ranked = [data.image_ids[idx[j]] for j in order[row].tolist()]
-            samples.append(Sample(world, ranked, {data.image_ids[j] for j in data.relevant[i]}))
+            truth = data.relevant[i] if protocol == "visible" else {int(data.label[i])}
+            samples.append(Sample(world, ranked, {data.image_ids[j] for j in truth}))
     return evaluate(samples, ks=ks, environments=data.world_images)
 
 
@@ -172,6 +174,9 @@ class TrainConfig:
     weight_decay: float = 0.2
     seed: int = 46
     select_k: int = 10  # checkpoint selection: best validation macro R@select_k
+    # ... against the labelled image ("label", the paper's protocol) or every true image ("visible", whose
+    # R@10 is capped at 10 / #true images and so barely moves for objects seen in many views)
+    select_protocol: str = "label"
     # "world": each batch holds whole worlds' samples, so the other label images of a batch are mostly views
     # of the same home (hard negatives: the same furniture, look-alike objects) as ranking meets them;
     # "random": samples shuffled across worlds (the seed code's batches).
@@ -251,7 +256,7 @@ def _train(model_config, train_data, val_data, config, out_dir, extra, log):
         row: dict[str, Any] = {"epoch": epoch, "loss": float(np.mean(losses)) if losses else float("nan"),
                                "batches": len(losses), "seconds": round(time.perf_counter() - t0, 3)}
         if val_data is not None:
-            report = evaluate_model(model, val_data)
+            report = evaluate_model(model, val_data, protocol=config.select_protocol)
             row.update({f"val_{k}": v for k, v in report.to_dict().items() if k.startswith(("R@", "MRR"))})
             metric = report.recall.get(config.select_k, report.recall[max(report.recall)])
         else:
