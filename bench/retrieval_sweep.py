@@ -33,8 +33,8 @@ MODEL = {"d_model": 256, "image_layers": 2, "text_layers": 2, "embed_dim": 256}
 def score_labeled(model, data: SplitData, top_k: int = 20) -> SplitData:
     scorer = ev.EmbeddingScorer(model)
     rows, label_scores = {}, {0: [], 1: []}
-    for idx in data.world_images.values():
-        members = [i for i, w in enumerate(data.world) if data.world_images[w] is idx]
+    for world, idx in data.world_images.items():
+        members = [i for i, w in enumerate(data.world) if w == world]
         scores = scorer.scores(data, members, idx).detach()
         for r, i in enumerate(members):
             mode = int(data.text_feats["mode"][i])
