@@ -89,6 +89,25 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
         ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
 
 
+def project_on_pythonpath(root: str) -> None:
+    """Put the project root on PYTHONPATH: Ray workers inherit the driver's environment, so they import
+    this checkout's packages."""
+    paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if root not in paths:
+        os.environ["PYTHONPATH"] = os.pathsep.join([root, *paths])
+
+
+def worker_shares(workers: int) -> tuple[float, int]:
+    """(CPUs per actor, torch/render threads per actor) for `workers` actors on the connected cluster.
+
+    Fractional CPUs sized to what the cluster has free: whole-CPU actors on a small (or shared, e.g. a test
+    session's) cluster would wait forever for a CPU another actor holds."""
+    import ray
+
+    free = float(ray.available_resources().get("CPU", 1.0))
+    return max(0.01, min(1.0, free / (2 * workers))), max(1, (os.cpu_count() or 1) // workers)
+
+
 def _ensure_render_env() -> None:
     """Let actors find the project's software Vulkan, if the worlds package provides one."""
     try:

@@ -16,6 +16,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+from orchestrator.cluster import project_on_pythonpath
 from worlds.dataset import BuildConfig, Runner, build_dataset, build_world, sequential_runner
 
 PROJECT_ROOT = str(Path(__file__).resolve().parent.parent)
@@ -33,21 +34,15 @@ def ray_runner(workers: int, address: str | None = None, actor_class: type | Non
     actor_class = actor_class or _Builder
 
     def run(jobs: list[tuple[int, str, str, dict]]) -> Iterator[dict]:
-        paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-        if PROJECT_ROOT not in paths:
-            os.environ["PYTHONPATH"] = os.pathsep.join([PROJECT_ROOT, *paths])
+        project_on_pythonpath(PROJECT_ROOT)
         import ray
         from ray.exceptions import RayActorError
 
-        from orchestrator.cluster import ray_session
+        from orchestrator.cluster import ray_session, worker_shares
 
         with ray_session(num_cpus=None, address=address):
-            # Fractional CPUs sized to what the cluster has free: whole-CPU actors on a small (or shared,
-            # e.g. a test session's) cluster would wait forever for a CPU another actor holds.
-            free = float(ray.available_resources().get("CPU", 1.0))
-            share = max(0.01, min(1.0, free / (2 * workers)))
+            share, threads = worker_shares(workers)
             builder = ray.remote(num_cpus=share, max_restarts=0)(actor_class)
-            threads = max(1, (os.cpu_count() or 1) // workers)
             idle = [builder.remote(threads) for _ in range(min(workers, len(jobs)))]
             pending: dict = {}  # object ref -> (actor, job)
             queue = list(jobs)

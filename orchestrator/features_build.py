@@ -51,18 +51,14 @@ def extract(dataset: str | Path, world_ids: list[str], spec: dict[str, Any], cac
         for wid in world_ids:
             yield one.world(str(dataset), wid)
         return
-    paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-    if PROJECT_ROOT not in paths:
-        os.environ["PYTHONPATH"] = os.pathsep.join([PROJECT_ROOT, *paths])
     import ray
 
-    from orchestrator.cluster import ray_session
+    from orchestrator.cluster import project_on_pythonpath, ray_session, worker_shares
 
+    project_on_pythonpath(PROJECT_ROOT)
     with ray_session(num_cpus=None, address=address):
-        free = float(ray.available_resources().get("CPU", 1.0))
-        share = max(0.01, min(1.0, free / (2 * workers)))
+        share, threads = worker_shares(workers)
         actor = ray.remote(num_cpus=share, max_restarts=1, max_task_retries=2)(_Extractor)
-        threads = max(1, (os.cpu_count() or 1) // workers)
         actors = [actor.remote(spec, str(cache), threads) for _ in range(min(workers, len(world_ids)))]
         queue, pending = list(world_ids), {}
         while queue or pending:
