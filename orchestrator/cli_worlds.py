@@ -80,6 +80,9 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
           seed: Annotated[int, typer.Option("--seed", help="dataset seed")] = 0,
           workers: Annotated[int, typer.Option("--workers", help="Ray workers; 0: in this process")] = 2,
           instructions: Annotated[int, typer.Option("--instructions", help="instructions per world")] = 20,
+          slots_from: Annotated[Path | None, typer.Option("--slots-from", help="a `dataset check --out` JSON: "
+                                                          "referring expressions use only the attribute values "
+                                                          "it found visible (>= 0.9)")] = None,
           ) -> None:
     """Generate, explore and instruct N worlds in parallel; skip finished ones; write manifest.json."""
     if envs < 1:
@@ -95,7 +98,18 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
     from orchestrator.dataset_build import build as run_build
     from worlds.dataset import BuildConfig, DatasetError, check_target
 
-    config = BuildConfig(seed=seed, instructions_per_world=instructions)
+    slots = None
+    if slots_from is not None:
+        import json
+
+        from worlds.check import usable_slots
+
+        try:
+            slots = usable_slots(json.loads(slots_from.read_text()))
+        except (OSError, ValueError, AttributeError) as exc:
+            _fail(f"--slots-from {slots_from}: not a readable `dataset check` JSON ({exc})")
+        typer.echo(f"referring expressions limited to {', '.join(f'{k}: {v}' for k, v in slots.items())}")
+    config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots)
     try:
         check_target(envs, out, config)  # before the progress bar, so an error is one line
     except DatasetError as exc:

@@ -106,3 +106,13 @@ def test_cli_table(dataset):
                             "--crop-size", "32"])
     assert r.exit_code == 0, r.output
     assert "balanced accuracy" in r.stdout and "colour" in r.stdout and "checked in" in r.stdout
+
+
+def test_usable_slots_from_a_check_result():
+    from worlds.check import usable_slots
+
+    result = {"attributes": {"colour": {"usable_values": ["red", "blue"]}, "material": {"usable_values": ["glass"]},
+                             "size": {"usable_values": []}},
+              "receptacle_attributes": {"material": {"usable_values": ["metal"]}, "size": {"usable_values": []}}}
+    slots = usable_slots(result)
+    assert slots == {"colour": ["blue", "red"], "material": ["glass", "metal"], "relation": None}  # no size

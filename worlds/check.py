@@ -513,3 +513,22 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+# Slots of referring expressions a check can rule on; the noun (category / kind) is always said.
+RULED_SLOTS = ("colour", "material", "size")
+
+
+def usable_slots(result: dict) -> dict[str, list[str] | None]:
+    """The clause slots and values an instruction generator may use after a check: per slot, the values
+    the probe told apart with balanced accuracy >= USABLE on objects or on receptacles; a slot with no such
+    value is left out (for `BuildConfig.slots`; relations are kept: they are checked by uniqueness)."""
+    out: dict[str, list[str] | None] = {}
+    for slot in RULED_SLOTS:
+        values = set()
+        for group in ("attributes", "receptacle_attributes"):
+            values |= set((result.get(group) or {}).get(slot, {}).get("usable_values") or ())
+        if values:
+            out[slot] = sorted(values)
+    out["relation"] = None
+    return out
