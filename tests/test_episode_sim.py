@@ -1,5 +1,6 @@
-"""A whole episode on the real simulator through Ray: dataset world, exploration from the dataset, oracle
-selection, teleport navigation, kinematic-attach grasp, surface placement, a recorded video."""
+"""A whole episode on the real simulator through Ray: dataset world, exploration from the dataset, the shipped
+`relaxformer` retriever (the default: no training step), oracle selection, teleport navigation,
+kinematic-attach grasp, surface placement, a recorded video."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def test_dataset_episode_end_to_end(small_dataset, work_dir):
     dataset, _, _ = small_dataset
     result = CliRunner().invoke(app, [
         "run", "--dataset", str(dataset), "--split", "train", "--limit", "1", "--workers", "1",
-        "--retriever", "phrase", "--k", "1000", "--navigator", "teleport", "--grasper", "kinematic-attach",
+        "--retriever", "relaxformer", "--k", "1000", "--navigator", "teleport", "--grasper", "kinematic-attach",
         "--record", "1", "--run-dir", work_dir, "--json"])
     assert result.exit_code == 0, result.output
     batch = json.loads(result.stdout.strip().splitlines()[-1])["batch_id"]

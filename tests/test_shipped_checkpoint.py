@@ -32,7 +32,7 @@ def test_default_retriever_ranks_an_unseen_world_above_chance(small_dataset, tmp
     ds = Dataset(out)
     retriever = Registry().create("retriever", "relaxformer", {"cache_dir": str(tmp_path / "cache"),
                                                                "threads": 1})
-    samples, chance = [], []
+    samples, labelled, chance = [], [], []
     for world_id in ds.split("test"):
         world = ds.world(world_id)
         images = [dataclasses.replace(im.without_ground_truth(), path=str(world.image_path(im)))
@@ -41,7 +41,10 @@ def test_default_retriever_ranks_an_unseen_world_above_chance(small_dataset, tmp
         rankings = retriever.rank([Query(ins.instruction, m) for ins, m in queries], images, 10)
         for (ins, m), ranking in zip(queries, rankings, strict=True):
             samples.append(Sample(world_id, ranking.image_ids(), set(ins.images(m))))
+            labelled.append(Sample(world_id, ranking.image_ids(), {ins.label_image(m)}))
             chance.append(min(10, len(images)) / len(images))
-    recall = evaluate(samples, ks=(10,)).recall[10]  # visible protocol: every image that shows the entity
-    random = sum(chance) / len(chance)
-    assert recall > random + 0.15, (recall, random)
+    random = sum(chance) / len(chance)  # a random top 10 holds this share of any set of true images
+    label = evaluate(labelled, ks=(10,)).recall[10]  # the paper's protocol: the one labelled best view
+    visible = evaluate(samples, ks=(10,)).recall[10]  # every view that shows the entity (capped by their number)
+    assert label > random + 0.2, (label, random)
+    assert visible > 2 * random, (visible, random)
