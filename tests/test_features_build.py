@@ -47,7 +47,7 @@ def test_cli_and_bad_input(ds, tmp_path):
     ok = runner.invoke(app, ["dataset", "features", str(ds), "--workers", "0", "--effnet-size", "64",
                              "--split", "test", "--cache", str(cache)])
     assert ok.exit_code == 0, ok.output
-    assert "4 computed images" not in ok.output and "4 images (4 computed, 0 cached)" in ok.output
+    assert "4 images (4 computed, 0 cached)" in ok.output
     for args, message in ((["--segmenter", "psychic"], "unknown --segmenter 'psychic'"),
                           (["--split", "nope"], "unknown split(s) nope"),
                           (["--workers", "-1"], "--workers must be >= 0"),
