@@ -39,7 +39,6 @@ def texture_cost() -> dict:
 
 
 def bench_sim(size: int, switches: int) -> dict:
-    from plugins.types import Pose2D
     from worlds.env import WorldLoader
     from worlds.generator import generate
 
@@ -53,19 +52,9 @@ def bench_sim(size: int, switches: int) -> dict:
         t = time.perf_counter()
         world = loader.load_spec(spec)
         times.append(time.perf_counter() - t)
-    cam = world.head_camera().camera._render_cameras[0]
-    scene = world.base.scene
-    x, y, _ = world.spec.robot_start
-    n = 120
-    t = time.perf_counter()
-    for i in range(n):
-        world.set_base_pose(Pose2D(x, y, i * 0.37))
-        world.set_joints({"head_tilt_joint": (0.0, 0.3, 0.6)[i % 3]})
-        scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        cam.take_picture()
-        cam.get_picture("Color")
-        cam.get_picture("PositionSegmentation")
-    fps = n / (time.perf_counter() - t)
+    from bench.worlds import frames_per_second
+
+    fps = frames_per_second(world)
     return {"size": size, "first_world_s": first, "switch_mean_s": statistics.mean(times),
             "switch_max_s": max(times), "render_fps": fps, "loader": loader, "world": world}
 

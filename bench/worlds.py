@@ -30,13 +30,30 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
 
+def frames_per_second(world, n: int = 120) -> float:
+    """Head-camera captures per second (render + RGB + position/segmentation readback) over `n` poses."""
+    from plugins.types import Pose2D
+
+    cam = world.head_camera().camera._render_cameras[0]
+    scene = world.base.scene
+    x, y, _ = world.spec.robot_start
+    t = time.perf_counter()
+    for i in range(n):
+        world.set_base_pose(Pose2D(x, y, i * 0.37))
+        world.set_joints({"head_tilt_joint": (0.0, 0.3, 0.6)[i % 3]})
+        scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        cam.take_picture()
+        cam.get_picture("Color")
+        cam.get_picture("PositionSegmentation")
+    return n / (time.perf_counter() - t)
+
+
 def bench_sim(switches: int = 5, camera_size: int | None = None) -> dict:
     t = time.perf_counter()
     from worlds.env import CAMERA_SIZE, WorldLoader  # imports sapien and mani_skill, sets VK_ICD_FILENAMES
 
     t_import = time.perf_counter() - t
     camera_size = camera_size or CAMERA_SIZE
-    from plugins.types import Pose2D
     from worlds.explore import WaypointExplorer
     from worlds.generator import generate
 
@@ -51,19 +68,7 @@ def bench_sim(switches: int = 5, camera_size: int | None = None) -> dict:
         world = loader.load_spec(spec)
         times.append(time.perf_counter() - t)
 
-    cam = world.head_camera().camera._render_cameras[0]
-    scene = world.base.scene
-    x, y, _ = world.spec.robot_start
-    n = 120
-    t = time.perf_counter()
-    for i in range(n):
-        world.set_base_pose(Pose2D(x, y, i * 0.37))
-        world.set_joints({"head_tilt_joint": (0.0, 0.3, 0.6)[i % 3]})
-        scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        cam.take_picture()
-        cam.get_picture("Color")
-        cam.get_picture("PositionSegmentation")
-    render_fps = n / (time.perf_counter() - t)
+    render_fps = frames_per_second(world)
 
     with tempfile.TemporaryDirectory(prefix="fc-bench-") as tmp:
         t = time.perf_counter()

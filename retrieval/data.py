@@ -171,32 +171,28 @@ def load_rgb(path: Path | str) -> np.ndarray:
         raise DatasetError(f"{path}: not a readable image ({exc})") from None
 
 
-def load_seg(path: Path | str) -> np.ndarray:
-    """A segmentation image as int32 H×W of entity indices (0 = background)."""
+def _single_channel(path: Path | str, missing: str, unreadable: str, name: str) -> np.ndarray:
+    """A one-channel PNG as an array; DatasetError when it is missing, unreadable or multi-channel."""
     path = Path(path)
     try:
         with Image.open(path) as im:
             arr = np.asarray(im)
     except FileNotFoundError:
-        raise DatasetError(f"{path}: segmentation missing") from None
+        raise DatasetError(f"{path}: {missing} missing") from None
     except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable segmentation image ({exc})") from None
-    _require(arr.ndim == 2, path, f"segmentation must be single-channel, got shape {arr.shape}")
-    return arr.astype(np.int32)
+        raise DatasetError(f"{path}: not a readable {unreadable} ({exc})") from None
+    _require(arr.ndim == 2, path, f"{name} must be single-channel, got shape {arr.shape}")
+    return arr
+
+
+def load_seg(path: Path | str) -> np.ndarray:
+    """A segmentation image as int32 H×W of entity indices (0 = background)."""
+    return _single_channel(path, "segmentation", "segmentation image", "segmentation").astype(np.int32)
 
 
 def load_depth(path: Path | str) -> np.ndarray:
     """A 16-bit depth PNG (millimetres) as float32 metres H×W (0 = nothing)."""
-    path = Path(path)
-    try:
-        with Image.open(path) as im:
-            arr = np.asarray(im)
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: depth image missing") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable depth image ({exc})") from None
-    _require(arr.ndim == 2, path, f"depth must be single-channel, got shape {arr.shape}")
-    return arr.astype(np.float32) / 1000.0
+    return _single_channel(path, "depth image", "depth image", "depth").astype(np.float32) / 1000.0
 
 
 class Dataset:

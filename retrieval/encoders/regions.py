@@ -30,6 +30,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from retrieval.data import DatasetError
+from retrieval.data import load_depth as read_depth
 from retrieval.encoders.base import ENCODER_CODE_VERSION, batches, check_images, content_hash, to_batch, torch_threads
 from retrieval.encoders.efficientnet import IMAGENET_MEAN, IMAGENET_STD, EfficientNetLite0
 from retrieval.encoders.overlay import PathSegmenter, SegFileSegmenter
@@ -47,14 +49,13 @@ def depth_path(path: Path) -> Path:
 
 
 def load_depth(path: Path | None, shape: tuple[int, int]) -> np.ndarray:
-    """Depth in metres (float32), zeros when the file is missing or does not match the image."""
-    file = depth_path(Path(path)) if path is not None else None
-    if file is None or not file.is_file():
-        return np.zeros(shape, np.float32)
-    raw = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
-    if raw is None or raw.shape[:2] != shape:
-        return np.zeros(shape, np.float32)
-    return raw.astype(np.float32) / 1000.0
+    """Depth in metres (float32) beside the image, zeros when it is missing or does not match the image:
+    metric features then read 0 and the "depth known" flag says so."""
+    try:
+        depth = read_depth(depth_path(Path(path))) if path is not None else None
+    except DatasetError:
+        depth = None
+    return depth if depth is not None and depth.shape == shape else np.zeros(shape, np.float32)
 
 
 def colour_stats(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
