@@ -67,13 +67,28 @@ class FeatureCache:
             raise
 
 
+CHUNK = 32  # images keyed and computed together: encoders may memoise per-image work (a segmentation)
+# between `content_key` and `features` for about this many images
+
+
 def cached_features(encoder: ImageEncoder, images: Sequence[np.ndarray], cache: FeatureCache | None,
                     paths: Sequence[Path | None] | None = None) -> dict[str, np.ndarray]:
-    """`encoder.features(images, paths)`, served from `cache` where possible; misses are computed in one
-    batched call and stored. Without a cache, a plain call."""
+    """`encoder.features(images, paths)`, served from `cache` where possible; misses are computed in
+    batched calls of at most `CHUNK` images and stored. Without a cache, a plain call."""
     paths = list(paths) if paths is not None else [None] * len(images)
     if cache is None:
         return encoder.features(images, paths)
+    found: list[dict[str, np.ndarray]] = []
+    for start in range(0, len(images), CHUNK):
+        found.extend(_cached_chunk(encoder, images[start:start + CHUNK], paths[start:start + CHUNK], cache))
+    if not found:
+        return encoder.features([], [])
+    names = found[0].keys()
+    return {name: np.stack([f[name] for f in found]).astype(np.float32, copy=False) for name in names}
+
+
+def _cached_chunk(encoder: ImageEncoder, images: Sequence[np.ndarray], paths: list[Path | None],
+                  cache: FeatureCache) -> list[dict[str, np.ndarray]]:
     keys = [encoder.content_key(im, p) for im, p in zip(images, paths, strict=True)]
     found: list[dict[str, np.ndarray] | None] = [cache.get(k, encoder.version) for k in keys]
     todo = [i for i, f in enumerate(found) if f is None]
@@ -85,7 +100,4 @@ def cached_features(encoder: ImageEncoder, images: Sequence[np.ndarray], cache: 
             entry = {name: arr[n] for name, arr in fresh.items()}
             cache.put(keys[i], encoder.version, entry)
             found[i] = entry
-    if not found:
-        return encoder.features([], [])
-    names = found[0].keys()
-    return {name: np.stack([f[name] for f in found]).astype(np.float32, copy=False) for name in names}
+    return found  # type: ignore[return-value]

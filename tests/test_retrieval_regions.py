@@ -166,3 +166,42 @@ def test_a_model_with_regions_finds_what_only_a_region_shows():
     blind = RelaXFormer(RelaXFormerConfig(**{**TINY, "region_dim": 0}))
     blind_model, _ = train(blind.config, tr, va, TrainConfig(loss="infonce", epochs=10, batch_size=36, lr=3e-3))
     assert evaluate_model(blind_model, va, ks=(1,)).recall[1] < 0.45
+
+
+class _Counting(_Labels):
+    """A segmenter double that counts its calls."""
+
+    def __init__(self, labels):
+        super().__init__(labels)
+        self.calls = 0
+
+    def __call__(self, image, path):
+        self.calls += 1
+        return self.labels
+
+
+def test_onnx_runtime_gives_the_torch_features_and_segments_once_per_image(tmp_path):
+    """The default runtime (ONNX Runtime) must give torch's features to float16 precision, so a cache
+    filled by either serves both; and the cache path (key, then features) segments each image once."""
+    from retrieval.cache import FeatureCache, cached_features
+    from retrieval.encoders import EfficientNetLite0
+
+    rng = np.random.default_rng(4)
+    images = [rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for _ in range(3)]
+    labels = np.zeros((64, 64), np.int32)
+    labels[10:40, 10:40] = 2
+    labels[45:60, 5:20] = 5
+    out = {}
+    for runtime in ("torch", "onnx"):
+        enc = RegionEncoder(EfficientNetLite0(image_size=64, threads=1, runtime=runtime), _Labels(labels),
+                            image_size=64, map_size=2, max_regions=4, min_pixels=10)
+        out[runtime] = enc.features(images)
+    assert out["onnx"].keys() == out["torch"].keys()
+    for name in out["torch"]:
+        a, b = out["torch"][name].astype(np.float32), out["onnx"][name].astype(np.float32)
+        np.testing.assert_allclose(b, a, rtol=2e-3, atol=2e-3, err_msg=name)
+    counting = _Counting(labels)
+    enc = RegionEncoder(EfficientNetLite0(image_size=64, threads=1), counting, image_size=64, map_size=2,
+                        max_regions=4, min_pixels=10)
+    cached_features(enc, images, FeatureCache(tmp_path / "cache"))
+    assert counting.calls == len(images)

@@ -3,6 +3,10 @@
 Output: "global" = the mean of the last 1280-channel feature map; with `with_map`, "tokens" = that map
 (7×7 at 224², adaptively pooled to `map_size`²) flattened to [N, map_size², 1280]. The classifier head is
 not used. Weights are read with `torch.load(weights_only=True)`: no pickled code runs.
+
+`runtime` picks where the network runs (see `runtime.py`): "onnx" (default; ONNX Runtime, falling back to
+torch where it is missing) or "torch". `stages` gives the stride-16, stride-32 and head maps in one pass,
+which the region stream pools.
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ from retrieval.encoders.base import (
     to_batch,
     torch_threads,
 )
+from retrieval.encoders.runtime import check_runtime, onnx_runner
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+MID_BLOCK = 10  # last block at stride 16 (112 channels)
 
 
 def _weights_path() -> tuple[str, str]:
@@ -39,7 +45,7 @@ class EfficientNetLite0:
     dim = 1280
 
     def __init__(self, image_size: int = 224, with_map: bool = False, map_size: int = 7, batch_size: int = 16,
-                 threads: int | None = None, weights_path: str | None = None):
+                 threads: int | None = None, weights_path: str | None = None, runtime: str = "onnx"):
         from efficientnet_lite_pytorch import EfficientNet
 
         default_path, tag = _weights_path()
@@ -54,6 +60,8 @@ class EfficientNetLite0:
         self.model.eval().to(memory_format=torch.channels_last)
         self.image_size, self.with_map, self.map_size = image_size, with_map, map_size
         self.batch_size, self.threads = batch_size, threads
+        self.runtime = check_runtime(runtime)
+        self._runner = None  # built at first use (an in-memory ONNX export)
         self.version = (f"effnet-lite0/{tag}/{image_size}px/" + (f"map{map_size}/" if with_map else "")
                         + f"v{ENCODER_CODE_VERSION}")
 
@@ -66,8 +74,30 @@ class EfficientNetLite0:
                          + f"v{ENCODER_CODE_VERSION}")
         return other
 
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_runner": None}  # an ONNX Runtime session does not pickle; rebuilt on use
+
     def content_key(self, image: np.ndarray, path: Path | None = None) -> str:
         return content_hash(image)
+
+    def _stages_torch(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        m = self.model
+        h = m._swish(m._bn0(m._conv_stem(x)))
+        mid = None
+        for idx, block in enumerate(m._blocks):
+            h = block(h)
+            if idx == MID_BLOCK:
+                mid = h
+        return mid, h, m._swish(m._bn1(m._conv_head(h)))
+
+    @torch.no_grad()
+    def stages(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(stride-16 [N,112,h,w], stride-32 [N,320,h',w'], head [N,1280,h',w']) maps of a normalised batch."""
+        if self.runtime == "onnx" and len(x):
+            if self._runner is None:
+                self._runner = onnx_runner(_Stages(self), x[:1], 3, self.threads) or self._stages_torch
+            return self._runner(x)
+        return self._stages_torch(x)
 
     @torch.no_grad()
     def features(self, images: Sequence[np.ndarray], paths=None) -> dict[str, np.ndarray]:
@@ -75,8 +105,7 @@ class EfficientNetLite0:
         glob, maps = [], []
         with torch_threads(self.threads):
             for s in batches(len(images), self.batch_size):
-                fmap = self.model.extract_features(
-                    to_batch(images[s], self.image_size, IMAGENET_MEAN, IMAGENET_STD))
+                _, _, fmap = self.stages(to_batch(images[s], self.image_size, IMAGENET_MEAN, IMAGENET_STD))
                 glob.append(fmap.mean(dim=(2, 3)))
                 if self.with_map:
                     pooled = F.adaptive_avg_pool2d(fmap, self.map_size)
@@ -89,3 +118,14 @@ class EfficientNetLite0:
 
     def encode_images(self, images: Sequence[np.ndarray]) -> np.ndarray:
         return self.features(images)["global"]
+
+
+class _Stages(torch.nn.Module):
+    """`EfficientNetLite0._stages_torch` as a module, for the ONNX exporter."""
+
+    def __init__(self, net: EfficientNetLite0):
+        super().__init__()
+        self.net, self.model = net, net.model
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.net._stages_torch(x)

@@ -21,7 +21,9 @@ Everything is float16 on the way to the cache (≈ 40 KB per image at the defaul
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -36,12 +38,12 @@ from retrieval.encoders.base import ENCODER_CODE_VERSION, batches, check_images,
 from retrieval.encoders.efficientnet import IMAGENET_MEAN, IMAGENET_STD, EfficientNetLite0
 from retrieval.encoders.overlay import PathSegmenter, SegFileSegmenter
 
-MID_BLOCK = 10  # last block at stride 16 (112 channels)
 MID_DIM, LATE_DIM = 112, 320
 COLOUR_DIM = 3 + 3 + 64
 GEOM_DIM = 10
 REGION_DIM = MID_DIM + LATE_DIM + COLOUR_DIM + GEOM_DIM
 REGION_VERSION = "3"
+MEMO = 64  # images whose segmentation and depth are kept (twice `cache.CHUNK`)
 
 
 def depth_path(path: Path) -> Path:
@@ -118,31 +120,33 @@ class RegionEncoder:
     def with_segmenter(self, segmenter) -> RegionEncoder:
         """The same network with another segmenter (and so another version)."""
         other = copy.copy(self)
+        other.__dict__.pop("_memo", None)  # another segmenter: other masks
         RegionEncoder.__init__(other, self.base, segmenter, self.image_size, self.map_size, self.max_regions,
                                self.min_pixels, self.fov_y, self.batch_size, self.threads)
         return other
 
+    def _inputs(self, image: np.ndarray, path: Path | None) -> tuple[np.ndarray, np.ndarray]:
+        """(segmentation, depth) of an image, memoised for the last `MEMO` images: the cache path asks for
+        them twice (key, then features), and a segmenter that works from RGB-D is not cheap."""
+        memo = self.__dict__.setdefault("_memo", OrderedDict())
+        key = (str(path), hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest())
+        if key in memo:
+            memo.move_to_end(key)
+            return memo[key]
+        value = (self.segmenter(image, path).astype(np.int32), load_depth(path, image.shape[:2]))
+        memo[key] = value
+        while len(memo) > MEMO:
+            memo.popitem(last=False)
+        return value
+
     def content_key(self, image: np.ndarray, path: Path | None = None) -> str:
-        seg = self.segmenter(image, path).astype(np.int32)
-        depth = load_depth(path, image.shape[:2])
-        return content_hash(image, seg, depth)
+        return content_hash(image, *self._inputs(image, path))
 
     def _masks(self, seg: np.ndarray) -> list[np.ndarray]:
         labels, counts = np.unique(seg[seg > 0], return_counts=True)
         order = [lab for lab, n in sorted(zip(labels.tolist(), counts.tolist(), strict=True),
                                           key=lambda t: (-t[1], t[0])) if n >= self.min_pixels]
         return [seg == lab for lab in order[: self.max_regions]]
-
-    def _network(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        m = self.base.model
-        h = m._swish(m._bn0(m._conv_stem(x)))
-        mid = None
-        for idx, block in enumerate(m._blocks):
-            h = block(h)
-            if idx == MID_BLOCK:
-                mid = h
-        head = m._swish(m._bn1(m._conv_head(h)))
-        return mid, h, head
 
     @torch.no_grad()
     def features(self, images: Sequence[np.ndarray], paths: Sequence[Path | None] | None = None,
@@ -157,7 +161,7 @@ class RegionEncoder:
         with torch_threads(self.threads):
             for s in batches(n, self.batch_size):
                 x = to_batch(images[s], self.image_size, IMAGENET_MEAN, IMAGENET_STD)
-                mid, late, head = self._network(x)
+                mid, late, head = self.base.stages(x)
                 out["global"][s] = head.mean(dim=(2, 3)).numpy()
                 out["tokens"][s] = F.adaptive_avg_pool2d(head, self.map_size).flatten(2).transpose(1, 2).numpy()
                 for j, i in enumerate(range(s.start, s.stop)):
@@ -165,10 +169,10 @@ class RegionEncoder:
         return out
 
     def _regions(self, image, path, mid, late, out, i) -> None:
-        masks = self._masks(self.segmenter(image, path))
+        seg, depth = self._inputs(image, path)
+        masks = self._masks(seg)
         if not masks:
             return
-        depth = load_depth(path, image.shape[:2])
         focal = (image.shape[0] / 2) / math.tan(self.fov_y / 2)
         stack = torch.from_numpy(np.stack(masks))
         pooled = torch.cat([pool_mask(mid, stack), pool_mask(late, stack)], dim=1).numpy()
