@@ -128,8 +128,8 @@ def train_relaxformer(
         labeler_verifier: LabelerVerifierOpt = "score",
         clip_weights: ClipWeightsOpt = None,
         streams: Annotated[str | None, typer.Option("--streams", help="image streams, comma-separated, of "
-                                                    "clip, effnet, effnet_tokens, sog (default: effnet,"
-                                                    "effnet_tokens,sog, plus clip with --clip-weights)")] = None,
+                                                    "clip, effnet, effnet_tokens, regions, sog (default: effnet,"
+                                                    "effnet_tokens,regions, plus clip with --clip-weights)")] = None,
         effnet_size: Annotated[int, typer.Option("--effnet-size", help="EfficientNet input side")] = 256,
         segmenter: Annotated[str, typer.Option("--segmenter", help="segmenter plugin whose masks the region "
                                                "and overlay streams use (oracle-masks: simulator masks; "
