@@ -35,8 +35,12 @@ LabelerOpt = Annotated[str | None, typer.Option("--labeler", help="with --unlabe
                                                 "ranker, a checkpoint folder or a retriever name (default: the "
                                                 "relaxformer retriever's shipped checkpoint)")]
 LabelerConfigOpt = Annotated[str | None, typer.Option("--labeler-config", help="JSON config of that retriever")]
-LabelerVerifierOpt = Annotated[str, typer.Option("--labeler-verifier", help="score (calibrated retriever score, "
-                                                 "no ground truth) or oracle-visibility")]
+LabelerVerifierOpt = Annotated[str, typer.Option("--labeler-verifier", help="a verifier plugin: score (calibrated "
+                                                 "retriever score, no ground truth), vlm (a vision-language model "
+                                                 "at FETCHCARRY_VLM_BASE_URL) or oracle-visibility")]
+VerifierConfigOpt = Annotated[str | None, typer.Option("--labeler-verifier-config", help="JSON config of that "
+                                                       "verifier (e.g. {\"base_url\": ..., \"model\": ..., "
+                                                       "\"concurrency\": 4}; keys: retrieval/README.md)")]
 ClipWeightsOpt = Annotated[Path | None, typer.Option("--clip-weights", help="output of `fetchcarry train clip` "
                                                      "(its folder or .safetensors file)")]
 
@@ -126,10 +130,18 @@ def train_relaxformer(
         labeler: LabelerOpt = None,
         labeler_config: LabelerConfigOpt = None,
         labeler_verifier: LabelerVerifierOpt = "score",
+        labeler_verifier_config: VerifierConfigOpt = None,
         clip_weights: ClipWeightsOpt = None,
         streams: Annotated[str | None, typer.Option("--streams", help="image streams, comma-separated, of "
-                                                    "clip, effnet, effnet_tokens, sog (default: effnet,"
-                                                    "effnet_tokens,sog, plus clip with --clip-weights)")] = None,
+                                                    "clip, effnet, effnet_tokens, sog, regions, captions "
+                                                    "(default: effnet,effnet_tokens,regions, plus clip with "
+                                                    "--clip-weights)")] = None,
+        captioner: Annotated[str, typer.Option("--captioner", help="with stream captions: the captioner plugin "
+                                               "(vlm-captions: a vision-language model at "
+                                               "FETCHCARRY_VLM_BASE_URL)")] = "vlm-captions",
+        captioner_config: Annotated[str | None, typer.Option("--captioner-config", help="JSON config of the "
+                                                             "captioner (saved in the checkpoint: no API key; "
+                                                             "keys: retrieval/README.md)")] = None,
         effnet_size: Annotated[int, typer.Option("--effnet-size", help="EfficientNet input side")] = 256,
         segmenter: Annotated[str, typer.Option("--segmenter", help="segmenter plugin whose masks the region "
                                                "and overlay streams use (oracle-masks: simulator masks; "
@@ -163,14 +175,15 @@ def train_relaxformer(
     model = {"d_model": d_model, "image_layers": layers, "text_layers": layers, "embed_dim": d_model}
     run = RunConfig(streams=_streams(streams, clip_weights), unlabeled=unlabeled, effnet_size=effnet_size,
                     labeler_verifier=labeler_verifier, segmenter=segmenter,
+                    captioner={"name": captioner, "config": _json_option("--captioner-config", captioner_config)},
                     hold_out_categories=_categories(hold_out),
                     clip_weights=str(clip_weights) if clip_weights else None, model=model, train=tc)
     with _user_errors():
         ds = _open_dataset(dataset)
         check_run(run)
         require_split(ds, "train")
-        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads)
-                  if unlabeled == "labeler" else None)
+        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads,
+                                labeler_verifier_config) if unlabeled == "labeler" else None)
         typer.echo(f"features: {', '.join(run.streams)} (cache {_cache(dataset, cache)})")
         prepared = prepare(ds, run, _cache(dataset, cache), threads, labeler_positives=labels)
         _, tr, va, t_feat = prepared
@@ -196,19 +209,33 @@ def train_relaxformer(
     typer.echo(f"wrote {out}")
 
 
+def _json_option(flag: str, text: str | None) -> dict:
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        _fail(f"{flag} is not JSON ({exc})")
+    if not isinstance(value, dict):
+        _fail(f"{flag} must be a JSON object")
+    return value
+
+
 def _dense_labels(ds, labeler: str | None, labeler_config: str | None, verifier: str, cache: Path,
-                  threads: int) -> dict:
-    """--unlabeled labeler: the Dense Labeler's accepted images per (instruction id, mode) of the train
-    split, ranked by a retriever from the plugin registry (a checkpoint folder means the `relaxformer`
-    retriever on it; none given: the `relaxformer` retriever's shipped default checkpoint) and checked
-    by `verifier` (retrieval.labeler.VERIFIERS: `score` reads no ground truth, `oracle-visibility` does)."""
+                  threads: int, verifier_config: str | None = None) -> dict:
+    """The Dense Labeler's accepted images of the train split: ranked by `labeler` (default: the
+    relaxformer retriever's shipped default checkpoint) and checked by the `verifier` plugin `verifier`
+    (`score` reads no ground truth, nor does `vlm`; `oracle-visibility` does)."""
     from plugins import PluginError, Registry
     from plugins.roles.retrieval import RetrievalError
-    from retrieval.labeler import VERIFIERS, label_split
+    from retrieval.labeler import label_split
     from retrieval.runs import RunError
 
-    if verifier not in VERIFIERS:
-        raise RunError(f"unknown --labeler-verifier {verifier!r}; known: {', '.join(VERIFIERS)}")
+    registry = Registry()
+    known = registry.names("verifier")
+    if verifier not in known:
+        raise RunError(f"unknown --labeler-verifier {verifier!r}; known: {', '.join(known)}")
+    vconfig = _json_option("--labeler-verifier-config", verifier_config)
     try:
         config = json.loads(labeler_config) if labeler_config else {}
     except json.JSONDecodeError as exc:
@@ -217,15 +244,17 @@ def _dense_labels(ds, labeler: str | None, labeler_config: str | None, verifier:
     if labeler and Path(labeler).is_dir():
         name, config = "relaxformer", {"checkpoint": labeler, **config}
     try:
-        retriever = Registry().create("retriever", name, {"cache_dir": str(cache), "threads": threads,
-                                                          **config})
-        result, quality = label_split(ds, "train", retriever, verifier=verifier)
+        check = registry.create("verifier", verifier, vconfig)
+        retriever = registry.create("retriever", name, {"cache_dir": str(cache), "threads": threads, **config})
+        result, quality = label_split(ds, "train", retriever, verifier=check)
     except (PluginError, RetrievalError, ValueError) as exc:
         raise RunError(f"dense labeler: {exc}") from None
+    unjudged = (f"; {quality['unjudged']} candidates unjudged (verifier errors; not accepted, rerun to retry)"
+                if quality["unjudged"] else "")
     typer.echo(f"dense labeler (top {result.top_k}, {labeler or 'default checkpoint'}, verifier {verifier}): "
                f"precision {quality['precision']:.3f}, recall {quality['recall']:.3f} vs visibility (candidate "
                f"recall {quality['candidate_recall']:.3f}; {quality['accepted']} accepted of {quality['true']} "
-               "true)")
+               f"true){unjudged}")
     return result.accepted
 
 
@@ -425,6 +454,7 @@ def eval_ablation(
         labeler: LabelerOpt = None,
         labeler_config: LabelerConfigOpt = None,
         labeler_verifier: LabelerVerifierOpt = "score",
+        labeler_verifier_config: VerifierConfigOpt = None,
         cache: CacheOpt = None,
         threads: ThreadsOpt = 1,
 ) -> None:
@@ -451,8 +481,8 @@ def eval_ablation(
         require_split(ds, "test")
         check_run(run)
         require_split(ds, "train")
-        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads)
-                  if unlabeled == "labeler" else None)
+        labels = (_dense_labels(ds, labeler, labeler_config, labeler_verifier, _cache(dataset, cache), threads,
+                                labeler_verifier_config) if unlabeled == "labeler" else None)
         fz, tr, va, _ = prepare(ds, run, _cache(dataset, cache), threads, labeler_positives=labels)
         te = load_split(ds, "test", fz, "none")
         variants = ab.applicable(ab.VARIANTS, run.streams)

@@ -74,17 +74,24 @@ CHUNK = 32  # images keyed and computed together: encoders may memoise per-image
 def cached_features(encoder: ImageEncoder, images: Sequence[np.ndarray], cache: FeatureCache | None,
                     paths: Sequence[Path | None] | None = None) -> dict[str, np.ndarray]:
     """`encoder.features(images, paths)`, served from `cache` where possible; misses are computed in
-    batched calls of at most `CHUNK` images and stored. Without a cache, a plain call."""
+    batched calls of at most `CHUNK` images and stored. Without a cache, a plain call.
+
+    An encoder whose work can fail per image (one that asks a remote model) adds "ok" [N, 1]: an entry
+    with ok 0 is returned but not stored, so a later call computes it again; "ok" itself is not returned."""
     paths = list(paths) if paths is not None else [None] * len(images)
     if cache is None:
-        return encoder.features(images, paths)
+        return _without_ok(encoder.features(images, paths))
     found: list[dict[str, np.ndarray]] = []
     for start in range(0, len(images), CHUNK):
         found.extend(_cached_chunk(encoder, images[start:start + CHUNK], paths[start:start + CHUNK], cache))
     if not found:
-        return encoder.features([], [])
+        return _without_ok(encoder.features([], []))
     names = found[0].keys()
     return {name: np.stack([f[name] for f in found]).astype(np.float32, copy=False) for name in names}
+
+
+def _without_ok(features: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k: v for k, v in features.items() if k != "ok"}
 
 
 def _cached_chunk(encoder: ImageEncoder, images: Sequence[np.ndarray], paths: list[Path | None],
@@ -95,9 +102,11 @@ def _cached_chunk(encoder: ImageEncoder, images: Sequence[np.ndarray], paths: li
     cache.hits += len(images) - len(todo)
     cache.misses += len(todo)
     if todo:
-        fresh = encoder.features([images[i] for i in todo], [paths[i] for i in todo])
+        fresh = dict(encoder.features([images[i] for i in todo], [paths[i] for i in todo]))
+        ok = fresh.pop("ok", None)
         for n, i in enumerate(todo):
             entry = {name: arr[n] for name, arr in fresh.items()}
-            cache.put(keys[i], encoder.version, entry)
+            if ok is None or float(np.asarray(ok[n]).min()) > 0:
+                cache.put(keys[i], encoder.version, entry)
             found[i] = entry
     return found  # type: ignore[return-value]

@@ -20,7 +20,6 @@ import torch
 from retrieval.cache import FeatureCache, cached_features
 from retrieval.model import RelaXFormerConfig
 from retrieval.segmenters import make_segmenter
-from retrieval.text import parse
 
 MODE_INDEX = {"target": 0, "receptacle": 1}
 
@@ -37,6 +36,10 @@ class FeatureSpec:
                  pass gives the "effnet" global vector, its pooled "effnet_tokens" and the "regions" stream,
                  replacing the plain effnet pass (whose `effnet_map` is then unused).
     segmenter:   the `segmenter` plugin (name, config) whose masks the overlay paints and the regions pool.
+    captions:    the caption stream (`retrieval/encoders/captions.py`): {"captioner": {"name", "config"}, a
+                 `captioner` plugin such as `vlm-captions`; "max_marks", "min_pixels"}; needs `minilm` (its
+                 text encoder). Saved in checkpoints, so its config may not hold an API key (use the
+                 environment: FETCHCARRY_VLM_API_KEY, or name the variable with `api_key_env`).
     minilm:      MiniLM sentence embeddings on the text side.
     """
 
@@ -47,6 +50,7 @@ class FeatureSpec:
     sog: bool = True
     sog_map: int = 0
     regions: dict[str, Any] | None = None
+    captions: dict[str, Any] | None = None
     segmenter: dict[str, Any] = field(default_factory=lambda: {"name": "oracle-masks", "config": {}})
     minilm: bool = True
     max_noun_phrases: int = 4
@@ -66,8 +70,10 @@ class Featurizer:
     "minilm", "segmenter") instead of building them — for sharing between models, or test doubles."""
 
     def __init__(self, spec: FeatureSpec, cache: FeatureCache | Path | str | None = None,
-                 encoders: dict[str, Any] | None = None):
+                 encoders: dict[str, Any] | None = None, phraser: Any = None):
+        """`phraser`: a `phraser`-role object that finds the text side's phrases (None: the rules)."""
         from retrieval.encoders import EfficientNetLite0, MiniLM, OpenCLIP, RegionEncoder, SegOverlay
+        from retrieval.phrasers import RulePhraser
 
         self.spec = spec
         self.cache = cache if isinstance(cache, FeatureCache) or cache is None else FeatureCache(cache)
@@ -84,7 +90,7 @@ class Featurizer:
             effnet = EfficientNetLite0(**kwargs)
         self.effnet = effnet
         segmenter = given.get("segmenter")
-        if segmenter is None and (spec.sog or spec.regions is not None):
+        if segmenter is None and (spec.sog or spec.regions is not None or spec.captions is not None):
             segmenter = make_segmenter(spec.segmenter)
         self.regions = given.get("regions")
         if self.regions is None and spec.regions is not None:
@@ -97,7 +103,12 @@ class Featurizer:
         else:
             self.sog = None
         self.minilm = given.get("minilm") or (MiniLM(threads=spec.threads) if spec.minilm else None)
+        self.captions = given.get("captions")
+        if self.captions is None and spec.captions is not None:
+            self.captions = _caption_encoder(spec.captions, self.minilm, segmenter)
+        self.phraser = phraser if phraser is not None else RulePhraser()
         self._text_memo: dict[tuple[str, str], np.ndarray] = {}
+        self._parse_memo: dict[str, Any] = {}
 
     def model_config(self, **overrides) -> RelaXFormerConfig:
         """A model config whose input dimensions match these encoders."""
@@ -111,6 +122,8 @@ class Featurizer:
             max_regions=self.regions.max_regions if self.regions is not None else 16,
             sog_dim=self.sog.dim if self.sog else 0,
             sog_tokens=s.sog_map ** 2 if self.sog and s.sog_map else 0,
+            caption_dim=self.captions.dim if self.captions is not None else 0,
+            max_captions=self.captions.max_marks if self.captions is not None else 16,
             minilm_dim=self.minilm.dim if self.minilm else 0,
             clip_text_dim=self.clip.dim if self.clip and s.clip_text else 0,
             max_noun_phrases=s.max_noun_phrases,
@@ -119,7 +132,7 @@ class Featurizer:
 
     def versions(self) -> dict[str, str]:
         encs = {"clip": self.clip, "effnet": self.effnet, "regions": self.regions, "sog": self.sog,
-                "minilm": self.minilm}
+                "captions": self.captions, "minilm": self.minilm}
         return {k: v.version for k, v in encs.items() if v is not None}
 
     # -- images ---------------------------------------------------------------------------------------------
@@ -142,6 +155,9 @@ class Featurizer:
             out["sog"] = f["global"]
             if "tokens" in f:
                 out["sog_tokens"] = f["tokens"]
+        if self.captions is not None:
+            f = cached_features(self.captions, images, self.cache, paths)
+            out.update(captions=f["tokens"], caption_mask=f["token_mask"])
         return out
 
     # -- text -----------------------------------------------------------------------------------------------
@@ -152,15 +168,25 @@ class Featurizer:
                 self._text_memo[(encoder.version, t)] = e
         return {t: self._text_memo[(encoder.version, t)] for t in texts}
 
+    def parse(self, instructions: Sequence[str]) -> dict[str, Any]:
+        """{instruction: its parse by the phraser}, each distinct instruction parsed once per featurizer
+        (one batch for all new ones, so a remote phraser keeps several requests in flight)."""
+        todo = list(dict.fromkeys(i for i in instructions if i not in self._parse_memo))
+        if todo:
+            self._parse_memo.update(zip(todo, self.phraser.parse_many(todo), strict=True))
+        return {i: self._parse_memo[i] for i in instructions}
+
     def text_features(self, queries: Sequence[tuple[str, str, str]]) -> dict[str, np.ndarray]:
         """Features for (instruction, mode, phrase) triples; an empty phrase is extracted from the
         instruction. Raises ValueError for an empty instruction or an unknown mode."""
         p = self.spec.max_noun_phrases
         rows = []
-        for instruction, mode, phrase in queries:
+        for _, mode, _ in queries:
             if mode not in MODE_INDEX:
                 raise ValueError(f"unknown mode {mode!r}")
-            parsed = parse(instruction)
+        parsed_by = self.parse([instruction for instruction, _, _ in queries])
+        for instruction, mode, phrase in queries:
+            parsed = parsed_by[instruction]
             nps = list(parsed.noun_phrases[:p])
             phrase = (phrase or parsed.phrase(mode)).lower()
             rows.append((parsed.instruction, parsed.standardized, phrase, nps))
@@ -183,6 +209,27 @@ class Featurizer:
                     nps[i, j] = memo[t]
             out[f"{name}/np"] = nps
         return out
+
+
+def _caption_encoder(choice: dict[str, Any], text_encoder, segmenter):
+    """The caption stream's encoder from its FeatureSpec entry (module docstring of encoders/captions.py)."""
+    from plugins import Registry
+    from retrieval.encoders.captions import CaptionEncoder
+
+    if text_encoder is None:
+        raise ValueError("the caption stream needs the minilm text encoder")
+    unknown = sorted(set(choice) - {"captioner", "max_marks", "min_pixels"})
+    if unknown:
+        raise ValueError(f"FeatureSpec.captions: unknown keys {unknown}")
+    captioner = choice.get("captioner") or {"name": "vlm-captions", "config": {}}
+    if isinstance(captioner, str):
+        captioner = {"name": captioner, "config": {}}
+    if "api_key" in (captioner.get("config") or {}):
+        raise ValueError("FeatureSpec.captions: the captioner's config is saved with the model; give the API key "
+                         "in the environment (FETCHCARRY_VLM_API_KEY, or name a variable with api_key_env)")
+    made = Registry().create("captioner", captioner["name"], captioner.get("config") or {})
+    return CaptionEncoder(made, text_encoder, segmenter, max_marks=int(choice.get("max_marks", 16)),
+                          min_pixels=int(choice.get("min_pixels", 20)))
 
 
 def to_torch(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:

@@ -2,15 +2,20 @@
 
 A dataset labels one image per (instruction, mode), but usually several images show the same entity.
 The Dense Labeler ranks each world's gallery with a pretrained retriever, keeps the top `top_k` (20 by
-default) and asks a `verifier(instruction, mode, image, score) -> bool` (a human, a VLM, a detector, a
-simulated annotator) about each candidate; accepted images become that query's unlabeled positives
+default) and asks a verifier (a human, a VLM, a detector, a simulated annotator) about each candidate;
+accepted images become that query's unlabeled positives
 (`retrieval.train.build_split(..., positives="labeler", labeler_positives=result.accepted)`).
 
-Verifiers (`VERIFIERS`, chosen by name):
+Verifiers are plugins of the `verifier` role (`plugins/roles/verification.py`, chosen by name; built-ins in
+`retrieval.plugin`). A verifier gets all candidates of a world in one `verify` call, so one that asks a
+remote model can keep several requests in flight; a candidate it cannot judge is not accepted and its
+reason is kept in `LabelerResult.errors`. A plain `verifier(instruction, mode, image, score) -> bool`
+callable still works (tests, notebooks).
 - `score` (default): reads no ground truth. It accepts a candidate whose retriever score reaches the
   `quantile` (default 0.5) of the scores the same retriever gives the split's *labelled* images in that
   mode — the dataset's one annotation per query calibrates how sure "shows it" looks, the role the
   paper's MLLM check plays.
+- `vlm`: asks a vision-language model behind an OpenAI-compatible endpoint (`retrieval/vlm.py`).
 - `oracle-visibility`: a simulated annotator reading the simulator's visibility; an upper bound.
 
 `LabelerResult` stores `top_k` with its candidates and is saved / loaded as one JSON file, so the step that
@@ -31,8 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from plugins.roles.retrieval import Retriever
+from plugins.roles.verification import Candidate, Verdict
 from plugins.types import MODES, ImageRecord, Mode, Query
 from retrieval.data import Dataset, Instruction
+from retrieval.text import parse
 
 Verifier = Callable[[Instruction, Mode, ImageRecord, float], bool]
 Key = tuple[str, str]  # (instruction id, mode)
@@ -45,6 +52,7 @@ class LabelerResult:
     top_k: int
     candidates: dict[Key, list[str]] = field(default_factory=dict)
     accepted: dict[Key, list[str]] = field(default_factory=dict)
+    errors: dict[Key, dict[str, str]] = field(default_factory=dict)  # image id -> why it was not judged
 
     def quality(self, truth: Mapping[Key, Iterable[str]]) -> dict[str, float]:
         """Micro precision / recall of the accepted images against `truth` (images truly showing the
@@ -58,13 +66,15 @@ class LabelerResult:
             n_true += len(true_ids)
             cand_hit += len(set(self.candidates.get(key, ())) & true_ids)
         return {"precision": tp / n_acc if n_acc else 0.0, "recall": tp / n_true if n_true else 0.0,
-                "candidate_recall": cand_hit / n_true if n_true else 0.0, "accepted": n_acc, "true": n_true}
+                "candidate_recall": cand_hit / n_true if n_true else 0.0, "accepted": n_acc, "true": n_true,
+                "unjudged": sum(len(v) for v in self.errors.values())}
 
     def save(self, path: Path | str) -> None:
         path = Path(path)
         data = {"schema": SCHEMA, "kind": KIND, "top_k": self.top_k,
                 "entries": [{"instruction": i, "mode": m, "candidates": self.candidates[(i, m)],
-                             "accepted": self.accepted.get((i, m), [])} for i, m in self.candidates]}
+                             "accepted": self.accepted.get((i, m), []), "errors": self.errors.get((i, m), {})}
+                            for i, m in self.candidates]}
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
         with os.fdopen(fd, "w") as f:
             json.dump(data, f)
@@ -85,12 +95,15 @@ class LabelerResult:
         for e in data["entries"]:
             res.candidates[(e["instruction"], e["mode"])] = list(e["candidates"])
             res.accepted[(e["instruction"], e["mode"])] = list(e["accepted"])
+            if e.get("errors"):
+                res.errors[(e["instruction"], e["mode"])] = dict(e["errors"])
         return res
 
 
 def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instructions: Sequence[Instruction],
-                verifier: Verifier, top_k: int = 20, result: LabelerResult | None = None) -> LabelerResult:
-    """Label one world (its gallery `images` and `instructions`); pass `result` to accumulate worlds."""
+                verifier, top_k: int = 20, result: LabelerResult | None = None) -> LabelerResult:
+    """Label one world (its gallery `images` and `instructions`); pass `result` to accumulate worlds.
+    `verifier`: a `verifier`-role object (has `verify`) or a plain `(instruction, mode, image, score)` callable."""
     result = result or LabelerResult(top_k)
     if result.top_k != top_k:
         raise ValueError(f"accumulating top_k={top_k} into a result of top_k={result.top_k}")
@@ -100,11 +113,30 @@ def dense_label(retriever: Retriever, images: Sequence[ImageRecord], instruction
         return result
     rankings = retriever.rank(queries, [im.without_ground_truth() for im in images], top_k)
     keys = [(ins, mode) for ins in instructions for mode in MODES]
+    candidates: list[Candidate] = []
     for (ins, mode), ranking in zip(keys, rankings, strict=True):
         result.candidates[(ins.id, mode)] = ranking.image_ids()
-        result.accepted[(ins.id, mode)] = [r.image_id for r in ranking.items
-                                           if verifier(ins, mode, by_id[r.image_id], r.score)]
+        result.accepted[(ins.id, mode)] = []
+        result.errors.pop((ins.id, mode), None)
+        phrase = ins.phrase(mode) or parse(ins.instruction).phrase(mode)
+        candidates += [Candidate(ins, mode, phrase, by_id[r.image_id], r.score) for r in ranking.items]
+    for c, verdict in zip(candidates, _verdicts(verifier, candidates), strict=True):
+        key = (c.instruction.id, c.mode)
+        if verdict.accepted:
+            result.accepted[key].append(c.image.image_id)
+        elif verdict.error:
+            result.errors.setdefault(key, {})[c.image.image_id] = verdict.error
     return result
+
+
+def _verdicts(verifier, candidates: list[Candidate]) -> list[Verdict]:
+    if not hasattr(verifier, "verify"):
+        return [Verdict(bool(verifier(c.instruction, c.mode, c.image, c.score))) for c in candidates]
+    verdicts = list(verifier.verify(candidates)) if candidates else []
+    if len(verdicts) != len(candidates) or not all(isinstance(v, Verdict) for v in verdicts):
+        raise TypeError(f"verifier {getattr(verifier, 'version', verifier)!r} broke its contract: "
+                        f"{len(verdicts)} verdicts for {len(candidates)} candidates")
+    return verdicts
 
 
 def visibility_verifier(instruction: Instruction, mode: Mode, image: ImageRecord, score: float = 0.0) -> bool:
@@ -147,11 +179,43 @@ def score_verifier(retriever: Retriever, dataset: Dataset, split: str, quantile:
     return ScoreVerifier({m: float(np.quantile(v, quantile)) for m, v in scores.items()})
 
 
-# name -> builder(retriever, dataset, split) of a verifier for that split
-VERIFIERS: dict[str, Callable[[Retriever, Dataset, str], Verifier]] = {
-    "score": score_verifier,
-    "oracle-visibility": lambda retriever, dataset, split: visibility_verifier,
-}
+class ScoreThresholdVerifier:
+    """The `score` verifier plugin: `ScoreVerifier` calibrated on the split it labels."""
+
+    version = "score-1"
+
+    def __init__(self, quantile: float = 0.5):
+        if not 0.0 <= quantile <= 1.0:
+            raise ValueError(f"verifier score: quantile must be in [0, 1], got {quantile}")
+        self.quantile = quantile
+        self.check: ScoreVerifier | None = None
+
+    def calibrate(self, retriever: Retriever, dataset: Dataset, split: str) -> None:
+        self.check = score_verifier(retriever, dataset, split, self.quantile)
+
+    def verify(self, candidates: Sequence[Candidate]) -> list[Verdict]:
+        if self.check is None:
+            raise RuntimeError("verifier score: calibrate() first")
+        return [Verdict(self.check(c.instruction, c.mode, c.image, c.score)) for c in candidates]
+
+
+class OracleVisibilityVerifier:
+    """The `oracle-visibility` verifier plugin (`visibility_verifier`): an upper bound, reads ground truth."""
+
+    version = "oracle-visibility-1"
+
+    def calibrate(self, retriever: Retriever, dataset: Dataset, split: str) -> None:
+        """Needs nothing."""
+
+    def verify(self, candidates: Sequence[Candidate]) -> list[Verdict]:
+        return [Verdict(visibility_verifier(c.instruction, c.mode, c.image)) for c in candidates]
+
+
+def make_verifier(name: str, config: dict | None = None):
+    """The `verifier` plugin `name` from the registry (PluginError, a ValueError, for an unknown name)."""
+    from plugins import Registry
+
+    return Registry().create("verifier", name, config or {})
 
 
 def _gallery(world) -> list[ImageRecord]:
@@ -159,14 +223,12 @@ def _gallery(world) -> list[ImageRecord]:
 
 
 def label_split(dataset: Dataset, split: str, retriever: Retriever, top_k: int = 20,
-                verifier: str = "score") -> tuple[LabelerResult, dict[str, float]]:
-    """Dense-label every world of a dataset split; (result, its `quality` against true visibility —
-    scoring only, after the fact)."""
-    try:
-        build = VERIFIERS[verifier]
-    except KeyError:
-        raise ValueError(f"unknown verifier {verifier!r}; known: {', '.join(VERIFIERS)}") from None
-    check = build(retriever, dataset, split)
+                verifier="score", verifier_config: dict | None = None) -> tuple[LabelerResult, dict[str, float]]:
+    """Dense-label every world of a dataset split with `verifier` (a `verifier` plugin name, or an object
+    of that role); (result, its `quality` against true visibility — scoring only, after the fact)."""
+    check = make_verifier(verifier, verifier_config) if isinstance(verifier, str) else verifier
+    if hasattr(check, "calibrate"):
+        check.calibrate(retriever, dataset, split)
     result = LabelerResult(top_k)
     truth: dict[Key, list[str]] = {}
     for world in dataset.worlds(split):

@@ -10,6 +10,10 @@ sentence encoder (MiniLM, CLIP text) the embeddings of the instruction, the stan
 mode's phrase and up to `max_noun_phrases` noun phrases (padded, masked), each with a field-type
 embedding; a small transformer; the mode token's output through an MLP → `embed_dim`.
 
+Caption stream (`caption_dim` > 0): each image's region captions (from a vision-language captioner,
+embedded by the text encoder; `retrieval/encoders/captions.py`) enter the same transformer as tokens, padding
+masked by "caption_mask" — extra context for the [CLS] output, in the phrases' sentence space.
+
 Region stream (`region_dim` > 0): each image's segments enter the same transformer as tokens (padding
 masked); their outputs go through a region head. A query's score for an image is then
 (1 − w)·cos(query, whole image) + w·max over regions cos(query, region), w = sigmoid of a learned weight
@@ -22,9 +26,9 @@ Any stream is disabled by setting its dimension to 0 (ablations).
 
 Feature dict keys (made by `retrieval.features`): images "clip" [B, Dc], "effnet" [B, 1280],
 "effnet_tokens" [B, T, 1280], "sog" [B, 1280], "sog_tokens" [B, T, 1280],
-"regions" [B, R, D] with "region_mask" [B, R]; text "mode" [Q] (0 target,
-1 receptacle), "<enc>/instruction", "<enc>/standardized", "<enc>/phrase" [Q, D] and "<enc>/np" [Q, P, D]
-with "np_mask" [Q, P] (True where a noun phrase is present), for enc in ("minilm", "clip").
+"regions" [B, R, D] with "region_mask" [B, R], "captions" [B, M, Dt] with "caption_mask" [B, M];
+text "mode" [Q] (0 target, 1 receptacle), "<enc>/instruction", "<enc>/standardized", "<enc>/phrase" [Q, D]
+and "<enc>/np" [Q, P, D] with "np_mask" [Q, P] (True where a noun phrase is present), for enc in ("minilm", "clip").
 
 Checkpoints: `save(dir)` writes config.json (schema, model config, any extra JSON such as the feature
 spec) and model.safetensors; `load(dir)` raises `CheckpointError` with the reason when either is missing,
@@ -49,7 +53,9 @@ from torch import nn
 
 CHECKPOINT_SCHEMA = 1
 CHECKPOINT_KIND = "fetchcarry-relaxformer"
-IMAGE_STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "sog_tokens", "regions")
+IMAGE_STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "sog_tokens", "captions", "regions")
+# token streams with padding: stream -> its mask key (1.0 where a token is present)
+STREAM_MASKS = {"captions": "caption_mask", "regions": "region_mask"}
 TEXT_ENCODERS = ("minilm", "clip")
 TEXT_FIELDS = ("instruction", "standardized", "phrase", "np")
 
@@ -69,6 +75,8 @@ class RelaXFormerConfig:
     sog_tokens: int = 0
     region_dim: int = 0
     max_regions: int = 16
+    caption_dim: int = 0
+    max_captions: int = 16
     minilm_dim: int = 384
     clip_text_dim: int = 512
     max_noun_phrases: int = 4
@@ -85,7 +93,7 @@ class RelaXFormerConfig:
         dims = {"clip": self.clip_image_dim, "effnet": self.effnet_dim,
                 "effnet_tokens": self.effnet_dim if self.effnet_tokens else 0,
                 "sog": self.sog_dim, "sog_tokens": self.sog_dim if self.sog_tokens else 0,
-                "regions": self.region_dim}
+                "captions": self.caption_dim, "regions": self.region_dim}  # regions last: see embed_gallery
         return {k: v for k, v in dims.items() if v}
 
     def text_encoders(self) -> dict[str, int]:
@@ -169,8 +177,8 @@ class RelaXFormer(nn.Module):
                     raise ValueError(f"{name}: {t.shape[1]} tokens, model expects {want}")
                 t = t + self.image_pos[name]
             tokens.append(t)
-            if name == "regions":
-                present = _need(feats, "region_mask")[:, : t.shape[1]] > 0.5
+            if name in STREAM_MASKS:
+                present = _need(feats, STREAM_MASKS[name])[:, : t.shape[1]] > 0.5
                 pad.append(~present)
             else:
                 pad.append(torch.zeros(t.shape[:2], dtype=torch.bool, device=t.device))
@@ -190,8 +198,8 @@ class RelaXFormer(nn.Module):
         """Set each image stream's standardisation from (training) features; regions count where present."""
         for name in self.image_proj:
             x = _need(feats, name).float()
-            if name == "regions":
-                x = x[_need(feats, "region_mask") > 0.5]
+            if name in STREAM_MASKS:
+                x = x[_need(feats, STREAM_MASKS[name]) > 0.5]
             x = x.reshape(-1, x.shape[-1])
             if len(x) < 2:
                 continue

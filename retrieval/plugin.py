@@ -10,6 +10,13 @@ Configs (JSON, merged over the defaults below by the registry):
 - segmenter oracle-masks: min_pixels, root (see `retrieval.segmenters.OracleMasks`)
 - segmenter rgbd:         fov_y, floor_height, jump, concave, colour, wall_height, wall_width, min_pixels,
                           grow (see `retrieval.segmenters.RGBDSegmenter`)
+- phraser rules:          none (`retrieval.text.parse`); phraser llm: the endpoint keys below
+- verifier score:         quantile; verifier oracle-visibility: none; verifier vlm: max_side + endpoint keys
+- captioner vlm-captions: max_side + endpoint keys
+- endpoint keys (`retrieval.endpoint.EndpointConfig`): base_url, model, api_key or api_key_env, timeout,
+  retries, backoff, max_backoff, concurrency, cache_dir, max_tokens, temperature; base_url / model / key
+  default to FETCHCARRY_LLM_* (phraser llm) or FETCHCARRY_VLM_* (vlm, vlm-captions) environment variables
+- both retrievers also take `phraser`: a phraser name or {"name": ..., "config": {...}} (default rules)
 
 Importing this module is cheap (no torch): the registry imports every plugin at start, and the
 retrievers' modules load only when a factory runs.
@@ -28,9 +35,9 @@ __version__ = "0.1.0"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default"
 
 CLIP_DEFAULTS: dict[str, Any] = {"arch": "ViT-B-32", "model_cfg": None, "pretrained": None, "seed": 0,
-                                 "image_root": "", "cache_dir": None, "threads": None}
+                                 "image_root": "", "cache_dir": None, "threads": None, "phraser": "rules"}
 RELAXFORMER_DEFAULTS: dict[str, Any] = {"checkpoint": None, "image_root": "", "cache_dir": None,
-                                        "threads": None}
+                                        "threads": None, "phraser": "rules"}
 
 
 def _build(cls, name: str, config: dict[str, Any], role: str = "retriever"):
@@ -88,4 +95,80 @@ def fetchcarry_segmenters() -> list[Provided]:
                  defaults={"min_pixels": 8, "root": ""}),
         Provided("rgbd", make_rgbd, "RGB + depth only: floor/wall removal, depth jumps, concave creases, "
                  "colour edges, connected components"),
+    ]
+
+
+def make_rule_phraser(config: dict[str, Any]):
+    from retrieval.phrasers import RulePhraser
+
+    return _build(RulePhraser, "rules", config, role="phraser")
+
+
+def make_llm_phraser(config: dict[str, Any]):
+    from retrieval.phrasers import LLMPhraser
+
+    return _endpoint_plugin(LLMPhraser, config)
+
+
+def _endpoint_plugin(cls, config: dict[str, Any]):
+    """An endpoint plugin; its config mistakes (no base URL, unknown keys) as PluginError."""
+    from retrieval.endpoint import EndpointConfigError
+
+    try:
+        return cls(config)
+    except EndpointConfigError as exc:
+        raise PluginError(str(exc)) from None
+
+
+@hookimpl
+def fetchcarry_phrasers() -> list[Provided]:
+    return [
+        Provided("rules", make_rule_phraser, "offline rule-based extraction for free wording (retrieval/text.py)"),
+        Provided("llm", make_llm_phraser, "an LLM behind an OpenAI-compatible endpoint (FETCHCARRY_LLM_BASE_URL, "
+                 "_MODEL, _API_KEY); rule-based phrases where it fails"),
+    ]
+
+
+def make_score_verifier(config: dict[str, Any]):
+    from retrieval.labeler import ScoreThresholdVerifier
+
+    return _build(ScoreThresholdVerifier, "score", config, role="verifier")
+
+
+def make_oracle_verifier(config: dict[str, Any]):
+    from retrieval.labeler import OracleVisibilityVerifier
+
+    return _build(OracleVisibilityVerifier, "oracle-visibility", config, role="verifier")
+
+
+def make_vlm_verifier(config: dict[str, Any]):
+    from retrieval.vlm import VLMVerifier
+
+    return _endpoint_plugin(VLMVerifier, config)
+
+
+@hookimpl
+def fetchcarry_verifiers() -> list[Provided]:
+    return [
+        Provided("score", make_score_verifier, "no ground truth: the retriever's score reaches the quantile of "
+                 "its scores for the split's labelled images", defaults={"quantile": 0.5}),
+        Provided("oracle-visibility", make_oracle_verifier, "oracle: the simulator says the entity is visible "
+                 "(an upper bound)"),
+        Provided("vlm", make_vlm_verifier, "a vision-language model behind an OpenAI-compatible endpoint answers "
+                 "yes / no (FETCHCARRY_VLM_BASE_URL, _MODEL, _API_KEY)"),
+    ]
+
+
+def make_vlm_captioner(config: dict[str, Any]):
+    from retrieval.vlm import VLMCaptioner
+
+    return _endpoint_plugin(VLMCaptioner, config)
+
+
+@hookimpl
+def fetchcarry_captioners() -> list[Provided]:
+    return [
+        Provided("vlm-captions", make_vlm_captioner, "a vision-language model behind an OpenAI-compatible "
+                 "endpoint captions each mark of a set-of-mark overlay (FETCHCARRY_VLM_BASE_URL, _MODEL, "
+                 "_API_KEY)"),
     ]

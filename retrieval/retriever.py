@@ -10,7 +10,8 @@ each query with one matmul + top-k.
 - `RelaXFormerRetriever` ("relaxformer"): a trained checkpoint directory; rebuilds the checkpoint's
   encoders from the `FeatureSpec` saved in it.
 
-The mode's phrase is `Query.phrase` when given, else extracted from the instruction (`retrieval.text`).
+The mode's phrase is `Query.phrase` when given, else extracted from the instruction by the retriever's
+`phraser` (a `phraser`-role plugin: `rules` by default, `retrieval.text`; `llm` asks an endpoint).
 Image paths are resolved against `image_root` unless absolute. `ImageRecord.visible` is never read.
 Gallery embeddings are memoised in memory by (image id, path) for the retriever's lifetime (the last 8
 galleries); image files are assumed not to change under the same path while a retriever lives (the disk
@@ -34,7 +35,7 @@ from retrieval.data import DatasetError, load_rgb
 from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
 from retrieval.model import CheckpointError, Gallery, GalleryIndex, RelaXFormer
-from retrieval.text import parse
+from retrieval.phrasers import make_phraser
 
 
 def _check_queries(queries: Sequence[Query], k: int) -> None:
@@ -120,14 +121,19 @@ class GalleryRetriever:
         return rankings
 
 
-def mode_phrase(query: Query) -> str:
-    return query.phrase.strip() or parse(query.instruction).phrase(query.mode)
+def _phraser(choice):
+    from plugins import PluginError
+
+    try:
+        return make_phraser(choice)
+    except PluginError as exc:
+        raise RetrievalError(f"phraser: {exc}") from None
 
 
 class ClipRetriever(GalleryRetriever):
     def __init__(self, arch: str | None = "ViT-B-32", model_cfg: dict | None = None,
                  pretrained: str | None = None, seed: int = 0, image_root: str = "",
-                 cache_dir: str | None = None, threads: int | None = None):
+                 cache_dir: str | None = None, threads: int | None = None, phraser: Any = "rules"):
         from retrieval.encoders import OpenCLIP
 
         super().__init__(image_root, threads=threads)
@@ -138,17 +144,25 @@ class ClipRetriever(GalleryRetriever):
             raise RetrievalError(f"clip retriever: {exc}") from None
         self.cache = FeatureCache(cache_dir) if cache_dir else None
         self.version = self.encoder.version
+        self.phraser = _phraser(phraser)
 
     def embed_images(self, images, paths):
         return torch.from_numpy(cached_features(self.encoder, images, self.cache, paths)["global"])
 
     def embed_queries(self, queries):
-        return torch.from_numpy(self.encoder.encode_texts([mode_phrase(q) for q in queries]))
+        need = list(dict.fromkeys(q.instruction for q in queries if not q.phrase.strip()))
+        try:
+            parsed = dict(zip(need, self.phraser.parse_many(need), strict=True)) if need else {}
+        except ValueError as exc:
+            raise RetrievalError(str(exc)) from None
+        phrases = [q.phrase.strip() or parsed[q.instruction].phrase(q.mode) for q in queries]
+        return torch.from_numpy(self.encoder.encode_texts(phrases))
 
 
 class RelaXFormerRetriever(GalleryRetriever):
     def __init__(self, checkpoint: str, image_root: str = "", cache_dir: str | None = None,
-                 threads: int | None = None, encoders: dict[str, Any] | None = None, batch_size: int = 256):
+                 threads: int | None = None, encoders: dict[str, Any] | None = None, batch_size: int = 256,
+                 phraser: Any = "rules"):
         super().__init__(image_root, threads=threads)
         try:
             self.model, extra = RelaXFormer.load(checkpoint)
@@ -159,7 +173,7 @@ class RelaXFormerRetriever(GalleryRetriever):
         spec = FeatureSpec.from_dict(extra["features"])
         if threads:
             spec.threads = threads
-        self.featurizer = Featurizer(spec, cache=cache_dir, encoders=encoders)
+        self.featurizer = Featurizer(spec, cache=cache_dir, encoders=encoders, phraser=_phraser(phraser))
         self.batch_size = batch_size
         self.version = f"relaxformer/{Path(checkpoint).name}"
 

@@ -10,7 +10,9 @@ Streams are the model's image streams: `clip` (a CLIP-like image tower; needs we
 `fetchcarry train clip` since no pretrained CLIP exists offline), `effnet` (EfficientNet-Lite0 global
 vector), `effnet_tokens` (its pooled map; needs `effnet`), `sog` (the segmentation-overlay vector, a
 second backbone pass), `regions` (one token per segment, see `retrieval.encoders.regions`; with it the
-effnet vector and a 3×3 map come from the same single pass). The text
+effnet vector and a 3×3 map come from the same single pass), `captions` (one caption token per segment
+from a `captioner` plugin such as `vlm-captions`, embedded by MiniLM; not a default: it needs an endpoint,
+see `retrieval.encoders.captions`). The text
 side is always MiniLM, plus the CLIP text tower when clip weights are given.
 
 Checkpoint directory: config.json + model.safetensors (`RelaXFormer.save`, with the FeatureSpec, the
@@ -39,7 +41,7 @@ from retrieval.features import FeatureSpec, Featurizer
 from retrieval.model import CheckpointError, RelaXFormer, current_umask, read_checkpoint_config
 from retrieval.train import SplitData, TrainConfig, TrainResult, build_split, train
 
-STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "regions")
+STREAMS = ("clip", "effnet", "effnet_tokens", "sog", "regions", "captions")
 DEFAULT_STREAMS = ("effnet", "effnet_tokens", "regions")
 UNLABELED = ("labeler", "none", "oracle-truth")
 CLIP_WEIGHTS_FILE = "clip.safetensors"
@@ -78,16 +80,20 @@ def check_streams(streams: Sequence[str], clip_weights: Path | None) -> tuple[st
 
 
 def feature_spec(streams: Sequence[str], clip_weights: Path | None = None, effnet_size: int = 224,
-                 threads: int | None = None, segmenter: dict[str, Any] | None = None) -> FeatureSpec:
-    """The frozen encoders that feed `streams` (MiniLM always; CLIP text too when clip weights are given)."""
+                 threads: int | None = None, segmenter: dict[str, Any] | None = None,
+                 captioner: dict[str, Any] | None = None) -> FeatureSpec:
+    """The frozen encoders that feed `streams` (MiniLM always; CLIP text too when clip weights are given);
+    `captioner` ({"name", "config"}, default `vlm-captions`) writes the captions of the `captions` stream."""
     streams = check_streams(streams, clip_weights)
     needs_effnet = any(s in streams for s in ("effnet", "effnet_tokens", "sog", "regions"))
     regions = {"image_size": effnet_size, "map_size": 3} if "regions" in streams else None
+    captions = ({"captioner": captioner or {"name": "vlm-captions", "config": {}}, "max_marks": 16,
+                 "min_pixels": 20} if "captions" in streams else None)
     return FeatureSpec(clip=clip_spec(clip_weights) if clip_weights else None, clip_text=True,
                        effnet={"image_size": effnet_size} if needs_effnet else None,
                        effnet_map=7 if "effnet_tokens" in streams else 0, sog="sog" in streams,
-                       regions=regions, segmenter=segmenter or {"name": "oracle-masks", "config": {}},
-                       minilm=True, threads=threads)
+                       regions=regions, captions=captions,
+                       segmenter=segmenter or {"name": "oracle-masks", "config": {}}, minilm=True, threads=threads)
 
 
 def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
@@ -104,6 +110,8 @@ def stream_overrides(streams: Sequence[str]) -> dict[str, int]:
         off.update(sog_dim=0, sog_tokens=0)
     if "regions" not in streams:
         off["region_dim"] = 0
+    if "captions" not in streams:
+        off["caption_dim"] = 0
     return off
 
 
@@ -136,6 +144,7 @@ class RunConfig:
     unlabeled: str = "labeler"
     labeler_verifier: str = "score"
     segmenter: str = "oracle-masks"
+    captioner: dict[str, Any] = field(default_factory=lambda: {"name": "vlm-captions", "config": {}})
     hold_out_categories: tuple[str, ...] = ()  # target categories never trained on (open-vocabulary split)
     effnet_size: int = 256
     model: dict[str, Any] = field(default_factory=dict)  # RelaXFormerConfig overrides (d_model, layers...)
@@ -152,6 +161,13 @@ def check_run(run: RunConfig) -> None:
     known = Registry().names("segmenter")
     if run.segmenter not in known:
         raise RunError(f"unknown segmenter {run.segmenter!r}; known: {', '.join(known)}")
+    if "captions" in run.streams:
+        captioners = Registry().names("captioner")
+        if run.captioner.get("name") not in captioners:
+            raise RunError(f"unknown captioner {run.captioner.get('name')!r}; known: {', '.join(captioners)}")
+        if "api_key" in (run.captioner.get("config") or {}):
+            raise RunError("the captioner's config is saved with the checkpoint: give the API key in the "
+                           "environment (FETCHCARRY_VLM_API_KEY, or name a variable with api_key_env)")
 
 
 def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads: int | None = None,
@@ -161,9 +177,14 @@ def prepare(dataset: Dataset, run: RunConfig, cache: Path | str | None, threads:
     require_split(dataset, "train")
     weights = resolve_clip_weights(run.clip_weights)
     spec = feature_spec(run.streams, weights, run.effnet_size, threads,
-                        segmenter={"name": run.segmenter, "config": {}})
+                        segmenter={"name": run.segmenter, "config": {}}, captioner=run.captioner)
     t0 = time.perf_counter()
-    fz = Featurizer(spec, cache=cache)
+    from plugins import PluginError
+
+    try:
+        fz = Featurizer(spec, cache=cache)
+    except PluginError as exc:  # a plugin's config mistake (e.g. a captioner with no endpoint)
+        raise RunError(f"features: {exc}") from None
     held = tuple(run.hold_out_categories)
     tr = load_split(dataset, "train", fz, run.unlabeled, labeler_positives, categories=held)
     va = load_split(dataset, "val", fz, "none", categories=held) if dataset.splits.get("val") else None

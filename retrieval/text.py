@@ -194,6 +194,8 @@ class ParsedInstruction:
     standardized: str
     noun_phrases: tuple[str, ...] = field(default_factory=tuple)
     matched: bool = True
+    source: str = "rules"  # which extractor found the phrases (a phraser plugin may fall back to rules)
+    note: str = ""  # why a phraser fell back, if it did
 
     def phrase(self, mode: Mode) -> str:
         """The mode-specific phrase, falling back to the whole instruction when that phrase is empty."""

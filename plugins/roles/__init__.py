@@ -4,7 +4,7 @@ A role is a registration hook: a plugin answers it with `Provided` entries (name
 orchestrator then picks one entry per role by name — a dictionary lookup, never a branch on names.
 """
 
-from plugins.roles import explore, retrieval, segmentation, selection, skills, worlds
+from plugins.roles import captioning, explore, phrases, retrieval, segmentation, selection, skills, verification, worlds
 
 # Episode roles: role name -> hook name. Every episode chooses one of each; the CLI flag is --<role>.
 ROLES: dict[str, str] = {
@@ -18,11 +18,15 @@ ROLES: dict[str, str] = {
 }
 
 # Component roles: role name -> hook name. Not chosen per episode: another plugin names one in its config
-# (a retriever names the segmenter its features were computed with) and builds it with `Registry.create`.
+# (a retriever names the segmenter its features were computed with, and its phraser; a feature spec its
+# captioner; a training run its Dense Labeler verifier) and builds it with `Registry.create`.
 COMPONENT_ROLES: dict[str, str] = {
     "segmenter": "fetchcarry_segmenters",
+    "phraser": "fetchcarry_phrasers",
+    "verifier": "fetchcarry_verifiers",
+    "captioner": "fetchcarry_captioners",
 }
 
 ALL_ROLES: dict[str, str] = {**ROLES, **COMPONENT_ROLES}
 
-SPEC_MODULES = (worlds, explore, retrieval, selection, skills, segmentation)
+SPEC_MODULES = (worlds, explore, retrieval, selection, skills, segmentation, phrases, verification, captioning)

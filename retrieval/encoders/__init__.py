@@ -9,12 +9,13 @@ channels_last for convolutions, and leave `torch.set_num_threads` alone unless g
 """
 
 from retrieval.encoders.base import ImageEncoder, TextEncoder, content_hash
+from retrieval.encoders.captions import CaptionEncoder
 from retrieval.encoders.efficientnet import EfficientNetLite0
 from retrieval.encoders.minilm import MiniLM
 from retrieval.encoders.openclip import OpenCLIP
 from retrieval.encoders.overlay import PathSegmenter, SegFileSegmenter, SegOverlay, overlay_masks
 from retrieval.encoders.regions import RegionEncoder
 
-__all__ = ["EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "PathSegmenter", "RegionEncoder",
-           "SegFileSegmenter", "SegOverlay",
+__all__ = ["CaptionEncoder", "EfficientNetLite0", "ImageEncoder", "MiniLM", "OpenCLIP", "PathSegmenter",
+           "RegionEncoder", "SegFileSegmenter", "SegOverlay",
            "TextEncoder", "content_hash", "overlay_masks"]
