@@ -113,13 +113,17 @@ def test_every_hook_is_documented_in_the_readme():
 
 
 def test_component_roles_are_listed_but_not_chosen_per_episode():
-    """A segmenter is named in a retriever's config, so episodes and `--config` never need one."""
+    """A segmenter or phraser is named in a retriever's config, a captioner in a feature spec, a verifier by a
+    training run, so episodes and `--config` never need one."""
     from orchestrator.batch import DEFAULT_PLUGINS, plugin_choices
 
-    assert set(COMPONENT_ROLES) == {"segmenter"} and not set(COMPONENT_ROLES) & set(ROLES)
+    assert set(COMPONENT_ROLES) == {"segmenter", "phraser", "verifier", "captioner"}
+    assert not set(COMPONENT_ROLES) & set(ROLES)
     assert set(plugin_choices({}, {})) == set(ROLES) == set(DEFAULT_PLUGINS)
     registry = Registry()
-    assert {e.role for e in registry.entries()} >= {"segmenter", "retriever"}
+    assert {e.role for e in registry.entries()} >= {"segmenter", "retriever", "phraser", "verifier", "captioner"}
+    assert registry.names("verifier") == ["oracle-visibility", "score", "vlm"]  # offline default: score
+    assert registry.names("phraser") == ["llm", "rules"]
     assert registry.create("segmenter", "oracle-masks").min_pixels == 8  # defaults apply as for any role
 
 
