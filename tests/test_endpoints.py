@@ -195,7 +195,8 @@ def test_vlm_verifier_sends_the_image_and_judges_each_candidate(fake, tmp_path, 
     red, blue = _image(tmp_path, "red", (220, 20, 20)), _image(tmp_path, "blue", (20, 20, 220))
     missing = ImageRecord("gone", str(tmp_path / "gone.png"), Pose2D(0, 0, 0))
     cands = [Candidate(None, "target", "the red mug", red, 0.9), Candidate(None, "target", "the red mug", blue, 0.8),
-             Candidate(None, "receptacle", "the table", blue, 0.7), Candidate(None, "target", "the red mug", missing, 0.1)]
+             Candidate(None, "receptacle", "the table", blue, 0.7),
+             Candidate(None, "target", "the red mug", missing, 0.1)]
     verifier = Registry().create("verifier", "vlm", _config(fake, tmp_path))
     verdicts = verifier.verify(cands)
     assert [v.accepted for v in verdicts] == [True, False, True, False]
