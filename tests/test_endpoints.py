@@ -330,3 +330,19 @@ def test_caption_stream_is_a_model_stream_and_defaults_are_unchanged():
     feats2 = {**feats, "captions": feats["captions"].clone()}
     feats2["captions"][:, 2:] = 99.0  # padded caption tokens do not matter
     assert torch.allclose(model.embed_gallery(feats2).whole, g.whole, atol=1e-5)
+
+
+def test_a_retriever_takes_its_phraser_by_name(fake, tmp_path):
+    from plugins.roles.retrieval import RetrievalError
+    from plugins.types import Query
+    from tests.test_retrieval_encoders import TINY_CLIP
+
+    fake.phrases[HARD] = {"target": "the white vase", "receptacle": "the marble shelf"}
+    llm = {"name": "llm", "config": _config(fake, tmp_path)}
+    retriever = Registry().create("retriever", "clip", {"arch": None, "model_cfg": TINY_CLIP, "phraser": llm,
+                                                        "threads": 1})
+    images = [_image(tmp_path, "red", (220, 20, 20)), _image(tmp_path, "blue", (20, 20, 220))]
+    rankings = retriever.rank([Query(HARD, "target", ""), Query(HARD, "receptacle", "")], images, 2)
+    assert [r.mode for r in rankings] == ["target", "receptacle"] and fake.count() == 1
+    with pytest.raises(RetrievalError, match="unknown phraser 'oracle'"):
+        Registry().create("retriever", "clip", {"arch": None, "model_cfg": TINY_CLIP, "phraser": "oracle"})
