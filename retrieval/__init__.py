@@ -7,8 +7,12 @@ orchestrator/ or Ray). Modules:
 - `losses`     DRC, InfoNCE, ReCo, UP-as-positive over one batched similarity matrix; `LOSSES` registry
 - `metrics`    Recall@K and MRR, macro over environments (empty environments skipped)
 - `text`       rule-based phrase extraction: target / receptacle phrase, "carry A to B", noun phrases
+- `phrasers`   the `phraser` plugins: `rules` (text) and `llm` (an OpenAI-compatible endpoint, rules fallback)
+- `endpoint`   the one small client for OpenAI-compatible endpoints: secret key, retries, concurrency, cache
+- `vlm`        the `vlm` Dense Labeler verifier and the `vlm-captions` set-of-mark captioner
 - `data`       reader of the dataset layout written by the worlds side
-- `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay
+- `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay,
+               regions, region captions
 - `cache`      on-disk features keyed by (image content hash, encoder version), atomic writes
 - `features`   FeatureSpec (which encoders) and Featurizer (images / instructions -> model inputs)
 - `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
@@ -19,4 +23,5 @@ orchestrator/ or Ray). Modules:
 - `ablation`   the paper's ablation as a table of variants (losses, streams removed)
 - `figures`    Recall@K curves and the top-k grid (positive / unlabeled positive / negative) as PNGs
 - `retriever`  the `clip` and `relaxformer` Retrievers of the plugin contract; `plugin` registers them
+               (and the segmenters, phrasers, verifiers and captioner)
 """

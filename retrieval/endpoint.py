@@ -265,11 +265,16 @@ class ChatClient:
         return f"ChatClient({self.who}: {self.config.describe()}, prompt {self.prompt_version})"
 
     def _client(self):
+        with self._lock:  # the pool's threads may all ask for the first request at once
+            return self._make_client()
+
+    def _make_client(self):
         if self._http is None:
             c = self.config
             headers = {"Authorization": f"Bearer {c.api_key.reveal()}"} if c.api_key else {}
             timeout = self._httpx.Timeout(c.timeout, connect=min(c.timeout, 10.0))
             limits = self._httpx.Limits(max_connections=c.concurrency, max_keepalive_connections=c.concurrency)
+            # trust_env=False: no proxy variables, so a local server is reached directly and only it
             self._http = self._httpx.Client(base_url=c.base_url, headers=headers, timeout=timeout, limits=limits,
                                             trust_env=False)
         return self._http
