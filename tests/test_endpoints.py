@@ -300,11 +300,14 @@ def test_caption_stream_features_cache_and_failures(fake, tmp_path, caplog):
     assert second["token_mask"].sum() == 3 and fake.count("flaky") == 2
     cached_features(encoder("flaky", retries=0), images[:1], cache)
     assert fake.count("flaky") == 2
-    for model in ("malformed", "refuse", "429"):
+    for model, (kind, _) in FAILURES.items():
         bad = encoder(model, retries=0)
         out = cached_features(bad, images, cache)
         assert out["token_mask"].sum() == 0 and len(bad.errors) == 3
+        assert all(e.startswith(kind) for e in bad.errors.values()), bad.errors
         _no_key_anywhere(caplog, *bad.errors.values())
+    # failures stored nothing: the cache holds the 3 good images and the one flaky image that healed
+    assert len(list((tmp_path / "features").rglob("*.safetensors"))) == 4
 
 
 def test_caption_stream_is_a_model_stream_and_defaults_are_unchanged():
