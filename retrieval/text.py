@@ -149,6 +149,8 @@ _TO_BE = re.compile(_sp(  # the rest of "i'd prefer X to be on Y", "i want X to 
     rf"^(?P<x>.+?)\s+to\s+(?:be|go|stay|end up|sit)(?:\s+{_PARTICIPLE})?{_PARTICLE}\s+(?P<prep>{_ANY_PREP})\s+"
     rf"(?P<y>.+)$"
 ))
+# "put it in the box on the shelf": a pronoun takes no modifier, so the destination starts right after it
+_PRONOUN_FIRST = re.compile(_sp(rf"^(?P<x>{_PRONOUN}){_PARTICLE}\s+(?P<prep>{_ANY_PREP})\s+(?P<y>.+)$"))
 _VERBLESS = re.compile(_sp(rf"^(?P<x>[^,]+?)(?:\s*,)?\s+(?:{_STRONG})\s+(?P<y>.+)$"))  # "mug to the sink"
 _MODAL_QUESTION = re.compile(_sp(  # "could the mug go on the shelf", "can the can be moved to the table"
     rf"^(?:could|can|would|will|should|shall|may|might)\s+(?P<x>[^,]+)\s+(?:go|be {_PARTICIPLE}|be)"
@@ -161,7 +163,10 @@ _ANTECEDENT = re.compile(_sp(
     r"look at\s+|find\s+|you know\s+|about\s+|see\s+)"
 ))
 _STRIP_X = re.compile(_sp(rf"(?:\s+(?:{_PARTICLES}|{_PARTICIPLE}|ends up|end up|winds up|gets|goes|is|are|"
-                          r"and|then|go|be))+$"))
+                          r"and|then|go|be)|(?:\s*,|\s+where)\s+(?:it|they|this|that|she|he)\s+(?:belongs|belong|"
+                          r"goes|go|lives|live|should go|should be|needs to go|has to go))+$"))
+# "i need the bowl moved from the table to ...": a participle before "from" is not part of the target
+_PARTICIPLE_FROM = re.compile(_sp(rf"^(?P<x>.+?)\s+{_PARTICIPLE}\s+(?=(?:from|off|out of)\s)"))
 _LEAD_X = re.compile(rf"^(?:{_PARTICLES}\s+)+")
 _STRIP_Y = re.compile(_sp(r"^(?:the top of|top of|the inside of|the surface of)\s+"))
 _NP_SPLIT = re.compile(_sp(
@@ -173,6 +178,7 @@ _NORMALISE = [(re.compile(p), r) for p, r in (
     (r"[’‘`]", "'"), (r"[“”]", '"'), (r"\s*[—–]\s*|\s+-\s+", ", "), (r"\bu\b", "you"), (r"\bur\b", "your"),
     (r"\b(?:plz|pls)\b", "please"), (r"\bthx\b", "thanks"), (r"\bthat's\b", "that is"),
     (r"\bwhich's\b", "which is"), (r"\bthere's\b", "there is"), (r"\bit's\b", "it is"),
+    (r"\bthats\b", "that is"), (r"\btheres\b", "there is"), (r"\bwhats\b", "what is"),
     (r"\bwanna\b", "want to"), (r"\bgonna\b", "going to"), (r"\bgotta\b", "got to"), (r"\bcannot\b", "can not"),
     (r"\bi would\b", "i would"), (r"\s*:\s*", ", "), (r"\s+", " "),
 )]
@@ -275,7 +281,7 @@ def _cut_destination(y: str) -> str:
 
 
 def _tidy_target(x: str) -> str:
-    x = _LEAD_X.sub("", x.strip(" ,"))
+    x = _PARTICIPLE_FROM.sub(r"\g<x> ", _LEAD_X.sub("", x.strip(" ,")))
     prev = None
     while prev != x:
         prev = x
@@ -293,6 +299,8 @@ def _antecedent(text: str) -> str:
     text = text.strip(" ,")
     text = text[_clause_starts(text)[-1]:]  # "sorry to bother you, but there's the mug" -> the last clause
     text = _strip_lead_trail(text)
+    if there := re.search(r"\bthere (?:is|are)\s+", text):  # "on the sofa there is a toy duck"
+        text = text[there.end():]
     text = _ANTECEDENT.sub("", text)
     m = re.search(r"(?<!that)(?<!which)\s+(?:is|are|was|were|has been|looks|seems)\s+"
                   r"(?!on\b|in\b|next\b|near\b|by\b|beside\b|sitting\b|lying\b)", text)
@@ -311,7 +319,8 @@ def _parse_clause(text: str, verbless: bool = False) -> tuple[str, str] | None:
     elif (m := _MODAL_QUESTION.match(text) or _PASSIVE.match(text)) and not _ONE_CLAUSE.match(text):
         x, y = m["x"], m["y"]
     elif m := _ONE_CLAUSE.match(text):
-        split = (t["x"], t["y"]) if (t := _TO_BE.match(m["rest"])) else _split_destination(m["rest"])
+        split = ((t["x"], t["y"]) if (t := _TO_BE.match(m["rest"]) or _PRONOUN_FIRST.match(m["rest"]))
+                 else _split_destination(m["rest"]))
         if split:
             x, y = split
     elif verbless and (m := _VERBLESS.match(text)) and not re.search(rf"\b{_VERB2}\b", m["x"]):
