@@ -48,6 +48,21 @@ class Answer:
     choice: dict[str, Any] | None = None
 
 
+_attached: tuple[str, str] | None = None  # (url, prefix) of the store this process's selectors use
+
+
+def attach_store(url: str, prefix: str) -> None:
+    """Name the store that person selectors in this process post their asks to (the selection host does,
+    with its batch's store)."""
+    global _attached
+    _attached = (url, prefix)
+
+
+def attached_asks() -> Asks | None:
+    """Asks on the store named by `attach_store`, connected now; None when none was attached."""
+    return None if _attached is None else Asks(Store.connect(*_attached))
+
+
 class Asks:
     def __init__(self, store: Store):
         self.store = store

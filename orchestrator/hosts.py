@@ -163,10 +163,18 @@ class RetrievalHost:
 
 
 class SelectionHost:
-    """Holds the selector. Runs with several threads: a person may take minutes per episode."""
+    """Holds the selector. Runs with several threads: a person may take minutes per episode.
 
-    def __init__(self) -> None:
+    `store_url` / `store_prefix`: the batch's store, where selectors that ask a person meet the person's
+    UI. An argument rather than an environment variable: the URL may hold a password, and Ray shows and
+    logs actors' runtime environments (constructor arguments it does neither)."""
+
+    def __init__(self, store_url: str = "", store_prefix: str = "fc") -> None:
         self.plugins = _Plugins()
+        if store_url:
+            from orchestrator.asks import attach_store
+
+            attach_store(store_url, store_prefix)
 
     def pid(self) -> int:
         return os.getpid()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,9 +30,12 @@ from plugins.types import Exploration, ImageRecord, Query, Ranking, Selection
 
 DEFAULT_TIMEOUTS = {"exploring": 900.0, "retrieving": 300.0, "selecting": 900.0, "navigating": 300.0,
                     "grasping": 300.0, "placing": 300.0}
-# Passed to every actor explicitly, so that a joined cluster (--ray-address) sees them too.
+# Passed to every actor explicitly, so that a joined cluster (--ray-address) sees them too. Nothing secret
+# goes here: Ray logs runtime environments and shows them in its dashboard and state API. The store's URL
+# (which may hold a password) reaches the selection host as a constructor argument instead.
 ACTOR_ENV = ("FETCHCARRY_PLUGINS", "FETCHCARRY_TRACE_HOOKS", "VK_ICD_FILENAMES", "HF_HUB_OFFLINE",
              "PYTHONPATH")
+HOST_TRACE = "hook-trace.log"  # under the work dir: where hosts write FETCHCARRY_TRACE_HOOKS=1's trace
 
 
 @dataclass
@@ -56,10 +60,14 @@ class _HostDied(Exception):
     pass
 
 
-def _runtime_env(store: Store) -> dict[str, Any]:
+def _runtime_env(work_dir: str) -> dict[str, Any]:
     env = {k: os.environ[k] for k in ACTOR_ENV if k in os.environ}
-    # Selectors that ask a person meet the person's UI in this batch's store.
-    env.update(FETCHCARRY_REDIS_URL=store.url, FETCHCARRY_STORE_PREFIX=store.base)
+    if env.get("FETCHCARRY_TRACE_HOOKS") == "1":
+        # An actor's stderr goes to Ray's log files (log_to_driver=False): hosts trace into a file instead.
+        trace = Path(work_dir) / HOST_TRACE
+        trace.parent.mkdir(parents=True, exist_ok=True)
+        env["FETCHCARRY_TRACE_HOOKS"] = str(trace)
+        print(f"hook calls of the hosts: {trace}", file=sys.stderr, flush=True)
     return {"env_vars": env}
 
 
@@ -80,7 +88,7 @@ class BatchRunner:
 
     # --- actors -----------------------------------------------------------------------------------
     def _start_hosts(self) -> None:
-        env = _runtime_env(self.store)
+        env = _runtime_env(self.cfg.work_dir)
         world_cls = ray.remote(WorldHost).options(
             num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env)
         self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
@@ -89,7 +97,7 @@ class BatchRunner:
             runtime_env=env).remote()
         self.selection_host = ray.remote(SelectionHost).options(
             num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
-            runtime_env=env).remote()
+            runtime_env=env).remote(self.store.url, self.store.base)
         # Wait until every host answers, so a host that cannot start fails here, before any episode.
         ray.get([h.pid.remote() for h in [*self.world_hosts, self.retrieval_host, self.selection_host]])
 

@@ -4,7 +4,12 @@ implementation per role by name.
 Built-in plugins are listed in fetchcarry's own `pyproject.toml` under the same entry-point group a third
 party would use, so nothing here knows their names. Extra plugin modules can be named in the environment
 variable FETCHCARRY_PLUGINS (comma-separated import paths), which is how tests and local experiments add
-plugins without packaging them. FETCHCARRY_TRACE_HOOKS=1 prints every hook call.
+plugins without packaging them.
+
+FETCHCARRY_TRACE_HOOKS traces, through pluggy's hook tracing, every hook call and every implementation
+built (`create`), each line tagged with the process id: `1` writes to this process's stderr, any other
+value is a file that every process appends to. Ray actors' stderr ends in Ray's log files, where nobody
+looks, so the batch runner hands its hosts a file instead (see orchestrator/runner.py).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import importlib
 import json
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +55,20 @@ def config_hash(config: dict[str, Any]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def _trace_writer(value: str) -> Callable[[str], None]:
+    """Where the hook trace goes: "1" is this process's stderr; anything else a file, opened per line in
+    append mode so that several processes (driver and hosts) can share it."""
+    tag = f"[hooks {os.getpid()}] "
+    if value == "1":
+        return lambda msg: print(tag + msg, end="", file=sys.stderr, flush=True)
+
+    def append(msg: str) -> None:
+        with open(value, "a", encoding="utf-8") as out:
+            out.write(tag + msg)
+
+    return append
+
+
 class Registry:
     """All plugins of this process, indexed by role and name. Build one per process (they don't pickle)."""
 
@@ -56,9 +76,11 @@ class Registry:
         self.pm = pluggy.PluginManager(PROJECT)
         for module in SPEC_MODULES:
             self.pm.add_hookspecs(module)
-        if os.environ.get("FETCHCARRY_TRACE_HOOKS"):
-            self.pm.trace.root.setwriter(lambda msg: print(msg, end="", file=sys.stderr))
+        trace = os.environ.get("FETCHCARRY_TRACE_HOOKS", "")
+        if trace not in ("", "0"):
+            self.pm.trace.root.setwriter(_trace_writer(trace))
             self.pm.enable_tracing()
+        self._trace_create = self.pm.trace.root.get("create")
         self._sources: dict[str, tuple[str, str]] = {}  # plugin name -> (source text, version)
         if entry_points:
             self._load_entry_points()
@@ -91,9 +113,13 @@ class Registry:
     def _collect(self) -> dict[str, dict[str, Entry]]:
         entries: dict[str, dict[str, Entry]] = {role: {} for role in ALL_ROLES}
         for role, hook_name in ALL_ROLES.items():
-            caller = getattr(self.pm.hook, hook_name)
-            for impl in caller.get_hookimpls():
-                provided_list = impl.function() or []
+            impls = getattr(self.pm.hook, hook_name).get_hookimpls()
+            for impl in impls:
+                # Through pluggy (so hook tracing sees the call), one plugin at a time (so each answer
+                # keeps its source).
+                others = [other.plugin for other in impls if other.plugin is not impl.plugin]
+                answers = self.pm.subset_hook_caller(hook_name, others)()
+                provided_list = (answers[0] if answers else None) or []
                 source, version = self._sources.get(impl.plugin_name, (f"plugin {impl.plugin_name}", "0"))
                 for provided in provided_list:
                     if not isinstance(provided, Provided):
@@ -129,6 +155,7 @@ class Registry:
         """Build the implementation `name` of `role` with `config` merged over its defaults."""
         entry = self.get(role, name)
         merged = {**entry.provided.defaults, **(config or {})}
+        self._trace_create(role, name, merged)
         return entry.provided.factory(merged)
 
     def provenance(self, role: str, name: str, config: dict[str, Any] | None = None) -> dict[str, str]:

@@ -134,3 +134,43 @@ def test_local_cluster_binds_loopback_even_if_ray_was_imported_first():
                          cwd=str(ROOT))
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().startswith("{'127.0.0.1'} 127.0.0.1:"), out.stdout
+
+
+def test_trace_hooks_prints_every_hook_call_on_stderr(monkeypatch, capsys):
+    monkeypatch.setenv("FETCHCARRY_TRACE_HOOKS", "1")
+    Registry(extra_modules=()).create("selector", "oracle")
+    err = capsys.readouterr().err
+    for hook in ALL_ROLES.values():
+        assert f"{hook} [hook]" in err and f"finish {hook} -->" in err, err[-2000:]
+    assert f"[hooks {os.getpid()}] selector oracle" in err and "[create]" in err
+
+
+def test_trace_hooks_to_a_file(monkeypatch, capsys, tmp_path):
+    trace = tmp_path / "trace.log"
+    monkeypatch.setenv("FETCHCARRY_TRACE_HOOKS", str(trace))
+    Registry(extra_modules=())
+    assert capsys.readouterr().err == ""
+    lines = trace.read_text().splitlines()
+    assert any(f"[hooks {os.getpid()}]   fetchcarry_graspers [hook]" == line for line in lines), lines[:5]
+
+
+@pytest.mark.usefixtures("ray_cluster")
+def test_trace_hooks_of_the_hosts_reach_a_file_the_user_is_told(monkeypatch, capsys, embedded_redis_url,
+                                                                 store_factory, work_dir):
+    """The hosts are Ray actors, whose stderr nobody sees (log_to_driver=False): the runner gives them a
+    trace file and names it."""
+    from orchestrator.batch import create_batch
+    from orchestrator.runner import HOST_TRACE, BatchRunner, RunConfig
+    from tests.factories import fake_specs
+
+    store = store_factory(embedded_redis_url)
+    batch = create_batch(store, Registry(), fake_specs(1), {})
+    monkeypatch.setenv("FETCHCARRY_TRACE_HOOKS", "1")
+    assert BatchRunner(store, batch, RunConfig(work_dir=work_dir)).run() == {"done": 1}
+    trace = Path(work_dir) / HOST_TRACE
+    assert f"hook calls of the hosts: {trace}" in capsys.readouterr().err
+    text = trace.read_text()
+    pids = {line.split("]")[0] for line in text.splitlines() if line.startswith("[hooks ")}
+    assert len(pids) >= 3 and f"[hooks {os.getpid()}" not in pids  # world, retrieval and selection hosts
+    for built in ("world fake", "explorer fake", "retriever phrase", "selector oracle", "grasper fake"):
+        assert f"] {built} " in text, built

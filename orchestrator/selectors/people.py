@@ -2,13 +2,13 @@
 in the browser page of `fetchcarry serve BATCH`). Both post the request as an ask in the batch's store
 (orchestrator/asks.py) and wait, bounded by `timeout_s`, for the choice.
 
-The selection host receives the store's URL and key prefix from the runner (FETCHCARRY_REDIS_URL and
-FETCHCARRY_STORE_PREFIX in its environment), so the person's UI and the waiting selector meet there.
+The selection host receives the batch's store from the runner (as a constructor argument, never through
+the environment: its URL may hold a password) and attaches it (`orchestrator.asks.attach_store`), so the
+person's UI and the waiting selector meet there.
 """
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 from plugins import Provided, hookimpl
@@ -27,13 +27,12 @@ class PersonSelector:
 
     def _open(self):
         if self._asks is None:
-            from orchestrator.asks import Asks
-            from orchestrator.store import Store
+            from orchestrator.asks import attached_asks
 
-            url = os.environ.get("FETCHCARRY_REDIS_URL")
-            if not url:
-                raise RuntimeError(f"the {self.channel} selector needs FETCHCARRY_REDIS_URL (set by the runner)")
-            self._asks = Asks(Store.connect(url, prefix=os.environ.get("FETCHCARRY_STORE_PREFIX", "fc")))
+            self._asks = attached_asks()
+            if self._asks is None:
+                raise RuntimeError(f"the {self.channel} selector needs the batch's store (the batch runner "
+                                   "gives it to the selection host)")
         return self._asks
 
     def select(self, request: SelectionRequest) -> Selection:
