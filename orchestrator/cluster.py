@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +23,9 @@ SAFE_RAY_ENV = {
     "RAY_DEDUP_LOGS": "0",
 }
 BOOTSTRAP_FILE = Path.home() / "ray_bootstrap_config.yaml"
+# Variables that may hold a secret (the Redis URL's password). Ray's processes inherit the environment of
+# the driver that starts them, so these are withheld while a local cluster starts.
+SECRET_ENV = ("FETCHCARRY_REDIS_URL",)
 
 
 class ClusterError(RuntimeError):
@@ -53,6 +58,7 @@ def _force_loopback() -> None:
 class RaySession:
     address: str
     started: bool  # True when this process started the cluster (and so stops it)
+    temp_dir: str | None = None  # Ray's folder of a cluster started here; removed when it stops
 
 
 @contextlib.contextmanager
@@ -61,7 +67,8 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     """Start a private local cluster (default) or join `address`; stop only what was started here.
 
     A fresh cluster is forced with address="local": plain `ray.init()` would silently join any cluster
-    already running on the machine. The temp dir is short because Ray's AF_UNIX paths must fit 107 bytes.
+    already running on the machine. The temp dir is short because Ray's AF_UNIX paths must fit 107 bytes;
+    this process made it, so this process removes it (logs included) once the cluster has stopped.
     """
     apply_safe_env()
     _ensure_render_env()
@@ -73,20 +80,48 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     if ray.is_initialized():  # e.g. a test session's shared cluster: reuse it, leave it running
         yield RaySession(address=ray.get_runtime_context().gcs_address, started=False)
         return
+    temp_dir = None
     try:
         if address:
             ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
         else:
             temp_dir = tempfile.mkdtemp(prefix="fcray", dir="/tmp")
-            ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
-                     object_store_memory=object_store_mb * 2**20, log_to_driver=False,
-                     _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
+            with _secrets_withheld():
+                ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+                         object_store_memory=object_store_mb * 2**20, log_to_driver=False,
+                         _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
     except (ConnectionError, ValueError, RuntimeError) as exc:
+        if ray.is_initialized():
+            ray.shutdown()
+        _remove_tree(temp_dir)
         raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {exc}") from None
     try:
-        yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address)
+        yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address, temp_dir=temp_dir)
     finally:
         ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
+        _remove_tree(temp_dir)
+
+
+@contextlib.contextmanager
+def _secrets_withheld() -> Iterator[None]:
+    """Start Ray without the secret-bearing variables in the environment its processes inherit."""
+    held = {k: os.environ.pop(k) for k in SECRET_ENV if k in os.environ}
+    try:
+        yield
+    finally:
+        os.environ.update(held)
+
+
+def _remove_tree(path: str | None) -> None:
+    """Remove Ray's temp dir; a worker that ray.shutdown() has just stopped may still be writing its last
+    log line, hence a few tries."""
+    if path is None:
+        return
+    for _ in range(20):
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.exists(path):
+            return
+        time.sleep(0.1)
 
 
 def project_on_pythonpath(root: str) -> None:

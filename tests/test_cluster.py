@@ -1,0 +1,41 @@
+"""Starting a private Ray cluster: no leftovers on disk, no secrets in the environment Ray's processes
+inherit."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Runs in a process of its own: the test session's shared cluster would be reused, not started.
+CHILD = """
+import json, os, psutil, ray
+from orchestrator.cluster import ray_session
+with ray_session(num_cpus=1) as session:
+    @ray.remote(num_cpus=0.1)
+    def worker_env():
+        return os.environ.get("FETCHCARRY_REDIS_URL")
+    seen = {"worker": ray.get(worker_env.remote()), "temp_dir": session.temp_dir,
+            "existed": os.path.isdir(session.temp_dir), "leaks": []}
+    for proc in psutil.Process().children(recursive=True):
+        if "SECRET-PW" in proc.environ().get("FETCHCARRY_REDIS_URL", ""):
+            seen["leaks"].append(proc.name())
+seen["driver_after"] = os.environ.get("FETCHCARRY_REDIS_URL")
+print(json.dumps(seen))
+"""
+
+
+def test_private_cluster_leaves_no_temp_dir_and_inherits_no_secret():
+    url = "redis://:SECRET-PW@127.0.0.1:1/0"
+    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=180, cwd=str(ROOT),
+                         env={**os.environ, "FETCHCARRY_REDIS_URL": url})
+    assert out.returncode == 0, out.stderr[-2000:]
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["existed"] and seen["temp_dir"].startswith("/tmp/fcray")
+    assert not os.path.exists(seen["temp_dir"]), "Ray's temp dir outlived the session that made it"
+    assert seen["worker"] is None and seen["leaks"] == []
+    assert seen["driver_after"] == url  # withheld from Ray only, not taken from the driver
