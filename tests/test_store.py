@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -12,6 +11,7 @@ from orchestrator.episode import new_record
 from orchestrator.store import StaleAttempt, Store, StoreError, redact
 from plugins import Registry
 from tests.factories import fake_specs
+from tests.store_audit import audit
 
 
 def _batch(store: Store, n: int = 3) -> str:
@@ -73,20 +73,8 @@ def test_everything_stored_is_json(store):
     batch = _batch(store, 2)
     attempt = store.claim(batch, "e000")
     store.finish(attempt, _done(store.record(batch, "e000")), {"ok": True})
-    for key in store.keys():
-        kind = store.r.type(key)
-        values = {
-            "string": lambda k: [store.r.get(k)],
-            "hash": lambda k: [v for f, v in store.r.hgetall(k).items() if f not in ("phase", "attempt")],
-            "list": lambda k: [json.dumps(v) for v in store.r.lrange(k, 0, -1)],
-            "zset": lambda k: [json.dumps(m) for m in store.r.zrange(k, 0, -1)],
-            "stream": lambda k: [f["event"] for _, f in store.r.xrange(k)],
-        }[kind](key)
-        for value in values:
-            if key.endswith(":counts"):
-                int(value)
-            else:
-                json.loads(value)
+    seen = audit(store)
+    assert {"string", "hash", "list", "zset", "stream"} <= set(seen), seen  # every type was there to check
 
 
 def test_events_are_ordered_and_pageable(store):
