@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -26,6 +27,7 @@ BOOTSTRAP_FILE = Path.home() / "ray_bootstrap_config.yaml"
 # Variables that may hold a secret (the Redis URL's password). Ray's processes inherit the environment of
 # the driver that starts them, so these are withheld while a local cluster starts.
 SECRET_ENV = ("FETCHCARRY_REDIS_URL",)
+_URL_PASSWORD = re.compile(r"(://[^:/@\s]*:)[^@\s]+@")
 
 
 class ClusterError(RuntimeError):
@@ -83,7 +85,8 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     temp_dir = None
     try:
         if address:
-            ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
+            with _secrets_withheld():
+                ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
         else:
             temp_dir = tempfile.mkdtemp(prefix="fcray", dir="/tmp")
             with _secrets_withheld():
@@ -104,11 +107,18 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
 
 @contextlib.contextmanager
 def _secrets_withheld() -> Iterator[None]:
-    """Start Ray without the secret-bearing variables in the environment its processes inherit."""
+    """Start or join Ray without secrets: the secret-bearing variables are kept out of the environment its
+    processes inherit, and passwords in URLs are masked in the driver's command line, which Ray records
+    as the job's entrypoint (shown by `ray list jobs` and the dashboard) — `--redis-url` may hold one."""
+    from ray._private import utils
+
     held = {k: os.environ.pop(k) for k in SECRET_ENV if k in os.environ}
+    entrypoint = utils.get_entrypoint_name
+    utils.get_entrypoint_name = lambda: _URL_PASSWORD.sub(r"\1***@", entrypoint())
     try:
         yield
     finally:
+        utils.get_entrypoint_name = entrypoint
         os.environ.update(held)
 
 

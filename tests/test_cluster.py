@@ -1,5 +1,5 @@
 """Starting a private Ray cluster: no leftovers on disk, no secrets in the environment Ray's processes
-inherit."""
+inherit nor in the job's recorded entrypoint."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ with ray_session(num_cpus=1) as session:
     for proc in psutil.Process().children(recursive=True):
         if "SECRET-PW" in proc.environ().get("FETCHCARRY_REDIS_URL", ""):
             seen["leaks"].append(proc.name())
+    seen["entrypoints"] = [job["Entrypoint"] for job in ray._private.state.jobs()]
 seen["driver_after"] = os.environ.get("FETCHCARRY_REDIS_URL")
 print(json.dumps(seen))
 """
@@ -31,11 +32,13 @@ print(json.dumps(seen))
 
 def test_private_cluster_leaves_no_temp_dir_and_inherits_no_secret():
     url = "redis://:SECRET-PW@127.0.0.1:1/0"
-    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=180, cwd=str(ROOT),
-                         env={**os.environ, "FETCHCARRY_REDIS_URL": url})
+    out = subprocess.run([sys.executable, "-c", CHILD, "--redis-url", url], capture_output=True, text=True,
+                         timeout=180, cwd=str(ROOT), env={**os.environ, "FETCHCARRY_REDIS_URL": url})
     assert out.returncode == 0, out.stderr[-2000:]
     seen = json.loads(out.stdout.strip().splitlines()[-1])
     assert seen["existed"] and seen["temp_dir"].startswith("/tmp/fcray")
     assert not os.path.exists(seen["temp_dir"]), "Ray's temp dir outlived the session that made it"
     assert seen["worker"] is None and seen["leaks"] == []
+    # Ray records the driver's command line as the job's entrypoint; `ray list jobs` and dashboards show it
+    assert len(seen["entrypoints"]) == 1 and "--redis-url redis://:***@127.0.0.1:1/0" in seen["entrypoints"][0]
     assert seen["driver_after"] == url  # withheld from Ray only, not taken from the driver
