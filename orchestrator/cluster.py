@@ -101,7 +101,9 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     try:
         yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address, temp_dir=temp_dir)
     finally:
+        processes = _cluster_processes(temp_dir)
         ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
+        _outlive(processes)
         _remove_tree(temp_dir)
 
 
@@ -122,9 +124,39 @@ def _secrets_withheld() -> Iterator[None]:
         os.environ.update(held)
 
 
+def _cluster_processes(temp_dir: str | None) -> list:
+    """The processes of the cluster this driver started: its children whose command line names the
+    cluster's temp dir (GCS, raylet, monitors), and their descendants (workers, agents)."""
+    if temp_dir is None:
+        return []
+    import psutil
+
+    found = []
+    for child in psutil.Process().children():
+        try:
+            if any(temp_dir in arg for arg in child.cmdline()):
+                found += [child, *child.children(recursive=True)]
+        except psutil.Error:
+            continue
+    return found
+
+
+def _outlive(processes: list, timeout_s: float = 10.0) -> None:
+    """Wait for the cluster's processes to end. ray.shutdown() stops its daemons, but workers and agents
+    exit on their own a moment later, and one still running can recreate folders under the temp dir
+    after it was removed. Stragglers are killed: this driver started every one of them (psutil's handles
+    check the start time, so a reused PID is never hit)."""
+    import psutil
+
+    _, alive = psutil.wait_procs(processes, timeout=timeout_s)
+    for proc in alive:
+        with contextlib.suppress(psutil.Error):
+            proc.kill()
+    psutil.wait_procs(alive, timeout=2.0)
+
+
 def _remove_tree(path: str | None) -> None:
-    """Remove Ray's temp dir; a worker that ray.shutdown() has just stopped may still be writing its last
-    log line, hence a few tries."""
+    """Remove Ray's temp dir (a few tries: a file may appear while the tree is walked)."""
     if path is None:
         return
     for _ in range(20):
