@@ -1,10 +1,12 @@
-"""The embedded server: append-only persistence across restarts, sharing, adoption, stopping by PID."""
+"""The embedded server: append-only persistence across restarts, sharing, adoption of a verified orphan,
+stopping by handle."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
+import subprocess
 import time
 
 import pytest
@@ -60,6 +62,36 @@ def test_second_process_shares_and_orphan_is_adopted(work_dir):
     owner._server._process.wait(timeout=5)
     assert not _alive(info["server_pid"]) or owner._server._process.poll() is not None
     owner._server._process = None
+
+
+@pytest.mark.parametrize("forged", ["pid-only", "pid-and-identity"])
+def test_recorded_pid_of_an_unrelated_process_is_never_killed(work_dir, forged):
+    """The owner died and the recorded server PID now belongs to someone else's process (here a `sleep`
+    this test started): the heir connects, but signals nothing. "pid-only": only the PID changed;
+    "pid-and-identity": the file also carries that process's own command line and start time, so only
+    the server's own report of its PID tells them apart."""
+    import psutil
+
+    owner = EmbeddedRedis(work_dir)
+    url = owner.start()
+    bystander = subprocess.Popen(["sleep", "60"])
+    try:
+        info = json.loads(owner.info_path.read_text())
+        info.update(owner_pid=2**22 + 12345, server_pid=bystander.pid)
+        if forged == "pid-and-identity":
+            proc = psutil.Process(bystander.pid)
+            info.update(server_cmdline=proc.cmdline(), server_started=proc.create_time())
+        owner.info_path.write_text(json.dumps(info))
+        heir = EmbeddedRedis(work_dir)
+        assert heir.start() == url
+        heir.stop()
+        time.sleep(0.2)
+        assert bystander.poll() is None, "an unrelated process was signalled"
+        assert Store.connect(url).batch_ids() == []  # and the real server was left alone too
+    finally:
+        bystander.kill()
+        bystander.wait()
+        owner.stop()
 
 
 def test_unwritable_run_dir_is_a_store_error(tmp_path):
