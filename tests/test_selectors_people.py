@@ -152,7 +152,9 @@ CHROMIUM = shutil.which("chromium")
 CHROMEDRIVER = shutil.which("chromedriver")
 
 
-@pytest.mark.skipif(not (CHROMIUM and CHROMEDRIVER), reason="needs Debian's chromium and chromium-driver")
+@pytest.mark.skipif(not (CHROMIUM and CHROMEDRIVER), reason=(
+    "needs Debian's chromium and chromium-driver on PATH, not found: `make setup` installs them with apt-get "
+    "when run as root where a package mirror answers (scripts/setup-browser.sh says what it did)"))
 def test_web_selector_in_headless_chromium(embedded_redis_url, store_factory, work_dir):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
