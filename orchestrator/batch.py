@@ -10,7 +10,7 @@ from typing import Any
 
 from orchestrator.episode import EpisodeSpec, PluginChoice, SpecError, new_record, validate_spec
 from orchestrator.store import Store
-from plugins import Registry
+from plugins import Registry, config_hash
 from plugins.roles import ROLES
 
 SPEC_SCHEMA = 1
@@ -50,6 +50,8 @@ def read_spec_file(path: Path) -> dict[str, Any]:
 def plugin_choices(from_file: dict[str, Any], overrides: dict[str, str | None],
                    configs: dict[str, dict[str, Any]] | None = None) -> dict[str, PluginChoice]:
     """One choice per role: CLI flag, else the spec file, else the built-in default."""
+    if not isinstance(from_file, dict):
+        raise SpecError(f"plugins must be an object of role: choice, got {from_file!r:.80}")
     choices: dict[str, PluginChoice] = {}
     for role in ROLES:
         given = from_file.get(role) or {}
@@ -57,10 +59,10 @@ def plugin_choices(from_file: dict[str, Any], overrides: dict[str, str | None],
             given = {"name": given}
         if not isinstance(given, dict):
             raise SpecError(f"plugins.{role} must be a name or {{'name': ..., 'config': {{...}}}}")
+        if not isinstance(given.get("config") or {}, dict):
+            raise SpecError(f"plugins.{role}.config must be an object")
         name = overrides.get(role) or given.get("name") or DEFAULT_PLUGINS[role]
         config = {**(given.get("config") or {}), **((configs or {}).get(role) or {})}
-        if not isinstance(config, dict):
-            raise SpecError(f"plugins.{role}.config must be an object")
         choices[role] = PluginChoice(name, config)
     return choices
 
@@ -88,13 +90,49 @@ def episodes_from_spec(data: dict[str, Any], choices: dict[str, PluginChoice], k
                 instruction=ep["instruction"], target=ep["target"], receptacle=ep["receptacle"],
                 plugins=choices, k=ep.get("k", default_k), target_phrase=ep.get("target_phrase", ""),
                 receptacle_phrase=ep.get("receptacle_phrase", ""),
-                min_visible_pixels=int(ep.get("min_visible_pixels", data.get("min_visible_pixels", 1))))
+                min_visible_pixels=ep.get("min_visible_pixels", data.get("min_visible_pixels", 1)))
         except KeyError as exc:
             raise SpecError(f"episodes[{i}] lacks {exc.args[0]!r}") from None
         specs.append(validate_spec(spec))
     if not specs:
         raise SpecError("the batch has no episodes")
+    first: dict[str, int] = {}
+    for i, spec in enumerate(specs):
+        if spec.episode_id in first:
+            raise SpecError(f"episode id {spec.episode_id!r} is used twice (episodes[{first[spec.episode_id]}] "
+                            f"and episodes[{i}]); ids must be unique in a batch")
+        first[spec.episode_id] = i
     return specs
+
+
+def check_entities(registry: Registry, specs: list[EpisodeSpec]) -> None:
+    """Raise SpecError naming the episode and the id when an episode's world is unknown, or its target is
+    not an object or its receptacle not a receptacle of that world: now, before Ray starts, rather than
+    after minutes of exploring. Worlds whose plugin cannot list its entities (`entities` is optional in the
+    role's contract) are not checked."""
+    loaders: dict[tuple[str, str], object] = {}
+    known: dict[tuple[str, str, str], dict[str, list[str]] | None] = {}
+    for spec in specs:
+        choice = spec.plugins["world"]
+        key = (choice.name, config_hash(choice.config))
+        if key not in loaders:
+            loaders[key] = registry.create("world", choice.name, choice.config)
+        loader = loaders[key]
+        if (*key, spec.world_id) not in known:
+            try:
+                known[(*key, spec.world_id)] = loader.entities(spec.world_id) if hasattr(loader, "entities") \
+                    else None
+            except ValueError as exc:  # WorldError, WorldSpecError: unknown or unreadable world
+                raise SpecError(f"episode {spec.episode_id!r}: {exc}") from None
+        entities = known[(*key, spec.world_id)]
+        if entities is None:
+            continue
+        for field, kind in (("target", "objects"), ("receptacle", "receptacles")):
+            value = getattr(spec, field)
+            if value not in entities[kind]:
+                some = ", ".join(entities[kind][:8]) + (", ..." if len(entities[kind]) > 8 else "")
+                raise SpecError(f"episode {spec.episode_id!r}: {field} {value!r} is not one of the {kind} of "
+                                f"world {spec.world_id!r} ({some})")
 
 
 def create_batch(store: Store, registry: Registry, specs: list[EpisodeSpec], meta: dict[str, Any]) -> str:

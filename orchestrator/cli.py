@@ -20,6 +20,7 @@ from rich.table import Table
 
 from orchestrator.batch import (
     check_choices,
+    check_entities,
     create_batch,
     episodes_from_spec,
     plugin_choices,
@@ -213,6 +214,7 @@ def run(
     specs = [dataclasses.replace(s, record=True) if i < record else s for i, s in enumerate(specs)]
     registry = Registry()
     check_choices(registry, choices)
+    check_entities(registry, specs)
     path = run_dir(run_dir_opt)
     with open_store(path, redis_url) as store:
         batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file or ""),

@@ -89,6 +89,8 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
         _fail("--envs must be >= 1")
     if workers < 0:
         _fail("--workers must be >= 0")
+    if instructions < 1:
+        _fail("--instructions must be >= 1")
     if seed < 0 or seed > 9999:
         _fail("--seed must be between 0 and 9999")
     if out.exists() and not out.is_dir():

@@ -22,6 +22,9 @@ TERMINAL = ("done", "failed")
 SIM_PHASES = ("navigating", "grasping", "placing")
 MAX_INSTRUCTION_CHARS = 1000
 LATIN = re.compile(r"[A-Za-z]")
+# Episode and world ids become parts of Redis keys (':' separates them) and of file paths (caches,
+# recordings): no separators, no '..', no spaces.
+SAFE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,199}")
 
 
 class SpecError(ValueError):
@@ -71,6 +74,16 @@ def validate_spec(spec: EpisodeSpec) -> EpisodeSpec:
         value = getattr(spec, name)
         if not isinstance(value, str) or not value.strip():
             raise SpecError(f"{where}: {name} must be a non-empty string")
+    for name in ("episode_id", "world_id"):
+        if not SAFE_ID.fullmatch(getattr(spec, name)):
+            raise SpecError(f"{where}: {name} {getattr(spec, name)!r} may hold only letters, digits, '_', '.' "
+                            "and '-' (starting with a letter or digit, at most 200)")
+    for name in ("target_phrase", "receptacle_phrase"):
+        if not isinstance(getattr(spec, name), str):
+            raise SpecError(f"{where}: {name} must be a string, got {getattr(spec, name)!r}")
+    mvp = spec.min_visible_pixels
+    if isinstance(mvp, bool) or not isinstance(mvp, int) or mvp < 1:
+        raise SpecError(f"{where}: min_visible_pixels must be an integer >= 1, got {mvp!r}")
     if not isinstance(spec.instruction, str) or not spec.instruction.strip():
         raise SpecError(f"{where}: instruction is empty")
     if not LATIN.search(spec.instruction):

@@ -2,9 +2,10 @@
 their process or break their contract. Loaded through FETCHCARRY_PLUGINS=tests.doubles, the same way a
 user adds an unpackaged plugin module.
 
-Conventions of the fake world: world ids look like "w<N>"; entity ids are plain strings; the explorer
-makes `images` records per world where image i shows entity `obj<i % 4>` and `rec<i % 3>`; the `phrase`
-retriever ranks images that show the entity named by the query phrase first. Retrievers never get
+Conventions of the fake world: world ids look like "w<N>"; its objects are obj0-obj3 and its receptacles
+rec0-rec2 (`entities`); the explorer makes `images` records per world where image i shows entity
+`obj<i % 4>` and `rec<i % 3>`; the `phrase` retriever ranks images that show the entity named by the query
+phrase first. Retrievers never get
 `visible` (the hosts strip it), so it "sees" by that convention, from the image id's index.
 """
 
@@ -43,6 +44,11 @@ class FakeWorlds:
         if not world_id.startswith("w"):
             raise ValueError(f"fake world ids start with 'w', got {world_id!r}")
         return FakeWorld(world_id, self.config)
+
+    def entities(self, world_id: str) -> dict[str, list[str]]:
+        if not world_id.startswith("w"):
+            raise ValueError(f"fake world ids start with 'w', got {world_id!r}")
+        return {"objects": [f"obj{i}" for i in range(4)], "receptacles": [f"rec{i}" for i in range(3)]}
 
     def close(self) -> None:
         pass

@@ -1,5 +1,7 @@
-"""Bad input, through the CLI: each case is one clear `error:` line, exit code 2, no traceback, and the
-store stays usable (a good run afterwards in the same run dir is unaffected)."""
+"""Bad input, through the CLI: each case is one clear `error:` line, exit code 2, no traceback, nothing
+half-written (no batch in the store, no dataset folder), and the store stays usable (a good run afterwards
+in the same run dir is unaffected). Ids are checked against the worlds before any work: a target that is
+not in its world would otherwise show only after exploring, as "no target image selected"."""
 
 from __future__ import annotations
 
@@ -87,6 +89,11 @@ def _world_bad(d, w):
 
 def _instructions_bad(d, w):
     (w / "instructions.json").write_text(json.dumps({"nope": []}))
+
+
+def _target_not_in_world(d, w):
+    (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": [
+        {"id": "i0", "instruction": "bring the ghost to the table", "target_id": "ghost", "receptacle_id": "rec0"}]}))
 
 
 def _test_split_empty(d):
@@ -198,6 +205,48 @@ CASES = [
      "does not exist"),
     ("dataset-build-zero-envs",
      lambda s: ["dataset", "build", "--envs", "0", "--seed", "1", "--out", str(s["root"] / "ds")], "--envs"),
+    ("dataset-build-zero-instructions",
+     lambda s: ["dataset", "build", "--envs", "1", "--instructions", "0", "--out", str(s["root"] / "ds")],
+     "--instructions must be >= 1"),
+    # ids: unique in the batch, safe in keys and paths, and present in their world (checked before any work)
+    ("duplicate-episode-ids", lambda s: ["run", s["spec"]("p.json", _spec(episodes=[_episode(), _episode()]))],
+     "episode id 'e0' is used twice (episodes[0] and episodes[1])"),
+    ("episode-id-unsafe", lambda s: ["run", s["spec"]("q.json", _spec(episodes=[_episode(id="../e0")]))],
+     "episode_id '../e0' may hold only letters, digits"),
+    ("world-id-unsafe", lambda s: ["run", s["spec"]("r.json", _spec(episodes=[_episode(world_id="w0/../../x")]))],
+     "world_id 'w0/../../x' may hold only letters, digits"),
+    ("target-not-in-world", lambda s: ["run", s["spec"]("s.json", _spec(episodes=[_episode(target="obj9")]))],
+     "episode 'e0': target 'obj9' is not one of the objects of world 'w0' (obj0, obj1, obj2, obj3)"),
+    ("receptacle-not-in-world",
+     lambda s: ["run", s["spec"]("t.json", _spec(episodes=[_episode(receptacle="rec7")]))],
+     "episode 'e0': receptacle 'rec7' is not one of the receptacles of world 'w0'"),
+    ("target-is-a-receptacle", lambda s: ["run", s["spec"]("u.json", _spec(episodes=[_episode(target="rec1")]))],
+     "target 'rec1' is not one of the objects"),
+    ("unknown-world", lambda s: ["run", s["spec"]("v.json", _spec(episodes=[_episode(world_id="x0")]))],
+     "episode 'e0': fake world ids start with 'w', got 'x0'"),
+    ("procedural-target-not-in-world",
+     lambda s: ["run", s["spec"]("w.json", _spec(plugins=_plugins(world="procedural"),
+                                                 episodes=[_episode(world_id="w1", target="red_mug")]))],
+     "episode 'e0': target 'red_mug' is not one of the objects of world 'w1' (obj0, obj1,"),
+    ("procedural-unknown-world",
+     lambda s: ["run", s["spec"]("x.json", _spec(plugins=_plugins(world="procedural"),
+                                                 episodes=[_episode(world_id="kitchen")]))],
+     "episode 'e0': unknown world 'kitchen': expected a dataset world or 'w<seed>'"),
+    ("dataset-target-not-in-world", lambda s: ["run", "--dataset", s["dataset"]("m6", _target_not_in_world)],
+     "episode 'w1-i0': target 'ghost' is not one of the objects of world 'w1'"),
+    # shapes a JSON spec can get wrong without a traceback
+    ("plugins-not-object", lambda s: ["run", s["spec"]("y.json", _spec(plugins="oops"))],
+     "plugins must be an object of role: choice"),
+    ("plugin-config-not-object",
+     lambda s: ["run", s["spec"]("z.json", _spec(plugins=_plugins(retriever={"name": "phrase", "config": [1]})))],
+     "plugins.retriever.config must be an object"),
+    ("min-visible-pixels-text",
+     lambda s: ["run", s["spec"]("aa.json", _spec(episodes=[_episode(min_visible_pixels="x")]))],
+     "min_visible_pixels must be an integer >= 1, got 'x'"),
+    ("min-visible-pixels-0", lambda s: ["run", s["spec"]("ab.json", _spec(min_visible_pixels=0))],
+     "min_visible_pixels must be an integer >= 1, got 0"),
+    ("phrase-not-text", lambda s: ["run", s["spec"]("ac.json", _spec(episodes=[_episode(target_phrase=5)]))],
+     "target_phrase must be a string, got 5"),
 ]
 
 
@@ -211,6 +260,8 @@ def test_bad_input_is_one_clear_line(space, build, message):
     assert "Traceback" not in result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr
+    if args[:2] == ["dataset", "build"]:
+        assert not Path(args[args.index("--out") + 1]).exists()  # nothing half-built
 
 
 def test_wrong_redis_password(space, tmp_path):

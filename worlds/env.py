@@ -1,4 +1,5 @@
-"""One registered ManiSkill env that builds any WorldSpec, the `World` handle skills drive, and its loader.
+"""One registered ManiSkill env that builds any WorldSpec and the `World` handle skills drive (its loader,
+`WorldLoader`, lives in worlds/loader.py and is re-exported here).
 
 Why one env for all worlds: the renderer (lavapipe here) costs seconds to start and shaders compile on first
 use; a world switch is `env.reset(options={"reconfigure": True, "world": spec})`, which rebuilds only the
@@ -11,7 +12,6 @@ only the head camera is used and each camera costs render time). CPU simulation 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,13 +33,13 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 from plugins.roles.worlds import WorldError  # noqa: E402
 from plugins.types import Pose2D  # noqa: E402
 from worlds import catalog, textures, visuals  # noqa: E402
-from worlds.spec import Receptacle, WorldObject, WorldSpec, validate  # noqa: E402
+from worlds.loader import CAMERA_SIZE, WORLD_ID, WorldLoader  # noqa: E402, F401 (re-exported)
+from worlds.spec import Receptacle, WorldObject, WorldSpec  # noqa: E402
 
 ENV_ID = "FetchCarryHome-v1"
 AGENT_UID = "fetch_headcam"
 HEAD_CAMERA = "fetch_head"
 HEAD_FOV = 1.3  # radians, vertical; wide enough that a view shows several pieces of furniture
-CAMERA_SIZE = 320  # square head images; see worlds/README.md (render cost vs pixels)
 CEILING_HEIGHT = 2.4
 AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
@@ -374,61 +374,3 @@ class World:
     def per_scene_labels(self) -> dict[int, str]:
         """Renderer segmentation id -> entity id (robot, walls and floor are absent: background)."""
         return {int(a.per_scene_id[0]): eid for eid, a in self.base.entity_actors.items()}
-
-
-WORLD_ID = re.compile(r"^w(\d{1,12})$")
-
-
-class WorldLoader:
-    """Loads worlds by id into one long-lived env (built on first use).
-
-    A world id is either found as `<dataset>/worlds/<id>/world.json` (config `dataset`), or is `w<seed>` and
-    generated from that seed with the generator params in config `params`.
-    """
-
-    def __init__(self, config: dict[str, Any] | None = None):
-        config = config or {}
-        self.dataset = Path(config["dataset"]) if config.get("dataset") else None
-        self.params = config.get("params") or {}
-        self.camera_size = int(config.get("camera_size", CAMERA_SIZE))
-        self.env = None
-        self.world: World | None = None
-
-    def spec(self, world_id: str) -> WorldSpec:
-        if self.dataset is not None:
-            path = self.dataset / "worlds" / world_id / "world.json"
-            if path.is_file():
-                return validate(WorldSpec.from_json(path.read_text()))
-        m = WORLD_ID.match(world_id)
-        if not m:
-            where = f" in {self.dataset}" if self.dataset else ""
-            raise WorldError(f"unknown world {world_id!r}{where}: expected a dataset world or 'w<seed>'")
-        from worlds.generator import GeneratorParams, generate
-
-        return generate(int(m.group(1)), world_id, GeneratorParams.from_dict(self.params))
-
-    def load(self, world_id: str) -> World:
-        return self.load_spec(self.spec(world_id))
-
-    def load_spec(self, spec: WorldSpec) -> World:
-        """Build `spec` (validated first), reusing the env and its renderer when one exists."""
-        validate(spec)
-        if self.env is None:
-            import gymnasium as gym
-
-            self.env = gym.make(ENV_ID, world=spec, obs_mode="none", render_mode=None, sim_backend="cpu",
-                                sensor_configs=dict(width=self.camera_size, height=self.camera_size))
-            self.env.reset(seed=spec.seed)
-            # First capture compiles the shaders (seconds on lavapipe): pay it here, once per process,
-            # so that exploration timings are steady.
-            self.env.unwrapped.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-            self.env.unwrapped._sensors[HEAD_CAMERA].camera._render_cameras[0].take_picture()
-        else:
-            self.env.reset(seed=spec.seed, options={"reconfigure": True, "world": spec})
-        self.world = World(self.env, spec)
-        return self.world
-
-    def close(self) -> None:
-        if self.env is not None:
-            self.env.close()
-            self.env = None

@@ -1,8 +1,8 @@
 """The built-in `world` and `explorer` plugins, registered through the `fetchcarry.plugins` entry-point
 group exactly like third-party ones (pyproject: `worlds = "worlds.plugin"`).
 
-- world `procedural`: `WorldLoader(config)`; config `dataset` (a dataset dir whose `worlds/<id>/world.json`
-  are loaded), `params` (generator knobs for `w<seed>` ids), `camera_size`.
+- world `procedural`: `WorldLoader(config)` (worlds/loader.py); config `dataset` (a dataset dir whose
+  `worlds/<id>/world.json` are loaded), `params` (generator knobs for `w<seed>` ids), `camera_size`.
 - explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`,
   `close_views` (per receptacle), or
   `dataset` (read the dataset's stored exploration of the world instead of rendering).
@@ -16,7 +16,7 @@ from plugins import Provided, hookimpl
 
 
 def _world_loader(config):
-    from worlds.env import WorldLoader
+    from worlds.loader import WorldLoader  # the simulator is imported on the first load
 
     return WorldLoader(config)
 

@@ -23,6 +23,14 @@ class WorldLoader(Protocol):
     def close(self) -> None:
         """Release simulator resources. Called once when the host shuts down."""
 
+    def entities(self, world_id: str) -> dict[str, list[str]]:
+        """Optional. `{"objects": [...], "receptacles": [...]}`: the entity ids of world `world_id`, without
+        building it. Lets the CLI refuse an episode whose target or receptacle is not in its world before
+        any work (else the mistake shows only after exploring, as "no target image selected"). Raises
+        `WorldError` for an unknown world. The CLI builds the loader in its own process to ask this, so a
+        loader's constructor should be cheap, leaving the simulator to `load`.
+        """
+
 
 class WorldError(ValueError):
     """The world cannot be built: unknown id, invalid spec, missing asset."""
