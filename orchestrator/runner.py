@@ -4,7 +4,11 @@ The driver runs one asyncio task per world host; each takes the next unfinished 
 the store and walks its phases, writing the record at every phase. Faults are handled here, in one place:
 - a host process dies (kill -9, OOM): Ray restarts the actor; the episode gets a new attempt that resumes
   after its last durable phase (the store's attempt numbers make the dead attempt's writes void);
-- a phase runs past its timeout: the host is killed (so it is restarted clean) and the episode fails;
+- a phase runs past its timeout: the host is killed (so it is restarted clean) and the episode fails.
+  The retrieval and selection hosts serve every worker: a call to one waits at a gate (one call at a time
+  for the single-threaded retrieval host, `selection_threads` for the selection host) before its clock
+  starts, so waiting behind another worker's hung call costs nothing; and a call killed because another
+  worker's timeout killed the shared host is sent again, spending no attempt;
 - a plugin raises or breaks its contract: that episode fails with the reason, the batch goes on.
 """
 
@@ -60,6 +64,17 @@ class _HostDied(Exception):
     pass
 
 
+@dataclass
+class _Shared:
+    """A host every worker calls: the gate its calls pass, its process id, how many times a timeout
+    killed it, and whether it answers (cleared from such a kill until Ray has restarted it)."""
+
+    gate: asyncio.Semaphore
+    pid: int
+    kills: int = 0
+    ready: asyncio.Event = field(default_factory=asyncio.Event)
+
+
 def _runtime_env(work_dir: str) -> dict[str, Any]:
     env = {k: os.environ[k] for k in ACTOR_ENV if k in os.environ}
     if env.get("FETCHCARRY_TRACE_HOOKS") == "1":
@@ -84,6 +99,7 @@ class BatchRunner:
         self.cfg = config
         self.on_finish = on_finish or (lambda episode_id, outcome: None)
         self.world_hosts: list[Any] = []
+        self.shared: dict[int, _Shared] = {}  # id(actor handle) -> its gate, for the shared hosts
         self.startup_s = 0.0  # time to start the hosts, apart from episode work (benchmarks subtract it)
 
     # --- actors -----------------------------------------------------------------------------------
@@ -99,7 +115,8 @@ class BatchRunner:
             num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
             runtime_env=env).remote(self.store.url, self.store.base)
         # Wait until every host answers, so a host that cannot start fails here, before any episode.
-        ray.get([h.pid.remote() for h in [*self.world_hosts, self.retrieval_host, self.selection_host]])
+        *_, self._retrieval_pid, self._selection_pid = ray.get(
+            [h.pid.remote() for h in [*self.world_hosts, self.retrieval_host, self.selection_host]])
 
     def _stop_hosts(self) -> None:
         for actor in [*self.world_hosts, self.retrieval_host, self.selection_host]:
@@ -118,6 +135,11 @@ class BatchRunner:
         return self.store.counts(self.batch_id)
 
     async def _run(self) -> None:
+        self.shared = {id(self.retrieval_host): _Shared(asyncio.Semaphore(1), self._retrieval_pid),
+                       id(self.selection_host): _Shared(asyncio.Semaphore(self.cfg.selection_threads),
+                                                        self._selection_pid)}
+        for shared in self.shared.values():
+            shared.ready.set()
         queue: asyncio.Queue[str] = asyncio.Queue()
         for episode_id, phase in self.store.phases(self.batch_id).items():
             if phase not in ("done", "failed"):
@@ -169,7 +191,22 @@ class _Attempt:
         self.recording = False
 
     async def _call(self, phase: str, actor: Any, method: str, *args: Any) -> Any:
-        """Call `actor.method(*args)` under the phase's timeout; a hung actor is killed (Ray restarts it)."""
+        """Call `actor.method(*args)` under the phase's timeout; a hung actor is killed (Ray restarts it).
+        On a shared host, through its gate, and again when another worker's timeout killed the host."""
+        shared = self.runner.shared.get(id(actor))
+        if shared is None:
+            return await self._call_once(phase, actor, method, args, None)
+        while True:
+            async with shared.gate:
+                await shared.ready.wait()
+                kills = shared.kills
+                try:
+                    return await self._call_once(phase, actor, method, args, shared)
+                except _HostDied:
+                    if shared.kills == kills:  # the host died by itself: this attempt is over
+                        raise
+
+    async def _call_once(self, phase: str, actor: Any, method: str, args: tuple, shared: _Shared | None) -> Any:
         ref = getattr(actor, method).remote(*args)
         try:
             return await asyncio.wait_for(ref, timeout=self.runner.cfg.timeouts[phase])
@@ -180,8 +217,29 @@ class _Attempt:
         except RayActorError as exc:
             raise _HostDied(f"host died during {phase}: {str(exc).splitlines()[0][:300]}") from None
         except TimeoutError:
+            if shared is not None:
+                shared.kills += 1  # before the kill: the calls it ends must see why they ended
+                shared.ready.clear()
             ray.kill(actor, no_restart=False)
+            if shared is not None:
+                await self._restarted(actor, shared, self.runner.cfg.timeouts[phase])
             raise _PhaseFailed(f"timed out after {self.runner.cfg.timeouts[phase]:g} s") from None
+
+    @staticmethod
+    async def _restarted(actor: Any, shared: _Shared, within_s: float) -> None:
+        """Wait until a shared host killed here answers from its new process. Until then a call could
+        still reach the dying one (Ray learns of the death a moment after the kill) and fail for nothing."""
+        end = time.monotonic() + within_s
+        while time.monotonic() < end:
+            try:
+                pid = await asyncio.wait_for(actor.pid.remote(), timeout=max(0.1, end - time.monotonic()))
+                if pid != shared.pid:
+                    shared.pid = pid
+                    break
+            except (RayActorError, TimeoutError):
+                pass
+            await asyncio.sleep(0.1)
+        shared.ready.set()
 
     async def run(self) -> str:
         start = resume_phase(self.record)

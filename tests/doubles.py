@@ -125,6 +125,36 @@ class MalformedRetriever:
         return {"not": "a list of rankings"}
 
 
+class HangingRetriever:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def rank(self, queries, images, k):
+        time.sleep(3600)
+
+
+class HangingSelector:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def select(self, request):
+        time.sleep(3600)
+
+
+class SlowSelector:
+    """The oracle, after `sleep_s`: a selection that is still in flight when another worker's times out."""
+
+    def __init__(self, config: dict[str, Any]):
+        from orchestrator.selectors.automatic import OracleSelector
+
+        self.sleep_s = float(config.get("sleep_s", 1.0))
+        self.oracle = OracleSelector({})
+
+    def select(self, request):
+        time.sleep(self.sleep_s)
+        return self.oracle.select(request)
+
+
 class Navigator:
     def __init__(self, config: dict[str, Any]):
         pass
@@ -208,7 +238,12 @@ def fetchcarry_explorers():
 def fetchcarry_retrievers():
     return [Provided("phrase", PhraseRetriever), Provided("raising", RaisingRetriever),
             Provided("recording", RecordingRetriever, required=("out",)),
-            Provided("malformed", MalformedRetriever)]
+            Provided("malformed", MalformedRetriever), Provided("hang", HangingRetriever)]
+
+
+@hookimpl
+def fetchcarry_selectors():
+    return [Provided("hang", HangingSelector), Provided("slow", SlowSelector)]
 
 
 @hookimpl

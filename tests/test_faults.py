@@ -22,6 +22,29 @@ from tests.factories import assert_exactly_once, fake_specs
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
 
+@pytest.mark.parametrize("phase, hung, others", [
+    ("retrieving", {"retriever": "hang"}, {}),
+    ("selecting", {"selector": "hang"}, {"selector": ("slow", {"sleep_s": 2.5})}),
+])
+def test_a_timeout_on_a_shared_host_costs_other_workers_nothing(embedded_redis_url, store_factory, work_dir,
+                                                                 phase, hung, others):
+    """Two workers; one episode hangs in a phase served by the one shared host (retrieval or selection).
+    Its timeout kills that host, which is the only way to stop a hung call; the other worker's calls,
+    queued behind it or in flight on the host's other threads, must neither fail nor spend an attempt."""
+    store = store_factory(embedded_redis_url)
+    specs = fake_specs(1, **hung) + [type(s)(**{**s.__dict__, "episode_id": f"other{i}"})
+                                     for i, s in enumerate(fake_specs(4, **others))]
+    timeouts = {"exploring": 60, "retrieving": 60, "selecting": 60, "navigating": 60, "grasping": 60,
+                "placing": 60, phase: 4}
+    batch = create_batch(store, Registry(), specs, {})
+    counts = BatchRunner(store, batch, RunConfig(work_dir=work_dir, workers=2, timeouts=timeouts)).run()
+    assert counts == {"failed": 1, "done": 4}
+    assert store.result(batch, "e000")["failure"] == {"phase": phase, "reason": "timed out after 4 s"}
+    for i in range(4):
+        result = store.result(batch, f"other{i}")
+        assert result["outcome"] == "done" and result["attempt"] == 1, (i, result)
+
+
 
 def test_kill_9_retrieval_host(embedded_redis_url, store_factory, work_dir):
     store = store_factory(embedded_redis_url)
