@@ -71,7 +71,7 @@ def test_plugins_list_shows_builtins_and_test_plugins():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--selector", "nosuch"], "unknown selector 'nosuch'; available: oracle, terminal, top1, web"),
+    (["--selector", "nosuch"], "unknown selector 'nosuch'; available: hang, oracle, slow, terminal, top1, web"),
     (["--workers", "0"], "--workers must be a positive integer, got 0"),
     (["--k", "-1"], "--k must be a positive integer, got -1"),
     (["--phase-timeout", "flying=3"], "--phase-timeout: unknown phase 'flying'"),
