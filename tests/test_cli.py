@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -130,6 +132,8 @@ def test_kill_driver_then_resume_reruns_nothing_finished(tmp_path, work_dir):
         time.sleep(0.2)
     assert store is not None, proc.communicate(timeout=5)
     children = psutil.Process(proc.pid).children(recursive=True)  # its Ray cluster and Redis server
+    # A killed driver cannot remove its Ray temp dir (a clean exit does): the test removes what it caused.
+    ray_dirs = {d for c in children for arg in c.cmdline() for d in re.findall(r"/tmp/fcray[^/\s'\"]+", arg)}
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     batch = store.batch_ids()[0]
@@ -148,6 +152,10 @@ def test_kill_driver_then_resume_reruns_nothing_finished(tmp_path, work_dir):
     for child in children:
         with contextlib.suppress(psutil.NoSuchProcess):
             child.kill()
+    psutil.wait_procs(children, timeout=10)
+    assert len(ray_dirs) == 1, ray_dirs
+    for folder in ray_dirs:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _results_offline(work_dir: str, batch: str):
