@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
+import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +24,10 @@ SAFE_RAY_ENV = {
     "RAY_DEDUP_LOGS": "0",
 }
 BOOTSTRAP_FILE = Path.home() / "ray_bootstrap_config.yaml"
+# Variables that may hold a secret (the Redis URL's password). Ray's processes inherit the environment of
+# the driver that starts them, so these are withheld while a local cluster starts.
+SECRET_ENV = ("FETCHCARRY_REDIS_URL",)
+_URL_PASSWORD = re.compile(r"(://[^:/@\s]*:)[^@\s]+@")
 
 
 class ClusterError(RuntimeError):
@@ -53,6 +60,7 @@ def _force_loopback() -> None:
 class RaySession:
     address: str
     started: bool  # True when this process started the cluster (and so stops it)
+    temp_dir: str | None = None  # Ray's folder of a cluster started here; removed when it stops
 
 
 @contextlib.contextmanager
@@ -61,7 +69,8 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     """Start a private local cluster (default) or join `address`; stop only what was started here.
 
     A fresh cluster is forced with address="local": plain `ray.init()` would silently join any cluster
-    already running on the machine. The temp dir is short because Ray's AF_UNIX paths must fit 107 bytes.
+    already running on the machine. The temp dir is short because Ray's AF_UNIX paths must fit 107 bytes;
+    this process made it, so this process removes it (logs included) once the cluster has stopped.
     """
     apply_safe_env()
     _ensure_render_env()
@@ -73,20 +82,88 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     if ray.is_initialized():  # e.g. a test session's shared cluster: reuse it, leave it running
         yield RaySession(address=ray.get_runtime_context().gcs_address, started=False)
         return
+    temp_dir = None
     try:
         if address:
-            ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
+            with _secrets_withheld():
+                ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
         else:
             temp_dir = tempfile.mkdtemp(prefix="fcray", dir="/tmp")
-            ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
-                     object_store_memory=object_store_mb * 2**20, log_to_driver=False,
-                     _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
+            with _secrets_withheld():
+                ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+                         object_store_memory=object_store_mb * 2**20, log_to_driver=False,
+                         _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
     except (ConnectionError, ValueError, RuntimeError) as exc:
+        if ray.is_initialized():
+            ray.shutdown()
+        _remove_tree(temp_dir)
         raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {exc}") from None
     try:
-        yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address)
+        yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address, temp_dir=temp_dir)
     finally:
+        processes = _cluster_processes(temp_dir)
         ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
+        _outlive(processes)
+        _remove_tree(temp_dir)
+
+
+@contextlib.contextmanager
+def _secrets_withheld() -> Iterator[None]:
+    """Start or join Ray without secrets: the secret-bearing variables are kept out of the environment its
+    processes inherit, and passwords in URLs are masked in the driver's command line, which Ray records
+    as the job's entrypoint (shown by `ray list jobs` and the dashboard) — `--redis-url` may hold one."""
+    from ray._private import utils
+
+    held = {k: os.environ.pop(k) for k in SECRET_ENV if k in os.environ}
+    entrypoint = utils.get_entrypoint_name
+    utils.get_entrypoint_name = lambda: _URL_PASSWORD.sub(r"\1***@", entrypoint())
+    try:
+        yield
+    finally:
+        utils.get_entrypoint_name = entrypoint
+        os.environ.update(held)
+
+
+def _cluster_processes(temp_dir: str | None) -> list:
+    """The processes of the cluster this driver started: its children whose command line names the
+    cluster's temp dir (GCS, raylet, monitors), and their descendants (workers, agents)."""
+    if temp_dir is None:
+        return []
+    import psutil
+
+    found = []
+    for child in psutil.Process().children():
+        try:
+            if any(temp_dir in arg for arg in child.cmdline()):
+                found += [child, *child.children(recursive=True)]
+        except psutil.Error:
+            continue
+    return found
+
+
+def _outlive(processes: list, timeout_s: float = 10.0) -> None:
+    """Wait for the cluster's processes to end. ray.shutdown() stops its daemons, but workers and agents
+    exit on their own a moment later, and one still running can recreate folders under the temp dir
+    after it was removed. Stragglers are killed: this driver started every one of them (psutil's handles
+    check the start time, so a reused PID is never hit)."""
+    import psutil
+
+    _, alive = psutil.wait_procs(processes, timeout=timeout_s)
+    for proc in alive:
+        with contextlib.suppress(psutil.Error):
+            proc.kill()
+    psutil.wait_procs(alive, timeout=2.0)
+
+
+def _remove_tree(path: str | None) -> None:
+    """Remove Ray's temp dir (a few tries: a file may appear while the tree is walked)."""
+    if path is None:
+        return
+    for _ in range(20):
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.exists(path):
+            return
+        time.sleep(0.1)
 
 
 def project_on_pythonpath(root: str) -> None:
