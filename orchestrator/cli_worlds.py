@@ -83,6 +83,10 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
           slots_from: Annotated[Path | None, typer.Option("--slots-from", help="a `dataset check --out` JSON: "
                                                           "referring expressions use only the attribute values "
                                                           "it found visible (>= 0.9)")] = None,
+          val_envs: Annotated[int | None, typer.Option("--val-envs", help="validation environments "
+                                                       "(default: 15 % of --envs)")] = None,
+          test_envs: Annotated[int | None, typer.Option("--test-envs", help="test environments "
+                                                        "(default: 15 % of --envs)")] = None,
           ) -> None:
     """Generate, explore and instruct N worlds in parallel; skip finished ones; write manifest.json."""
     if envs < 1:
@@ -111,7 +115,8 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
         except (OSError, ValueError, AttributeError) as exc:
             _fail(f"--slots-from {slots_from}: not a readable `dataset check` JSON ({exc})")
         typer.echo(f"referring expressions limited to {', '.join(f'{k}: {v}' for k, v in slots.items())}")
-    config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots)
+    held = {k: v for k, v in (("val", val_envs), ("test", test_envs)) if v is not None}
+    config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots, split_envs=held or None)
     try:
         check_target(envs, out, config)  # before the progress bar, so an error is one line
     except DatasetError as exc:

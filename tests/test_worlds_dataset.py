@@ -137,6 +137,20 @@ def test_other_dataset_in_out_dir_is_refused(small_dataset):
         build_dataset(5, out, BuildConfig(seed=8))
 
 
+def test_split_sizes_can_be_fixed_and_stay_disjoint():
+    """The paper's scale: 700 environments with 42 for val and 42 for test leave 616 for training (the
+    default 15 % each would leave 490)."""
+    from worlds.dataset import splits, world_ids
+
+    ids = world_ids(3, 700)
+    fixed = splits(ids, 3, {"val": 42, "test": 42})
+    assert [len(fixed[k]) for k in ("train", "val", "test")] == [616, 42, 42]
+    assert sorted(w for members in fixed.values() for w in members) == sorted(ids)
+    assert [len(v) for v in splits(ids, 3).values()] == [490, 105, 105]
+    assert BuildConfig(split_envs={"val": 42, "test": 42}).to_dict()["split_envs"] == {"val": 42, "test": 42}
+    assert "split_envs" not in BuildConfig().to_dict(), "datasets built before the field still match"
+
+
 def _cli():
     from orchestrator.cli_worlds import dataset_app, worlds_app
 
@@ -152,6 +166,10 @@ def _cli():
     (["worlds", "show", "--seed", "-3", "--out", "x"], "--seed must be >= 0"),
     (["dataset", "build", "--envs", "100001", "--out", "x"], "at most 100000 environments per dataset seed"),
     (["worlds", "show", "--seed", "1", "--out", "afile/x"], "cannot create --out afile/x: Not a directory"),
+    (["dataset", "build", "--envs", "10", "--out", "x", "--val-envs", "5", "--test-envs", "5"],
+     "--val-envs + --test-envs (10) must leave training environments out of --envs 10"),
+    (["dataset", "build", "--envs", "10", "--out", "x", "--test-envs", "0"],
+     "split sizes must name val and/or test, each >= 1 (got {'test': 0})"),
 ])
 def test_cli_user_errors_are_one_line(args, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -54,6 +54,9 @@ class BuildConfig:
     # margin (the hardness check runs on test), so fewer sweep headings there keep a 700-world build
     # inside 90 minutes on 2 cores; close views stay, since they are the pictures a model learns objects from.
     train_explore: dict[str, Any] = field(default_factory=lambda: dict(TRAIN_EXPLORE))
+    # Environments held out for val and test ({"val": 42, "test": 42}, the paper's scale); None: the
+    # SPLIT_FRACTIONS, which at 700 worlds would leave fewer than 600 for training.
+    split_envs: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = {"seed": self.seed, "explore": self.explore, "generator": self.generator,
@@ -62,6 +65,8 @@ class BuildConfig:
         if self.slots is not None:  # absent when unrestricted, so datasets built before the field still match
             d["slots"] = ({k: (list(v) if v is not None else None) for k, v in self.slots.items()}
                           if isinstance(self.slots, dict) else list(self.slots))
+        if self.split_envs is not None:  # likewise absent by default
+            d["split_envs"] = dict(self.split_envs)
         return d
 
     def explore_for(self, split: str | None) -> dict[str, Any]:
@@ -88,14 +93,16 @@ def world_ids(dataset_seed: int, n: int) -> list[str]:
     return [f"w{world_seed(dataset_seed, i):06d}" for i in range(n)]
 
 
-def splits(ids: list[str], seed: int) -> dict[str, list[str]]:
+def splits(ids: list[str], seed: int, counts: dict[str, int] | None = None) -> dict[str, list[str]]:
     """Split worlds (not images) into train/val/test: no environment in two splits. val and test get at
-    least one world each once there are three."""
+    least one world each once there are three; `counts` ({"val": n, "test": n}) fixes their sizes."""
     order = list(np.random.default_rng(seed).permutation(len(ids)))
     shuffled = [ids[i] for i in order]
     n = len(ids)
     n_test = max(1, round(n * SPLIT_FRACTIONS["test"])) if n >= 3 else (1 if n >= 1 else 0)
     n_val = max(1, round(n * SPLIT_FRACTIONS["val"])) if n >= 3 else 0
+    if counts is not None:
+        n_val, n_test = int(counts.get("val", n_val)), int(counts.get("test", n_test))
     test, val, train = shuffled[:n_test], shuffled[n_test:n_test + n_val], shuffled[n_test + n_val:]
     return {"train": sorted(train), "val": sorted(val), "test": sorted(test)}
 
@@ -215,6 +222,13 @@ def check_target(n: int, out_dir: str | Path, config: BuildConfig) -> None:
         raise DatasetError("need at least one environment (--envs >= 1)")
     if n > WORLDS_PER_SEED:
         raise DatasetError(f"at most {WORLDS_PER_SEED} environments per dataset seed")
+    if config.split_envs is not None:
+        held = {k: int(v) for k, v in config.split_envs.items()}
+        if set(held) - {"val", "test"} or any(v < 1 for v in held.values()):
+            raise DatasetError(f"split sizes must name val and/or test, each >= 1 (got {config.split_envs})")
+        if sum(held.values()) >= n:
+            raise DatasetError(f"--val-envs + --test-envs ({sum(held.values())}) must leave training "
+                               f"environments out of --envs {n}")
     manifest_path = Path(out_dir) / "manifest.json"
     if manifest_path.is_file():
         try:
@@ -234,7 +248,8 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
     manifest_path = out / "manifest.json"
     out.mkdir(parents=True, exist_ok=True)
     ids = world_ids(config.seed, n)
-    split_of = {w: name for name, members in splits(ids, config.seed).items() for w in members}
+    split_of = {w: name for name, members in splits(ids, config.seed, config.split_envs).items()
+                for w in members}
     jobs = [(world_seed(config.seed, i), wid, str(out), {**config.to_dict(), "split": split_of[wid]})
             for i, wid in enumerate(ids)]
     summaries: dict[str, dict] = {}
@@ -252,7 +267,7 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
 def make_manifest(config: BuildConfig, ids: list[str], summaries: dict[str, dict]) -> dict:
     from worlds.oracles import macro
 
-    split = splits(ids, config.seed)
+    split = splits(ids, config.seed, config.split_envs)
     counts = {}
     for name, members in split.items():
         counts[name] = {"environments": len(members),
