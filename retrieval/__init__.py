@@ -12,7 +12,7 @@ orchestrator/ or Ray). Modules:
 - `vlm`        the `vlm` Dense Labeler verifier and the `vlm-captions` set-of-mark captioner
 - `data`       reader of the dataset layout written by the worlds side
 - `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay,
-               regions, region captions
+               regions, region captions; `encoders.runtime`: the backbone under ONNX Runtime (default) or torch
 - `cache`      on-disk features keyed by (image content hash, encoder version), atomic writes
 - `features`   FeatureSpec (which encoders) and Featurizer (images / instructions -> model inputs)
 - `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
