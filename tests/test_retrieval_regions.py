@@ -62,6 +62,8 @@ def test_colour_and_geometry_features():
     assert red.shape == (COLOUR_DIM,)
     assert red[1] > blue[1] and red[2] > blue[2]  # Lab a* (red-green) and b* (yellow-blue)
     assert red[6:].sum() == pytest.approx(1.0)
+    # the whole image converted to Lab once (as the encoder does) gives the per-region values
+    np.testing.assert_array_equal(colour_stats(img, mask, cv2.cvtColor(img, cv2.COLOR_RGB2LAB)), red)
     depth = np.full((40, 40), 2.0, np.float32)
     focal = 20 / math.tan(0.5)
     g = geometry(mask, depth, focal)

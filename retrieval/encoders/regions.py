@@ -60,10 +60,16 @@ def load_depth(path: Path | None, shape: tuple[int, int]) -> np.ndarray:
     return depth if depth is not None and depth.shape == shape else np.zeros(shape, np.float32)
 
 
-def colour_stats(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Lab mean and std (scaled to about unit range) and a normalised RGB 4×4×4 histogram of the mask."""
+def colour_stats(image: np.ndarray, mask: np.ndarray, lab_image: np.ndarray | None = None) -> np.ndarray:
+    """Lab mean and std (scaled to about unit range) and a normalised RGB 4×4×4 histogram of the mask.
+    `lab_image` (the image in Lab, converted once for all its regions: the conversion is per pixel, so the
+    values are the same) saves a conversion per region."""
     px = image[mask]
-    lab = cv2.cvtColor(px.reshape(-1, 1, 3), cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float32) / 255.0
+    if lab_image is None:
+        lab = cv2.cvtColor(px.reshape(-1, 1, 3), cv2.COLOR_RGB2LAB).reshape(-1, 3)
+    else:
+        lab = lab_image[mask]
+    lab = lab.astype(np.float32) / 255.0
     bins = (px // 64).astype(np.int64)
     hist = np.bincount(bins[:, 0] * 16 + bins[:, 1] * 4 + bins[:, 2], minlength=64).astype(np.float32)
     return np.concatenate([lab.mean(0), lab.std(0), hist / max(len(px), 1)])
@@ -176,7 +182,9 @@ class RegionEncoder:
         focal = (image.shape[0] / 2) / math.tan(self.fov_y / 2)
         stack = torch.from_numpy(np.stack(masks))
         pooled = torch.cat([pool_mask(mid, stack), pool_mask(late, stack)], dim=1).numpy()
-        extra = np.stack([np.concatenate([colour_stats(image, m), geometry(m, depth, focal)]) for m in masks])
+        lab_image = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2LAB)
+        extra = np.stack([np.concatenate([colour_stats(image, m, lab_image), geometry(m, depth, focal)])
+                          for m in masks])
         out["regions"][i, : len(masks)] = np.concatenate([pooled, extra], axis=1)
         out["region_mask"][i, : len(masks)] = 1.0
 
