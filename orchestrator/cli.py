@@ -313,6 +313,10 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
     for phase, seconds in summary["mean_wall_s"].items():
         table.add_row(f"mean time {phase}", "–" if seconds is None else f"{seconds:.2f} s")
     console.print(table)
+    for node_id, node in summary["nodes"].items():
+        label = node["name"] or node["ip"] or "?"
+        console.print(f"  node {label} {node_id[:12]}: {node['episodes']} episodes, {node['done']} done",
+                      markup=False, highlight=False)
     for reason, n in summary["failures"].items():
         console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
     console.print(f"chart: {chart}", markup=False, highlight=False)

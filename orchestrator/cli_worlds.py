@@ -14,6 +14,8 @@ from typing import Annotated
 
 import typer
 
+from orchestrator.cluster import ClusterError
+
 worlds_app = typer.Typer(help="Procedural worlds: look at one.", no_args_is_help=True)
 dataset_app = typer.Typer(help="Datasets of worlds, exploration images and instructions.",
                           no_args_is_help=True)
@@ -83,6 +85,9 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
           slots_from: Annotated[Path | None, typer.Option("--slots-from", help="a `dataset check --out` JSON: "
                                                           "referring expressions use only the attribute values "
                                                           "it found visible (>= 0.9)")] = None,
+          ray_address: Annotated[str | None, typer.Option("--ray-address", help="build on this Ray cluster's "
+                                                          "nodes (OUT shared by all of them) instead of a "
+                                                          "local one")] = None,
           ) -> None:
     """Generate, explore and instruct N worlds in parallel; skip finished ones; write manifest.json."""
     if envs < 1:
@@ -125,8 +130,8 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
             bar.update(task, advance=1, description=f"{summary['world_id']} ({summary['images']} images)")
 
         try:
-            manifest = run_build(envs, str(out), config, workers, progress=step)
-        except DatasetError as exc:
+            manifest = run_build(envs, str(out), config, workers, progress=step, address=ray_address)
+        except (DatasetError, ClusterError) as exc:
             _fail(str(exc))
         except PermissionError as exc:
             _fail(f"cannot write {exc.filename or out}: permission denied")
@@ -173,6 +178,9 @@ def features(directory: Annotated[Path, typer.Argument(metavar="DIR", help="data
                                                              "(repeatable; default all)")] = None,
              cache: Annotated[Path | None, typer.Option("--cache", help="feature cache folder (default: "
                                                         "DIR/.features-cache, as train/eval use)")] = None,
+             ray_address: Annotated[str | None, typer.Option("--ray-address", help="extract on this Ray "
+                                                             "cluster's nodes (DIR and the cache shared by all "
+                                                             "of them) instead of a local one")] = None,
              ) -> None:
     """Fill the feature cache of a dataset (what `train relaxformer` and `eval retrieval` read) over Ray
     workers, one world per task; resumable: cached images are not recomputed."""
@@ -211,7 +219,10 @@ def features(directory: Annotated[Path, typer.Argument(metavar="DIR", help="data
         typer.echo(f"  [{done[0]}/{len(world_ids)}] {summary['world_id']}: {summary['images']} images, "
                    f"{summary['computed']} computed, {summary['seconds']:.1f} s")
 
-    totals = run(directory, world_ids, spec.to_dict(), folder, workers, progress)
+    try:
+        totals = run(directory, world_ids, spec.to_dict(), folder, workers, progress, address=ray_address)
+    except ClusterError as exc:
+        _fail(str(exc))
     typer.echo(f"{totals['images']} images ({totals['computed']} computed, {totals['cached']} cached) in "
                f"{totals['seconds']:.1f} s: {totals['computed_per_second']:.1f} computed images/s")
 

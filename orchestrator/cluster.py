@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 SAFE_RAY_ENV = {
     "RAY_USAGE_STATS_ENABLED": "0",
@@ -27,6 +28,9 @@ BOOTSTRAP_FILE = Path.home() / "ray_bootstrap_config.yaml"
 # Variables that may hold a secret (the Redis URL's password). Ray's processes inherit the environment of
 # the driver that starts them, so these are withheld while a local cluster starts.
 SECRET_ENV = ("FETCHCARRY_REDIS_URL",)
+# A node's simulator slots: `ray start --resources '{"fetchcarry_sim": N}'` says the node can hold N simulators
+# (world hosts, dataset builders). Where no node declares it, placement is by fractional CPUs alone.
+SIM_RESOURCE = "fetchcarry_sim"
 _URL_PASSWORD = re.compile(r"(://[^:/@\s]*:)[^@\s]+@")
 
 
@@ -75,6 +79,7 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     apply_safe_env()
     _ensure_render_env()
     import ray
+    from ray.exceptions import AuthenticationError
 
     if not address:
         _force_loopback()
@@ -85,6 +90,7 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
     temp_dir = None
     try:
         if address:
+            _token_auth_if_available()
             with _secrets_withheld():
                 ray.init(address=address, log_to_driver=False, namespace="fetchcarry")
         else:
@@ -93,11 +99,17 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
                 ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
                          object_store_memory=object_store_mb * 2**20, log_to_driver=False,
                          _temp_dir=temp_dir, _node_ip_address="127.0.0.1", namespace="fetchcarry")
-    except (ConnectionError, ValueError, RuntimeError) as exc:
+    except (ConnectionError, ValueError, RuntimeError, AuthenticationError) as exc:
         if ray.is_initialized():
             ray.shutdown()
         _remove_tree(temp_dir)
-        raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {exc}") from None
+        hint = ""
+        if isinstance(exc, AuthenticationError) or "auth" in str(exc).lower():
+            hint = (" (the cluster wants its token: copy it to ~/.ray/auth_token or name its file in "
+                    "RAY_AUTH_TOKEN_PATH, with RAY_AUTH_MODE=token)")
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {first}{hint}") \
+            from None
     try:
         yield RaySession(address=ray.get_runtime_context().gcs_address, started=not address, temp_dir=temp_dir)
     finally:
@@ -105,6 +117,19 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
         ray.shutdown()  # stops the processes this driver started; only disconnects from a joined cluster
         _outlive(processes)
         _remove_tree(temp_dir)
+
+
+def _token_auth_if_available() -> None:
+    """Join with token authentication when a token is at hand. Ray 2.60 clusters started with `ray start`
+    want a token by default, but a driver given an explicit address only sends one with RAY_AUTH_MODE=token;
+    Ray does this same check itself only for a cluster it finds on its own (address "auto")."""
+    if os.environ.get("RAY_AUTH_MODE"):
+        return
+    from ray._private.authentication.authentication_token_setup import (
+        maybe_enable_token_auth_if_token_available,
+    )
+
+    maybe_enable_token_auth_if_token_available(warn_if_disabled=False)
 
 
 @contextlib.contextmanager
@@ -183,6 +208,49 @@ def worker_shares(workers: int) -> tuple[float, int]:
 
     free = float(ray.available_resources().get("CPU", 1.0))
     return max(0.01, min(1.0, free / (2 * workers))), max(1, (os.cpu_count() or 1) // workers)
+
+
+def sim_actor_options(actors: int) -> dict[str, Any]:
+    """Ray options for `actors` actors that each hold a simulator (world hosts, dataset builders).
+
+    Where nodes declare simulator slots (SIM_RESOURCE), each actor takes one and they are spread over the
+    nodes, so a node never holds more simulators than it said it can; too few slots in the whole cluster
+    is an error now rather than actors that wait forever. Where none does (a plain or private cluster),
+    nothing is added: placement stays by fractional CPUs, as on one machine."""
+    import ray
+
+    slots = float(ray.cluster_resources().get(SIM_RESOURCE, 0.0))
+    if not slots:
+        return {}
+    if actors > slots:
+        raise ClusterError(f"{actors} simulator workers need {actors} slots, but the cluster's nodes declare "
+                           f"{slots:g} ({SIM_RESOURCE}); use fewer workers or add nodes")
+    return {"resources": {SIM_RESOURCE: 1}, "scheduling_strategy": "SPREAD"}
+
+
+def spread_options() -> dict[str, Any]:
+    """Ray options that spread a pool of worker actors over the cluster's nodes. Ray's default packs the
+    driver's node first (until half its CPUs are taken), and fractional-CPU workers would all fit there."""
+    return {"scheduling_strategy": "SPREAD"}
+
+
+def shared_host_options(gpus: float = 0.0) -> dict[str, Any]:
+    """Ray options for a host every worker calls (retrieval, selection): on a GPU where the cluster has
+    one and `gpus` asks for it, else on the driver's node (softly: if that node is gone, anywhere), the node
+    the batch's driver, store traffic and people's pages are closest to."""
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    if gpus and ray.cluster_resources().get("GPU", 0.0) >= gpus:
+        return {"num_gpus": gpus}
+    return {"scheduling_strategy": NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(),
+                                                                  soft=True)}
+
+
+def node_alive(node_id: str) -> bool:
+    import ray
+
+    return any(n["NodeID"] == node_id and n["Alive"] for n in ray.nodes())
 
 
 def _ensure_render_env() -> None:

@@ -5,6 +5,11 @@ Each worker is an actor holding one simulator (env creation and shader compilati
 worker, not per world). Actors take a fraction of a CPU so that W workers fit on a 2-core machine; results
 arrive as they finish (the progress bar moves per world). `workers=0` runs in this process.
 
+On a cluster (`--ray-address`) the builders are spread over the nodes, one simulator slot each where
+nodes declare them (cluster.SIM_RESOURCE); `out_dir` must then be the same folder on every node (a shared
+file system). Resuming does not depend on where a world was built: a world is complete once its folder has
+`.complete`, written last.
+
 Ray workers inherit the driver's environment: VK_ICD_FILENAMES is set by `ray_session` (through
 worlds.vulkan.ensure_vulkan_env) and the project root is put on PYTHONPATH here, so workers import this
 checkout's packages.
@@ -38,12 +43,14 @@ def ray_runner(workers: int, address: str | None = None, actor_class: type | Non
         import ray
         from ray.exceptions import RayActorError
 
-        from orchestrator.cluster import ray_session, worker_shares
+        from orchestrator.cluster import SIM_RESOURCE, ray_session, sim_actor_options, spread_options, worker_shares
 
         with ray_session(num_cpus=None, address=address):
             share, threads = worker_shares(workers)
-            builder = ray.remote(num_cpus=share, max_restarts=0)(actor_class)
-            idle = [builder.remote(threads) for _ in range(min(workers, len(jobs)))]
+            count = min(workers, len(jobs))
+            placement = sim_actor_options(count) or spread_options()
+            builder = ray.remote(num_cpus=share, max_restarts=0, **placement)(actor_class)
+            idle = [builder.remote(threads) for _ in range(count)]
             pending: dict = {}  # object ref -> (actor, job)
             queue = list(jobs)
             attempts: dict[str, int] = {}
@@ -61,7 +68,11 @@ def ray_runner(workers: int, address: str | None = None, actor_class: type | Non
                     if attempts[job[1]] >= MAX_ATTEMPTS:
                         raise
                     queue.insert(0, job)
-                    idle.append(builder.remote(threads))
+                    # No replacement where it could never be placed (its node died with its slots): the
+                    # builders left take the queue. The last one is always replaced.
+                    if "resources" not in placement or not (idle or pending) \
+                            or ray.available_resources().get(SIM_RESOURCE, 0.0) >= 1:
+                        idle.append(builder.remote(threads))
                     continue
                 idle.append(actor)
                 yield summary
@@ -83,6 +94,7 @@ class _Builder:
         return build_world(seed, world_id, out_dir, config)
 
 
-def build(n: int, out_dir: str, config: BuildConfig, workers: int, progress=None) -> dict:
-    runner = sequential_runner if workers <= 0 else ray_runner(workers)
+def build(n: int, out_dir: str, config: BuildConfig, workers: int, progress=None,
+          address: str | None = None) -> dict:
+    runner = sequential_runner if workers <= 0 else ray_runner(workers, address)
     return build_dataset(n, out_dir, config, runner=runner, progress=progress)

@@ -5,7 +5,9 @@ training and evaluation, and one torch process barely uses a second core here (N
 a second process does. Each worker is an actor holding one `Featurizer` (weights loaded once); a world is
 the unit of work. The cache is keyed by content and encoder version and written file by file atomically,
 so a killed build resumes where it stopped (already cached images cost a hash) and `train relaxformer` /
-`eval retrieval` later find every image cached. `workers=0` runs in this process.
+`eval retrieval` later find every image cached. `workers=0` runs in this process. On a cluster
+(`--ray-address`) the extractors are spread over the nodes; the dataset and the cache must be the same
+folders on every node (a shared file system), which is also what makes resuming independent of the node.
 """
 
 from __future__ import annotations
@@ -53,12 +55,13 @@ def extract(dataset: str | Path, world_ids: list[str], spec: dict[str, Any], cac
         return
     import ray
 
-    from orchestrator.cluster import project_on_pythonpath, ray_session, worker_shares
+    from orchestrator.cluster import project_on_pythonpath, ray_session, spread_options, worker_shares
 
     project_on_pythonpath(PROJECT_ROOT)
     with ray_session(num_cpus=None, address=address):
         share, threads = worker_shares(workers)
-        actor = ray.remote(num_cpus=share, max_restarts=1, max_task_retries=2)(_Extractor)
+        # a node that dies takes its extractors: each restarts on another node and its world is retried
+        actor = ray.remote(num_cpus=share, max_restarts=1, max_task_retries=2, **spread_options())(_Extractor)
         actors = [actor.remote(spec, str(cache), threads) for _ in range(min(workers, len(world_ids)))]
         queue, pending = list(world_ids), {}
         while queue or pending:
@@ -71,11 +74,11 @@ def extract(dataset: str | Path, world_ids: list[str], spec: dict[str, Any], cac
 
 
 def run(dataset: str | Path, world_ids: list[str], spec: dict[str, Any], cache: str | Path, workers: int,
-        progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+        progress: Callable[[dict[str, Any]], None] | None = None, address: str | None = None) -> dict[str, Any]:
     """Extract every world; totals and images per second."""
     t0 = time.perf_counter()
     totals = {"worlds": 0, "images": 0, "computed": 0, "cached": 0}
-    for summary in extract(dataset, world_ids, spec, cache, workers):
+    for summary in extract(dataset, world_ids, spec, cache, workers, address):
         totals["worlds"] += 1
         for k in ("images", "computed", "cached"):
             totals[k] += summary[k]

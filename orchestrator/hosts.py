@@ -56,6 +56,27 @@ def _expect(value: Any, cls: type, who: str) -> Any:
     return value
 
 
+_NODE: dict[str, Any] = {}
+
+
+def _node() -> dict[str, Any]:
+    """This process's Ray node: id, address and name (`ray start --node-name`); the same fields, empty,
+    outside Ray (a test or a notebook)."""
+    if not _NODE:
+        try:
+            import ray
+
+            if not ray.is_initialized():
+                raise RuntimeError
+            node_id = ray.get_runtime_context().get_node_id()
+            info = next((n for n in ray.nodes() if n["NodeID"] == node_id), {})
+            _NODE.update(id=node_id, ip=info.get("NodeManagerAddress") or ray.util.get_node_ip_address(),
+                         name=info.get("NodeName", ""))
+        except (ImportError, RuntimeError):
+            return {"id": "", "ip": "", "name": ""}
+    return dict(_NODE)
+
+
 class WorldHost:
     """Holds one simulator (through the world plugin) and the plugins that need it in process."""
 
@@ -67,6 +88,11 @@ class WorldHost:
 
     def pid(self) -> int:
         return os.getpid()
+
+    def where(self) -> dict[str, Any]:
+        """The node this host runs on (recorded with each episode), and the runner's probe that a host
+        answers again after its process or node died."""
+        return {**_node(), "pid": os.getpid()}
 
     def _world(self, spec: EpisodeSpec, fresh: bool) -> Any:
         choice = spec.plugins["world"].to_dict()

@@ -2,7 +2,8 @@
 
 Rates follow the paper's protocol: grasp success is counted over grasp attempts (the target image was
 selected correctly), place success over place attempts (grasp succeeded and the receptacle was found),
-overall success over all episodes.
+overall success over all episodes. Episodes are also counted by the Ray node their world host ran on
+(the attempt that finished them).
 """
 
 from __future__ import annotations
@@ -36,6 +37,13 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     wall = {p: [phase(r, p)["wall_s"] for r in results if "wall_s" in phase(r, p)] for p in WORK_PHASES}
     reasons = Counter(f"{r['failure']['phase']}: {r['failure']['reason']}" for r in results
                       if r["outcome"] == "failed" and r.get("failure"))
+    nodes: dict[str, dict[str, Any]] = {}
+    for r in results:
+        node = r.get("node") or {}
+        entry = nodes.setdefault(node.get("id", ""), {"ip": node.get("ip", ""), "name": node.get("name", ""),
+                                                      "episodes": 0, "done": 0})
+        entry["episodes"] += 1
+        entry["done"] += r["outcome"] == "done"
     return {
         "episodes": episodes,
         "finished": len(results),
@@ -53,4 +61,7 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
         "success_rate": _rate(done, episodes),
         "mean_wall_s": {p: (mean(v) if v else None) for p, v in wall.items()},
         "failures": dict(reasons.most_common(10)),
+        # where episodes ran: per node (id "" for results written before nodes were recorded), and per episode
+        "nodes": nodes,
+        "episode_nodes": {r["episode_id"]: (r.get("node") or {}).get("id", "") for r in results},
     }

@@ -9,7 +9,14 @@ the store and walks its phases, writing the record at every phase. Faults are ha
   for the single-threaded retrieval host, `selection_threads` for the selection host) before its clock
   starts, so waiting behind another worker's hung call costs nothing; and a call killed because another
   worker's timeout killed the shared host is sent again, spending no attempt;
-- a plugin raises or breaks its contract: that episode fails with the reason, the batch goes on.
+- a plugin raises or breaks its contract: that episode fails with the reason, the batch goes on;
+- a node dies (a cluster joined with --ray-address): its world hosts' calls fail like a dead process's;
+  each host is restarted on another node where a simulator slot is free, else retired, and its episode
+  goes back to the queue for the hosts left (the next attempt resumes it after its last durable phase).
+
+Placement: world hosts take one simulator slot each where nodes declare them (cluster.SIM_RESOURCE),
+spread over the nodes; the retrieval host goes where a GPU is, the selection host (and the retrieval host
+on a cluster without GPUs) on the driver's node. Every result names the node its episode ran on.
 """
 
 from __future__ import annotations
@@ -26,6 +33,13 @@ from typing import Any
 import ray
 from ray.exceptions import RayActorError, RayTaskError
 
+from orchestrator.cluster import (
+    SIM_RESOURCE,
+    ClusterError,
+    node_alive,
+    shared_host_options,
+    sim_actor_options,
+)
 from orchestrator.episode import PHASES, SIM_PHASES, WORK_PHASES, EpisodeSpec, resume_phase
 from orchestrator.hosts import RetrievalHost, SelectionHost, WorldHost
 from orchestrator.store import Attempt, StaleAttempt, Store
@@ -51,6 +65,8 @@ class RunConfig:
     world_host_cpus: float = 0.5
     retrieval_host_cpus: float = 0.25
     selection_threads: int = 8
+    retrieval_host_gpus: float = 0.5  # used only where the cluster has a GPU
+    host_restart_s: float = 120.0  # a world host that died and does not answer within this is retired
 
 
 class _PhaseFailed(Exception):
@@ -105,18 +121,23 @@ class BatchRunner:
     # --- actors -----------------------------------------------------------------------------------
     def _start_hosts(self) -> None:
         env = _runtime_env(self.cfg.work_dir)
+        placement = sim_actor_options(self.cfg.workers)
+        self.by_slots = bool(placement)
         world_cls = ray.remote(WorldHost).options(
-            num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env)
+            num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env,
+            **placement)
         self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
         self.retrieval_host = ray.remote(RetrievalHost).options(
             num_cpus=self.cfg.retrieval_host_cpus, max_restarts=-1, max_task_retries=0,
-            runtime_env=env).remote()
+            runtime_env=env, **shared_host_options(self.cfg.retrieval_host_gpus)).remote()
         self.selection_host = ray.remote(SelectionHost).options(
             num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
-            runtime_env=env).remote(self.store.url, self.store.base)
+            runtime_env=env, **shared_host_options()).remote(self.store.url, self.store.base)
         # Wait until every host answers, so a host that cannot start fails here, before any episode.
-        *_, self._retrieval_pid, self._selection_pid = ray.get(
-            [h.pid.remote() for h in [*self.world_hosts, self.retrieval_host, self.selection_host]])
+        *nodes, self._retrieval_pid, self._selection_pid = ray.get(
+            [h.where.remote() for h in self.world_hosts] + [h.pid.remote() for h in (self.retrieval_host,
+                                                                                    self.selection_host)])
+        self.host_nodes = list(nodes)
 
     def _stop_hosts(self) -> None:
         for actor in [*self.world_hosts, self.retrieval_host, self.selection_host]:
@@ -144,44 +165,88 @@ class BatchRunner:
         for episode_id, phase in self.store.phases(self.batch_id).items():
             if phase not in ("done", "failed"):
                 queue.put_nowait(episode_id)
+        busy = [0]
 
         async def worker(index: int) -> None:
             while True:
+                if queue.empty():
+                    if not busy[0]:
+                        return
+                    await asyncio.sleep(0.2)  # a host in trouble may hand its episode back
+                    continue
+                episode_id = queue.get_nowait()
+                busy[0] += 1
                 try:
-                    episode_id = queue.get_nowait()
-                except asyncio.QueueEmpty:
+                    kept = await self._episode(index, episode_id)
+                finally:
+                    busy[0] -= 1
+                if not kept:  # this host was retired: its episode is back in the queue for the others
+                    queue.put_nowait(episode_id)
                     return
-                await self._episode(index, episode_id)
 
         await asyncio.gather(*(worker(i) for i in range(len(self.world_hosts))))
+        if not queue.empty():
+            raise ClusterError(f"every world host was lost (their nodes died) with {queue.qsize()} episode(s) "
+                               f"unfinished; `fetchcarry resume {self.batch_id}` once nodes are back")
 
-    async def _episode(self, host_index: int, episode_id: str) -> None:
+    async def _host_node(self, index: int) -> dict[str, Any] | None:
+        """The node of world host `index` once it answers, or None when it is retired: it did not answer
+        within `host_restart_s`, or it cannot come back: its node is dead and no simulator slot is free
+        anywhere for its restart (seen for 5 s running, so a restart under way is not mistaken for one)."""
+        host = self.world_hosts[index]
+        end = time.monotonic() + self.cfg.host_restart_s
+        stuck_since = None
+        while time.monotonic() < end:
+            try:
+                node = await asyncio.wait_for(host.where.remote(), timeout=1.0)
+                self.host_nodes[index] = node
+                return node
+            except (RayActorError, TimeoutError):
+                pass
+            stuck = self.by_slots and not node_alive(self.host_nodes[index]["id"]) \
+                and ray.available_resources().get(SIM_RESOURCE, 0.0) < 1
+            stuck_since = (stuck_since or time.monotonic()) if stuck else None
+            if stuck_since is not None and time.monotonic() - stuck_since > 5.0:
+                break
+            await asyncio.sleep(0.25)
+        ray.kill(host, no_restart=True)
+        print(f"world host {index} retired: no answer since its node {self.host_nodes[index]['id'][:12]} "
+              "or its process died", file=sys.stderr, flush=True)
+        return None
+
+    async def _episode(self, host_index: int, episode_id: str) -> bool:
+        """Run one episode on world host `host_index`; False when that host was retired before it ended."""
         last_error = ""
         for _ in range(self.cfg.max_attempts):
+            node = await self._host_node(host_index)
+            if node is None:
+                return False
             attempt = self.store.claim(self.batch_id, episode_id)
             if attempt is None:
-                return
+                return True
             try:
-                outcome = await _Attempt(self, self.world_hosts[host_index], attempt).run()
+                outcome = await _Attempt(self, self.world_hosts[host_index], attempt, node).run()
                 self.on_finish(episode_id, outcome)
-                return
+                return True
             except _HostDied as exc:
                 last_error = str(exc)
             except StaleAttempt:
-                return  # another runner took the episode over; its result stands
+                return True  # another runner took the episode over; its result stands
         attempt = self.store.claim(self.batch_id, episode_id)
         if attempt is not None:
-            run = _Attempt(self, self.world_hosts[host_index], attempt)
+            run = _Attempt(self, self.world_hosts[host_index], attempt, self.host_nodes[host_index])
             run.fail(run.record["phase"],
                      f"gave up after {self.cfg.max_attempts} attempts; last: {last_error}")
             self.on_finish(episode_id, "failed")
+        return True
 
 
 class _Attempt:
     """One attempt at one episode: walks the phases from where the record says to resume."""
 
-    def __init__(self, runner: BatchRunner, host: Any, attempt: Attempt):
+    def __init__(self, runner: BatchRunner, host: Any, attempt: Attempt, node: dict[str, Any]):
         self.runner = runner
+        self.node = {k: node.get(k, "") for k in ("id", "ip", "name")}  # where the world host runs
         self.store = runner.store
         self.host = host
         self.attempt = attempt
@@ -246,7 +311,7 @@ class _Attempt:
         spec = self.spec.to_dict()
         for phase in WORK_PHASES[WORK_PHASES.index(start):] if start != "done" else ():
             self.record["phase"] = phase
-            entry = {"started": time.time(), "attempt": self.attempt.number}
+            entry = {"started": time.time(), "attempt": self.attempt.number, "node": self.node["id"]}
             self.record["phases"][phase] = entry
             self.store.write(self.attempt, self.record, {"type": "phase", "episode": self.spec.episode_id,
                                                          "phase": phase})
@@ -286,10 +351,11 @@ class _Attempt:
             "outcome": self.record["phase"],
             "failure": self.record.get("failure"),
             "attempt": self.attempt.number,
-            "phases": {p: {k: v for k, v in e.items() if k in ("outcome", "wall_s", "reason", "output")}
+            "phases": {p: {k: v for k, v in e.items() if k in ("outcome", "wall_s", "reason", "output", "node")}
                        for p, e in self.record["phases"].items()},
             "provenance": meta.get("provenance", {}),
             "recording": self.record.get("recording"),
+            "node": self.node,  # the node of the attempt that finished it (phases name theirs: "node")
         }
         self.store.finish(self.attempt, self.record, result)
 
