@@ -165,10 +165,12 @@ class Navigator:
 
 
 class Grasper:
-    """Grasps after `spin_s` of busy CPU (a CPU-bound skill for throughput benchmarks)."""
+    """Grasps after `spin_s` of busy CPU (a CPU-bound skill for throughput benchmarks) and `sleep_s` of
+    waiting (a skill that takes time without the CPU, for tests that need episodes in flight)."""
 
     def __init__(self, config: dict[str, Any]):
         self.spin_s = float(config.get("spin_s", 0.0))
+        self.sleep_s = float(config.get("sleep_s", 0.0))
         self.pid_dir = config.get("pid_dir")
 
     def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
@@ -177,6 +179,7 @@ class Grasper:
         end = time.perf_counter() + self.spin_s
         while time.perf_counter() < end:
             pass
+        time.sleep(self.sleep_s)
         world.holding = target_id
         # numpy values, as real skills measure them: the host must hand back plain JSON
         return SkillResult(True, detail={"lifted": np.bool_(True), "height": np.float32(0.25),
