@@ -139,6 +139,42 @@ def test_batch_over_two_nodes_survives_the_worker_nodes_raylet_killed(two_nodes,
     assert summary["episode_nodes"] == {e: r["node"]["id"] for e, r in results.items()}
 
 
+# The dataset builders' fan-out, in a driver of its own (this test session's shared cluster would be reused,
+# not joined). The builder stands in for `build_world` (which needs the simulator): it says where it ran.
+BUILD_DRIVER = """
+import json, sys, time
+import ray
+from orchestrator.dataset_build import ray_runner
+
+class WhereBuilder:
+    def __init__(self, render_threads=0):
+        pass
+
+    def build(self, seed, world_id, out_dir, config):
+        time.sleep(0.3)
+        return {"world_id": world_id, "node": ray.get_runtime_context().get_node_id()}
+
+jobs = [(i, f"w{i:06d}", "/nonexistent", {}) for i in range(8)]
+print(json.dumps(list(ray_runner(4, sys.argv[1], actor_class=WhereBuilder)(jobs))))
+"""
+
+
+@pytest.mark.slow
+def test_dataset_builders_spread_over_the_nodes_by_simulator_slots(two_nodes):
+    head, worker = (node.node_id() for node in two_nodes.nodes)
+    out = subprocess.run([sys.executable, "-c", BUILD_DRIVER, two_nodes.address], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT, env={**os.environ, **two_nodes.client_env()})
+    assert out.returncode == 0, out.stderr[-3000:]
+    summaries = json.loads(out.stdout.strip().splitlines()[-1])
+    assert sorted(s["world_id"] for s in summaries) == [f"w{i:06d}" for i in range(8)]
+    assert {s["node"] for s in summaries} == {head, worker}
+    # four builders on 2 + 2 slots: more would be an error, not builders that wait forever
+    too_many = subprocess.run([sys.executable, "-c", BUILD_DRIVER.replace("ray_runner(4", "ray_runner(5"),
+                               two_nodes.address], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                              env={**os.environ, **two_nodes.client_env()})
+    assert too_many.returncode != 0 and "5 simulator workers need 5 slots" in too_many.stderr
+
+
 def test_report_counts_episodes_by_node():
     results = [{"episode_id": f"e{i}", "outcome": "done" if i else "failed", "phases": {},
                 "node": {"id": "n1" if i < 2 else "n2", "ip": "127.0.0.1", "name": ""}} for i in range(3)]
