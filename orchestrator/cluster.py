@@ -104,8 +104,10 @@ def ray_session(num_cpus: float | None = None, address: str | None = None,
             ray.shutdown()
         _remove_tree(temp_dir)
         hint = ""
-        if isinstance(exc, AuthenticationError) or "auth" in str(exc).lower():
-            hint = (" (the cluster wants its token: copy it to ~/.ray/auth_token or name its file in "
+        if address and (isinstance(exc, AuthenticationError) or "auth" in str(exc).lower()
+                        or os.environ.get("RAY_AUTH_MODE", "").lower() != "token"):
+            hint = (" (a cluster with token authentication, Ray's default, wants its token: copy it to "
+                    "~/.ray/auth_token or name its file in "
                     "RAY_AUTH_TOKEN_PATH, with RAY_AUTH_MODE=token)")
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ClusterError(f"cannot {'join Ray at ' + address if address else 'start Ray'}: {first}{hint}") \
