@@ -56,7 +56,7 @@ def run(quick: bool = False) -> list[Figure]:
     from orchestrator import features_build
     from tests.retrieval_synth import make_dataset
 
-    worlds, per_world = (4, 24) if quick else (8, 64)
+    worlds, per_world = (4, 24) if quick else (12, 64)
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-feat-", dir="/tmp"))
     try:
         root = make_dataset(tmp / "ds", n_worlds=worlds, images_per_world=per_world, size=320, seed=5,
@@ -68,10 +68,17 @@ def run(quick: bool = False) -> list[Figure]:
         figures = [Figure(BENCH, f"images/s, backbone in {rt}", v, "img/s", what) for rt, v in speeds.items()]
         figures.append(Figure(BENCH, "onnx / torch speed-up", speeds["onnx"] / speeds["torch"], "x",
                               "same images, same process, measured side by side"))
-        summary = features_build.run(root, ds.split("train"), {**SPEC, "threads": 1}, tmp / "cache", workers=2)
+        worlds_done: list[dict] = []
+        summary = features_build.run(root, ds.split("train"), {**SPEC, "threads": 1}, tmp / "cache", workers=2,
+                                     progress=worlds_done.append)
         figures.append(Figure(BENCH, "images/s, dataset features --workers 2", summary["computed_per_second"],
                               "img/s", f"{summary['computed']} synthetic 320² images, default runtime (onnx), "
-                              "cache writes and Ray start included"))
+                              "cache writes, Ray start and the ONNX export included"))
+        steady = worlds_done[2:]  # each worker's first world carries its start-up (weights, ONNX export)
+        if steady:
+            rate = 2 * sum(w["images"] for w in steady) / sum(w["seconds"] for w in steady)
+            figures.append(Figure(BENCH, "images/s, dataset features --workers 2, steady state", rate, "img/s",
+                                  "the same run without each worker's first world: what a long build gets"))
         return figures
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
