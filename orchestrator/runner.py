@@ -22,6 +22,7 @@ on a cluster without GPUs) on the driver's node. Every result names the node its
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import sys
 import time
@@ -119,12 +120,24 @@ class BatchRunner:
         self.startup_s = 0.0  # time to start the hosts, apart from episode work (benchmarks subtract it)
 
     # --- actors -----------------------------------------------------------------------------------
+    def _world_host_cpus(self, placement: dict[str, Any]) -> float:
+        """CPUs per world host. Placed by fractional CPUs alone (no simulator slots), every host must fit
+        beside the retrieval host in the CPUs free now, or the last one waits forever for a CPU (4 workers
+        at 0.5 CPU + 0.25 for retrieval on a 2-CPU machine): the share is lowered to fit."""
+        cpus = self.cfg.world_host_cpus
+        if placement:
+            return cpus
+        free = float(ray.available_resources().get("CPU", 0.0)) - self.cfg.retrieval_host_cpus
+        if free <= 0:
+            return cpus
+        return max(0.01, min(cpus, math.floor(1000 * free / self.cfg.workers) / 1000))
+
     def _start_hosts(self) -> None:
         env = _runtime_env(self.cfg.work_dir)
         placement = sim_actor_options(self.cfg.workers)
         self.by_slots = bool(placement)
         world_cls = ray.remote(WorldHost).options(
-            num_cpus=self.cfg.world_host_cpus, max_restarts=-1, max_task_retries=0, runtime_env=env,
+            num_cpus=self._world_host_cpus(placement), max_restarts=-1, max_task_retries=0, runtime_env=env,
             **placement)
         self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
         self.retrieval_host = ray.remote(RetrievalHost).options(

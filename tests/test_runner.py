@@ -137,3 +137,16 @@ def test_kill_9_world_host_mid_grasp_loses_and_duplicates_nothing(embedded_redis
     assert counts == {"done": 8}
     results = assert_exactly_once(store, batch, 8)
     assert sum(r["attempt"] > 1 for r in results) >= 1
+
+
+@pytest.mark.slow
+def test_more_world_hosts_than_half_cpus_all_start(embedded_redis_url, store_factory, work_dir):
+    """4 workers on the 2-CPU session cluster: at 0.5 CPU each plus the retrieval host's 0.25, the fourth
+    world host would wait forever for a CPU; the runner lowers the share so that all of them start."""
+    store = store_factory(embedded_redis_url)
+    result: dict = {}
+    thread = threading.Thread(target=lambda: result.update(
+        counts=_run(store, fake_specs(8), work_dir, workers=4)[1]), daemon=True)
+    thread.start()
+    thread.join(timeout=90)
+    assert result.get("counts") == {"done": 8}, "the batch did not finish: a world host never started"
