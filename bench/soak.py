@@ -16,7 +16,6 @@ Run: `python -m bench.soak [--quick]`.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import re
 import shutil
@@ -45,16 +44,10 @@ def _free_port() -> int:
 
 
 def _spec_file(path: Path, n: int, grasp_sleep_s: float, pid_dir: Path) -> Path:
-    from tests.factories import fake_specs
+    from tests.factories import fake_specs, write_spec_file
 
-    specs = fake_specs(n, worlds=4, grasper=("fake", {"sleep_s": grasp_sleep_s, "pid_dir": str(pid_dir)}))
-    data = {"schema": 1, "k": 5,
-            "plugins": {role: c.to_dict() for role, c in specs[0].plugins.items()},
-            "episodes": [{"id": s.episode_id, "world_id": s.world_id, "instruction": s.instruction,
-                          "target": s.target, "receptacle": s.receptacle, "target_phrase": s.target_phrase,
-                          "receptacle_phrase": s.receptacle_phrase} for s in specs]}
-    path.write_text(json.dumps(data))
-    return path
+    return write_spec_file(path, fake_specs(n, worlds=4, grasper=("fake", {"sleep_s": grasp_sleep_s,
+                                                                             "pid_dir": str(pid_dir)})))
 
 
 class _Driver:

@@ -51,3 +51,14 @@ def write_dataset(root: Path, world: dict[str, Any], instructions: list[dict[str
     (w / "instructions.json").write_text(json.dumps({"schema": 1, "instructions": instructions}))
     (w / ".complete").write_text("{}")
     return w
+
+
+def write_spec_file(path: Path, specs: list[EpisodeSpec]) -> Path:
+    """`specs` as the JSON spec file `fetchcarry run` reads (the plugins of the first spec for all)."""
+    data = {"schema": 1, "k": 5,
+            "plugins": {role: c.to_dict() for role, c in specs[0].plugins.items()},
+            "episodes": [{"id": s.episode_id, "world_id": s.world_id, "instruction": s.instruction,
+                          "target": s.target, "receptacle": s.receptacle, "target_phrase": s.target_phrase,
+                          "receptacle_phrase": s.receptacle_phrase} for s in specs]}
+    path.write_text(json.dumps(data))
+    return path

@@ -18,20 +18,13 @@ import pytest
 from typer.testing import CliRunner
 
 from orchestrator.cli import app
-from tests.factories import fake_specs
+from tests.factories import fake_specs, write_spec_file
 
 runner = CliRunner()
 
 
 def _spec_file(path: Path, n: int = 4, **plugins) -> Path:
-    specs = fake_specs(n, **plugins)
-    data = {"schema": 1, "k": 5,
-            "plugins": {role: c.to_dict() for role, c in specs[0].plugins.items()},
-            "episodes": [{"id": s.episode_id, "world_id": s.world_id, "instruction": s.instruction,
-                          "target": s.target, "receptacle": s.receptacle, "target_phrase": s.target_phrase,
-                          "receptacle_phrase": s.receptacle_phrase} for s in specs]}
-    path.write_text(json.dumps(data))
-    return path
+    return write_spec_file(path, fake_specs(n, **plugins))
 
 
 def _invoke(*args: str):
