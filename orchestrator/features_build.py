@@ -34,15 +34,18 @@ class _Extractor:
 
     def world(self, dataset: str, world_id: str) -> dict[str, Any]:
         from retrieval.data import Dataset
+        from retrieval.packs import world_features
 
         t0 = time.perf_counter()
         world = Dataset(dataset).world(world_id)
         records = list(world.images)
         cache = self.featurizer.cache
         hits, misses = cache.hits, cache.misses
-        self.featurizer.image_features([world.load_rgb(r) for r in records], [world.image_path(r) for r in records])
+        packed = cache.pack_hits
+        world_features(self.featurizer, world)  # also writes the world's pack for fast training loads
+        cached = len(records) if cache.pack_hits > packed else cache.hits - hits
         return {"world_id": world_id, "images": len(records), "computed": cache.misses - misses,
-                "cached": cache.hits - hits, "seconds": time.perf_counter() - t0}
+                "cached": cached, "seconds": time.perf_counter() - t0}
 
 
 def extract(dataset: str | Path, world_ids: list[str], spec: dict[str, Any], cache: str | Path, workers: int,

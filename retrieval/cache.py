@@ -37,6 +37,8 @@ class FeatureCache:
         self.root = Path(root)
         self.hits = 0
         self.misses = 0
+        self.skipped = 0  # computed entries not stored (an encoder said the image failed)
+        self.pack_hits = 0  # worlds served whole from a pack (retrieval.packs)
 
     def path(self, key: str, version: str) -> Path:
         if not re.fullmatch(r"[0-9a-f]{16,128}", key):
@@ -108,5 +110,7 @@ def _cached_chunk(encoder: ImageEncoder, images: Sequence[np.ndarray], paths: li
             entry = {name: arr[n] for name, arr in fresh.items()}
             if ok is None or float(np.asarray(ok[n]).min()) > 0:
                 cache.put(keys[i], encoder.version, entry)
+            else:
+                cache.skipped += 1
             found[i] = entry
     return found  # type: ignore[return-value]

@@ -35,6 +35,7 @@ from retrieval.features import Featurizer, take, to_torch
 from retrieval.losses import build_loss
 from retrieval.metrics import Report, Sample, evaluate
 from retrieval.model import RelaXFormer, RelaXFormerConfig
+from retrieval.packs import world_features
 
 
 @dataclass
@@ -89,8 +90,7 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
         index = {r.image_id: start + n for n, r in enumerate(records)}
         image_ids += [r.image_id for r in records]
         world_images[world.world_id] = list(range(start, len(image_ids)))
-        feats.append(featurizer.image_features([world.load_rgb(r) for r in records],
-                                               [world.image_path(r) for r in records]))
+        feats.append(world_features(featurizer, world))
         category = _object_categories(world.spec) if held else {}
         for ins in world.instructions:
             for mode in MODES:
