@@ -115,4 +115,5 @@ def test_usable_slots_from_a_check_result():
                              "size": {"usable_values": []}},
               "receptacle_attributes": {"material": {"usable_values": ["metal"]}, "size": {"usable_values": []}}}
     slots = usable_slots(result)
-    assert slots == {"colour": ["blue", "red"], "material": ["glass", "metal"], "relation": None}  # no size
+    assert slots == {"object.colour": ["blue", "red"], "object.material": ["glass"],
+                     "receptacle.material": ["metal"], "relation": None}  # no size, no receptacle colour

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+import pytest
 
 from plugins.types import Exploration, ImageRecord, Pose2D
 from worlds.catalog import COLOURS
@@ -128,6 +129,31 @@ def test_slots_restrict_the_clauses():
             for slot, value, _ in i["target_clauses"] + i["receptacle_clauses"]:
                 assert (slot, value) in {("colour", "red"), ("colour", "blue"), ("relation", "room")}
         assert doc["stats"]["slots"] == {"colour": ["blue", "red"], "relation": ["room"]}
+
+
+def test_slots_per_kind_of_entity():
+    """"object.colour" rules objects' colours (also in "next to the red cup"), "receptacle.colour" the
+    furniture's (also in "on the white table"); a kind with no key of a slot never gets that slot."""
+    slots = {"object.colour": ["red", "blue"], "receptacle.material": ["wood"], "relation": None}
+    seen = set()
+    for seed in range(8):
+        spec = generate(seed)
+        objects = {o.id: o for o in spec.objects}
+        recs = {r.id: r for r in spec.receptacles}
+        doc = make_instructions(spec, _everything_visible(spec), seed, slots=slots)
+        for i in doc["instructions"]:
+            for slot, value, words in i["target_clauses"]:
+                seen.add((slot, value))
+                assert slot in ("colour", "relation"), (slot, value)
+                assert slot != "colour" or value in ("red", "blue")
+                support = recs[objects[i["target_id"]].on]
+                if words.startswith("on the") and support.colour in words.split():
+                    pytest.fail(f"receptacle colour said without receptacle.colour: {words}")
+            for slot, value, _ in i["receptacle_clauses"]:
+                seen.add((slot, value))
+                assert slot in ("material", "relation"), (slot, value)
+                assert slot != "material" or value == "wood"
+    assert ("colour", "red") in seen and ("material", "wood") in seen
 
 
 def test_no_invented_scene_features():

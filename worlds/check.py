@@ -520,15 +520,16 @@ RULED_SLOTS = ("colour", "material", "size")
 
 
 def usable_slots(result: dict) -> dict[str, list[str] | None]:
-    """The clause slots and values an instruction generator may use after a check: per slot, the values
-    the probe told apart with balanced accuracy >= USABLE on objects or on receptacles; a slot with no such
-    value is left out (for `BuildConfig.slots`; relations are kept: they are checked by uniqueness)."""
+    """The clause slots and values an instruction generator may use after a check (`BuildConfig.slots`):
+    per kind of entity and slot ("object.colour", "receptacle.material", ...), the values the probe told
+    apart with balanced accuracy >= USABLE on that kind's crops. A slot with no such value is left out, so
+    the generator never says it of that kind; relations are kept (they are checked by uniqueness), and a
+    relation naming a colour or material needs that value usable on the entity it names."""
     out: dict[str, list[str] | None] = {}
-    for slot in RULED_SLOTS:
-        values = set()
-        for group in ("attributes", "receptacle_attributes"):
-            values |= set((result.get(group) or {}).get(slot, {}).get("usable_values") or ())
-        if values:
-            out[slot] = sorted(values)
+    for group, kind in (("attributes", "object"), ("receptacle_attributes", "receptacle")):
+        for slot in RULED_SLOTS:
+            values = (result.get(group) or {}).get(slot, {}).get("usable_values") or ()
+            if values:
+                out[f"{kind}.{slot}"] = sorted(values)
     out["relation"] = None
     return out

@@ -19,7 +19,9 @@ door clause only where the spec has doors (between rooms), never windows (the sp
 `slots` restricts which clauses may be used (e.g. only attributes a perception probe can see): a tuple of
 slot names ("colour", "material", "size", "relation") or a mapping slot -> allowed values (None: all);
 relation values are relation kinds (`RELATIONS`). A relation that names a colour or material
-("on the white table") needs that slot and value too.
+("on the white table") needs that slot and value too. A key may name whose attribute it rules,
+"object.colour" or "receptacle.material" (a probe tells colours apart on furniture better than on a small
+object); such a key wins over the plain slot name for that kind of entity.
 
 Ground truth per instruction and mode, from exploration visibility:
 - `*_images`: every image that truly shows the entity (>= OBJECT_MIN_PIXELS / RECEPTACLE_MIN_PIXELS visible
@@ -357,13 +359,14 @@ class Clause:
     words: str
     admits: Callable[[object], bool]
     value: str = ""
-    uses: tuple[tuple[str, str], ...] = ()
+    uses: tuple[tuple[str, str], ...] = ()  # slots qualified by whose: ("receptacle.colour", "white")
     variants: tuple[str, ...] = field(default=())
     group: str = ""  # clauses of one group exclude each other; default: the slot (attributes), first word
+    of: str = ""  # whose attribute ("object" | "receptacle"); "" for relations
 
 
-def _attr(slot: str, value: str, admits, variants: tuple[str, ...]) -> Clause:
-    return Clause(slot, value, admits, value=value, variants=variants)
+def _attr(slot: str, value: str, admits, variants: tuple[str, ...], of: str) -> Clause:
+    return Clause(slot, value, admits, value=value, variants=variants, of=of)
 
 
 def _rel(kind: str, words: str, admits, variants: Iterable[str], uses=(), group: str = "") -> Clause:
@@ -417,18 +420,19 @@ def object_clauses(spec: WorldSpec, obj: WorldObject) -> list[Clause]:
         return out + [f"{p} the {m}{n}" for p in SOURCE_PREPS for m in mods for n in rnouns]
 
     out = [
-        _attr("colour", obj.colour, lambda o, c=obj.colour: o.colour == c, colour_words(obj.colour)),
+        _attr("colour", obj.colour, lambda o, c=obj.colour: o.colour == c, colour_words(obj.colour), "object"),
         _attr("material", obj.material, lambda o, m=obj.material: o.material == m,
-              material_words(obj.material, noun)),
-        _attr("size", obj.size, lambda o, s=obj.size: o.size == s, SIZE_WORDS.get(obj.size, (obj.size,))),
+              material_words(obj.material, noun), "object"),
+        _attr("size", obj.size, lambda o, s=obj.size: o.size == s, SIZE_WORDS.get(obj.size, (obj.size,)),
+              "object"),
         _rel("support", f"on the {rec.colour} {rec.kind}",
              lambda o, k=rec.kind, c=rec.colour: recs[o.on].kind == k and recs[o.on].colour == c,
-             on_variants(tuple(f"{w} " for w in colour_words(rec.colour))), uses=(("colour", rec.colour),),
+             on_variants(tuple(f"{w} " for w in colour_words(rec.colour))), uses=(("receptacle.colour", rec.colour),),
              group="on"),
         _rel("support", f"on the {rec.material} {rec.kind}",
              lambda o, k=rec.kind, m=rec.material: recs[o.on].kind == k and recs[o.on].material == m,
              on_variants(tuple(f"{w} " for w in material_words(rec.material, rec.kind))),
-             uses=(("material", rec.material),), group="on"),
+             uses=(("receptacle.material", rec.material),), group="on"),
         _rel("support", f"on the {rec.kind}", lambda o, k=rec.kind: recs[o.on].kind == k, on_variants(("",)),
              group="on"),
         _rel("room", f"in the {rooms[obj.room].name}", lambda o, r=obj.room: o.room == r,
@@ -442,7 +446,7 @@ def object_clauses(spec: WorldSpec, obj: WorldObject) -> list[Clause]:
         if d <= NEAR:
             out.append(_rel("neighbour", f"next to the {n.colour} {n.category}",
                             lambda o, c=n.colour, k=n.category: _has_neighbour(spec, o, k, c, None),
-                            [f"{p} the {x}" for p in NEXT_PREPS for x in named], uses=(("colour", n.colour),),
+                            [f"{p} the {x}" for p in NEXT_PREPS for x in named], uses=(("object.colour", n.colour),),
                             group="next"))
         lx_obj, _ = rec.to_local(*obj.position[:2])
         lx_n, _ = rec.to_local(*n.position[:2])
@@ -453,7 +457,7 @@ def object_clauses(spec: WorldSpec, obj: WorldObject) -> list[Clause]:
                          f"on the {side} of", f"just to the {side} of")
                 out.append(_rel("side", f"to the {side} of the {n.colour} {n.category}",
                                 lambda o, c=n.colour, k=n.category, s=side: _has_neighbour(spec, o, k, c, s),
-                                [f"{p} the {x}" for p in preps for x in named], uses=(("colour", n.colour),),
+                                [f"{p} the {x}" for p in preps for x in named], uses=(("object.colour", n.colour),),
                                 group="to"))
     return out
 
@@ -477,10 +481,11 @@ def _has_neighbour(spec: WorldSpec, o: WorldObject, category: str, colour: str, 
 def receptacle_clauses(spec: WorldSpec, rec: Receptacle) -> list[Clause]:
     rooms = {r.id: r for r in spec.rooms}
     out = [
-        _attr("colour", rec.colour, lambda r, c=rec.colour: r.colour == c, colour_words(rec.colour)),
+        _attr("colour", rec.colour, lambda r, c=rec.colour: r.colour == c, colour_words(rec.colour), "receptacle"),
         _attr("material", rec.material, lambda r, m=rec.material: r.material == m,
-              material_words(rec.material, rec.kind)),
-        _attr("size", rec.size, lambda r, s=rec.size: r.size == s, SIZE_WORDS.get(rec.size, (rec.size,))),
+              material_words(rec.material, rec.kind), "receptacle"),
+        _attr("size", rec.size, lambda r, s=rec.size: r.size == s, SIZE_WORDS.get(rec.size, (rec.size,)),
+              "receptacle"),
         _rel("room", f"in the {rooms[rec.room].name}", lambda r, ro=rec.room: r.room == ro,
              _room_variants(spec, rec.room), group="in"),
     ]
@@ -526,10 +531,12 @@ def allowed(clause: Clause, slots: Iterable[str] | Mapping[str, Iterable[str] | 
     if slots is None:
         return True
     spec = slots if isinstance(slots, Mapping) else {s: None for s in slots}
-    for slot, value in ((clause.slot, clause.value), *clause.uses):
-        if slot not in spec:
+    own = f"{clause.of}.{clause.slot}" if clause.of else clause.slot
+    for slot, value in ((own, clause.value), *clause.uses):
+        key = slot if slot in spec else slot.rpartition(".")[2]  # "object.colour", else plain "colour"
+        if key not in spec:
             return False
-        values = spec[slot]
+        values = spec[key]
         if values is not None and value not in set(values):
             return False
     return True
