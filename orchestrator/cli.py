@@ -200,14 +200,27 @@ def run(
         if data["skipped"] and not as_json:
             err_console.print(f"skipped {data['skipped']} instructions whose target is wider than the gripper's "
                               f"{MAX_OPENING * 100:.1f} cm opening (--all-targets runs them)")
+    roles = {"world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
+             "navigator": navigator, "grasper": grasper, "placer": placer}
+    _, batch_id, counts = _run_batch(data, dataset, spec_file, roles, plugin_config, k, record, workers, timeouts,
+                                     run_dir_opt, redis_url, ray_address, as_json)
+    if as_json:
+        print(json.dumps({"batch_id": batch_id, "counts": counts}))
+    else:
+        print(batch_id)
+
+
+def _run_batch(data: dict[str, Any], dataset: Path | None, spec_file: Path | None, roles: dict[str, str | None],
+               plugin_config: list[str] | None, k: int | None, record: int, workers: int,
+               timeouts: dict[str, float], run_dir_opt: Path | None, redis_url: str | None,
+               ray_address: str | None, quiet: bool) -> tuple[Path, str, dict[str, int]]:
+    """Create a batch from a spec dict and run it to the end: (run dir, batch id, outcome counts)."""
     # A dataset's worlds and explorations are loaded from the dataset itself (no re-rendering).
     configs = {"world": {"dataset": str(dataset.resolve())}, "explorer": {"dataset": str(dataset.resolve())}} \
         if dataset else {}
     for role, values in _plugin_configs(plugin_config).items():
         configs[role] = {**configs.get(role, {}), **values}
-    choices = plugin_choices(data.get("plugins") or {}, {
-        "world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
-        "navigator": navigator, "grasper": grasper, "placer": placer}, configs)
+    choices = plugin_choices(data.get("plugins") or {}, roles, configs)
     specs = episodes_from_spec(data, choices, k)
     if record < 0:
         raise UserError(f"--record must be >= 0, got {record}")
@@ -219,10 +232,10 @@ def run(
     with open_store(path, redis_url) as store:
         batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file or ""),
                                                          "dataset": str(dataset or ""), "workers": workers})
-        if not as_json:
+        if not quiet:
             err_console.print(f"batch {batch_id}: {len(specs)} episodes")
-        counts = _execute(store, batch_id, path, workers, ray_address, timeouts, quiet=as_json)
-        _print_outcome(store, batch_id, counts, as_json)
+        counts = _execute(store, batch_id, path, workers, ray_address, timeouts, quiet=quiet)
+    return path, batch_id, counts
 
 
 @app.command()
@@ -317,6 +330,73 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
         label = node["name"] or node["ip"] or "?"
         console.print(f"  node {label} {node_id[:12]}: {node['episodes']} episodes, {node['done']} done",
                       markup=False, highlight=False)
+    for reason, n in summary["failures"].items():
+        console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
+    console.print(f"chart: {chart}", markup=False, highlight=False)
+
+
+@eval_app.command("episodes")
+@user_errors
+def eval_episodes(
+    dataset: Annotated[Path, typer.Option("--dataset", help="dataset folder (from `fetchcarry dataset build`)")],
+    protocol: Annotated[str, typer.Option("--protocol", help="paper: setups x repeated episodes, top-K 10, "
+                                          "conditional attempts (orchestrator/protocol.py)")] = "paper",
+    split: Annotated[str, typer.Option("--split", help="dataset split the setups come from")] = "test",
+    setups: Annotated[int, typer.Option("--setups", help="(world, target, receptacle) setups")] = 20,
+    repeats: Annotated[int, typer.Option("--repeats", help="episodes per setup: the instruction and its "
+                                         "rewordings")] = 5,
+    seed: Annotated[int, typer.Option("--seed", help="which setups and rewordings")] = 0,
+    all_targets: Annotated[bool, typer.Option(
+        "--all-targets", help="also draw setups whose target is wider than Fetch's gripper opens")] = False,
+    workers: Workers = 1,
+    retriever: Annotated[str | None, typer.Option("--retriever")] = None,
+    selector: Annotated[str | None, typer.Option("--selector")] = None,
+    navigator: Annotated[str | None, typer.Option("--navigator")] = None,
+    grasper: Annotated[str | None, typer.Option("--grasper", "--grasp")] = None,
+    placer: Annotated[str | None, typer.Option("--placer")] = None,
+    plugin_config: Annotated[list[str] | None, typer.Option("--config", help="ROLE.KEY=VALUE, as in run")] = None,
+    phase_timeout: Annotated[list[str] | None, typer.Option("--phase-timeout", help="PHASE=SECONDS")] = None,
+    png: Annotated[Path | None, typer.Option("--png", help="bar chart (default RUN_DIR/reports/BATCH.png)")] = None,
+    run_dir_opt: RunDir = None,
+    redis_url: RedisUrl = None,
+    ray_address: RayAddress = None,
+    as_json: AsJson = False,
+) -> None:
+    """The paper's episode protocol on a dataset: per-phase success (target and receptacle in the top-K,
+    grasp over attempts, place over attempts, overall SR) as a table, JSON and a PNG chart."""
+    from orchestrator.protocol import PROTOCOLS, paper_batch, paper_rows
+    from orchestrator.report_chart import write_chart
+
+    if protocol not in PROTOCOLS:
+        raise UserError(f"unknown --protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
+    _positive("--workers", workers)
+    _positive("--setups", setups)
+    _positive("--repeats", repeats)
+    timeouts = _timeouts(phase_timeout)
+    data = paper_batch(dataset, split, setups, repeats, seed, None if all_targets else MAX_OPENING)
+    roles = {"world": None, "explorer": None, "retriever": retriever, "selector": selector,
+             "navigator": navigator, "grasper": grasper, "placer": placer}
+    path, batch_id, _ = _run_batch(data, dataset, None, roles, plugin_config, None, 0, workers, timeouts,
+                                   run_dir_opt, redis_url, ray_address, as_json)
+    with open_store(path, redis_url) as store:
+        summary = summarize(store.results(batch_id), store.batch_meta(batch_id)["episodes"])
+    title = f"{protocol} protocol, {data['setups']} setups x {repeats}: batch {batch_id}"
+    chart = write_chart(summary, title, png or path / "reports" / f"{batch_id}.png")
+    result = {"batch_id": batch_id, "protocol": protocol, "setups": data["setups"], "repeats": repeats,
+              "skipped_instructions": data["skipped"], "columns": {name: rate for name, rate, _ in paper_rows(summary)},
+              "success_given_right_selections": summary["success_given_selection"], "chart": str(chart),
+              "summary": summary}
+    if as_json:
+        print(json.dumps(result))
+        return
+    table = Table(title=title)
+    for name, _, over in paper_rows(summary):
+        table.add_column(f"{name}\n({over})", justify="right")
+    table.add_row(*(_fmt(rate) for _, rate, _ in paper_rows(summary)))
+    console.print(table)
+    given = summary["success_given_selection"]
+    console.print(f"overall SR of the {summary['right_selections']} episodes whose selections were right: "
+                  f"{_fmt(given)}", markup=False, highlight=False)
     for reason, n in summary["failures"].items():
         console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
     console.print(f"chart: {chart}", markup=False, highlight=False)

@@ -33,6 +33,8 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     place_attempts = [r for r in results if phase(r, "placing") and phase(r, "placing").get("output")]
     place_ok = [r for r in place_attempts if phase(r, "placing").get("outcome") == "ok"]
     done = sum(1 for r in results if r["outcome"] == "done")
+    right = [r for r in results if (phase(r, "selecting").get("output") or {}).get("target_ok")
+             and (phase(r, "selecting").get("output") or {}).get("receptacle_ok")]
     infos = [(s.get("selection") or {}).get("info") or {} for s in selected]
     wall = {p: [phase(r, p)["wall_s"] for r in results if "wall_s" in phase(r, p)] for p in WORK_PHASES}
     reasons = Counter(f"{r['failure']['phase']}: {r['failure']['reason']}" for r in results
@@ -59,6 +61,9 @@ def summarize(results: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
         "place_success": _rate(len(place_ok), len(place_attempts)),
         "place_attempts": len(place_attempts),
         "success_rate": _rate(done, episodes),
+        # the skills alone: overall success where the user's selections were both right
+        "right_selections": len(right),
+        "success_given_selection": _rate(sum(r["outcome"] == "done" for r in right), len(right)),
         "mean_wall_s": {p: (mean(v) if v else None) for p, v in wall.items()},
         "failures": dict(reasons.most_common(10)),
         # where episodes ran: per node (id "" for results written before nodes were recorded), and per episode

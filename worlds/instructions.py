@@ -757,6 +757,37 @@ def make_instructions(spec: WorldSpec, exploration: Exploration, seed: int, coun
             "stats": stats, "instructions": out}
 
 
+def rephrase(spec: WorldSpec, item: dict, seed: int) -> str:
+    """Another sentence for a made instruction `item` (an instructions.json entry of `spec`): the same
+    referring expressions (its stored clauses, so still unique in the world) in a new sentence shape, with
+    other synonyms, opener and closer. Used where one task is given several times in different words (the
+    paper protocol's repeated episodes). Raises ValueError when `item` does not fit `spec`."""
+    objects = {o.id: o for o in spec.objects}
+    recs = {r.id: r for r in spec.receptacles}
+    obj, rec = objects.get(item.get("target_id")), recs.get(item.get("receptacle_id"))
+    if obj is None or rec is None:
+        raise ValueError(f"instruction {item.get('id')!r}: target or receptacle not in world {spec.world_id}")
+
+    def stored(clauses: list[Clause], key: str) -> list[Clause]:
+        wanted = {tuple(c) for c in item.get(key) or []}
+        found = [c for c in clauses if (c.slot, c.value, c.words) in wanted]
+        if len(found) != len(wanted):
+            raise ValueError(f"instruction {item.get('id')!r}: its {key} do not match world {spec.world_id}")
+        return found
+
+    t = stored(object_clauses(spec, obj), "target_clauses")
+    r = stored(receptacle_clauses(spec, rec), "receptacle_clauses")
+    rng = np.random.default_rng(seed)
+    has_relation = any(c.slot == "relation" for c in t)
+    shapes = [i for i, (sh, _) in enumerate(SHAPES) if not (has_relation and _DIRECT.search(sh))
+              and i != item.get("shape")]
+    shape, source = SHAPES[shapes[int(rng.integers(len(shapes)))]]
+    rooms = {ro.id: ro for ro in spec.rooms}
+    t_text = realise(rng, object_nouns(obj.category), t, source=source)
+    r_text = realise(rng, receptacle_nouns(rec.kind, rooms[rec.room].name), r)
+    return _sentence(rng, shape, t_text, r_text, obj, rec, any(c.value == "support" for c in t))
+
+
 def _slots_dict(slots) -> dict | None:
     if slots is None:
         return None
