@@ -4,7 +4,8 @@
 2. run the test split's episodes with 2 workers: retrieval with the project's shipped `relaxformer`
    checkpoint (no training step: `retrieval/checkpoints/default/`, trained on other homes as its
    provenance.json says) → oracle user selection → planar navigation → mplib grasp → surface placement,
-   recording a video of the first episode;
+   recording every episode that reaches the simulator and printing the video of the first that reached
+   placement;
 3. print the per-phase report and where the artifacts are.
 
 Each step is the CLI a user would type (shown before it runs), except the dataset build, which uses a
@@ -53,6 +54,24 @@ def build_dataset(out: Path) -> None:
     print(f"  built in {time.perf_counter() - start:.1f} s", flush=True)
 
 
+def first_placement_video(run_dir: Path, batch: str) -> Path | None:
+    """The recording of the first episode (in batch order) that got as far as placing the object.
+
+    Every episode is recorded (an episode that ends at selection never starts the simulator, so it costs
+    nothing), because which one reaches placement is known only afterwards."""
+    from orchestrator.session import open_store
+
+    with open_store(run_dir, None) as store:
+        results = {r["episode_id"]: r for r in store.results(batch)}
+        order = store.episode_ids(batch)
+    for episode_id in order:
+        if (results.get(episode_id) or {}).get("phases", {}).get("placing"):
+            path = run_dir / "work" / "recordings" / batch / f"{episode_id}.mp4"
+            if path.is_file():
+                return path
+    return None
+
+
 def main() -> None:
     start = time.perf_counter()
     DEMO.mkdir(parents=True, exist_ok=True)
@@ -65,7 +84,7 @@ def main() -> None:
     args = ["run", "--dataset", str(dataset), "--split", "test", "--limit", "10", "--workers", "2",
             "--retriever", "relaxformer", "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
             "--selector", "oracle", "--navigator", "planar", "--grasper", "mplib", "--placer", "surface",
-            "--k", "10", "--record", "1", "--run-dir", str(run_dir), "--json"]
+            "--k", "10", "--record", "10", "--run-dir", str(run_dir), "--json"]
     from contextlib import redirect_stdout
     from io import StringIO
 
@@ -75,13 +94,15 @@ def main() -> None:
     out.write_text(captured.getvalue())
     batch = json.loads(captured.getvalue().strip().splitlines()[-1])["batch_id"]
     _cli("report", batch, "--run-dir", str(run_dir))
-    videos = sorted((run_dir / "work" / "recordings" / batch).glob("*.mp4"))
+    video = first_placement_video(run_dir, batch)
     print("\nartifacts:")
     print(f"  dataset (images, instructions): {dataset.resolve()}")
     print(f"  retriever checkpoint:           {model.resolve()}")
     print(f"  report chart:                   {(run_dir / 'reports' / f'{batch}.png').resolve()}")
-    for video in videos:
-        print(f"  episode video:                  {video.resolve()}")
+    if video is not None:
+        print(f"  video of the first episode that reached placement: {video.resolve()}")
+    else:
+        print("  no episode reached placement, so there is no placement video")
     print(f"\ndemo finished in {time.perf_counter() - start:.0f} s (batch {batch})")
 
 
