@@ -109,17 +109,7 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
     from orchestrator.dataset_build import build as run_build
     from worlds.dataset import BuildConfig, DatasetError, check_target
 
-    slots = None
-    if slots_from is not None:
-        import json
-
-        from worlds.check import usable_slots
-
-        try:
-            slots = usable_slots(json.loads(slots_from.read_text()))
-        except (OSError, ValueError, AttributeError) as exc:
-            _fail(f"--slots-from {slots_from}: not a readable `dataset check` JSON ({exc})")
-        typer.echo(f"referring expressions limited to {', '.join(f'{k}: {v}' for k, v in slots.items())}")
+    slots = _read_slots(slots_from) if slots_from is not None else None
     held = {k: v for k, v in (("val", val_envs), ("test", test_envs)) if v is not None}
     config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots, split_envs=held or None)
     try:
@@ -144,6 +134,46 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
     for line in report_lines(manifest):
         typer.echo(line)
     typer.echo(f"built in {elapsed:.1f} s with {workers} worker(s); manifest: {out / 'manifest.json'}")
+
+
+def _read_slots(path: Path) -> dict:
+    """The usable slots of a `dataset check --out` JSON (printed), or a one-line error."""
+    import json
+
+    from worlds.check import usable_slots
+
+    try:
+        slots = usable_slots(json.loads(path.read_text()))
+    except (OSError, ValueError, AttributeError) as exc:
+        _fail(f"--slots-from {path}: not a readable `dataset check` JSON ({exc})")
+    typer.echo(f"referring expressions limited to {', '.join(f'{k}: {v}' for k, v in slots.items())}")
+    return slots
+
+
+@dataset_app.command("reinstruct")
+def reinstruct(directory: Annotated[Path, typer.Argument(metavar="DIR", help="a built dataset folder")],
+               slots_from: Annotated[Path, typer.Option("--slots-from", help="a `dataset check --out` JSON "
+                                                        "(of this dataset): use only what it found visible")],
+               ) -> None:
+    """Rewrite a built dataset's instructions with referring expressions limited to the attribute values
+    a check found visible; images, explorations, splits and feature caches stay. Resumable."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from worlds.dataset import DatasetError, reinstruct_dataset
+
+    if not (directory / "manifest.json").is_file():
+        _fail(f"{directory} is not a built dataset (no manifest.json)")
+    slots = _read_slots(slots_from)
+    start = time.perf_counter()
+    with Progress(TextColumn("[bold]worlds"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
+        task = bar.add_task("", total=None)
+        try:
+            manifest = reinstruct_dataset(directory, slots, progress=lambda _: bar.update(task, advance=1))
+        except DatasetError as exc:
+            _fail(str(exc))
+    for line in report_lines(manifest):
+        typer.echo(line)
+    typer.echo(f"reinstructed in {time.perf_counter() - start:.1f} s; manifest: {directory / 'manifest.json'}")
 
 
 def report_lines(manifest: dict) -> list[str]:

@@ -253,3 +253,42 @@ def test_dataset_build_over_two_ray_workers_survives_a_dead_worker(tmp_path):
     assert sorted(s["world_id"] for s in seen) == ids
     assert all(is_complete(tmp_path / "worlds" / w) for w in ids)
     assert manifest["stats"]["environments"] == 3
+
+
+def test_reinstruct_limits_the_words_keeps_the_images_and_resumes(small_dataset, tmp_path):
+    """`dataset reinstruct`: instructions rewritten under per-kind slots; images, splits and explorations
+    untouched; a second run skips every world; a later `build` with the new config has nothing to do."""
+    from orchestrator.cli import app
+    from worlds.catalog import COLOURS
+    from worlds.dataset import reinstruct_dataset
+
+    out, manifest, _ = small_dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    images = {p.name: p.stat().st_mtime_ns for p in (copy / "worlds").rglob("*.png")}
+    slots = {"receptacle.colour": ["white", "black", "brown", "grey", "beige"], "relation": None}
+    new = reinstruct_dataset(copy, slots)
+    assert new["splits"] == manifest["splits"] and new["config"]["slots"] == slots
+    assert new["stats"]["instructions"] > 0.8 * manifest["stats"]["instructions"]
+    for world in iter_complete(copy):
+        for ins in json.loads((world / "instructions.json").read_text())["instructions"]:
+            assert all(slot == "relation" for slot, _, _ in ins["target_clauses"])  # no object attribute
+            assert all(slot in ("colour", "relation") for slot, _, _ in ins["receptacle_clauses"])
+            # "next to the red cup" needs object.colour: never said
+            assert not any(value in ("neighbour", "side") for _, value, _ in ins["target_clauses"])
+            assert not any(c in ins["target_canonical"].split() for c in COLOURS if c not in slots["receptacle.colour"])
+    assert {p.name: p.stat().st_mtime_ns for p in (copy / "worlds").rglob("*.png")} == images
+    stamps = {p.name: (p / COMPLETE).stat().st_mtime_ns for p in iter_complete(copy)}
+    assert reinstruct_dataset(copy, slots)["stats"] == new["stats"]
+    assert {p.name: (p / COMPLETE).stat().st_mtime_ns for p in iter_complete(copy)} == stamps  # skipped
+    rebuilt = build_dataset(5, copy, BuildConfig.from_dict(new["config"]))
+    assert rebuilt["stats"] == new["stats"]
+    assert {p.name: (p / COMPLETE).stat().st_mtime_ns for p in iter_complete(copy)} == stamps
+
+    runner = CliRunner()
+    bad = runner.invoke(app, ["dataset", "reinstruct", str(tmp_path / "nothing"), "--slots-from", "x.json"])
+    assert bad.exit_code != 0 and bad.output.strip().endswith("(no manifest.json)")
+    junk = tmp_path / "junk.json"
+    junk.write_text("[1, 2")
+    bad = runner.invoke(app, ["dataset", "reinstruct", str(copy), "--slots-from", str(junk)])
+    assert bad.exit_code != 0 and "not a readable `dataset check` JSON" in bad.output

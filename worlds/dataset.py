@@ -18,6 +18,7 @@ recalls on the test split.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -131,8 +132,6 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     with the same config and exploration."""
     from worlds.explore import WaypointExplorer, load_cached, write_json_atomic
     from worlds.generator import GeneratorParams, generate
-    from worlds.instructions import make_instructions
-    from worlds.oracles import world_oracle_recalls
 
     cfg = BuildConfig.from_dict(config or {})
     split = (config or {}).get("split")
@@ -160,18 +159,10 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         exploration = WaypointExplorer(explore).explore(world, str(tmp))
         t_explore = time.perf_counter() - t0
         exploration = load_cached(tmp) or exploration
-        instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world, slots=cfg.slots)
+        instructions, fields = instruct(spec, exploration, seed, cfg)
         write_json_atomic(tmp / "instructions.json", instructions)
-        texts = [i["instruction"] for i in instructions["instructions"]]
-        words = [WORD.findall(t.lower()) for t in texts]
         summary = {
-            "world_id": world_id, "seed": seed, "images": len(exploration.images),
-            "instructions": len(texts), "words": sum(len(w) for w in words),
-            "vocabulary": sorted({x for w in words for x in w}),
-            "shapes": sorted({i["shape"] for i in instructions["instructions"]}),
-            "requested": cfg.instructions_per_world, "short": instructions["stats"]["short"],
-            "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
-            "label_pixels": label_pixels(exploration, instructions["instructions"]),
+            "world_id": world_id, "seed": seed, "images": len(exploration.images), **fields,
             "disk_bytes": sum(p.stat().st_size for p in tmp.rglob("*") if p.is_file()),
             "seconds": {"load": round(t_load, 3), "explore": round(t_explore, 3),
                         "total": round(time.perf_counter() - start, 3)},
@@ -184,6 +175,78 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {**summary, "split": split}
+
+
+def instruct(spec, exploration, seed: int, cfg: BuildConfig) -> tuple[dict, dict]:
+    """A world's instructions.json document and the summary fields that depend on it."""
+    from worlds.instructions import make_instructions
+    from worlds.oracles import world_oracle_recalls
+
+    instructions = make_instructions(spec, exploration, seed, cfg.instructions_per_world, slots=cfg.slots)
+    texts = [i["instruction"] for i in instructions["instructions"]]
+    words = [WORD.findall(t.lower()) for t in texts]
+    return instructions, {
+        "instructions": len(texts), "words": sum(len(w) for w in words),
+        "vocabulary": sorted({x for w in words for x in w}),
+        "shapes": sorted({i["shape"] for i in instructions["instructions"]}),
+        "requested": cfg.instructions_per_world, "short": instructions["stats"]["short"],
+        "oracles": world_oracle_recalls(spec, exploration, instructions["instructions"], seed),
+        "label_pixels": label_pixels(exploration, instructions["instructions"]),
+    }
+
+
+def reinstruct_world(world_dir: Path, cfg: BuildConfig) -> dict:
+    """Rewrite one complete world's instructions under `cfg` (its slots); images and exploration stay.
+
+    instructions.json is replaced first and the .complete summary (which names the config) last, so a
+    killed run redoes this world and a finished one is skipped."""
+    from worlds.explore import load_cached, write_json_atomic
+    from worlds.spec import WorldSpec
+
+    done = json.loads((world_dir / COMPLETE).read_text())
+    if done.get("config") == cfg.to_dict():
+        return done
+    spec = WorldSpec.from_json((world_dir / "world.json").read_text())
+    exploration = load_cached(world_dir)
+    if exploration is None:
+        raise DatasetError(f"{world_dir}: no readable exploration.json")
+    instructions, fields = instruct(spec, exploration, int(done["seed"]), cfg)
+    write_json_atomic(world_dir / "instructions.json", instructions)
+    summary = {**done, **fields, "config": cfg.to_dict()}
+    write_json_atomic(world_dir / COMPLETE, summary)
+    return summary
+
+
+def reinstruct_dataset(out_dir: str | Path, slots, progress: Callable[[dict], None] | None = None) -> dict:
+    """Every world of a built dataset instructed again with referring expressions limited to `slots`
+    (e.g. `worlds.check.usable_slots` of a check of this very dataset), then its manifest rewritten.
+
+    Why: which attributes a camera can see is measured on the built images (`dataset check`), so the
+    restriction can only be right after the build; re-rendering 700 homes for it would take an hour, while
+    instructions take a fraction of a second per world. Images, depth, explorations and feature caches
+    (keyed by image files) stay valid; the splits stay the same."""
+    from worlds.explore import write_json_atomic
+
+    out = Path(out_dir)
+    try:
+        manifest = load_manifest(out)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{out} is not a built dataset (manifest.json: {exc})") from None
+    if manifest.get("kind") != KIND:
+        raise DatasetError(f"{out}/manifest.json is not a fetchcarry dataset manifest")
+    config = dataclasses.replace(BuildConfig.from_dict(manifest["config"]), slots=slots)
+    ids = world_ids(config.seed, int(manifest["stats"]["environments"]))
+    missing = [w for w in ids if not is_complete(out / "worlds" / w)]
+    if missing:
+        raise DatasetError(f"{len(missing)} world(s) are not built (first: {missing[0]}); finish `dataset build`")
+    summaries = {}
+    for wid in ids:
+        summaries[wid] = reinstruct_world(out / "worlds" / wid, config)
+        if progress:
+            progress(summaries[wid])
+    manifest = make_manifest(config, ids, summaries)
+    write_json_atomic(out / "manifest.json", manifest)
+    return manifest
 
 
 def label_pixels(exploration, instructions: list[dict]) -> dict[str, list[int]]:
