@@ -9,8 +9,10 @@ encoder versions. Rebuilding a world or changing an encoder makes its pack stale
 pack is ignored and rewritten from the per-image cache, which stays the source of truth (and is what a
 retriever uses at run time, where images do not come from a dataset).
 
-Layout: CACHE_ROOT/packs/<versions hash>/<world_id>.safetensors, the stamp and versions in its metadata;
-written to a temporary file and renamed into place, so a killed run leaves no half pack.
+Layout: CACHE_ROOT/packs/<versions hash>/<world_id>.safetensors, the stamp and versions in its metadata,
+arrays in float16 like the per-image cache (the features are float16 there, so nothing is lost; a pack
+read back is float32, as `cached_features` returns); written to a temporary file and renamed into place,
+so a killed run leaves no half pack.
 """
 
 from __future__ import annotations
@@ -58,7 +60,8 @@ def _read(path: Path, stamp: str) -> dict[str, np.ndarray] | None:
         with safe_open(str(path), framework="numpy") as f:
             if (f.metadata() or {}).get("stamp") != stamp:
                 return None
-            return {name: f.get_tensor(name) for name in f.keys()}
+            # float32, as `cached_features` returns (stored as float16, as the per-image cache stores it)
+            return {name: f.get_tensor(name).astype(np.float32, copy=False) for name in f.keys()}
     except (FileNotFoundError, SafetensorError, OSError, ValueError):
         return None
 
@@ -68,7 +71,8 @@ def _write(path: Path, arrays: dict[str, np.ndarray], metadata: dict[str, str]) 
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".safetensors")
     os.close(fd)
     try:
-        save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp, metadata=metadata)
+        save_file({k: np.ascontiguousarray(v.astype(np.float16) if v.dtype == np.float32 else v)
+                   for k, v in arrays.items()}, tmp, metadata=metadata)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -40,6 +40,11 @@ def test_pack_equals_per_image_features_and_skips_decoding(ds, tmp_path, monkeyp
     assert sorted(first) == sorted(second) == sorted(plain)
     for k in plain:
         np.testing.assert_array_equal(second[k], plain[k])
+        assert second[k].dtype == plain[k].dtype == np.float32  # as cached_features returns
+    from safetensors import safe_open
+
+    with safe_open(str(pack_path(fz, world)), framework="numpy") as f:  # stored at the cache's precision
+        assert {f.get_tensor(k).dtype for k in f.keys()} == {np.dtype(np.float16)}
 
 
 def test_changed_image_or_encoder_misses_the_pack(ds, tmp_path):
