@@ -242,5 +242,10 @@ def to_torch(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
 
 
 def take(feats: dict[str, torch.Tensor] | dict[str, np.ndarray], index) -> dict:
-    """Rows `index` of every array in a feature dict."""
-    return {k: v[index] for k, v in feats.items()}
+    """Rows `index` of every array in a feature dict; float16 tensors (features held at their cached
+    precision, see `retrieval.train`) come out as float32, what the model computes in."""
+    return {k: _float32(v[index]) for k, v in feats.items()}
+
+
+def _float32(v):
+    return v.float() if isinstance(v, torch.Tensor) and v.dtype == torch.float16 else v

@@ -197,14 +197,20 @@ class RelaXFormer(nn.Module):
     def set_input_stats(self, feats: dict[str, torch.Tensor]) -> None:
         """Set each image stream's standardisation from (training) features; regions count where present."""
         for name in self.image_proj:
-            x = _need(feats, name).float()
-            if name in STREAM_MASKS:
-                x = x[_need(feats, STREAM_MASKS[name]) > 0.5]
-            x = x.reshape(-1, x.shape[-1])
-            if len(x) < 2:
+            data = _need(feats, name)
+            n, total, squares = 0, 0.0, 0.0
+            for s in range(0, len(data), 4096):  # in chunks: a 700-home split's tokens are GBs in float32
+                x = data[s:s + 4096].double()
+                if name in STREAM_MASKS:
+                    x = x[_need(feats, STREAM_MASKS[name])[s:s + 4096] > 0.5]
+                x = x.reshape(-1, x.shape[-1])
+                n, total, squares = n + len(x), total + x.sum(0), squares + (x * x).sum(0)
+            if n < 2:
                 continue
-            getattr(self, f"in_mean_{name}").copy_(x.mean(0))
-            getattr(self, f"in_std_{name}").copy_(x.std(0).clamp_min(1e-3))
+            mean = total / n
+            std = ((squares - n * mean * mean) / (n - 1)).clamp_min(0).sqrt()  # unbiased, as Tensor.std
+            getattr(self, f"in_mean_{name}").copy_(mean.float())
+            getattr(self, f"in_std_{name}").copy_(std.float().clamp_min(1e-3))
 
     def embed_images(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
         """[B, embed_dim] unit vectors of the whole images (the [CLS] output)."""
@@ -213,8 +219,10 @@ class RelaXFormer(nn.Module):
     @torch.no_grad()
     def embed_split(self, feats: dict[str, torch.Tensor], n: int, chunk: int = 512) -> Gallery:
         """`embed_gallery` over `n` images in chunks (eval mode is the caller's business)."""
-        return Gallery.cat([self.embed_gallery({k: v[s:s + chunk] for k, v in feats.items()})
-                            for s in range(0, n, chunk)])
+        def rows(v: torch.Tensor, s: int) -> torch.Tensor:  # float16-held features computed in float32
+            return v[s:s + chunk].float() if v.dtype == torch.float16 else v[s:s + chunk]
+
+        return Gallery.cat([self.embed_gallery({k: rows(v, s) for k, v in feats.items()}) for s in range(0, n, chunk)])
 
     def mix(self) -> torch.Tensor | None:
         """[2] weight of the best region's score per mode (target, receptacle); None without regions."""

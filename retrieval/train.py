@@ -90,7 +90,7 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
         index = {r.image_id: start + n for n, r in enumerate(records)}
         image_ids += [r.image_id for r in records]
         world_images[world.world_id] = list(range(start, len(image_ids)))
-        feats.append(world_features(featurizer, world))
+        feats.append(_half(world_features(featurizer, world)))
         category = _object_categories(world.spec) if held else {}
         for ins in world.instructions:
             for mode in MODES:
@@ -116,9 +116,17 @@ def build_split(dataset: Dataset, split: str, featurizer: Featurizer, positives:
                 keys.append((ins.id, mode))
     if not labels:
         raise ValueError(f"split {split!r} has no usable sample")
-    image_feats = {k: torch.from_numpy(np.concatenate([f[k] for f in feats])) for k in feats[0]}
+    image_feats = {}
+    for k in list(feats[0]):  # one stream at a time, freeing the per-world pieces: peak = data + one stream
+        image_feats[k] = torch.from_numpy(np.concatenate([f.pop(k) for f in feats]))
     return SplitData(image_ids, image_feats, world_images, to_torch(featurizer.text_features(queries)),
                      torch.tensor(labels), pos, rel, worlds, keys)
+
+
+def _half(feats: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Image features held in float16, their cached precision: a 700-home train split is 7 GB in
+    float32, too much for two trainings side by side on a 24 GB machine; `take` gives batches in float32."""
+    return {k: v.astype(np.float16) if v.dtype == np.float32 else v for k, v in feats.items()}
 
 
 def _object_categories(spec: dict) -> dict[str, str]:
