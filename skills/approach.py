@@ -146,20 +146,34 @@ class GraspCandidate:
 
 def grasp_candidates(actor, reach_yaw: float, surface_top: float,
                      max_width: float = MAX_OPENING) -> tuple[list[GraspCandidate], float]:
-    """Top-down grasps of `actor` where it stands now, most natural for an arm reaching along `reach_yaw`
-    first; and the object's narrowest horizontal width (to explain an empty list: too wide to grasp)."""
+    """Top-down grasps of `actor` where it stands now (its true pose: the oracle graspers), most natural for
+    an arm reaching along `reach_yaw` first; and the object's narrowest horizontal width (to explain an empty
+    list: too wide to grasp)."""
     lo, hi = local_extents(actor)
     pose = actor.pose.sp
     rot = pose.to_transformation_matrix()[:3, :3]
     yaw = math.atan2(rot[1, 0], rot[0, 0])
-    centre_local = (lo + hi) / 2
-    centre = rot @ centre_local + pose.p
+    centre = rot @ ((lo + hi) / 2) + pose.p
     top = float(pose.p[2] + hi[2])
     bottom = max(float(pose.p[2] + lo[2]), surface_top)
-    z = max(bottom + FINGER_TIP + 0.006, top - PALM)
-    widths = {0: float(hi[0] - lo[0]), 1: float(hi[1] - lo[1])}
+    widths = (float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+    return top_down_candidates(float(centre[0]), float(centre[1]), grasp_height(top, bottom), yaw, widths,
+                               reach_yaw, max_width), min(widths)
+
+
+def grasp_height(top: float, bottom: float) -> float:
+    """gripper_link height for a top-down grasp of an object from `bottom` to `top`: the palm at its top,
+    the finger tips clear of the surface below."""
+    return max(bottom + FINGER_TIP + 0.006, top - PALM)
+
+
+def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[float, float], reach_yaw: float,
+                        max_width: float = MAX_OPENING) -> list[GraspCandidate]:
+    """Top-down grasps at (x, y, z) of an object whose extent along the horizontal axis at `yaw` is
+    `widths[0]` and across it `widths[1]`: fingers closing along an axis the gripper spans, most natural
+    first for an arm reaching along `reach_yaw` (closing across the reach), then leaning variants."""
     out = []
-    for axis, width in widths.items():
+    for axis, width in enumerate(widths):
         if width > max_width:
             continue
         base_yaw = yaw + axis * math.pi / 2
@@ -167,10 +181,28 @@ def grasp_candidates(actor, reach_yaw: float, surface_top: float,
             cy = base_yaw + flip
             # natural: closing axis across the reach direction, fingers' y to the robot's left
             badness = abs(math.atan2(math.sin(cy - reach_yaw - math.pi / 2), math.cos(cy - reach_yaw - math.pi / 2)))
-            out.append((badness, GraspCandidate(top_down(centre[0], centre[1], z, cy), width, cy)))
+            out.append((badness, GraspCandidate(top_down(x, y, z, cy), width, cy)))
             if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
                 for k, tilt in enumerate(TILTS):
-                    lean = top_down(centre[0], centre[1], z, cy, tilt)
-                    out.append((badness + 1.0 + k, GraspCandidate(lean, width, cy)))
+                    out.append((badness + 1.0 + k, GraspCandidate(top_down(x, y, z, cy, tilt), width, cy)))
     out.sort(key=lambda t: t[0])
-    return [c for _, c in out], min(widths.values())
+    return [c for _, c in out]
+
+
+def furniture_under(spec, point, margin: float = 0.05) -> str | None:
+    """The receptacle of the map (the spec's furniture: position, yaw, size) whose footprint holds `point`
+    and whose top is the highest at or below it; else the one with a top nearest below it within 0.3 m
+    horizontally. None when no furniture is there."""
+    px, py, pz = (float(v) for v in point[:3])
+    best, best_key = None, None
+    for rec in spec.receptacles:
+        if rec.top_height > pz + margin:
+            continue
+        x0, y0, x1, y1 = rec.footprint
+        gap = math.hypot(max(x0 - px, 0.0, px - x1), max(y0 - py, 0.0, py - y1))
+        if gap > 0.3:
+            continue
+        key = (gap > margin, gap, -rec.top_height)
+        if best_key is None or key < best_key:
+            best, best_key = rec.id, key
+    return best

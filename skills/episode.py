@@ -1,11 +1,11 @@
 """One fetch-and-carry episode run by the skills alone (navigate, grasp, navigate, place), as the
-orchestrator's world host runs it, with the ground-truth target and receptacle standing in for the
-selected images: used by the skills benchmark and the slow tests.
+orchestrator's world host runs it, from sightings of the selected images, scored from ground truth after
+each skill: used by the skills benchmark and the slow tests.
 
-The navigation goals imitate the oracle's selected image: the base pose of an exploration image, i.e. a
-waypoint of the explorer (worlds/explore.py, its default config) in the entity's room, nearest the entity,
-at the explorer's heading that looks most directly at it (headings are 60 degrees apart, so the robot is
-not facing the entity exactly).
+`sighting_of` plays the oracle user who picks the image showing the entity best and points at it.
+`image_pose_for` imitates an oracle image's base pose without an exploration (for tests that call the oracle
+skills by entity id): a waypoint of the explorer (worlds/explore.py, its default config) in the entity's
+room, nearest the entity, at the explorer's heading that looks most directly at it.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+from plugins.roles.skills import Sighting
 from plugins.types import Pose2D, SkillResult
 from worlds.floorplan import FloorPlan
 
@@ -30,6 +31,23 @@ def image_pose_for(spec, entity_xy: tuple[float, float], room: str) -> Pose2D:
     yaws = [phase + h * 2 * math.pi / config.headings for h in range(config.headings)]
     yaw = min(yaws, key=lambda a: abs(math.remainder(a - want, 2 * math.pi)))
     return Pose2D(wp.x, wp.y, math.remainder(yaw, 2 * math.pi))
+
+
+def sighting_of(exploration, world, entity_id: str, min_pixels: int = 30) -> Sighting | None:
+    """The sighting a pointing oracle user gives for `entity_id`: the exploration image that shows it with the
+    most pixels (ground-truth visibility), with the pixel nearest its mask's centre. None if no image shows
+    it with `min_pixels`."""
+    from retrieval.data import load_seg
+    from retrieval.segmenters import sibling
+    from skills.perception import pixel_inside
+
+    shown = [im for im in exploration.images if im.visible.get(entity_id, 0) >= min_pixels]
+    if not shown:
+        return None
+    best = max(shown, key=lambda im: im.visible[entity_id])
+    seg_path = best.meta.get("seg") or sibling(best.path, ".seg.png")
+    pixel = pixel_inside(load_seg(seg_path) == world.seg_ids[entity_id])
+    return Sighting(best.without_ground_truth(), pixel)
 
 
 @dataclass
@@ -49,20 +67,23 @@ class EpisodeResult:
         return "place" in self.results and self.results["place"].success
 
 
-def run_episode(world, navigator, grasper, placer, target_id: str, receptacle_id: str) -> EpisodeResult:
-    """Navigate to the target's image pose, grasp, navigate to the receptacle's, place; stop at the first
-    failure. `skill_s` is the wall time of the four skill calls (world loading excluded)."""
-    spec = world.spec
-    obj = spec.object(target_id)
-    rec = spec.receptacle(receptacle_id)
-    goal_t = image_pose_for(spec, obj.position[:2], obj.room)
-    goal_r = image_pose_for(spec, rec.position[:2], rec.room)
+def run_episode(world, navigator, grasper, placer, target: Sighting, receptacle: Sighting, target_id: str,
+                receptacle_id: str) -> EpisodeResult:
+    """Navigate to the target image's pose, grasp, navigate to the receptacle image's pose, place; stop at the
+    first failure. The grasp and the place are scored from ground truth afterwards (skills/scoring.py), with
+    `target_id` / `receptacle_id`, which the skills never see. `skill_s` is the wall time of the four skill
+    calls and their scoring (world loading excluded)."""
+    from skills.robot import robot_for
+    from skills.scoring import score_grasp, score_place
+
     out = EpisodeResult(world.world_id, target_id, receptacle_id)
     t0 = time.perf_counter()
-    for name, call in (("navigate_target", lambda: navigator.navigate(world, goal_t)),
-                       ("grasp", lambda: grasper.grasp(world, target_id)),
-                       ("navigate_receptacle", lambda: navigator.navigate(world, goal_r)),
-                       ("place", lambda: placer.place(world, receptacle_id))):
+    robot = robot_for(world)
+    for name, call in (("navigate_target", lambda: navigator.navigate(world, target.image.base_pose)),
+                       ("grasp", lambda: score_grasp(world, grasper.grasp(world, target), target_id)),
+                       ("navigate_receptacle", lambda: navigator.navigate(world, receptacle.image.base_pose)),
+                       ("place", lambda: score_place(world, placer.place(world, receptacle), target_id,
+                                                     receptacle_id, lambda n: robot.step(n=n)))):
         res = call()
         out.results[name] = res
         if not res.success:

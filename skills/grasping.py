@@ -1,10 +1,15 @@
-"""Graspers: `mplib` (collision-aware planning, a real friction grasp checked by ManiSkill) and
-`kinematic-attach` (fast evaluation: the arm is set to an IK solution at the object and the object is then
-attached kinematically to the gripper; no contact physics is involved in holding it).
+"""Oracle graspers, which read simulator ground truth: `oracle-mplib` (collision-aware planning, a real
+friction grasp checked by ManiSkill) and `kinematic-attach` (fast evaluation: the arm is set to an IK
+solution at the object and the object is then attached kinematically to the gripper; no contact physics is
+involved in holding it). Both find the entity the sighting shows from the image's ground-truth mask
+(skills/oracle.py) and read its true pose.
 
 Both start where the navigator left the base (the pose of the selected image), approach a stand-off in
 front of the receptacle holding the target (skills/approach.py), and end with the object held above the
 base in the carry pose, ready for the next navigation.
+
+The grasp motion itself (`attempt_grasps`: pre-grasp, descent, close, lift, carry) is shared with the
+perception grasper (skills/perception_grasping.py); what differs is how the hold is checked (`Hold`).
 """
 
 from __future__ import annotations
@@ -15,11 +20,13 @@ import time
 import numpy as np
 import sapien
 
+from plugins.roles.skills import Sighting
 from plugins.types import Pose2D, SkillResult
 from skills.approach import FINGER_TIP, LEAD, grasp_candidates, local_extents, stand_offs, standoff_plan
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
+from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
@@ -73,11 +80,110 @@ def reach_yaw(robot: Robot, point) -> float:
     return math.atan2(point[1] - b.y, point[0] - b.x)
 
 
-class MplibGrasper:
-    """`mplib`: plan to a pre-grasp above the object, screw down, close, lift straight up, plan to the carry
-    pose; success is ManiSkill's `is_grasping` plus the object raised above its surface."""
+class OracleHold:
+    """How the oracle grasper knows it holds the object: ManiSkill's `is_grasping` on the true actor and the
+    object's true height above its surface."""
 
-    name = "mplib"
+    def __init__(self, target_id: str, actor, top: float):
+        self.target_id, self.actor, self.top = target_id, actor, top
+
+    def closed(self, robot: Robot) -> None:
+        pass
+
+    def check(self, robot: Robot) -> tuple[bool, dict]:
+        lifted = float(self.actor.pose.sp.p[2]) - self.top
+        grasping = bool(robot.agent.is_grasping(self.actor)[0])
+        return grasping and lifted >= MIN_LIFT, {"lifted_m": round(lifted, 4), "is_grasping": grasping}
+
+    def still(self, robot: Robot) -> bool:
+        return bool(robot.agent.is_grasping(self.actor)[0])
+
+    def attach(self, robot: Robot) -> None:
+        robot.attach(self.target_id, self.actor, kinematic=False)
+
+    def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
+        return [0.08, 0.08, 0.1], robot.tcp_pose().inv() * self.actor.pose.sp
+
+
+def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:
+    traj = planner.straight(np.asarray(CARRY_ARM), use_attach=use_attach)
+    if traj is None:
+        traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=use_attach, planning_time=planning_time)
+    if traj is not None:
+        robot.follow(traj)
+    return traj is not None
+
+
+def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float):
+    """Try the candidates in order: plan to a pre-grasp above, descend straight, close, lift straight up (at
+    the edge of the reach: up and back), check the hold, carry. A SkillResult once the fingers closed on
+    something and it held through the carry; None (and `detail["reason"]`) when no candidate got that far or
+    the hold failed (then the gripper is open again)."""
+    if not cands:
+        detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
+        return None
+    robot.set_gripper(GRIPPER_OPEN, steps=3)
+    planner.unstick(np.asarray(CARRY_ARM))
+    for k, cand in enumerate(cands[:MAX_CANDIDATES]):
+        pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
+        traj = planner.plan_pose(pre, planning_time=planning_time)
+        if traj is None:
+            detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
+            continue
+        robot.follow(traj, settle=15, tol=0.01)
+        detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
+        down = planner.plan_pose(cand.pose, rrt=False)
+        if down is None:
+            detail["reason"] = f"no straight descent to the grasp ({planner.last_status})"
+            continue
+        robot.follow(down, settle=10, tol=0.01)
+        robot.set_gripper(GRIPPER_CLOSED, steps=15)
+        hold.closed(robot)
+        detail["candidate"] = k
+        detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
+        # Straight up; at the edge of the reach, up and back towards the base; then less high.
+        here = robot.tcp_pose()
+        back = -np.array([math.cos(reach_yaw(robot, here.p)), math.sin(reach_yaw(robot, here.p)), 0.0])
+        for dz, db in ((LIFT, 0.0), (LIFT, 0.08), (0.06, 0.1), (0.05, 0.0)):
+            lift = sapien.Pose(here.p + np.array([0.0, 0.0, dz]) + db * back, here.q)
+            up = planner.plan_pose(lift, rrt=False)
+            detail["lift_plan"] = planner.last_status
+            if up is not None:
+                robot.follow(up, settle=10)
+                break
+        held, info = hold.check(robot)
+        detail.update(info)
+        if not held:
+            detail["reason"] = "object not held after closing and lifting"
+            robot.set_gripper(GRIPPER_OPEN, steps=10)
+            return None
+        hold.attach(robot)
+        size, offset = hold.carry_box(robot)
+        planner.attach_box(size, offset)
+        # slowly and straight when that is free: a fast swing flings a friction-held object out
+        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.5)
+        if traj is None:
+            traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=planning_time)
+        if traj is not None:
+            robot.follow(traj)
+        else:
+            robot.move_arm(np.asarray(CARRY_ARM), speed=0.6)
+        still = hold.still(robot)
+        detail["held_after_carry"] = still
+        if not still:
+            detail["reason"] = "object slipped on the way to the carry pose"
+            robot.release()
+            return None
+        return SkillResult(True, "", detail)
+    return None
+
+
+class MplibGrasper:
+    """`oracle-mplib`: plan to a pre-grasp above the object, screw down, close, lift straight up, plan to the
+    carry pose; success is ManiSkill's `is_grasping` plus the object raised above its surface. Oracle: the
+    object is the one the image's ground-truth mask shows at the sighting's pixel, at its true pose."""
+
+    name = "oracle-mplib"
 
     def __init__(self, config: dict | None = None):
         config = config or {}
@@ -85,7 +191,14 @@ class MplibGrasper:
         self.planning_time = float(config.get("planning_time", 1.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
 
-    def grasp(self, world, target_id: str) -> SkillResult:
+    def grasp(self, world, target: Sighting) -> SkillResult:
+        target_id = sighted_entity(world, target, "object")
+        if target_id is None:
+            return SkillResult(False, "the selected image shows no object there (ground-truth mask)",
+                               {"grasper": self.name})
+        return self.grasp_entity(world, target_id)
+
+    def grasp_entity(self, world, target_id: str) -> SkillResult:
         t0 = time.perf_counter()
         robot = robot_for(world)
         steps0 = robot.steps
@@ -114,90 +227,21 @@ class MplibGrasper:
             planner.set_scene(world, (float(p[0]), float(p[1])), exclude=(target_id,))
             cands, width = grasp_candidates(actor, reach_yaw(robot, p), top)
             detail["width"] = round(width, 3)
-            result = self._attempt(world, robot, planner, actor, cands, top, detail)
+            result = attempt_grasps(robot, planner, cands, detail, OracleHold(target_id, actor, top),
+                                    self.planning_time)
             if result is not None or "candidate" in detail:
                 break  # done, or the fingers closed on it: the object may have moved, no second stand-off
-            self._back_to_carry(robot, planner)  # unreachable from here: try the next stand-off
+            back_to_carry(robot, planner, self.planning_time)  # unreachable from here: try the next stand-off
         detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
         if result is None or not isinstance(result, SkillResult):
             return SkillResult(False, detail.get("reason", "no grasp"), detail)
         return result
 
-    def _back_to_carry(self, robot: Robot, planner: ArmPlanner) -> None:
-        traj = planner.straight(np.asarray(CARRY_ARM))
-        if traj is None:
-            traj = planner.plan_qpos(np.asarray(CARRY_ARM), planning_time=self.planning_time)
-        if traj is not None:
-            robot.follow(traj)
-
-    def _attempt(self, world, robot: Robot, planner: ArmPlanner, actor, cands, top: float, detail: dict):
-        if not cands:
-            detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
-            return None
-        robot.set_gripper(GRIPPER_OPEN, steps=3)
-        planner.unstick(np.asarray(CARRY_ARM))
-        for k, cand in enumerate(cands[:MAX_CANDIDATES]):
-            pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
-            traj = planner.plan_pose(pre, planning_time=self.planning_time)
-            if traj is None:
-                detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
-                continue
-            robot.follow(traj, settle=15, tol=0.01)
-            detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
-            down = planner.plan_pose(cand.pose, rrt=False)
-            if down is None:
-                detail["reason"] = f"no straight descent to the grasp ({planner.last_status})"
-                continue
-            robot.follow(down, settle=10, tol=0.01)
-            robot.set_gripper(GRIPPER_CLOSED, steps=15)
-            detail["candidate"] = k
-            detail["tcp_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - cand.pose.p)), 4)
-            # Straight up; at the edge of the reach, up and back towards the base; then less high.
-            here = robot.tcp_pose()
-            back = -np.array([math.cos(reach_yaw(robot, here.p)), math.sin(reach_yaw(robot, here.p)), 0.0])
-            for dz, db in ((LIFT, 0.0), (LIFT, 0.08), (0.06, 0.1), (0.05, 0.0)):
-                lift = sapien.Pose(here.p + np.array([0.0, 0.0, dz]) + db * back, here.q)
-                up = planner.plan_pose(lift, rrt=False)
-                detail["lift_plan"] = planner.last_status
-                if up is not None:
-                    robot.follow(up, settle=10)
-                    break
-            lifted = float(actor.pose.sp.p[2]) - top
-            grasping = bool(robot.agent.is_grasping(actor)[0])
-            detail.update(lifted_m=round(lifted, 4), is_grasping=grasping)
-            if not grasping or lifted < MIN_LIFT:
-                detail["reason"] = "object not held after closing and lifting"
-                robot.set_gripper(GRIPPER_OPEN, steps=10)
-                return None
-            robot.attach(detail["target"], actor, kinematic=False)
-            self._carry(robot, planner, actor)
-            still = bool(robot.agent.is_grasping(actor)[0])
-            detail["held_after_carry"] = still
-            if not still:
-                detail["reason"] = "object slipped on the way to the carry pose"
-                robot.release()
-                return None
-            return SkillResult(True, "", detail)
-        return None
-
-    def _carry(self, robot: Robot, planner: ArmPlanner, actor) -> None:
-        lo_hi = actor.pose.sp
-        offset = robot.tcp_pose().inv() * lo_hi
-        planner.attach_box([0.08, 0.08, 0.1], offset)
-        # slowly and straight when that is free: a fast swing flings a friction-held object out
-        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.5)
-        if traj is None:
-            traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=self.planning_time)
-        if traj is not None:
-            robot.follow(traj)
-        else:
-            robot.move_arm(np.asarray(CARRY_ARM), speed=0.6)
-
 
 class KinematicAttachGrasper:
     """`kinematic-attach`: set the arm to a collision-free IK solution at the object, attach the object to the
     gripper kinematically, set the arm to the carry pose. For fast evaluation only: it proves that the pose
-    was reachable, not that a real grasp would hold."""
+    was reachable, not that a real grasp would hold. Oracle, like `oracle-mplib`."""
 
     name = "kinematic-attach"
 
@@ -206,7 +250,14 @@ class KinematicAttachGrasper:
         self.cache_dir = config.get("cache_dir")
         self.drive = DriveParams.from_dict(config.get("drive", {}))
 
-    def grasp(self, world, target_id: str) -> SkillResult:
+    def grasp(self, world, target: Sighting) -> SkillResult:
+        target_id = sighted_entity(world, target, "object")
+        if target_id is None:
+            return SkillResult(False, "the selected image shows no object there (ground-truth mask)",
+                               {"grasper": self.name})
+        return self.grasp_entity(world, target_id)
+
+    def grasp_entity(self, world, target_id: str) -> SkillResult:
         t0 = time.perf_counter()
         robot = robot_for(world)
         obj = world.spec.object(target_id)

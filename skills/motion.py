@@ -89,16 +89,20 @@ class ArmPlanner:
 
     # -- scene --------------------------------------------------------------------------------------
     def set_scene(self, world, near: tuple[float, float], exclude: tuple[str, ...] = (), radius: float = 2.0,
-                  object_margin: float = 0.005) -> None:
-        """Obstacles within `radius` of `near`: furniture and wall boxes, and every object but `exclude`
-        as a box around its current pose (objects move; the spec's positions are only where they began)."""
+                  object_margin: float = 0.005, objects: bool = True,
+                  seen: list[tuple[str, list[float], sapien.Pose]] = ()) -> None:
+        """Obstacles within `radius` of `near`: furniture and wall boxes (the map), and every object but
+        `exclude` as a box around its current pose (objects move; the spec's positions are only where they
+        began). `objects=False` leaves the objects' true poses out (the perception skills): `seen` boxes
+        (name, size, pose), from what the camera saw, stand in for them."""
         # The mplib planner is shared by every ArmPlanner of the process: clear what any of them added.
         for name in _SCENE_NAMES.pop(id(self.planner), []):
             self.planner.remove_normal_object(name)
         self.names_in_scene = []
         _SCENE_NAMES[id(self.planner)] = self.names_in_scene
         boxes = [b for b in receptacle_boxes(world.spec) if math.dist(b[2].p[:2], near) < radius + max(b[1][:2])]
-        for obj in world.spec.objects:
+        boxes += list(seen)
+        for obj in world.spec.objects if objects else ():
             if obj.id in exclude:
                 continue
             pose = world.actor(obj.id).pose.sp

@@ -1,5 +1,6 @@
-"""Placer `surface`: put the held object down on a receptacle's top and check, from the simulator's state,
-that it rests there.
+"""Placer `oracle-surface`: put the held object down on a receptacle's top and check, from the simulator's
+state, that it rests there. Oracle: it reads simulator ground truth (the receptacle the image's mask shows
+at the sighting's pixel, skills/oracle.py; the held object's true pose and the other objects' poses).
 
 Steps: pick a free spot on the receptacle's usable rectangle (away from the objects already on it, near the
 side the robot can stand at), approach the stand-off in front of it (skills/approach.py), plan the arm to a
@@ -11,17 +12,20 @@ the receptacle's footprint, it touches the receptacle, and it barely moves over 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
 import numpy as np
 import sapien
 
+from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, floor_plan
+from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
 
 DROP = 0.015  # object bottom this far above the top when released
@@ -77,9 +81,9 @@ def rests_on(world, entity_id: str, receptacle_id: str, steps_run) -> dict:
 
 
 class SurfacePlacer:
-    """`surface`: place on the receptacle's top; success from the simulator (see the module docstring)."""
+    """`oracle-surface`: place on the receptacle's top; success from the simulator (see the module docstring)."""
 
-    name = "surface"
+    name = "oracle-surface"
 
     def __init__(self, config: dict | None = None):
         config = config or {}
@@ -87,7 +91,14 @@ class SurfacePlacer:
         self.planning_time = float(config.get("planning_time", 1.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
 
-    def place(self, world, receptacle_id: str) -> SkillResult:
+    def place(self, world, receptacle: Sighting) -> SkillResult:
+        receptacle_id = sighted_entity(world, receptacle, "receptacle")
+        if receptacle_id is None:
+            return SkillResult(False, "the selected image shows no receptacle there (ground-truth mask)",
+                               {"placer": self.name})
+        return self.place_on(world, receptacle_id)
+
+    def place_on(self, world, receptacle_id: str) -> SkillResult:
         t0 = time.perf_counter()
         robot = robot_for(world)
         steps0 = robot.steps
@@ -95,6 +106,12 @@ class SurfacePlacer:
         held = robot.held
         if held is None:
             return SkillResult(False, "nothing is held", detail)
+        if not held.entity_id:  # held by a grasper that does not know what: the oracle looks it up
+            eid, actor = robot.body_in_hand()
+            if actor is None:
+                return SkillResult(False, "nothing is held", detail)
+            robot.held = held = dataclasses.replace(held, entity_id=eid, actor=actor,
+                                                    offset=robot.tcp_pose().inv() * actor.pose.sp)
         detail.update(entity=held.entity_id, kinematic=held.kinematic)
         if "standoff_plan" not in robot.cache:
             robot.cache["standoff_plan"] = standoff_plan(world.spec)

@@ -1,16 +1,21 @@
-"""The built-in skill plugins: navigators `planar` (default) and `teleport`, graspers `mplib` (default) and
-`kinematic-attach`, placer `surface`.
+"""The built-in skill plugins: navigators `planar` (default) and `teleport`; graspers `perception` (default),
+`oracle-mplib` and `kinematic-attach`; placers `perception` (default) and `oracle-surface`.
+
+The `perception` skills act on what the robot sees (the selected image, its depth and camera pose, the live
+head camera); the oracles read simulator ground truth (which entity the image's mask shows, its true pose)
+and are kept to measure the gap (bench/skills.py).
 
 Factories import their modules when called, so listing plugins (the CLI, a Ray actor choosing by name)
 does not load SAPIEN, mplib or torch.
 
 Configs (all optional):
 - `planar`: DriveParams fields (`max_speed`, `max_turn`, `accel`, `pos_tol`, `yaw_tol`, `max_steps`, ...).
-- `mplib`: `cache_dir` (prepared URDF cache; default ~/.cache/fetchcarry/mplib or $FETCHCARRY_CACHE/mplib),
-  `planning_time` (RRT seconds per plan), `drive` (DriveParams for the stand-off approach when no navigator
-  ran before).
+- `perception` (grasper): `cache_dir` (prepared URDF cache; default ~/.cache/fetchcarry/mplib or
+  $FETCHCARRY_CACHE/mplib), `planning_time` (RRT seconds per plan), `drive` (DriveParams for the stand-off
+  approach), `match_distance` (metres between where the image shows the object and what is seen there).
+- `oracle-mplib`: `cache_dir`, `planning_time`, `drive`.
 - `kinematic-attach`: `cache_dir`, `drive`.
-- `surface`: `cache_dir`, `planning_time`, `drive`.
+- `perception` (placer), `oracle-surface`: `cache_dir`, `planning_time`, `drive`.
 """
 
 from __future__ import annotations
@@ -30,7 +35,13 @@ def _teleport(config):
     return TeleportNavigator(config)
 
 
-def _mplib(config):
+def _perception_grasper(config):
+    from skills.perception_grasping import PerceptionGrasper
+
+    return PerceptionGrasper(config)
+
+
+def _oracle_mplib(config):
     from skills.grasping import MplibGrasper
 
     return MplibGrasper(config)
@@ -42,7 +53,13 @@ def _kinematic_attach(config):
     return KinematicAttachGrasper(config)
 
 
-def _surface(config):
+def _perception_placer(config):
+    from skills.perception_placing import PerceptionPlacer
+
+    return PerceptionPlacer(config)
+
+
+def _oracle_surface(config):
     from skills.placing import SurfacePlacer
 
     return SurfacePlacer(config)
@@ -59,12 +76,22 @@ def fetchcarry_navigators() -> list[Provided]:
 @hookimpl
 def fetchcarry_graspers() -> list[Provided]:
     return [
-        Provided("mplib", _mplib, "mplib-planned top-down grasp, verified by ManiSkill's is_grasping (default)"),
+        Provided("perception", _perception_grasper,
+                 "finds the selected image's object in a fresh RGB-D view, top-down grasp from its point cloud "
+                 "(default)"),
+        Provided("oracle-mplib", _oracle_mplib,
+                 "oracle: reads simulator ground truth (the object's true pose); mplib-planned top-down grasp"),
         Provided("kinematic-attach", _kinematic_attach,
-                 "arm set to an IK pose at the object, object attached kinematically: fast evaluation only"),
+                 "oracle: reads simulator ground truth; arm set to an IK pose at the object, object attached "
+                 "kinematically: fast evaluation only"),
     ]
 
 
 @hookimpl
 def fetchcarry_placers() -> list[Provided]:
-    return [Provided("surface", _surface, "lower onto the receptacle's top, release, check it rests there")]
+    return [
+        Provided("perception", _perception_placer,
+                 "finds the selected image's surface in a fresh RGB-D view, lowers onto a free spot (default)"),
+        Provided("oracle-surface", _oracle_surface,
+                 "oracle: reads simulator ground truth (receptacle geometry, object poses); lower onto its top"),
+    ]

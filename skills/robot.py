@@ -44,6 +44,11 @@ CARRY_ARM = (1.22, -1.019, -2.307, 1.796, 0.404, 1.725, -1.101)
 UNFOLD = ((1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0), (1.32, 0.0, -0.2, 1.72, 0.0, 0.0, 0.0),
           (1.32, -0.8, 0.0, 0.0, 0.0, 0.0, 0.0), CARRY_ARM)
 TUCKED = (1.32, 1.40, -0.2, 1.72, 0.0, 1.66, 0.0)
+# Arm pose for looking: the gripper pointing down 0.5 m to the left of the base centre at 1.0 m (torso up),
+# outside the head camera's view (the carry pose hangs the hand right in front of it). A straight joint move
+# from CARRY_ARM; found once with mplib's IK and kept as data, like CARRY_ARM.
+LOOK_ARM = (1.442, -1.204, -2.826, -1.818, -0.134, -0.978, 0.242)
+HEAD_JOINTS = ("head_pan_joint", "head_tilt_joint")
 
 
 @dataclass
@@ -51,8 +56,8 @@ class Attachment:
     """A held object. `kinematic`: the object is a kinematic body set to `gripper_pose * offset` after every
     step (the fast grasper); otherwise it is held by the fingers' friction and only remembered."""
 
-    entity_id: str
-    actor: Any
+    entity_id: str  # "" when the grasper does not know it (the perception grasper)
+    actor: Any  # the simulator body, for the simulator's bookkeeping (teleports carry it); None if unknown
     offset: sapien.Pose
     kinematic: bool
     groups: list | None = None  # collision groups of a kinematic object's shapes, restored on release
@@ -76,6 +81,8 @@ class Robot:
         self.gripper_idx = [self.index[n] for n in GRIPPER_JOINTS]
         self.base_idx = [self.index[n] for n in BASE_JOINTS]
         self.torso_idx = self.index["torso_lift_joint"]
+        self.head_idx = [self.index[n] for n in HEAD_JOINTS]
+        self.head_target: np.ndarray | None = None  # (pan, tilt) held while set (see `point_head`)
         self.torso_target = float(self.qpos()[self.torso_idx])
         self.arm_target = self.qpos()[self.arm_idx].copy()
         self.gripper = GRIPPER_OPEN if self.qpos()[self.gripper_idx].mean() > 0.02 else GRIPPER_CLOSED
@@ -114,12 +121,35 @@ class Robot:
         for _ in range(n):
             # The body controller takes deltas from the current position, so a zero delta holds nothing and
             # the torso sinks under the arm: command the remaining error to the torso target every step.
-            action[10] = float(np.clip((self.torso_target - self.qpos()[self.torso_idx]) / 0.1, -1.0, 1.0))
+            q = self.qpos()
+            action[10] = float(np.clip((self.torso_target - q[self.torso_idx]) / 0.1, -1.0, 1.0))
+            if self.head_target is not None:
+                action[8:10] = np.clip((self.head_target - q[self.head_idx]) / 0.1, -1.0, 1.0)
             self.base.step(action)
             self.steps += 1
             self._follow_attachment()
             for observe in self.world.step_observers:
                 observe()
+
+    def point_head(self, pan: float, tilt: float, max_steps: int = 40, tol: float = 0.01) -> float:
+        """Drive the head to (pan, tilt) radians and hold it there; returns the final error."""
+        self.head_target = np.array([pan, tilt], dtype=np.float64)
+        err = math.inf
+        for _ in range(max_steps):
+            err = float(np.abs(self.qpos()[self.head_idx] - self.head_target).max())
+            if err < tol:
+                break
+            self.step()
+        return err
+
+    def body_in_hand(self):
+        """(entity id, actor) of the object the fingers hold, or ("", None). The simulator's bookkeeping only:
+        a teleport must carry a held body along. No skill decides anything on it."""
+        for obj in self.world.spec.objects:
+            actor = self.world.actor(obj.id)
+            if bool(self.agent.is_grasping(actor)[0]):
+                return obj.id, actor
+        return "", None
 
     def _follow_attachment(self) -> None:
         h = self.held
@@ -185,6 +215,7 @@ class Robot:
         """Set joints without physics. A held object (by friction too) is carried along with the gripper."""
         robot = self.agent.robot
         held = self.held
+        held = held if held is not None and held.actor is not None else None
         rel = self.tcp_pose().inv() * held.actor.pose.sp if held is not None else None
         q = robot.get_qpos().clone()
         for i, v in values.items():

@@ -1,16 +1,68 @@
 """Roles `navigator`, `grasper`, `placer`: the manipulation skills run on the world host's simulator.
 
-Each returns a `SkillResult`; a failure the robot can have (object slipped, goal unreachable) is a
-`SkillResult(success=False, reason=...)`, not an exception. Exceptions are for bugs and broken input.
+What a skill is given is what a robot has, never an entity id or a simulator pose:
+- the navigator: the base pose an exploration image was taken from;
+- the grasper: a `Sighting` of the selected target image; the placer: a `Sighting` of the selected
+  receptacle image;
+- both: the live robot through `world` (its head camera, joints and base, the furniture map of the world's
+  spec: furniture position, yaw and size, as the explorer plans its close views with).
+
+Why a sighting and not the target id: a user picks an image (and may point into it); the robot must find the
+thing it shows. Grasping a look-alike is then a possible outcome, and it is judged after the fact, from the
+simulator's ground truth, by the world host (skills/scoring.py) — never inside a skill.
+
+Skills whose name starts with `oracle-` read simulator ground truth (the image's ground-truth mask, the
+object's true pose); they are kept to measure the gap to the perception skills.
+
+Each returns a `SkillResult`; a failure the robot can have (object slipped, goal unreachable, nothing seen
+there) is a `SkillResult(success=False, reason=...)`, not an exception. Exceptions are for bugs and broken
+input. A skill's `success` is its own belief (fingers closed on something, the object seen on the surface).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from plugins.markers import hookspec
 from plugins.provided import Provided
-from plugins.types import Pose2D, SkillResult
+from plugins.types import ContractError, ImageRecord, Pose2D, SkillResult
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """A selected exploration image as the robot has it.
+
+    - `image`: the record without ground truth (`visible` and `bbox` emptied): id, file path (RGB), base
+      pose, camera pose (x, y, z, qw, qx, qy, qz; SAPIEN camera frame), `meta["depth"]` (16-bit PNG, mm).
+      `meta["seg"]` names the simulator's mask of the image: ground truth, read by `oracle-*` skills only.
+    - `pixel`: (u, v) the user or the retriever points at; None: the skill picks the segment itself (for a
+      target the plausible object nearest the image centre, for a receptacle the surface there).
+    - `intrinsic`: the camera's 3x3 K; None: read from the `exploration.json` beside the images, else the
+      live head camera's (the images come from the same camera).
+    """
+
+    image: ImageRecord
+    pixel: tuple[int, int] | None = None
+    intrinsic: tuple[tuple[float, ...], ...] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"image": self.image.to_dict(), "pixel": list(self.pixel) if self.pixel is not None else None,
+                "intrinsic": [list(r) for r in self.intrinsic] if self.intrinsic is not None else None}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Sighting:
+        if not isinstance(data, dict) or not isinstance(data.get("image"), dict):
+            raise ContractError(f"Sighting: expected {{'image': {{...}}, 'pixel': ...}}, got {data!r:.80}")
+        pixel = data.get("pixel")
+        if pixel is not None:
+            if not (isinstance(pixel, list | tuple) and len(pixel) == 2
+                    and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in pixel)):
+                raise ContractError(f"Sighting: pixel must be two non-negative integers (u, v), got {pixel!r}")
+            pixel = (int(pixel[0]), int(pixel[1]))
+        k = data.get("intrinsic")
+        intrinsic = tuple(tuple(float(v) for v in row) for row in k) if k is not None else None
+        return cls(ImageRecord.from_dict(data["image"]).without_ground_truth(), pixel, intrinsic)
 
 
 class Navigator(Protocol):
@@ -19,15 +71,16 @@ class Navigator(Protocol):
 
 
 class Grasper(Protocol):
-    def grasp(self, world: Any, target_id: str) -> SkillResult:
-        """Grasp and lift the object `target_id` from where the robot stands."""
+    def grasp(self, world: Any, target: Sighting) -> SkillResult:
+        """Grasp and lift the object the sighting shows, from where the navigator left the robot (at the
+        image's base pose); end holding it in the carry pose."""
 
 
 class Placer(Protocol):
-    def place(self, world: Any, receptacle_id: str) -> SkillResult:
-        """Put the held object on `receptacle_id`; the navigator has already brought the robot to the
-        pose of the selected receptacle image. Success means the object rests on the receptacle, as the
-        simulator's state says, and stays there for a short settle time.
+    def place(self, world: Any, receptacle: Sighting) -> SkillResult:
+        """Put the held object on the receptacle the sighting shows; the navigator has already brought the
+        robot to the image's base pose. Whether it truly rests on the right receptacle is scored afterwards
+        from ground truth (skills/scoring.py), not here.
         """
 
 

@@ -1,0 +1,130 @@
+"""What the perception skills look at: a selected image from the exploration files, and the live head camera.
+
+Both become a `View` (RGB, depth in metres, intrinsics, camera pose) so that one segmentation and geometry
+path (skills/perception.py, the project's `rgbd` segmenter) serves the image the user picked and the fresh
+observation alike. Nothing here reads the simulator's segmentation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from plugins.roles.skills import Sighting
+from plugins.types import ImageRecord, Pose2D
+from retrieval.data import DatasetError, load_depth, load_rgb
+from retrieval.segmenters import sibling
+from skills import perception
+
+SEGMENTER = {"name": "rgbd"}  # RGB-D only (retrieval/segmenters.py)
+
+
+class ViewError(ValueError):
+    """A selected image's files are missing or unreadable."""
+
+
+@dataclass
+class View:
+    rgb: np.ndarray
+    depth: np.ndarray  # metres along the optical axis, 0 = nothing
+    intrinsic: np.ndarray  # 3 x 3
+    camera_pose: tuple[float, ...]  # x, y, z, qw, qx, qy, qz
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        return perception.backproject(self.depth, self.intrinsic, self.camera_pose)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        return perception.normals(self.points, np.asarray(self.camera_pose[:3]))
+
+    def record(self, image_id: str = "live") -> ImageRecord:
+        """An ImageRecord for the segmenter (it reads the camera pose from it)."""
+        return ImageRecord(image_id=image_id, path="", base_pose=Pose2D(0.0, 0.0, 0.0),
+                           camera_pose=tuple(self.camera_pose))
+
+    def labels(self, segmenter=None) -> np.ndarray:
+        if segmenter is None:
+            from retrieval.segmenters import make_segmenter
+
+            segmenter = make_segmenter(SEGMENTER)
+        depth_mm = np.clip(np.round(self.depth * 1000.0), 0, 65535).astype(np.uint16)
+        return segmenter.segment(self.rgb, depth_mm, self.record())
+
+    def object_segments(self, labels: np.ndarray) -> list[perception.Segment]:
+        """Plausible hand-sized objects on a support (skills/perception.py, `is_object`)."""
+        segs = perception.segments(labels, self.points, perception.OBJECT_MIN_PIXELS)
+        return [s for s in segs if perception.is_object(s, self.points, self.normals, labels)]
+
+
+def head_intrinsic(height: int, fov_y: float) -> np.ndarray:
+    f = (height / 2) / math.tan(fov_y / 2)
+    return np.array([[f, 0.0, height / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
+
+
+def load_view(sighting: Sighting, world=None) -> View:
+    """The sighting's image, depth, intrinsics and camera pose, read from the exploration files."""
+    rec = sighting.image
+    if len(rec.camera_pose) != 7:
+        raise ViewError(f"image {rec.image_id}: no camera pose")
+    try:
+        rgb = load_rgb(rec.path)
+        depth_path = rec.meta.get("depth") if isinstance(rec.meta.get("depth"), str) else sibling(rec.path, ".depth.png")
+        depth = load_depth(depth_path)
+    except DatasetError as exc:
+        raise ViewError(str(exc)) from None
+    k = np.asarray(sighting.intrinsic) if sighting.intrinsic is not None else _exploration_intrinsic(rec)
+    if k is None and world is not None:
+        k = live_intrinsic(world)
+    if k is None:
+        raise ViewError(f"image {rec.image_id}: no camera intrinsics")
+    return View(rgb, depth, np.asarray(k, dtype=np.float64), tuple(rec.camera_pose))
+
+
+def _exploration_intrinsic(rec: ImageRecord) -> np.ndarray | None:
+    path = Path(rec.path).parent.parent / "exploration.json"
+    try:
+        k = json.loads(path.read_text()).get("camera", {}).get("intrinsic")
+    except (OSError, ValueError):
+        return None
+    return np.asarray(k, dtype=np.float64) if k is not None else None
+
+
+def live_intrinsic(world) -> np.ndarray:
+    return world.head_camera().get_params()["intrinsic_cv"][0].cpu().numpy().astype(np.float64)
+
+
+def observe(world) -> View:
+    """Render the head camera now: RGB and depth (the explorer's capture path, without its labels)."""
+    cam = world.head_camera()
+    render_camera = cam.camera._render_cameras[0]
+    world.base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+    render_camera.take_picture()
+    rgb = np.ascontiguousarray(render_camera.get_picture("Color")[..., :3])
+    packed = render_camera.get_picture("PositionSegmentation")
+    depth = np.clip(-packed[..., 2].astype(np.float64), 0, 65535) / 1000.0  # mm, camera looks along -z
+    pose = tuple(float(v) for v in cam.camera.get_global_pose().raw_pose[0])
+    return View(rgb, depth, live_intrinsic(world), pose)
+
+
+def head_angles(robot, point) -> tuple[float, float]:
+    """(pan, tilt) that turn the head camera towards a world point, from the head's links as they are."""
+    links = robot.agent.robot.links_map
+    pan_p = links["head_pan_link"].pose.sp.p
+    cam_p = robot.world.head_camera().camera.get_global_pose().sp.p
+    base = robot.base_pose()
+    dx, dy = float(point[0] - pan_p[0]), float(point[1] - pan_p[1])
+    pan = math.remainder(math.atan2(dy, dx) - base.yaw, 2 * math.pi)
+    tilt = math.atan2(float(cam_p[2] - point[2]), math.hypot(dx, dy))
+    return float(np.clip(pan, -1.5, 1.5)), float(np.clip(tilt, -0.76, 1.45))
+
+
+def look_at(robot, point) -> View:
+    """Point the head at `point`, then observe."""
+    robot.point_head(*head_angles(robot, point))
+    return observe(robot.world)

@@ -1,0 +1,275 @@
+"""Geometry the perception skills see with: depth -> points, segments -> object clouds, a cloud -> a top-down
+grasp, a depth view -> the support plane and a free spot on it. Pure numpy, no simulator: unit-tested on
+synthetic clouds (tests/test_skills_perception.py).
+
+Frames: a camera pose is (x, y, z, qw, qx, qy, qz) of the camera in the world, SAPIEN convention (x forward,
+y left, z up), as worlds/explore.py records it; intrinsics are OpenCV's 3x3 K (u right, v down). Depth is
+metres along the optical axis, 0 = nothing.
+
+Why these choices:
+- An object is a segment that is small (a hand-sized extent), stands above the floor, and has a horizontal
+  surface right below it (a support). Furniture tops, walls and floor fail one of those tests.
+- The grasp centre is the middle of the cloud's extent along its principal axes, not its mean: one view sees
+  the near side of an object, which pulls the mean towards the camera; the top face spans the whole object.
+- The closing direction is the cloud's minor horizontal axis (its narrowest width), as a parallel gripper
+  needs; the height comes from the cloud's top, as for the oracle grasp (skills/approach.py).
+- A free spot lies on the plane's seen pixels (unseen is not free), away from its edge and from any point
+  standing above the plane, within the arm's reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+OBJECT_MAX_EXTENT = 0.40  # metres: a segment wider than this is furniture, not a hand-sized object
+OBJECT_MAX_HEIGHT = 0.45
+OBJECT_MIN_PIXELS = 15
+FLOOR_Z = 0.08  # points below this are floor
+SUPPORT_RING = 0.06  # metres around an object's footprint where its support plane is looked for
+UP = 0.85  # |normal.z| above this: a horizontal surface
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrix of a (w, x, y, z) quaternion."""
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def backproject(depth_m: np.ndarray, intrinsic, camera_pose) -> np.ndarray:
+    """H x W x 3 world points of a depth image (NaN where depth is 0)."""
+    k = np.asarray(intrinsic, dtype=np.float64)
+    h, w = depth_m.shape
+    u = (np.arange(w) - k[0, 2]) / k[0, 0]
+    v = (np.arange(h) - k[1, 2]) / k[1, 1]
+    d = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+    cam = np.stack([d, -u[None, :] * d, -v[:, None] * d], -1)  # forward, left, up
+    pose = np.asarray(camera_pose, dtype=np.float64)
+    return cam @ quat_to_matrix(pose[3:]).T + pose[:3]
+
+
+def normals(points: np.ndarray, camera_centre) -> np.ndarray:
+    """Per-pixel unit normals from neighbouring points, facing the camera (NaN where undefined)."""
+    p = points
+    dx = np.full_like(p, np.nan)
+    dy = np.full_like(p, np.nan)
+    dx[:, 1:-1] = p[:, 2:] - p[:, :-2]
+    dy[1:-1] = p[2:] - p[:-2]
+    n = np.cross(dx, dy)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    flip = (n * (np.asarray(camera_centre) - p)).sum(-1) < 0
+    n[flip] *= -1
+    return n
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment's cloud and what the skills test on it."""
+
+    label: int
+    pixels: int
+    points: np.ndarray  # N x 3 world points (finite)
+    centroid: np.ndarray  # 3
+    pixel_centre: tuple[float, float]  # (u, v)
+
+    @property
+    def extent(self) -> float:
+        return float(np.linalg.norm(self.points[:, :2].max(0) - self.points[:, :2].min(0)))
+
+    @property
+    def height(self) -> float:
+        return float(np.ptp(self.points[:, 2]))
+
+
+def segments(labels: np.ndarray, points: np.ndarray, min_pixels: int = 1) -> list[Segment]:
+    """The segments (labels > 0) with at least `min_pixels` finite points."""
+    out = []
+    finite = np.isfinite(points).all(-1)
+    for label in np.unique(labels[labels > 0]):
+        mask = (labels == label) & finite
+        n = int(mask.sum())
+        if n < min_pixels:
+            continue
+        vs, us = np.nonzero(mask)
+        pts = points[mask]
+        out.append(Segment(int(label), n, pts, pts.mean(0), (float(us.mean()), float(vs.mean()))))
+    return out
+
+
+def support_below(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> float | None:
+    """Height of the horizontal surface the segment stands on: the median z of upward-facing points of other
+    segments within SUPPORT_RING of its footprint and at most 3 cm above its bottom; None when there is none."""
+    lo, hi = seg.points[:, :2].min(0) - SUPPORT_RING, seg.points[:, :2].max(0) + SUPPORT_RING
+    bottom = float(np.percentile(seg.points[:, 2], 2))
+    with np.errstate(invalid="ignore"):
+        near = ((labels != seg.label) & (nrm[..., 2] > UP) & np.isfinite(points).all(-1)
+                & (points[..., 0] >= lo[0]) & (points[..., 0] <= hi[0])
+                & (points[..., 1] >= lo[1]) & (points[..., 1] <= hi[1])
+                & (points[..., 2] < bottom + 0.03) & (points[..., 2] > bottom - 0.08) & (points[..., 2] > FLOOR_Z))
+    if near.sum() < 5:
+        return None
+    return float(np.median(points[near][:, 2]))
+
+
+def is_object(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> bool:
+    """A plausible hand-sized object standing on a support (see the module docstring)."""
+    return (seg.pixels >= OBJECT_MIN_PIXELS and seg.extent <= OBJECT_MAX_EXTENT and seg.height <= OBJECT_MAX_HEIGHT
+            and float(seg.points[:, 2].min()) > FLOOR_Z and support_below(seg, points, nrm, labels) is not None)
+
+
+def pointed_segment(labels: np.ndarray, pixel: tuple[int, int] | None, candidates: list[Segment]) -> Segment | None:
+    """The candidate the user points at (the one under `pixel` (u, v), else the one with a pixel nearest it);
+    without a pixel, the candidate nearest the image centre. None when there are no candidates."""
+    if not candidates:
+        return None
+    h, w = labels.shape
+    if pixel is not None:
+        u, v = int(pixel[0]), int(pixel[1])
+        by_label = {s.label: s for s in candidates}
+        if 0 <= v < h and 0 <= u < w and int(labels[v, u]) in by_label:
+            return by_label[int(labels[v, u])]
+        best, best_d = None, math.inf
+        for s in candidates:
+            vs, us = np.nonzero(labels == s.label)
+            d = float(((us - u) ** 2 + (vs - v) ** 2).min())
+            if d < best_d:
+                best, best_d = s, d
+        return best
+    centre = ((w - 1) / 2, (h - 1) / 2)
+    return min(candidates, key=lambda s: math.dist(s.pixel_centre, centre))
+
+
+def nearest_segment(candidates: list[Segment], expected, max_distance: float) -> Segment | None:
+    """The candidate whose 3D centroid is nearest `expected` (within `max_distance` metres, horizontally)."""
+    best = min(candidates, key=lambda s: float(np.linalg.norm(s.centroid[:2] - np.asarray(expected)[:2])),
+               default=None)
+    if best is None or float(np.linalg.norm(best.centroid[:2] - np.asarray(expected)[:2])) > max_distance:
+        return None
+    return best
+
+
+@dataclass(frozen=True)
+class CloudGrasp:
+    """A top-down grasp read off an object's cloud: centre of its footprint, yaw of its principal (long) axis,
+    its width across that axis (what the fingers must span) and along it, its top and its bottom."""
+
+    x: float
+    y: float
+    major_yaw: float
+    width: float
+    length: float
+    top: float
+    bottom: float
+
+    @property
+    def closing_yaw(self) -> float:
+        """Fingers close across the narrowest extent: perpendicular to the principal axis."""
+        return self.major_yaw + math.pi / 2
+
+
+def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp:
+    """The grasp frame of an object cloud (N x 3), see CloudGrasp and the module docstring."""
+    xy = cloud[:, :2]
+    mean = xy.mean(0)
+    cov = np.cov((xy - mean).T) if len(xy) > 2 else np.eye(2)
+    vals, vecs = np.linalg.eigh(cov)
+    major = vecs[:, int(np.argmax(vals))]
+    minor = np.array([-major[1], major[0]])
+    a = (xy - mean) @ major
+    b = (xy - mean) @ minor
+    # robust extents: 2nd to 98th percentile, widened by the spacing those percentiles leave out
+    a_lo, a_hi = np.percentile(a, [2, 98])
+    b_lo, b_hi = np.percentile(b, [2, 98])
+    centre = mean + major * (a_lo + a_hi) / 2 + minor * (b_lo + b_hi) / 2
+    top = float(np.percentile(cloud[:, 2], 98))
+    bottom = float(support_z) if support_z is not None else float(np.percentile(cloud[:, 2], 1))
+    return CloudGrasp(float(centre[0]), float(centre[1]), math.atan2(major[1], major[0]),
+                      float(b_hi - b_lo) * 1.04, float(a_hi - a_lo) * 1.04, top, bottom)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A horizontal support seen in a view: its height and the world xy of its seen points."""
+
+    z: float
+    xy: np.ndarray  # N x 2
+
+
+def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 0.9, min_points: int = 400,
+                  min_z: float = 0.15, max_z: float = 1.6, bin_m: float = 0.01) -> Plane | None:
+    """The highest large horizontal plane within `radius` (horizontally) of `near_xy`: upward-facing points
+    binned by height, the highest bin (with its neighbours) holding at least `min_points`."""
+    with np.errstate(invalid="ignore"):
+        ok = (np.isfinite(points).all(-1) & (nrm[..., 2] > UP) & (points[..., 2] > min_z) & (points[..., 2] < max_z)
+              & (np.linalg.norm(points[..., :2] - np.asarray(near_xy)[:2], axis=-1) < radius))
+    pts = points[ok]
+    if len(pts) < min_points:
+        return None
+    bins = np.floor(pts[:, 2] / bin_m).astype(int)
+    values, counts = np.unique(bins, return_counts=True)
+    for k in range(len(values) - 1, -1, -1):
+        window = counts[np.abs(values - values[k]) <= 1].sum()
+        if window >= min_points and counts[k] == counts[np.abs(values - values[k]) <= 1].max():
+            inl = np.abs(bins - values[k]) <= 1
+            return Plane(float(np.median(pts[inl, 2])), pts[inl, :2])
+    return None
+
+
+def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,
+               clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02) -> list[tuple[float, float, float]]:
+    """Spots (x, y, reach) on `plane` where a footprint of `radius` fits: every cell within radius + margin is
+    a seen plane cell, and no point stands more than `clearance` above the plane within radius + margin;
+    within `max_reach` of the shoulder; nearest the shoulder first."""
+    from scipy import ndimage
+
+    lo = plane.xy.min(0) - 0.05
+    hi = plane.xy.max(0) + 0.05
+    shape = tuple(np.ceil((hi - lo) / cell).astype(int) + 1)
+    seen = np.zeros(shape, bool)
+    ij = np.floor((plane.xy - lo) / cell).astype(int)
+    seen[ij[:, 0], ij[:, 1]] = True
+    seen = ndimage.binary_closing(seen, iterations=2)  # fill the gaps between sampled pixels
+    with np.errstate(invalid="ignore"):
+        above = np.isfinite(points).all(-1) & (points[..., 2] > plane.z + clearance) & (points[..., 2] < plane.z + 0.6)
+    blocked = np.zeros(shape, bool)
+    ij = np.floor((points[above][:, :2] - lo) / cell).astype(int)
+    inside = (ij >= 0).all(1) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
+    blocked[ij[inside, 0], ij[inside, 1]] = True
+    free = seen & ~blocked
+    r_cells = int(math.ceil((radius + edge_margin) / cell))
+    yy, xx = np.mgrid[-r_cells:r_cells + 1, -r_cells:r_cells + 1]
+    disk = xx ** 2 + yy ** 2 <= r_cells ** 2
+    fits = ndimage.binary_erosion(free, structure=disk, border_value=0)
+    ii, jj = np.nonzero(fits)
+    xy = lo + (np.stack([ii, jj], 1) + 0.5) * cell
+    reach = np.linalg.norm(xy - np.asarray(shoulder_xy)[:2], axis=1)
+    keep = reach <= max_reach
+    order = np.argsort(reach[keep])
+    return [(float(x), float(y), float(r)) for (x, y), r in zip(xy[keep][order], reach[keep][order], strict=True)]
+
+
+def spread(spots: list[tuple[float, float, float]], n: int, min_gap: float = 0.06) -> list[tuple[float, float, float]]:
+    """Up to `n` of `spots` (kept in order) at least `min_gap` apart: alternatives that differ."""
+    out: list[tuple[float, float, float]] = []
+    for s in spots:
+        if all(math.dist(s[:2], o[:2]) >= min_gap for o in out):
+            out.append(s)
+            if len(out) == n:
+                break
+    return out
+
+
+def pixel_inside(mask: np.ndarray) -> tuple[int, int] | None:
+    """(u, v) of the mask's pixel nearest its centroid: a point that lies on the segment, for a user (or a
+    simulated one) pointing at it. None for an empty mask."""
+    vs, us = np.nonzero(mask)
+    if len(us) == 0:
+        return None
+    k = int(np.argmin((us - us.mean()) ** 2 + (vs - vs.mean()) ** 2))
+    return int(us[k]), int(vs[k])

@@ -1,0 +1,201 @@
+"""Grasper `perception` (the default): grasp what the selected image shows, from what the robot sees.
+
+Steps:
+1. The selected image (skills/camera.py): segment it with the `rgbd` segmenter (RGB-D only), take the object
+   segment the sighting points at (or the plausible object nearest the image centre), and its depth points'
+   centroid in the world: the expected point.
+2. At the image pose, raise the torso and unfold the arm (as the oracle grasper does: open floor); approach
+   the stand-off in front of the furniture under the expected point (the map: skills/approach.py).
+3. Re-observe: the arm to its look pose (out of the head camera's view), the head pointed at the expected
+   point, a fresh RGB-D view, segmented the same way; the object segment whose 3D centroid is nearest the
+   expected point is the one to grasp.
+4. Its cloud gives the grasp (skills/perception.py): top-down at the footprint's centre, fingers closing
+   across its principal axis, the palm at its top. The other seen objects become planner obstacles (the
+   planner gets the furniture map and these boxes, never the objects' true poses). The motion is the oracle
+   grasper's (skills/grasping.py `attempt_grasps`).
+5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
+   after the lift and after the carry.
+
+Whether the right object was taken is scored afterwards from ground truth (skills/scoring.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import sapien
+
+from plugins.roles.skills import Sighting
+from plugins.types import SkillResult
+from skills import perception
+from skills.approach import furniture_under, grasp_height, top_down_candidates
+from skills.camera import ViewError, load_view, look_at
+from skills.grasping import STANDOFF_TRIES, approach_entity, attempt_grasps, back_to_carry, reach_yaw
+from skills.gripper import MAX_OPENING
+from skills.motion import ArmPlanner
+from skills.navigation import DriveParams
+from skills.robot import LOOK_ARM, Attachment, Robot, robot_for
+
+HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
+MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
+
+
+def seen_boxes(segments: list[perception.Segment], skip: int | None) -> list[tuple[str, list[float], sapien.Pose]]:
+    """Axis-aligned planner boxes around seen object clouds (down to their support), but label `skip`."""
+    out = []
+    for s in segments:
+        if s.label == skip:
+            continue
+        lo, hi = s.points.min(0), s.points.max(0)
+        lo[2] -= 0.02
+        size = list(np.maximum(hi - lo + 0.01, 0.02))
+        out.append((f"seen{s.label}", size, sapien.Pose((lo + hi) / 2)))
+    return out
+
+
+class SeenHold:
+    """The perception grasper's hold check: the fingers' opening (proprioception) only."""
+
+    def __init__(self, grasp: perception.CloudGrasp):
+        self.grasp = grasp
+        self.offset: sapien.Pose | None = None
+        self.below_tcp = 0.0
+
+    def closed(self, robot: Robot) -> None:
+        tcp = robot.tcp_pose()
+        centre = sapien.Pose([self.grasp.x, self.grasp.y, (self.grasp.top + self.grasp.bottom) / 2])
+        self.offset = tcp.inv() * centre
+        self.below_tcp = float(tcp.p[2]) - self.grasp.bottom
+
+    def check(self, robot: Robot) -> tuple[bool, dict]:
+        opening = robot.gripper_opening()
+        return opening > HELD_OPENING, {"finger_opening_m": round(opening, 4)}
+
+    def still(self, robot: Robot) -> bool:
+        return robot.gripper_opening() > HELD_OPENING
+
+    def attach(self, robot: Robot) -> None:
+        eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
+        offset = robot.tcp_pose().inv() * actor.pose.sp if actor is not None else sapien.Pose()
+        robot.held = Attachment("", actor, offset, kinematic=False)
+        g = self.grasp
+        robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
+                                        "height": g.top - g.bottom}
+
+    def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
+        g = self.grasp
+        return [max(g.width, 0.03), max(g.length, 0.03), max(g.top - g.bottom, 0.03)], self.offset
+
+
+def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False) -> bool:
+    """Straight when free, else planned; False when neither was found (the arm stays)."""
+    traj = planner.straight(np.asarray(goal), use_attach=use_attach)
+    if traj is None:
+        traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
+    if traj is None:
+        return False
+    robot.follow(traj)
+    return True
+
+
+class PerceptionGrasper:
+    """`perception`: see the module docstring. Config: `cache_dir`, `planning_time`, `drive` (as
+    `oracle-mplib`), `match_distance` (metres)."""
+
+    name = "perception"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.planning_time = float(config.get("planning_time", 1.0))
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+        self.match_distance = float(config.get("match_distance", MATCH_DISTANCE))
+        self._segmenter = None
+
+    @property
+    def segmenter(self):
+        if self._segmenter is None:
+            from retrieval.segmenters import make_segmenter
+            from skills.camera import SEGMENTER
+
+            self._segmenter = make_segmenter(SEGMENTER)
+        return self._segmenter
+
+    def expected_point(self, world, target: Sighting, detail: dict) -> np.ndarray | None:
+        """The 3D centroid of the pointed object segment in the selected image (None: no object seen)."""
+        view = load_view(target, world)
+        labels = view.labels(self.segmenter)
+        seg = perception.pointed_segment(labels, target.pixel, view.object_segments(labels))
+        if seg is None:
+            return None
+        detail["image_segment"] = {"pixels": seg.pixels, "pixel_centre": [round(v, 1) for v in seg.pixel_centre]}
+        return seg.centroid
+
+    def grasp(self, world, target: Sighting) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        steps0 = robot.steps
+        detail: dict = {"grasper": self.name, "image": target.image.image_id}
+        try:
+            expected = self.expected_point(world, target, detail)
+        except ViewError as exc:
+            return SkillResult(False, f"selected image unreadable: {exc}", detail)
+        if expected is None:
+            return SkillResult(False, "no object segment in the selected image", detail)
+        detail["expected"] = [round(float(v), 3) for v in expected]
+        support = furniture_under(world.spec, expected)
+        if support is None:
+            return SkillResult(False, "no furniture under the object seen in the selected image", detail)
+        detail["support"] = support
+        torso_err = robot.raise_torso()
+        if torso_err > 0.01:
+            return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
+        robot.unfold()
+        planner = ArmPlanner(robot, self.cache_dir)
+        xy = (float(expected[0]), float(expected[1]))
+        result = None
+        for choice in range(STANDOFF_TRIES):
+            fail = approach_entity(world, robot, support, xy, detail, self.drive, choice)
+            if fail is not None:
+                result = fail if choice == 0 else None
+                break
+            result = self._at_standoff(world, robot, planner, expected, detail)
+            if isinstance(result, SkillResult) and not result.success and "candidate" not in detail:
+                result = None if choice + 1 < STANDOFF_TRIES else result
+            if result is not None or "candidate" in detail:
+                break
+            back_to_carry(robot, planner, self.planning_time)
+        detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
+        if result is None:
+            return SkillResult(False, detail.get("reason", "no grasp"), detail)
+        return SkillResult(result.success, result.reason, detail)
+
+    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict):
+        xy = (float(expected[0]), float(expected[1]))
+        planner.set_scene(world, xy, objects=False)
+        if not move_arm_to(robot, planner, LOOK_ARM, self.planning_time):
+            detail["look_arm"] = planner.last_status  # observe anyway: the arm may hide part of the view
+        view = look_at(robot, expected)
+        labels = view.labels(self.segmenter)
+        objects = view.object_segments(labels)
+        found = perception.nearest_segment(objects, expected, self.match_distance)
+        detail["seen_objects"] = len(objects)
+        if found is None:
+            detail["reason"] = f"no object seen within {self.match_distance} m of where the image shows it"
+            return SkillResult(False, detail["reason"], detail)
+        support_z = perception.support_below(found, view.points, view.normals, labels)
+        g = perception.cloud_grasp(found.points, support_z)
+        detail["seen"] = {"pixels": found.pixels, "centre": [round(g.x, 3), round(g.y, 3)],
+                          "width": round(g.width, 3), "length": round(g.length, 3), "top": round(g.top, 3),
+                          "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(
+                              found.centroid[:2] - expected[:2])), 3)}
+        detail["width"] = round(min(g.width, g.length), 3)
+        if min(g.width, g.length) > MAX_OPENING:
+            detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
+            return SkillResult(False, detail["reason"], detail)
+        planner.set_scene(world, xy, objects=False, seen=seen_boxes(objects, found.label))
+        cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
+                                    reach_yaw(robot, (g.x, g.y)))
+        return attempt_grasps(robot, planner, cands, detail, SeenHold(g), self.planning_time)

@@ -1,0 +1,216 @@
+"""Placer `perception` (the default): put the held object on the surface the selected receptacle image
+shows, found in a fresh head-camera view.
+
+Steps:
+1. The selected image (skills/camera.py): depth -> points; the upward-facing points of the segment the
+   sighting points at (else of the image centre's surroundings) give the expected receptacle point.
+2. Approach the stand-off in front of the furniture under it (the map: skills/approach.py).
+3. Re-observe: arm (with the object) to the look pose, head at the expected point; the highest large
+   horizontal plane near it is the surface; a free spot on it (seen plane all around the held object's
+   footprint, no point above the plane there, within the arm's reach; skills/perception.py).
+4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
+   hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
+5. The placer's own check: a look at the spot shows something standing there on the plane.
+
+Whether the right object rests on the right receptacle is scored afterwards (skills/scoring.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import sapien
+
+from plugins.roles.skills import Sighting
+from plugins.types import SkillResult
+from skills import perception
+from skills.approach import SHOULDER_FORWARD, furniture_under, top_down
+from skills.camera import ViewError, load_view, look_at
+from skills.grasping import approach_entity
+from skills.motion import ArmPlanner
+from skills.navigation import DriveParams
+from skills.perception_grasping import move_arm_to
+from skills.robot import CARRY_ARM, GRIPPER_OPEN, LOOK_ARM, Robot, robot_for
+
+DROP = 0.015  # object bottom this far above the plane when released
+ABOVE = 0.10  # the hand comes down from this far above the release pose
+MAX_REACH = 0.85  # metres from the shoulder to a spot
+SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
+DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
+
+
+def shoulder_xy(robot: Robot) -> tuple[float, float]:
+    b = robot.base_pose()
+    return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
+
+
+def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None:
+    """The receptacle point a sighting shows: the upward-facing points (above the floor) of the pointed
+    segment, else those within the central fifth of the image; their median."""
+    pts, nrm = view.points, view.normals
+    with np.errstate(invalid="ignore"):
+        up = np.isfinite(pts).all(-1) & (nrm[..., 2] > perception.UP) & (pts[..., 2] > 0.15)
+    h, w = labels.shape
+    if pixel is not None and 0 <= pixel[1] < h and 0 <= pixel[0] < w and labels[pixel[1], pixel[0]] > 0:
+        mask = up & (labels == labels[pixel[1], pixel[0]])
+        if mask.sum() >= 20:
+            return np.median(pts[mask], axis=0)
+    cu, cv = (pixel if pixel is not None else ((w - 1) / 2, (h - 1) / 2))
+    vv, uu = np.mgrid[0:h, 0:w]
+    for frac in (0.1, 0.2, 0.35):
+        mask = up & (np.abs(uu - cu) < frac * w) & (np.abs(vv - cv) < frac * h)
+        if mask.sum() >= 50:
+            sel = pts[mask]
+            top = np.percentile(sel[:, 2], 90)  # the highest surface there: a top, not the floor around it
+            return np.median(sel[np.abs(sel[:, 2] - top) < 0.03], axis=0)
+    return None
+
+
+class PerceptionPlacer:
+    """`perception`: see the module docstring. Config: `cache_dir`, `planning_time`, `drive`."""
+
+    name = "perception"
+
+    def __init__(self, config: dict | None = None):
+        config = config or {}
+        self.cache_dir = config.get("cache_dir")
+        self.planning_time = float(config.get("planning_time", 1.0))
+        self.drive = DriveParams.from_dict(config.get("drive", {}))
+        self._segmenter = None
+
+    @property
+    def segmenter(self):
+        if self._segmenter is None:
+            from retrieval.segmenters import make_segmenter
+            from skills.camera import SEGMENTER
+
+            self._segmenter = make_segmenter(SEGMENTER)
+        return self._segmenter
+
+    def place(self, world, receptacle: Sighting) -> SkillResult:
+        t0 = time.perf_counter()
+        robot = robot_for(world)
+        steps0 = robot.steps
+        detail: dict = {"placer": self.name, "image": receptacle.image.image_id}
+        if robot.held is None:
+            return SkillResult(False, "nothing is held", detail)
+        held = robot.cache.get("held_geometry", DEFAULT_HELD)
+        try:
+            view = load_view(receptacle, world)
+        except ViewError as exc:
+            return SkillResult(False, f"selected image unreadable: {exc}", detail)
+        expected = expected_surface_point(view, view.labels(self.segmenter), receptacle.pixel)
+        if expected is None:
+            return SkillResult(False, "no horizontal surface in the selected image", detail)
+        detail["expected"] = [round(float(v), 3) for v in expected]
+        rec_id = furniture_under(world.spec, expected + np.array([0.0, 0.0, 0.05]))
+        if rec_id is None:
+            return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
+        robot.raise_torso()
+        planner = ArmPlanner(robot, self.cache_dir)
+        result = None
+        for choice in range(2):
+            fail = approach_entity(world, robot, rec_id, (float(expected[0]), float(expected[1])), detail,
+                                   self.drive, choice)
+            if fail is not None:
+                result = result or fail
+                break
+            result = self._at_standoff(world, robot, planner, expected, held, detail)
+            if result is not None and (result.success or "released" in detail):
+                break
+        detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
+        if result is None:
+            return SkillResult(False, detail.get("reason", "could not put the object down"), detail)
+        return SkillResult(result.success, result.reason, detail)
+
+    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict):
+        xy = (float(expected[0]), float(expected[1]))
+        planner.set_scene(world, xy, objects=False)
+        size = [2 * held["radius"], 2 * held["radius"], held["height"]]
+        tcp = robot.tcp_pose()
+        box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
+        planner.attach_box(size, box_offset)
+        if not move_arm_to(robot, planner, LOOK_ARM, self.planning_time, use_attach=True):
+            detail["look_arm"] = planner.last_status
+        view = look_at(robot, expected)
+        plane = perception.support_plane(view.points, view.normals, xy, max_z=float(expected[2]) + 0.08)
+        if plane is None:
+            move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
+            return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
+        spots = perception.free_spots(plane, view.points, held["radius"], shoulder_xy(robot), MAX_REACH)
+        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
+        if not spots:
+            move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
+            return SkillResult(False, "no free spot seen on the surface within reach", detail)
+        # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
+        planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(view.points, plane, xy))
+        planner.attach_box(size, box_offset)
+        yaw0 = closing_yaw(robot)
+        for k, (x, y, reach) in enumerate(perception.spread(spots, SPOTS)):
+            z = plane.z + DROP + held["below_tcp"]
+            for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2):
+                release = top_down(x, y, z, yaw)
+                above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
+                traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
+                if traj is None:
+                    detail["reason"] = f"no path above a free spot ({planner.last_status})"
+                    continue
+                robot.follow(traj)
+                down = planner.plan_pose(release, rrt=False)
+                robot.follow(down if down is not None else np.array([robot.arm_target]), settle=10, tol=0.01)
+                detail.update(spot=[round(x, 3), round(y, 3), k], reach=round(reach, 3),
+                              release_error_m=round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4))
+                robot.set_gripper(GRIPPER_OPEN, steps=8)
+                robot.release()
+                robot.cache.pop("held_geometry", None)
+                detail["released"] = True
+                up = planner.plan_pose(above, rrt=False)
+                robot.follow(up if up is not None else np.array([robot.arm_target]))
+                seen = self._seen_at(world, robot, planner, plane, (x, y), held)
+                detail["seen_on_surface"] = seen
+                move_arm_to(robot, planner, CARRY_ARM, 0.3)
+                return SkillResult(seen, "" if seen else "the object is not seen on the surface after release",
+                                   detail)
+        move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
+        return None
+
+    def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict) -> bool:
+        """Look at the spot: enough points standing on the plane there (the object, released)."""
+        robot.step(n=10)  # let it settle
+        planner.set_scene(world, spot, objects=False)
+        move_arm_to(robot, planner, LOOK_ARM, 0.5)
+        view = look_at(robot, (spot[0], spot[1], plane.z))
+        pts = view.points
+        with np.errstate(invalid="ignore"):
+            near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
+                & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
+        return int(near.sum()) >= 15
+
+
+def closing_yaw(robot: Robot) -> float:
+    """The hand's closing direction (gripper_link y) as a yaw."""
+    m = robot.tcp_pose().to_transformation_matrix()
+    return math.atan2(m[1, 1], m[0, 1])
+
+
+def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 1.0):
+    """Boxes over 5 cm cells holding points above the plane (within `radius` of `near_xy`): what the arm
+    must not sweep through when it lowers the object."""
+    with np.errstate(invalid="ignore"):
+        ok = (np.isfinite(points).all(-1) & (points[..., 2] > plane.z + 0.015) & (points[..., 2] < plane.z + 0.5)
+              & (np.linalg.norm(points[..., :2] - np.asarray(near_xy), axis=-1) < radius))
+    pts = points[ok]
+    if not len(pts):
+        return []
+    cells = np.floor(pts[:, :2] / cell).astype(int)
+    out = []
+    for c in np.unique(cells, axis=0):
+        sel = pts[(cells == c).all(1)]
+        if len(sel) < 3:
+            continue
+        top = float(sel[:, 2].max())
+        centre = [(c[0] + 0.5) * cell, (c[1] + 0.5) * cell, (plane.z + top) / 2]
+        out.append((f"above{c[0]}_{c[1]}", [cell, cell, max(top - plane.z, 0.01)], sapien.Pose(centre)))
+    return out

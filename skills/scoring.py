@@ -1,0 +1,62 @@
+"""Judging a skill after the fact, from the simulator's ground truth: did the robot take the episode's
+target, does the target rest on the episode's receptacle?
+
+Why here and not in the skills: a perception skill only believes it held something or put it down (its
+`SkillResult.success`); whether that was the right object and the right place is the evaluation's call,
+made by whoever knows the episode's ground truth (the world host, the skills benchmark). A look-alike picked
+up is the failure "wrong object".
+"""
+
+from __future__ import annotations
+
+from plugins.types import SkillResult
+from skills.approach import lowest_point
+from skills.placing import rests_on
+
+TAKEN = 0.05  # metres: an object whose bottom is this far above its support was taken off it
+
+
+def taken(world) -> list[str]:
+    """Objects lifted off the furniture they started on."""
+    out = []
+    for obj in world.spec.objects:
+        top = world.spec.receptacle(obj.on).top_height
+        if lowest_point(world.actor(obj.id)) > top + TAKEN:
+            out.append(obj.id)
+    return out
+
+
+def score_grasp(world, result: SkillResult, target_id: str) -> SkillResult:
+    """`result` as ground truth judges it: a success only if the target is off its surface."""
+    lifted = taken(world)
+    scored = {"target_taken": target_id in lifted, "taken": lifted}
+    detail = {**result.detail, "scored": scored}
+    if not result.success:
+        return SkillResult(False, result.reason, detail)
+    if target_id in lifted:
+        return SkillResult(True, "", detail)
+    return SkillResult(False, "wrong object" if lifted else "target not held (ground truth)", detail)
+
+
+def score_place(world, result: SkillResult, target_id: str, receptacle_id: str, steps_run) -> SkillResult:
+    """`result` as ground truth judges it: a success only if the target rests on the receptacle after a
+    settle time (`steps_run(n)` steps the simulator)."""
+    if not result.success:
+        return result
+    check = rests_on(world, target_id, receptacle_id, steps_run)
+    detail = {**result.detail, "scored": check}
+    if check["rests"]:
+        return SkillResult(True, "", detail)
+    on_other = [o.id for o in world.spec.objects if o.id != target_id
+                and rests_on_quick(world, o.id, receptacle_id) and o.on != receptacle_id]
+    why = "wrong object" if on_other else "target does not rest on the receptacle (ground truth)"
+    return SkillResult(False, why, detail)
+
+
+def rests_on_quick(world, entity_id: str, receptacle_id: str) -> bool:
+    """Whether the entity lies on the receptacle's top inside its footprint now (no settle time)."""
+    actor = world.actor(entity_id)
+    rec = world.spec.receptacle(receptacle_id)
+    p = actor.pose.sp.p
+    x0, y0, x1, y1 = rec.footprint
+    return x0 <= p[0] <= x1 and y0 <= p[1] <= y1 and abs(lowest_point(actor) - rec.top_height) < 0.02
