@@ -24,8 +24,9 @@ use_test_doubles()
 
 BENCH = "episodes"
 EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
-PIPELINES = {"fast": {"navigator": "teleport", "grasper": "kinematic-attach"},
-             "mplib": {"navigator": "planar", "grasper": "mplib"}}
+PIPELINES = {"fast": {"navigator": "teleport", "grasper": "kinematic-attach", "placer": "oracle-surface"},
+             "mplib": {"navigator": "planar", "grasper": "oracle-mplib", "placer": "oracle-surface"},
+             "perception": {"navigator": "planar", "grasper": "perception", "placer": "perception"}}
 
 
 def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
@@ -34,7 +35,7 @@ def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
     from orchestrator.batch import episodes_from_spec, plugin_choices
 
     config = {"world": {"dataset": str(dataset)}, "explorer": {"dataset": str(dataset)}}
-    choices = plugin_choices({}, {"retriever": "phrase", "selector": "oracle", "placer": "surface", **pipeline},
+    choices = plugin_choices({}, {"retriever": "phrase", "selector": "oracle", **pipeline},
                              config)
     return episodes_from_spec(data, choices, 10_000)
 
@@ -78,14 +79,14 @@ def run(quick: bool = False) -> list[Figure]:
         n = 6 if quick else 24  # 12 gave 2-vs-1 ratios from 1.2 to 1.9 for the fast pipeline across runs
         with ray_session(num_cpus=2), PeakMemory() as peak:
             for name, pipeline in PIPELINES.items():
-                if quick and name == "mplib":
+                if quick and name != "fast":
                     continue
                 rates = {}
                 for workers in (1, 2):
                     rate, walls, done, total, results = _measure(store, registry, dataset, n, workers, pipeline,
                                                                 str(tmp / "work"))
                     rates[workers] = rate
-                    what = f"{pipeline['navigator']} + {pipeline['grasper']} + surface, {total} episodes"
+                    what = f"{pipeline['navigator']} + {pipeline['grasper']} + {pipeline['placer']}, {total} episodes"
                     figures.append(Figure(BENCH, f"{name}: throughput, {workers} worker(s)", rate, "episodes/s",
                                           what + ", after each host's first episode"))
                     if workers == 1 and walls:

@@ -3,7 +3,7 @@
 
 A dataset of procedural homes is built here (short exploration); its instructions of every split become
 episodes (at most PER_WORLD per world, targets the gripper can span, as `fetchcarry run --dataset` picks
-them), run with 2 workers on the default skills (planar + mplib + surface). Ranking is the ground-truth
+them), run with 2 workers on the oracle skills (planar + oracle-mplib + oracle-surface). Ranking is the ground-truth
 test double `phrase` with K larger than any gallery, so every episode is a grasp attempt and every
 successful grasp a place attempt: this measures the skills, not retrieval. Success rates are the report's
 (`fetchcarry report`): grasp and place over their attempts, the drive to the receptacle counted in place.
@@ -77,7 +77,7 @@ def run(quick: bool = False) -> list[Figure]:
     s = summarize(results, len(specs))
     n_worlds = len({spec.world_id for spec in specs})
     where = (f"{len(specs)} episodes in {n_worlds} worlds (dataset seed 23, {data['skipped']} wide-target "
-             f"instructions skipped), planar + mplib + surface, oracle selector, 2 workers")
+             f"instructions skipped), planar + oracle-mplib + oracle-surface, oracle selector, 2 workers")
     for reason, count in s["failures"].items():
         print(f"  failure x{count}: {reason}", file=sys.stderr)
     return [

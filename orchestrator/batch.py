@@ -22,8 +22,8 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "retriever": "relaxformer",
     "selector": "oracle",
     "navigator": "planar",
-    "grasper": "mplib",
-    "placer": "surface",
+    "grasper": "perception",
+    "placer": "perception",
 }
 
 

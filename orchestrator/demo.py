@@ -3,7 +3,7 @@
 1. build a small dataset of procedural homes (Fetch explores each; instructions with ground truth);
 2. run the test split's episodes with 2 workers: retrieval with the project's shipped `relaxformer`
    checkpoint (no training step: `retrieval/checkpoints/default/`, trained on other homes as its
-   provenance.json says) → oracle user selection → planar navigation → mplib grasp → surface placement,
+   provenance.json says) → oracle user selection → planar navigation → perception grasp → perception placement,
    recording a video of the first episode;
 3. print the per-phase report and where the artifacts are.
 
@@ -64,7 +64,7 @@ def main() -> None:
     print(f"\n$ fetchcarry run --dataset {dataset} --split test ... --json > {out}", flush=True)
     args = ["run", "--dataset", str(dataset), "--split", "test", "--limit", "10", "--workers", "2",
             "--retriever", "relaxformer", "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
-            "--selector", "oracle", "--navigator", "planar", "--grasper", "mplib", "--placer", "surface",
+            "--selector", "oracle", "--navigator", "planar", "--grasper", "perception", "--placer", "perception",
             "--k", "10", "--record", "1", "--run-dir", str(run_dir), "--json"]
     from contextlib import redirect_stdout
     from io import StringIO

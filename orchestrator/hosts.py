@@ -17,6 +17,7 @@ from typing import Any
 from orchestrator.episode import EpisodeSpec
 from plugins import Registry, config_hash
 from plugins.roles.selection import SelectionRequest
+from plugins.roles.skills import Sighting
 from plugins.types import ContractError, Exploration, Pose2D, Query, Ranking, Selection, SkillResult
 
 
@@ -134,14 +135,22 @@ class WorldHost:
         recorder, self.recorder = getattr(self, "recorder", None), None
         return str(recorder.close()) if recorder is not None else None
 
-    def grasp(self, spec_dict: dict[str, Any]) -> dict[str, Any]:
+    def grasp(self, spec_dict: dict[str, Any], sighting: dict[str, Any]) -> dict[str, Any]:
+        """Grasp what the selected target image shows (`sighting`: plugins/roles/skills.py); the grasper sees
+        no entity id. Its result is then scored from ground truth with the spec's target, where the world
+        can (`world.score_grasp`; skills/scoring.py): a look-alike lifted is the failure "wrong object"."""
         spec = EpisodeSpec.from_dict(spec_dict)
+        world = self._world(spec, fresh=False)
         choice = spec.plugins["grasper"].to_dict()
-        result = self.plugins.get("grasper", choice).grasp(self._world(spec, fresh=False), spec.target)
-        return _plain(_expect(result, SkillResult, f"grasper {choice['name']!r}").to_dict(), choice["name"])
+        result = self.plugins.get("grasper", choice).grasp(world, Sighting.from_dict(sighting))
+        result = _expect(result, SkillResult, f"grasper {choice['name']!r}")
+        if hasattr(world, "score_grasp"):  # optional in the world contract (plugins/roles/worlds.py)
+            result = world.score_grasp(result, spec.target)
+        return _plain(result.to_dict(), choice["name"])
 
-    def place(self, spec_dict: dict[str, Any], approach: dict[str, float]) -> dict[str, Any]:
-        """Drive to the receptacle image's pose, then place: one phase, as the paper counts it."""
+    def place(self, spec_dict: dict[str, Any], approach: dict[str, float], sighting: dict[str, Any]) -> dict[str, Any]:
+        """Drive to the receptacle image's pose, then place: one phase, as the paper counts it. Scored from
+        ground truth afterwards: the spec's target must rest on the spec's receptacle."""
         spec = EpisodeSpec.from_dict(spec_dict)
         world = self._world(spec, fresh=False)
         nav_choice = spec.plugins["navigator"].to_dict()
@@ -151,8 +160,11 @@ class WorldHost:
             return _plain(SkillResult(False, f"could not reach the receptacle: {moved.reason}",
                                       moved.detail).to_dict(), nav_choice["name"])
         choice = spec.plugins["placer"].to_dict()
-        result = self.plugins.get("placer", choice).place(world, spec.receptacle)
-        return _plain(_expect(result, SkillResult, f"placer {choice['name']!r}").to_dict(), choice["name"])
+        result = self.plugins.get("placer", choice).place(world, Sighting.from_dict(sighting))
+        result = _expect(result, SkillResult, f"placer {choice['name']!r}")
+        if hasattr(world, "score_place"):
+            result = world.score_place(result, spec.target, spec.receptacle)
+        return _plain(result.to_dict(), choice["name"])
 
 
 class RetrievalHost:

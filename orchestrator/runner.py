@@ -45,6 +45,7 @@ from orchestrator.episode import PHASES, SIM_PHASES, WORK_PHASES, EpisodeSpec, r
 from orchestrator.hosts import RetrievalHost, SelectionHost, WorldHost
 from orchestrator.store import Attempt, StaleAttempt, Store
 from plugins.roles.selection import SelectionRequest
+from plugins.roles.skills import Sighting
 from plugins.types import Exploration, ImageRecord, Query, Ranking, Selection
 
 DEFAULT_TIMEOUTS = {"exploring": 900.0, "retrieving": 300.0, "selecting": 900.0, "navigating": 300.0,
@@ -423,6 +424,13 @@ class _Attempt:
     def _chosen(self, mode: str) -> ImageRecord:
         return ImageRecord.from_dict(self.record["phases"]["selecting"]["output"][f"{mode}_image"])
 
+    def _sighting(self, mode: str) -> dict[str, Any]:
+        """What the skills get of the selected image: the record without ground truth, and the pixel the
+        user pointed at (plugins/roles/skills.py)."""
+        selection = Selection.from_dict(self.record["phases"]["selecting"]["output"]["selection"])
+        pixel = selection.target_pixel if mode == "target" else selection.receptacle_pixel
+        return Sighting(self._chosen(mode).without_ground_truth(), pixel).to_dict()
+
     async def navigate(self, spec: dict[str, Any]) -> dict[str, Any]:
         goal = self._chosen("target").base_pose.to_dict()
         record_to = None
@@ -433,7 +441,7 @@ class _Attempt:
         return self._skill(await self._call("navigating", self.host, "navigate", spec, goal, True, record_to))
 
     async def grasp(self, spec: dict[str, Any]) -> dict[str, Any]:
-        return self._skill(await self._call("grasping", self.host, "grasp", spec))
+        return self._skill(await self._call("grasping", self.host, "grasp", spec, self._sighting("target")))
 
     async def place(self, spec: dict[str, Any]) -> dict[str, Any]:
         selecting = self.record["phases"]["selecting"]["output"]
@@ -442,7 +450,8 @@ class _Attempt:
                    else "selected receptacle image does not show the receptacle")
             raise _PhaseFailed(why)
         approach = self._chosen("receptacle").base_pose.to_dict()
-        return self._skill(await self._call("placing", self.host, "place", spec, approach))
+        return self._skill(await self._call("placing", self.host, "place", spec, approach,
+                                            self._sighting("receptacle")))
 
     @staticmethod
     def _skill(result: dict[str, Any]) -> dict[str, Any]:

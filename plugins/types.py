@@ -161,18 +161,34 @@ class Ranking:
 
 @dataclass(frozen=True)
 class Selection:
-    """The images a user (or a simulated one) picked; None means "none of these is right"."""
+    """The images a user (or a simulated one) picked; None means "none of these is right".
+
+    `target_pixel` / `receptacle_pixel`: (u, v) in the chosen image where the user points at the object /
+    the receptacle, when they do; None leaves the choice of segment to the skill (plugins/roles/skills.py).
+    """
 
     target_image: str | None
     receptacle_image: str | None
     info: dict[str, Any] = field(default_factory=dict)
+    target_pixel: tuple[int, int] | None = None
+    receptacle_pixel: tuple[int, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Selection:
-        return _from_dict(cls, data)
+        sel = _from_dict(cls, data)
+        pixels = {}
+        for name in ("target_pixel", "receptacle_pixel"):
+            v = getattr(sel, name)
+            if v is None:
+                continue
+            if not (isinstance(v, list | tuple) and len(v) == 2
+                    and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in v)):
+                raise ContractError(f"Selection: {name} must be two non-negative integers (u, v), got {v!r}")
+            pixels[name] = (int(v[0]), int(v[1]))
+        return dataclasses.replace(sel, **pixels) if pixels else sel
 
 
 @dataclass(frozen=True)

@@ -74,8 +74,8 @@ def load_view(sighting: Sighting, world=None) -> View:
         raise ViewError(f"image {rec.image_id}: no camera pose")
     try:
         rgb = load_rgb(rec.path)
-        depth_path = rec.meta.get("depth") if isinstance(rec.meta.get("depth"), str) else sibling(rec.path, ".depth.png")
-        depth = load_depth(depth_path)
+        given = rec.meta.get("depth")
+        depth = load_depth(given if isinstance(given, str) else sibling(rec.path, ".depth.png"))
     except DatasetError as exc:
         raise ViewError(str(exc)) from None
     k = np.asarray(sighting.intrinsic) if sighting.intrinsic is not None else _exploration_intrinsic(rec)

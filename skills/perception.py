@@ -222,7 +222,8 @@ def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 
 
 
 def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,
-               clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02) -> list[tuple[float, float, float]]:
+               clearance: float = 0.015, cell: float = 0.01,
+               edge_margin: float = 0.02) -> list[tuple[float, float, float]]:
     """Spots (x, y, reach) on `plane` where a footprint of `radius` fits: every cell within radius + margin is
     a seen plane cell, and no point stands more than `clearance` above the plane within radius + margin;
     within `max_reach` of the shoulder; nearest the shoulder first."""

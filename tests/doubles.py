@@ -22,6 +22,7 @@ import numpy as np
 from PIL import Image
 
 from plugins import Provided, hookimpl
+from plugins.roles.skills import Sighting
 from plugins.types import Exploration, ImageRecord, Pose2D, Ranked, Ranking, SkillResult
 
 __version__ = "0.0-test"
@@ -173,14 +174,14 @@ class Grasper:
         self.sleep_s = float(config.get("sleep_s", 0.0))
         self.pid_dir = config.get("pid_dir")
 
-    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+    def grasp(self, world: FakeWorld, target: Sighting) -> SkillResult:
         if self.pid_dir:  # lets a test find and kill -9 this process while it grasps
             Path(self.pid_dir, f"{os.getpid()}.pid").write_text(str(os.getpid()))
         end = time.perf_counter() + self.spin_s
         while time.perf_counter() < end:
             pass
         time.sleep(self.sleep_s)
-        world.holding = target_id
+        world.holding = target.image.image_id
         # numpy values, as real skills measure them: the host must hand back plain JSON
         return SkillResult(True, detail={"lifted": np.bool_(True), "height": np.float32(0.25),
                                          "path": np.zeros(2)})
@@ -192,11 +193,11 @@ class CrashOnceGrasper:
     def __init__(self, config: dict[str, Any]):
         self.marker = Path(config["marker"])
 
-    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+    def grasp(self, world: FakeWorld, target: Sighting) -> SkillResult:
         if not self.marker.exists():
             self.marker.write_text("crashed once")
             os.kill(os.getpid(), signal.SIGKILL)
-        world.holding = target_id
+        world.holding = target.image.image_id
         return SkillResult(True)
 
 
@@ -204,7 +205,7 @@ class HangingGrasper:
     def __init__(self, config: dict[str, Any]):
         pass
 
-    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+    def grasp(self, world: FakeWorld, target: Sighting) -> SkillResult:
         time.sleep(3600)
         return SkillResult(True)
 
@@ -213,7 +214,7 @@ class FailingGrasper:
     def __init__(self, config: dict[str, Any]):
         pass
 
-    def grasp(self, world: FakeWorld, target_id: str) -> SkillResult:
+    def grasp(self, world: FakeWorld, target: Sighting) -> SkillResult:
         return SkillResult(False, "object slipped")
 
 
@@ -221,10 +222,10 @@ class Placer:
     def __init__(self, config: dict[str, Any]):
         pass
 
-    def place(self, world: FakeWorld, receptacle_id: str) -> SkillResult:
+    def place(self, world: FakeWorld, receptacle: Sighting) -> SkillResult:
         if world.holding is None:
             return SkillResult(False, "nothing held")
-        return SkillResult(True, detail={"on": receptacle_id})
+        return SkillResult(True, detail={"on": receptacle.image.image_id})
 
 
 @hookimpl

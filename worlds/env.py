@@ -367,6 +367,19 @@ class World:
 
         return Recorder(self, Path(out))
 
+    def score_grasp(self, result, target_id: str):
+        """The grasp's SkillResult judged from ground truth (skills/scoring.py)."""
+        from skills.scoring import score_grasp
+
+        return score_grasp(self, result, target_id)
+
+    def score_place(self, result, target_id: str, receptacle_id: str):
+        """The placement's SkillResult judged from ground truth, after a settle time (skills/scoring.py)."""
+        from skills.robot import robot_for
+        from skills.scoring import score_place
+
+        return score_place(self, result, target_id, receptacle_id, lambda n: robot_for(self).step(n=n))
+
     def head_camera(self):
         """The ManiSkill Camera on Fetch's head."""
         return self.base._sensors[HEAD_CAMERA]

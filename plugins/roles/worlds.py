@@ -2,6 +2,12 @@
 
 The world object is opaque to the orchestrator. The world host (one Ray actor per worker) keeps it in
 process and hands it to the explorer and skill plugins, which must know how to drive it.
+
+Optional methods of the world object, which the world host calls where they exist:
+- `start_recording(path)`: a recorder whose `close()` writes a video of the skills.
+- `score_grasp(result, target_id)` / `score_place(result, target_id, receptacle_id)`: the skill's
+  `SkillResult` as the world's ground truth judges it (the skills never see the episode's entity ids; a
+  look-alike grasped is the failure "wrong object").
 """
 
 from __future__ import annotations
