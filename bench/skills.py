@@ -1,16 +1,22 @@
-"""Skills benchmark: wall time of one episode's skills and grasp/place success with ground-truth targets.
+"""Skills benchmark: grasp and place success of the perception skills and of the oracle ones, side by side on
+the same worlds, targets and selected images; and the wall time of one episode's skills.
 
-Each episode loads a world fresh (not timed), picks a target object and a different receptacle with a
-seeded generator (the oracle selector's answer: ground truth), and runs navigate -> grasp -> navigate ->
-place (skills/episode.py). Two pipelines:
-- `planar + mplib + surface` (the defaults: driven base, planned arm, friction grasp);
-- `teleport + kinematic-attach + surface` (fast evaluation).
-Timings are per episode, the four skill calls only, on one core (torch/OpenMP threads = 1; run under
-`taskset -c 0` for a single core). Targets are objects the gripper can span (narrowest width <= its
-opening), as `fetchcarry run --dataset` picks them. Grasp success is over all attempts; place success is
-over the episodes whose grasp succeeded, the drive to the receptacle included (as the report counts it).
+Each world is explored once (worlds/explore.py, default close views; cached), then episodes pick a target
+object and a different receptacle with a seeded generator. The selected images are what an oracle user
+would pick and point at (skills/episode.py `sighting_of`: the image showing the entity with the most
+pixels, the pixel nearest its mask's centre). Every pipeline runs the very same episodes, each on a freshly
+loaded world, navigate -> grasp -> navigate -> place (skills/episode.py), scored from ground truth after
+each skill (skills/scoring.py: the target taken off its surface; the target resting on the receptacle).
+Pipelines:
+- `perception`: planar + perception + perception (the defaults: what the robot sees);
+- `oracle`: planar + oracle-mplib + oracle-surface (simulator ground truth);
+- `fast`: teleport + kinematic-attach + oracle-surface (fast evaluation).
+Timings are per episode, the four skill calls and their scoring, on one core (torch/OpenMP threads = 1).
+Targets are objects the gripper can span (narrowest width <= its opening), as `fetchcarry run --dataset`
+picks them. Grasp success is over all attempts; place success is over the episodes whose grasp succeeded,
+the drive to the receptacle included (as the report counts it).
 
-    PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N]
+    PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N] [--pipelines perception,oracle]
 """
 
 from __future__ import annotations
@@ -20,40 +26,61 @@ import os
 import statistics
 import sys
 import time
+from pathlib import Path
 
 from bench.figures import Figure
 
 BENCH = "skills"
 
 
-def _episodes(world_ids: list[str], per_world: int, loader):
+PIPELINES = {"perception": ("planar", "perception", "perception"),
+             "oracle": ("planar", "oracle-mplib", "oracle-surface"),
+             "fast": ("teleport", "kinematic-attach", "oracle-surface")}
+
+
+def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, log=None):
+    """(world id, target id, receptacle id, target sighting, receptacle sighting) for every pipeline alike."""
     import numpy as np
 
+    from skills.episode import sighting_of
     from skills.gripper import MAX_OPENING
+    from worlds.explore import WaypointExplorer
 
+    out = []
     for wid in world_ids:
         spec = loader.spec(wid)
+        world = loader.load(wid)
+        exploration = WaypointExplorer({}).explore(world, str(explore_dir / wid))
         rng = np.random.default_rng(spec.seed)
         carryable = [o for o in spec.objects if o.grip_width <= MAX_OPENING]  # the episode source's rule
-        for _ in range(per_world):
+        picked = 0
+        for _ in range(per_world * 4):
+            if picked == per_world or not carryable:
+                break
             obj = carryable[int(rng.integers(len(carryable)))]
             others = [r for r in spec.receptacles if r.id != obj.on]
             rec = others[int(rng.integers(len(others)))]
-            yield wid, obj.id, rec.id
+            st, sr = sighting_of(exploration, world, obj.id), sighting_of(exploration, world, rec.id)
+            if st is None or sr is None:  # no image shows it well enough to be selected
+                if log:
+                    log(f"skip {wid} {obj.id}->{rec.id}: no image shows {'it' if st is None else rec.id}")
+                continue
+            out.append((wid, obj.id, rec.id, st, sr))
+            picked += 1
+    return out
 
 
-def measure(pipeline: str, world_ids: list[str], per_world: int, loader, log=None) -> dict:
+def measure(pipeline: str, episodes, loader, log=None) -> dict:
     from plugins import Registry
     from skills.episode import run_episode
 
-    names = {"mplib": ("planar", "mplib", "surface"), "fast": ("teleport", "kinematic-attach", "surface")}[pipeline]
     reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
-    nav, grasper, placer = (reg.create(role, name) for role, name in zip(("navigator", "grasper", "placer"), names,
-                                                                          strict=True))
+    nav, grasper, placer = (reg.create(role, name) for role, name in zip(("navigator", "grasper", "placer"),
+                                                                          PIPELINES[pipeline], strict=True))
     rows = []
-    for wid, target, rec in _episodes(world_ids, per_world, loader):
+    for wid, target, rec, st, sr in episodes:
         world = loader.load(wid)
-        ep = run_episode(world, nav, grasper, placer, target, rec)
+        ep = run_episode(world, nav, grasper, placer, st, sr, target, rec)
         rows.append({"world": wid, "target": target, "receptacle": rec, "skill_s": ep.skill_s,
                      "grasp_tried": "grasp" in ep.results, "grasped": ep.grasped,
                      "place_tried": ep.grasped, "reached_place": "place" in ep.results, "placed": ep.placed,
@@ -81,35 +108,45 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def figures(pipeline: str, s: dict) -> list[Figure]:
-    label = {"mplib": "planar+mplib+surface", "fast": "teleport+kinematic-attach+surface"}[pipeline]
-    where = f"{s['episodes']} episodes in {s['worlds']} worlds, oracle target/receptacle, 1 thread"
+    label = "+".join(PIPELINES[pipeline])
+    where = f"{s['episodes']} episodes in {s['worlds']} worlds, oracle-selected images, 1 thread"
+    wrong = sum(1 for r in s["rows"] for why in r["reasons"].values() if why == "wrong object")
     return [
+        Figure(BENCH, f"{pipeline} grasp success", s["grasp_rate"], "ratio",
+               f"{label}: over {s['grasp_attempts']} grasp attempts (targets the gripper can span), scored from "
+               f"ground truth; {wrong} wrong object(s); {where}"),
+        Figure(BENCH, f"{pipeline} place success", s["place_rate"], "ratio",
+               f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (median)", s["episode_s_median"], "s",
                f"{label}: navigate+grasp+navigate+place, episodes that reached place; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (max)", s["episode_s_max"], "s", f"{label}; {where}"),
-        Figure(BENCH, f"{pipeline} grasp success", s["grasp_rate"], "ratio",
-               f"{label}: over {s['grasp_attempts']} grasp attempts (targets the gripper can span); {where}"),
-        Figure(BENCH, f"{pipeline} place success", s["place_rate"], "ratio",
-               f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
     ]
 
 
-def run(quick: bool, worlds: int | None = None, episodes: int | None = None, log=None) -> list[Figure]:
+def run(quick: bool, worlds: int | None = None, episodes: int | None = None, log=None,
+        pipelines: tuple[str, ...] = ("perception", "oracle")) -> list[Figure]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import tempfile
+
     import torch
 
     torch.set_num_threads(1)
     from worlds.env import WorldLoader
 
     m = worlds or (2 if quick else 10)
-    n = episodes or (2 if quick else 5)
+    n = episodes or (1 if quick else 2)
     world_ids = [f"w{100 + k}" for k in range(m)]
     loader = WorldLoader({})
+    cache = Path(os.environ.get("FETCHCARRY_CACHE", Path(tempfile.gettempdir()) / "fetchcarry-bench"))
     out = []
     try:
-        for pipeline in ("fast", "mplib"):
+        t0 = time.perf_counter()
+        chosen = _episodes(world_ids, n, loader, cache / "bench-skills-explore", log)
+        if log:
+            log(f"{len(chosen)} episodes chosen, worlds explored in {time.perf_counter() - t0:.0f} s")
+        for pipeline in pipelines:
             t0 = time.perf_counter()
-            s = measure(pipeline, world_ids, n, loader, log)
+            s = measure(pipeline, chosen, loader, log)
             if log:
                 log(f"{pipeline}: {time.perf_counter() - t0:.0f} s in all")
             out += figures(pipeline, s)
@@ -122,11 +159,13 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--worlds", type=int)
-    parser.add_argument("--episodes", type=int)
+    parser.add_argument("--episodes", type=int, help="per world")
+    parser.add_argument("--pipelines", default="perception,oracle", help=f"of {', '.join(PIPELINES)}")
     args = parser.parse_args()
     from bench.figures import markdown
 
-    figs = run(args.quick, args.worlds, args.episodes, log=lambda s: print(s, file=sys.stderr, flush=True))
+    figs = run(args.quick, args.worlds, args.episodes, log=lambda s: print(s, file=sys.stderr, flush=True),
+               pipelines=tuple(p for p in args.pipelines.split(",") if p))
     print(markdown(figs))
     return 0
 

@@ -34,7 +34,7 @@ from skills.navigation import DriveParams
 from skills.perception_grasping import move_arm_to
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, LOOK_ARM, Robot, robot_for
 
-DROP = 0.015  # object bottom this far above the plane when released
+DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
@@ -162,7 +162,7 @@ class PerceptionPlacer:
                 robot.follow(down if down is not None else np.array([robot.arm_target]), settle=10, tol=0.01)
                 detail.update(spot=[round(x, 3), round(y, 3), k], reach=round(reach, 3),
                               release_error_m=round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4))
-                robot.set_gripper(GRIPPER_OPEN, steps=8)
+                robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
                 robot.release()
                 robot.cache.pop("held_geometry", None)
                 detail["released"] = True

@@ -1,5 +1,7 @@
 """Grasp and place, asserted from simulator state: the object is lifted off its surface and held; after
-placing it rests on the chosen receptacle. Also the plugin registration and the planning-URDF cache."""
+placing it rests on the chosen receptacle. The perception skills from a sighting of the selected images
+(the episode scored from ground truth), the oracle ones by entity id. Also the plugin registration and the
+planning-URDF cache."""
 
 from __future__ import annotations
 
@@ -17,8 +19,12 @@ def test_plugins_are_registered():
 
     reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
     assert {"planar", "teleport"} <= set(reg.names("navigator"))
-    assert {"mplib", "kinematic-attach"} <= set(reg.names("grasper"))
-    assert "surface" in reg.names("placer")
+    assert {"perception", "oracle-mplib", "kinematic-attach"} <= set(reg.names("grasper"))
+    assert {"perception", "oracle-surface"} <= set(reg.names("placer"))
+    for role, name in (("grasper", "oracle-mplib"), ("placer", "oracle-surface"), ("grasper", "kinematic-attach")):
+        assert "oracle: reads simulator ground truth" in reg.get(role, name).provided.description
+    for role in ("grasper", "placer"):
+        assert "oracle" not in reg.get(role, "perception").provided.description
 
 
 def test_planning_urdf_is_prepared_once(tmp_path):
@@ -36,10 +42,18 @@ def test_planning_urdf_is_prepared_once(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [first.parent.name]  # no temporary folders left
 
 
-def _episode(world, navigator, grasper, placer):
-    from skills.episode import run_episode
+def _oracle_episode(world, navigator, grasper, placer) -> dict:
+    """navigate -> grasp -> navigate -> place with the oracle skills called by entity id."""
+    from skills.episode import image_pose_for
 
-    return run_episode(world, navigator, grasper, placer, TARGET, RECEPTACLE)
+    obj, rec = world.spec.object(TARGET), world.spec.receptacle(RECEPTACLE)
+    out = {}
+    assert navigator.navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room)).success
+    out["grasp"] = grasper.grasp_entity(world, TARGET)
+    if out["grasp"].success:
+        assert navigator.navigate(world, image_pose_for(world.spec, rec.position[:2], rec.room)).success
+        out["place"] = placer.place_on(world, RECEPTACLE)
+    return out
 
 
 @pytest.mark.slow
@@ -50,10 +64,10 @@ def test_kinematic_attach_and_surface_place(fresh_world):
     from skills.placing import SurfacePlacer
 
     world = fresh_world(WORLD)
-    ep = _episode(world, TeleportNavigator(), KinematicAttachGrasper(), SurfacePlacer())
-    assert ep.grasped, ep.results["grasp"].reason
-    assert ep.results["grasp"].detail["lifted_m"] > 0.05
-    assert ep.placed, ep.results["place"].reason
+    ep = _oracle_episode(world, TeleportNavigator(), KinematicAttachGrasper(), SurfacePlacer())
+    assert ep["grasp"].success, ep["grasp"].reason
+    assert ep["grasp"].detail["lifted_m"] > 0.05
+    assert ep["place"].success, ep["place"].reason
     pos = world.actor(TARGET).pose.sp.p
     rec = world.spec.receptacle(RECEPTACLE)
     x0, y0, x1, y1 = rec.footprint
@@ -72,7 +86,7 @@ def test_mplib_grasp_lifts_and_holds(fresh_world):
     from skills.episode import image_pose_for
 
     TeleportNavigator().navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room))
-    res = MplibGrasper().grasp(world, TARGET)
+    res = MplibGrasper().grasp_entity(world, TARGET)
     assert res.success, res.reason
     actor = world.actor(TARGET)
     assert float(actor.pose.sp.p[2]) > top + 0.05  # off its surface, in the carry pose
@@ -89,7 +103,7 @@ def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
     from skills.episode import image_pose_for
 
     TeleportNavigator().navigate(world, image_pose_for(world.spec, wide.position[:2], wide.room))
-    res = MplibGrasper().grasp(world, wide.id)
+    res = MplibGrasper().grasp_entity(world, wide.id)
     assert not res.success and "too wide" in res.reason
 
 
@@ -98,7 +112,7 @@ def test_place_without_holding_fails(fresh_world):
 
     world = fresh_world(WORLD)
     world.set_base_pose(Pose2D(*world.spec.robot_start))
-    res = SurfacePlacer().place(world, RECEPTACLE)
+    res = SurfacePlacer().place_on(world, RECEPTACLE)
     assert not res.success and res.reason == "nothing is held"
 
 
@@ -136,6 +150,62 @@ def test_grasp_at_the_edge_of_reach(fresh_world):
     assert obj.category == "cup" and world.spec.receptacle(obj.on).kind == "washing machine"
     nav = PlanarNavigator()
     assert nav.navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room)).success
-    res = MplibGrasper().grasp(world, "obj17")
+    res = MplibGrasper().grasp_entity(world, "obj17")
     assert res.success, res.reason
     assert res.detail["standoff"]["reach"] > 0.8 and res.detail["tcp_error_m"] < 0.02
+
+
+@pytest.fixture(scope="module")
+def explored_w5(skills_loader, tmp_path_factory):
+    """World w5's exploration (few room views, the default close views), made once for this module."""
+    from worlds.explore import WaypointExplorer
+
+    world = skills_loader.load(WORLD)
+    return WaypointExplorer({"waypoints_per_room": 1, "headings": 3, "tilts": [0.3]}).explore(
+        world, str(tmp_path_factory.mktemp("explore-w5")))
+
+
+@pytest.mark.slow
+def test_perception_grasp_and_place_carry_the_target(fresh_world, explored_w5):
+    """The default skills from what the robot sees: the target image's segment and depth, a fresh head-camera
+    view; judged from ground truth afterwards. Fails when the grasp or the placement fails."""
+    from skills.approach import lowest_point
+    from skills.episode import run_episode, sighting_of
+    from skills.navigation import PlanarNavigator
+    from skills.perception_grasping import PerceptionGrasper
+    from skills.perception_placing import PerceptionPlacer
+
+    world = fresh_world(WORLD)
+    target, receptacle = sighting_of(explored_w5, world, TARGET), sighting_of(explored_w5, world, RECEPTACLE)
+    assert target is not None and receptacle is not None
+    assert not target.image.visible and not target.image.bbox  # the skills get no ground truth
+    ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
+                     TARGET, RECEPTACLE)
+    grasp = ep.results["grasp"]
+    assert grasp.success, (grasp.reason, grasp.detail)
+    assert grasp.detail["scored"]["taken"] == [TARGET]
+    assert grasp.detail["seen"]["offset_m"] < 0.05  # re-observed where the image showed it
+    assert ep.placed, (ep.results["place"].reason, ep.results["place"].detail)
+    assert ep.results["place"].detail["seen_on_surface"]
+    rec = world.spec.receptacle(RECEPTACLE)
+    pos = world.actor(TARGET).pose.sp.p
+    x0, y0, x1, y1 = rec.footprint
+    assert x0 <= pos[0] <= x1 and y0 <= pos[1] <= y1
+    assert abs(lowest_point(world.actor(TARGET)) - rec.top_height) < 0.02
+
+
+@pytest.mark.slow
+def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
+    """Pointing at another object than the episode's target: the skill may well succeed, the score says
+    "wrong object" (ground truth, after the fact)."""
+    from skills.episode import sighting_of
+    from skills.navigation import TeleportNavigator
+    from skills.scoring import score_grasp
+
+    world = fresh_world(WORLD)
+    other = sighting_of(explored_w5, world, TARGET)
+    TeleportNavigator().navigate(world, other.image.base_pose)
+    from skills.grasping import KinematicAttachGrasper
+
+    res = score_grasp(world, KinematicAttachGrasper().grasp(world, other), "obj0" if TARGET != "obj0" else "obj1")
+    assert not res.success and res.reason == "wrong object", res.reason

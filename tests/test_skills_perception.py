@@ -1,0 +1,147 @@
+"""The perception skills' geometry (skills/perception.py) on synthetic views, without the simulator; and the
+role contract's Sighting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plugins.roles.skills import Sighting
+from plugins.types import ContractError, ImageRecord, Pose2D, Selection
+from skills import perception
+
+K = np.array([[100.0, 0.0, 64.0], [0.0, 100.0, 64.0], [0.0, 0.0, 1.0]])
+
+
+def _pitched_camera(pitch: float, at=(0.0, 0.0, 1.4)) -> tuple[float, ...]:
+    """A camera pose looking along +x, pitched down by `pitch` (SAPIEN: x forward, z up)."""
+    q = (math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0)  # about +y: positive pitch looks down
+    return (*at, *q)
+
+
+def _render(pose, boxes, table_z=0.7, h=128, w=128):
+    """Ray-cast depth of a floor, a table top (z = table_z, x in [0.4, 1.4], |y| < 0.6) and axis-aligned
+    boxes ((x0, y0, x1, y1, z1) standing on the table), plus each pixel's label (1 table, 2.. boxes)."""
+    rot = perception.quat_to_matrix(pose[3:])
+    origin = np.asarray(pose[:3])
+    u = (np.arange(w) - K[0, 2]) / K[0, 0]
+    v = (np.arange(h) - K[1, 2]) / K[1, 1]
+    cam = np.stack(np.broadcast_arrays(1.0, -u[None, :], -v[:, None]), -1)
+    rays = cam @ rot.T
+    best = np.full((h, w), np.inf)
+    label = np.zeros((h, w), int)
+
+    def slab(lo, hi, lab):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t0 = (np.asarray(lo) - origin) / rays
+            t1 = (np.asarray(hi) - origin) / rays
+        tmin = np.nanmax(np.minimum(t0, t1), -1)
+        tmax = np.nanmin(np.maximum(t0, t1), -1)
+        hit = (tmax >= tmin) & (tmin > 0) & (tmin < best)
+        best[hit], label[hit] = tmin[hit], lab
+
+    slab((-5, -5, -1), (5, 5, 0.0), 0)
+    slab((0.4, -0.6, table_z - 0.04), (1.4, 0.6, table_z), 1)
+    for k, (x0, y0, x1, y1, z1) in enumerate(boxes):
+        slab((x0, y0, table_z), (x1, y1, z1), 2 + k)
+    depth = best  # t along a ray whose forward component is 1: the depth along the optical axis
+    return np.where(np.isfinite(depth), depth, 0.0), label
+
+
+def test_backprojection_recovers_the_table_height():
+    pose = _pitched_camera(0.8)
+    depth, label = _render(pose, [])
+    pts = perception.backproject(depth, K, pose)
+    table = pts[label == 1]
+    assert np.median(table[:, 2]) == pytest.approx(0.7, abs=1e-6) and table[:, 2].max() <= 0.7 + 1e-6
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    assert np.nanmedian(nrm[label == 1][:, 2]) > 0.99
+
+
+def test_cloud_grasp_of_a_rotated_bar_closes_across_it():
+    rng = np.random.default_rng(0)
+    yaw = 0.6
+    a = rng.uniform(-0.1, 0.1, 4000)  # 20 cm long
+    b = rng.uniform(-0.02, 0.02, 4000)  # 4 cm wide
+    z = rng.uniform(0.7, 0.75, 4000)
+    x = 1.0 + a * math.cos(yaw) - b * math.sin(yaw)
+    y = 0.2 + a * math.sin(yaw) + b * math.cos(yaw)
+    g = perception.cloud_grasp(np.stack([x, y, z], 1), support_z=0.7)
+    assert abs(g.x - 1.0) < 0.01 and abs(g.y - 0.2) < 0.01
+    assert abs(math.remainder(g.major_yaw - yaw, math.pi)) < 0.05
+    assert abs(g.width - 0.04) < 0.01 and abs(g.length - 0.2) < 0.02
+    assert abs(g.top - 0.75) < 0.005 and g.bottom == 0.7
+    assert abs(math.remainder(g.closing_yaw - yaw - math.pi / 2, math.pi)) < 0.05
+
+
+def test_one_sided_view_centres_the_footprint_not_the_mean():
+    """Seen from the front (-x side) only the front face and the top show: the centre is the footprint's."""
+    pose = _pitched_camera(0.9)
+    box = (0.9, -0.03, 0.96, 0.03, 0.8)
+    depth, label = _render(pose, [box])
+    pts = perception.backproject(depth, K, pose)
+    g = perception.cloud_grasp(pts[label == 2])
+    assert abs(g.x - 0.93) < 0.01 and abs(g.y) < 0.01
+    assert abs(g.top - 0.8) < 0.005
+
+
+def test_objects_are_found_on_their_support_and_matched_by_position():
+    pose = _pitched_camera(0.9)
+    depth, label = _render(pose, [(0.8, -0.25, 0.86, -0.19, 0.78), (0.95, 0.1, 1.0, 0.15, 0.8)])
+    pts = perception.backproject(depth, K, pose)
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    segs = perception.segments(label, pts, 5)
+    objects = [s for s in segs if perception.is_object(s, pts, nrm, label)]
+    assert sorted(s.label for s in objects) == [2, 3]  # the table top is too wide, the floor is no segment
+    assert perception.nearest_segment(objects, (0.97, 0.12, 0.75), 0.1).label == 3
+    assert perception.nearest_segment(objects, (0.5, 0.5, 0.75), 0.1) is None
+    # pointing: the segment under the pixel, else the one nearest it; no pixel: nearest the image centre
+    u, v = (int(c) for c in next(s for s in objects if s.label == 2).pixel_centre)
+    assert perception.pointed_segment(label, (u, v), objects).label == 2
+    assert perception.pointed_segment(label, None, objects).label in (2, 3)
+    assert perception.pointed_segment(label, (0, 0), []) is None
+
+
+def test_support_plane_is_the_table_and_free_spots_avoid_objects():
+    pose = _pitched_camera(0.9)
+    box = (0.85, -0.05, 0.95, 0.05, 0.8)
+    depth, label = _render(pose, [box])
+    pts = perception.backproject(depth, K, pose)
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    plane = perception.support_plane(pts, nrm, (0.9, 0.0), min_points=200)
+    assert plane is not None and abs(plane.z - 0.7) < 0.005
+    spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
+    assert spots, "the table has room"
+    for x, y, _ in spots:
+        assert not (box[0] - 0.04 < x < box[2] + 0.04 and box[1] - 0.04 < y < box[3] + 0.04)
+        assert 0.4 + 0.04 <= x <= 1.4 - 0.04 and abs(y) <= 0.6 - 0.04
+    assert [s[2] for s in spots] == sorted(s[2] for s in spots)  # nearest the shoulder first
+    assert perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=0.3) == []
+    picked = perception.spread(spots, 3)
+    assert len(picked) == 3 and all(math.dist(a[:2], b[:2]) >= 0.06 for a in picked for b in picked if a is not b)
+
+
+def test_pixel_inside_lies_on_the_mask():
+    mask = np.zeros((20, 20), bool)
+    mask[2:5, 2:18] = True
+    mask[2:18, 2:5] = True  # an L: its centroid is off the mask
+    u, v = perception.pixel_inside(mask)
+    assert mask[v, u]
+    assert perception.pixel_inside(np.zeros((3, 3), bool)) is None
+
+
+def test_sighting_round_trip_drops_ground_truth_and_checks_the_pixel():
+    rec = ImageRecord("w1_rec0_c0", "/x/images/a.png", Pose2D(1.0, 2.0, 0.5), camera_pose=(0, 0, 1, 1, 0, 0, 0),
+                      visible={"obj1": 30}, bbox={"obj1": (1, 2, 3, 4)}, meta={"depth": "/x/images/a.depth.png"})
+    s = Sighting.from_dict(Sighting(rec, (5, 6)).to_dict())
+    assert s.pixel == (5, 6) and s.image.visible == {} and s.image.bbox == {}
+    assert s.image.meta["depth"] == "/x/images/a.depth.png"
+    for bad in ([1], [-1, 2], [1.5, 2], "12"):
+        with pytest.raises(ContractError):
+            Sighting.from_dict({"image": rec.to_dict(), "pixel": bad})
+    sel = Selection.from_dict({"target_image": "a", "receptacle_image": None, "target_pixel": [3, 4]})
+    assert sel.target_pixel == (3, 4) and sel.receptacle_pixel is None
+    with pytest.raises(ContractError):
+        Selection.from_dict({"target_image": "a", "receptacle_image": None, "target_pixel": [3]})
