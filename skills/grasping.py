@@ -22,7 +22,15 @@ import sapien
 
 from plugins.roles.skills import Sighting
 from plugins.types import Pose2D, SkillResult
-from skills.approach import FINGER_TIP, LEAD, grasp_candidates, local_extents, stand_offs, standoff_plan
+from skills.approach import (
+    FINGER_TIP,
+    LEAD,
+    grasp_candidates,
+    local_extents,
+    lowest_point,
+    stand_offs,
+    standoff_plan,
+)
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
@@ -100,9 +108,18 @@ class OracleHold:
 
     def attach(self, robot: Robot) -> None:
         robot.attach(self.target_id, self.actor, kinematic=False)
+        robot.cache["held_geometry"] = held_geometry(robot, self.actor)
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         return [0.08, 0.08, 0.1], robot.tcp_pose().inv() * self.actor.pose.sp
+
+
+def held_geometry(robot: Robot, actor) -> dict:
+    """What a placer needs to know of the held object (skills/perception_placing.py): how far its bottom hangs
+    below the hand, its footprint radius and height; here from the simulator (the oracle graspers)."""
+    lo, hi = local_extents(actor)
+    return {"below_tcp": float(robot.tcp_pose().p[2]) - lowest_point(actor),
+            "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2])}
 
 
 def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:
@@ -299,6 +316,7 @@ class KinematicAttachGrasper:
                 continue
             robot.teleport_arm(q)
             robot.attach(target_id, actor, kinematic=True)  # the fingers stay open: nothing to squeeze
+            robot.cache["held_geometry"] = held_geometry(robot, actor)
             robot.teleport_arm(np.asarray(CARRY_ARM))
             robot.step(n=2)
             moved = float(np.linalg.norm(actor.pose.sp.p - start))

@@ -135,6 +135,8 @@ class PerceptionPlacer:
         if not move_arm_to(robot, planner, LOOK_ARM, self.planning_time, use_attach=True):
             detail["look_arm"] = planner.last_status
         view = look_at(robot, expected)
+        detail["view"] = {"camera": [round(float(v), 3) for v in view.camera_pose[:3]],
+                          "head": [round(float(v), 3) for v in robot.qpos()[robot.head_idx]]}
         plane = perception.support_plane(view.points, view.normals, xy, max_z=float(expected[2]) + 0.08)
         if plane is None:
             move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
