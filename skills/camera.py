@@ -112,6 +112,38 @@ def observe(world) -> View:
     return View(rgb, depth, live_intrinsic(world), pose)
 
 
+ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
+             "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
+SELF_MARGIN = 0.09  # metres around the arm's link chain whose points are the robot itself
+
+
+def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
+    """The view without the robot's own arm (and what it holds): points within `margin` of the chain of arm
+    link origins, or of the segment from the hand 0.25 m down (fingers and a held object), become NaN. From
+    the joint state, as a robot filters itself out of its depth images."""
+    from scipy.spatial import cKDTree
+
+    links = robot.agent.robot.links_map
+    chain = [links[name].pose.sp.p for name in ARM_LINKS]
+    tcp = robot.tcp_pose().p
+    chain += [tcp, tcp - np.array([0.0, 0.0, 0.25])]
+    samples = []
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+        n = max(2, int(np.linalg.norm(b - a) / 0.02) + 1)
+        samples.append(a + (b - a) * np.linspace(0, 1, n)[:, None])
+    tree = cKDTree(np.concatenate(samples))
+    pts = view.points
+    flat = pts.reshape(-1, 3)
+    ok = np.isfinite(flat).all(1)
+    d = np.full(len(flat), np.inf)
+    d[ok], _ = tree.query(flat[ok], k=1, distance_upper_bound=margin)
+    mine = (d < margin).reshape(pts.shape[:2])
+    if not mine.any():
+        return view
+    depth = np.where(mine, 0.0, view.depth)
+    return View(view.rgb, depth, view.intrinsic, view.camera_pose)
+
+
 def head_angles(robot, point) -> tuple[float, float]:
     """(pan, tilt) that turn the head camera towards a world point, from the head's links as they are."""
     links = robot.agent.robot.links_map
@@ -125,6 +157,6 @@ def head_angles(robot, point) -> tuple[float, float]:
 
 
 def look_at(robot, point) -> View:
-    """Point the head at `point`, then observe."""
+    """Point the head at `point`, then observe; the robot's own arm is filtered out (`drop_self`)."""
     robot.point_head(*head_angles(robot, point))
-    return observe(robot.world)
+    return drop_self(observe(robot.world), robot)

@@ -154,6 +154,32 @@ def nearest_segment(candidates: list[Segment], expected, max_distance: float) ->
     return best
 
 
+def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, gap: float = 0.012,
+               max_extent: float = OBJECT_MAX_EXTENT) -> np.ndarray:
+    """The seed's points plus those of the segments touching it in 3D (within `gap`) and standing above its
+    support: an object cut in pieces by the segmenter (a shaded lid, a label, a handle) made whole again.
+    Pieces are added while the whole stays hand-sized."""
+    from scipy.spatial import cKDTree
+
+    cloud = seed.points
+    floor = (support_z if support_z is not None else float(seed.points[:, 2].min())) + 0.004
+    pending = [s for s in others if s.label != seed.label and float(np.percentile(s.points[:, 2], 5)) > floor
+               and s.extent <= max_extent]
+    grew = True
+    while grew and pending:
+        grew = False
+        tree = cKDTree(cloud)
+        for s in list(pending):
+            d, _ = tree.query(s.points, k=1, distance_upper_bound=gap)
+            if np.isfinite(d).any():
+                merged = np.concatenate([cloud, s.points])
+                if np.linalg.norm(merged[:, :2].max(0) - merged[:, :2].min(0)) <= max_extent:
+                    cloud = merged
+                    grew = True
+                pending.remove(s)
+    return cloud
+
+
 @dataclass(frozen=True)
 class CloudGrasp:
     """A top-down grasp read off an object's cloud: centre of its footprint, yaw of its principal (long) axis,
@@ -188,6 +214,11 @@ def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp
     b_lo, b_hi = np.percentile(b, [2, 98])
     centre = mean + major * (a_lo + a_hi) / 2 + minor * (b_lo + b_hi) / 2
     top = float(np.percentile(cloud[:, 2], 98))
+    lid = xy[cloud[:, 2] > top - 0.012]
+    if len(lid) >= 20 and top - float(np.percentile(cloud[:, 2], 2)) > 0.04:
+        # an upright object: its top face spans the whole footprint, unlike the sides one view sees
+        la, lb = (lid - mean) @ major, (lid - mean) @ minor
+        centre = mean + major * (la.min() + la.max()) / 2 + minor * (lb.min() + lb.max()) / 2
     bottom = float(support_z) if support_z is not None else float(np.percentile(cloud[:, 2], 1))
     return CloudGrasp(float(centre[0]), float(centre[1]), math.atan2(major[1], major[0]),
                       float(b_hi - b_lo) * 1.04, float(a_hi - a_lo) * 1.04, top, bottom)
@@ -201,22 +232,23 @@ class Plane:
     xy: np.ndarray  # N x 2
 
 
-def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 0.9, min_points: int = 400,
-                  min_z: float = 0.15, max_z: float = 1.6, bin_m: float = 0.01) -> Plane | None:
+def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 0.9, min_area: float = 0.06,
+                  min_z: float = 0.15, max_z: float = 1.6, bin_m: float = 0.01, cell: float = 0.02) -> Plane | None:
     """The highest large horizontal plane within `radius` (horizontally) of `near_xy`: upward-facing points
-    binned by height, the highest bin (with its neighbours) holding at least `min_points`."""
+    binned by height; from the highest bin down, the first whose points (with its neighbour bins') cover at
+    least `min_area` square metres of `cell`-sized floor cells (an area, not a pixel count: a box top close
+    to the camera has as many pixels as a table top far away)."""
     with np.errstate(invalid="ignore"):
         ok = (np.isfinite(points).all(-1) & (nrm[..., 2] > UP) & (points[..., 2] > min_z) & (points[..., 2] < max_z)
               & (np.linalg.norm(points[..., :2] - np.asarray(near_xy)[:2], axis=-1) < radius))
     pts = points[ok]
-    if len(pts) < min_points:
+    if len(pts) < 10:
         return None
     bins = np.floor(pts[:, 2] / bin_m).astype(int)
-    values, counts = np.unique(bins, return_counts=True)
-    for k in range(len(values) - 1, -1, -1):
-        window = counts[np.abs(values - values[k]) <= 1].sum()
-        if window >= min_points and counts[k] == counts[np.abs(values - values[k]) <= 1].max():
-            inl = np.abs(bins - values[k]) <= 1
+    for b in np.unique(bins)[::-1]:
+        inl = np.abs(bins - b) <= 1
+        cells = np.unique(np.floor(pts[inl, :2] / cell).astype(int), axis=0)
+        if len(cells) * cell * cell >= min_area:
             return Plane(float(np.median(pts[inl, 2])), pts[inl, :2])
     return None
 

@@ -30,7 +30,7 @@ import sapien
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import perception
-from skills.approach import furniture_under, grasp_height, top_down_candidates
+from skills.approach import furniture_under, grasp_height, top_down, top_down_candidates
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import STANDOFF_TRIES, approach_entity, attempt_grasps, back_to_carry, reach_yaw
 from skills.gripper import MAX_OPENING
@@ -89,10 +89,29 @@ class SeenHold:
         return [max(g.width, 0.03), max(g.length, 0.03), max(g.top - g.bottom, 0.03)], self.offset
 
 
-def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False) -> bool:
-    """Straight when free, else planned; False when neither was found (the arm stays)."""
+LOOK_SPOTS = ((0.0, 0.5, 1.0), (-0.1, 0.45, 1.2), (0.1, -0.45, 1.1), (-0.15, 0.0, 1.35))  # base frame, metres
+
+
+def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> str:
+    """Move the arm out of the head camera's view: LOOK_ARM when a straight move gets there, else an IK pose
+    with the hand pointing down at one of LOOK_SPOTS (beside or behind the head), planned. Returns "" or why
+    it stayed (then `camera.drop_self` still removes the arm from the view)."""
+    if move_arm_to(robot, planner, LOOK_ARM, planning_time, use_attach, rrt=False):
+        return ""
+    b = robot.base_pose()
+    c, s = math.cos(b.yaw), math.sin(b.yaw)
+    for fwd, left, z in LOOK_SPOTS:
+        q = planner.ik(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, b.yaw))
+        if q is not None and move_arm_to(robot, planner, q, planning_time, use_attach):
+            return ""
+    return planner.last_status or "no look pose"
+
+
+def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False,
+                rrt: bool = True) -> bool:
+    """Straight when free, else planned (`rrt`); False when neither was found (the arm stays)."""
     traj = planner.straight(np.asarray(goal), use_attach=use_attach)
-    if traj is None:
+    if traj is None and rrt:
         traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
     if traj is None:
         return False
@@ -175,8 +194,9 @@ class PerceptionGrasper:
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict):
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
-        if not move_arm_to(robot, planner, LOOK_ARM, self.planning_time):
-            detail["look_arm"] = planner.last_status  # observe anyway: the arm may hide part of the view
+        why = arm_out_of_view(robot, planner, self.planning_time)
+        if why:
+            detail["look_arm"] = why  # observe anyway: the arm may hide part of the view
         view = look_at(robot, expected)
         labels = view.labels(self.segmenter)
         objects = view.object_segments(labels)
@@ -186,8 +206,10 @@ class PerceptionGrasper:
             detail["reason"] = f"no object seen within {self.match_distance} m of where the image shows it"
             return SkillResult(False, detail["reason"], detail)
         support_z = perception.support_below(found, view.points, view.normals, labels)
-        g = perception.cloud_grasp(found.points, support_z)
-        detail["seen"] = {"pixels": found.pixels, "centre": [round(g.x, 3), round(g.y, 3)],
+        pieces = perception.segments(labels, view.points, 3)
+        cloud = perception.grow_cloud(found, pieces, support_z)
+        g = perception.cloud_grasp(cloud, support_z)
+        detail["seen"] = {"pixels": found.pixels, "points": len(cloud), "centre": [round(g.x, 3), round(g.y, 3)],
                           "width": round(g.width, 3), "length": round(g.length, 3), "top": round(g.top, 3),
                           "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(
                               found.centroid[:2] - expected[:2])), 3)}
@@ -195,7 +217,10 @@ class PerceptionGrasper:
         if min(g.width, g.length) > MAX_OPENING:
             detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
             return SkillResult(False, detail["reason"], detail)
-        planner.set_scene(world, xy, objects=False, seen=seen_boxes(objects, found.label))
+        near = [o for o in objects if float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) < 0.4
+                and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
+                and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
+        planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
         cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
                                     reach_yaw(robot, (g.x, g.y)))
         return attempt_grasps(robot, planner, cands, detail, SeenHold(g), self.planning_time)

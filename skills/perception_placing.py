@@ -5,9 +5,9 @@ Steps:
 1. The selected image (skills/camera.py): depth -> points; the upward-facing points of the segment the
    sighting points at (else of the image centre's surroundings) give the expected receptacle point.
 2. Approach the stand-off in front of the furniture under it (the map: skills/approach.py).
-3. Re-observe: arm (with the object) to the look pose, head at the expected point; the highest large
-   horizontal plane near it is the surface; a free spot on it (seen plane all around the held object's
-   footprint, no point above the plane there, within the arm's reach; skills/perception.py).
+3. Re-observe: the arm stays in the carry pose (its points filtered out), head at the expected point; the
+   highest large horizontal plane near it is the surface; a free spot on it (seen plane all around the held
+   object's footprint, no point above the plane there, within the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
    hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
@@ -31,8 +31,8 @@ from skills.camera import ViewError, load_view, look_at
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
-from skills.perception_grasping import move_arm_to
-from skills.robot import CARRY_ARM, GRIPPER_OPEN, LOOK_ARM, Robot, robot_for
+from skills.perception_grasping import HELD_OPENING, arm_out_of_view, move_arm_to
+from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
 
 DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)
 ABOVE = 0.10  # the hand comes down from this far above the release pose
@@ -96,6 +96,8 @@ class PerceptionPlacer:
         detail: dict = {"placer": self.name, "image": receptacle.image.image_id}
         if robot.held is None:
             return SkillResult(False, "nothing is held", detail)
+        if not robot.held.kinematic and robot.gripper_opening() <= HELD_OPENING:
+            return SkillResult(False, "the hand closed on nothing: the object was lost on the way", detail)
         held = robot.cache.get("held_geometry", DEFAULT_HELD)
         try:
             view = load_view(receptacle, world)
@@ -132,8 +134,10 @@ class PerceptionPlacer:
         tcp = robot.tcp_pose()
         box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
         planner.attach_box(size, box_offset)
-        if not move_arm_to(robot, planner, LOOK_ARM, self.planning_time, use_attach=True):
-            detail["look_arm"] = planner.last_status
+        # The arm stays in the carry pose: swinging it aside flings a friction-held object out (measured);
+        # the hand and what it holds are filtered out of the view instead (camera.drop_self).
+        if not robot.held.kinematic and robot.gripper_opening() <= HELD_OPENING:
+            return SkillResult(False, "the hand closed on nothing: the object was lost on the way", detail)
         view = look_at(robot, expected)
         detail["view"] = {"camera": [round(float(v), 3) for v in view.camera_pose[:3]],
                           "head": [round(float(v), 3) for v in robot.qpos()[robot.head_idx]]}
@@ -182,7 +186,7 @@ class PerceptionPlacer:
         """Look at the spot: enough points standing on the plane there (the object, released)."""
         robot.step(n=10)  # let it settle
         planner.set_scene(world, spot, objects=False)
-        move_arm_to(robot, planner, LOOK_ARM, 0.5)
+        arm_out_of_view(robot, planner, 0.5)
         view = look_at(robot, (spot[0], spot[1], plane.z))
         pts = view.points
         with np.errstate(invalid="ignore"):

@@ -110,7 +110,7 @@ def test_support_plane_is_the_table_and_free_spots_avoid_objects():
     depth, label = _render(pose, [box])
     pts = perception.backproject(depth, K, pose)
     nrm = perception.normals(pts, np.asarray(pose[:3]))
-    plane = perception.support_plane(pts, nrm, (0.9, 0.0), min_points=200)
+    plane = perception.support_plane(pts, nrm, (0.9, 0.0))
     assert plane is not None and abs(plane.z - 0.7) < 0.005
     spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
     assert spots, "the table has room"
