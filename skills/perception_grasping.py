@@ -92,12 +92,15 @@ class SeenHold:
 LOOK_SPOTS = ((0.0, 0.5, 1.0), (-0.1, 0.45, 1.2), (0.1, -0.45, 1.1), (-0.15, 0.0, 1.35))  # base frame, metres
 
 
-def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> str:
-    """Move the arm out of the head camera's view: LOOK_ARM when a straight move gets there, else an IK pose
-    with the hand pointing down at one of LOOK_SPOTS (beside or behind the head), planned. Returns "" or why
-    it stayed (then `camera.drop_self` still removes the arm from the view)."""
-    if move_arm_to(robot, planner, LOOK_ARM, planning_time, use_attach, rrt=False):
+def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False,
+                    speed: float = 0.9, planned: bool = True) -> str:
+    """Move the arm out of the head camera's view: LOOK_ARM when a straight move gets there, else (`planned`)
+    an IK pose with the hand pointing down at one of LOOK_SPOTS (beside or behind the head), planned. Returns
+    "" or why it stayed (then `camera.drop_self` still removes the arm from the view)."""
+    if move_arm_to(robot, planner, LOOK_ARM, planning_time, use_attach, rrt=False, speed=speed):
         return ""
+    if not planned:
+        return planner.last_status or "no straight move to the look pose"
     b = robot.base_pose()
     c, s = math.cos(b.yaw), math.sin(b.yaw)
     for fwd, left, z in LOOK_SPOTS:
@@ -108,9 +111,10 @@ def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use
 
 
 def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False,
-                rrt: bool = True) -> bool:
-    """Straight when free, else planned (`rrt`); False when neither was found (the arm stays)."""
-    traj = planner.straight(np.asarray(goal), use_attach=use_attach)
+                rrt: bool = True, speed: float = 0.9) -> bool:
+    """Straight (at `speed` rad/s) when free, else planned (`rrt`); False when neither was found (the arm
+    stays)."""
+    traj = planner.straight(np.asarray(goal), use_attach=use_attach, speed=speed)
     if traj is None and rrt:
         traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
     if traj is None:

@@ -5,9 +5,10 @@ Steps:
 1. The selected image (skills/camera.py): depth -> points; the upward-facing points of the segment the
    sighting points at (else of the image centre's surroundings) give the expected receptacle point.
 2. Approach the stand-off in front of the furniture under it (the map: skills/approach.py).
-3. Re-observe: the arm stays in the carry pose (its points filtered out), head at the expected point; the
-   highest large horizontal plane near it is the surface; a free spot on it (seen plane all around the held
-   object's footprint, no point above the plane there, within the arm's reach; skills/perception.py).
+3. Re-observe: the arm stays in the carry pose (its points filtered out), the head looks at the expected
+   point and 0.3 m to either side of it (the hand hides the middle of a view); the highest large horizontal
+   plane near it is the surface; a free spot on it (seen plane all around the held object's footprint, no
+   point above the plane there, within the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
    hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
@@ -38,6 +39,7 @@ DROP = 0.01  # object bottom this far above the plane when released (a dropped b
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
+LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -134,24 +136,30 @@ class PerceptionPlacer:
         tcp = robot.tcp_pose()
         box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
         planner.attach_box(size, box_offset)
-        # The arm stays in the carry pose: swinging it aside flings a friction-held object out (measured);
-        # the hand and what it holds are filtered out of the view instead (camera.drop_self).
+        # The arm stays in the carry pose: every move aside that was tried (the grasper's look pose, slowly;
+        # a level shift of the hand) dropped objects. The hand hides the middle of the view, so the head looks
+        # at the expected point and beside it, and the views' points are taken together (the hand and what it
+        # holds filtered out: camera.drop_self).
         if not robot.held.kinematic and robot.gripper_opening() <= HELD_OPENING:
             return SkillResult(False, "the hand closed on nothing: the object was lost on the way", detail)
-        view = look_at(robot, expected)
-        detail["view"] = {"camera": [round(float(v), 3) for v in view.camera_pose[:3]],
+        yaw = robot.base_pose().yaw
+        side = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        views = [look_at(robot, np.asarray(expected) + k * LOOK_ASIDE * side) for k in (0, 1, -1)]
+        detail["view"] = {"camera": [round(float(v), 3) for v in views[0].camera_pose[:3]],
                           "head": [round(float(v), 3) for v in robot.qpos()[robot.head_idx]]}
-        plane = perception.support_plane(view.points, view.normals, xy, max_z=float(expected[2]) + 0.08)
+        points = np.concatenate([v.points for v in views])  # stacked images: the geometry is per point
+        normals = np.concatenate([v.normals for v in views])
+        plane = perception.support_plane(points, normals, xy, max_z=float(expected[2]) + 0.08)
         if plane is None:
             move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
-        spots = perception.free_spots(plane, view.points, held["radius"], shoulder_xy(robot), MAX_REACH)
+        spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
         if not spots:
             move_arm_to(robot, planner, CARRY_ARM, self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
-        planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(view.points, plane, xy))
+        planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(points, plane, xy))
         planner.attach_box(size, box_offset)
         yaw0 = closing_yaw(robot)
         for k, (x, y, reach) in enumerate(perception.spread(spots, SPOTS)):
