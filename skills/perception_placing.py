@@ -209,7 +209,7 @@ def closing_yaw(robot: Robot) -> float:
     return math.atan2(m[1, 1], m[0, 1])
 
 
-def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 1.0):
+def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 0.7):
     """Boxes over 5 cm cells holding points above the plane (within `radius` of `near_xy`): what the arm
     must not sweep through when it lowers the object."""
     with np.errstate(invalid="ignore"):
@@ -218,13 +218,14 @@ def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, ra
     pts = points[ok]
     if not len(pts):
         return []
-    cells = np.floor(pts[:, :2] / cell).astype(int)
+    cells, inverse, counts = np.unique(np.floor(pts[:, :2] / cell).astype(int), axis=0, return_inverse=True,
+                                       return_counts=True)
+    top = np.full(len(cells), -np.inf)
+    np.maximum.at(top, inverse.ravel(), pts[:, 2])
     out = []
-    for c in np.unique(cells, axis=0):
-        sel = pts[(cells == c).all(1)]
-        if len(sel) < 3:
+    for (i, j), t, n in zip(cells, top, counts, strict=True):
+        if n < 3:
             continue
-        top = float(sel[:, 2].max())
-        centre = [(c[0] + 0.5) * cell, (c[1] + 0.5) * cell, (plane.z + top) / 2]
-        out.append((f"above{c[0]}_{c[1]}", [cell, cell, max(top - plane.z, 0.01)], sapien.Pose(centre)))
+        centre = [(i + 0.5) * cell, (j + 0.5) * cell, (plane.z + t) / 2]
+        out.append((f"above{i}_{j}", [cell, cell, max(float(t) - plane.z, 0.01)], sapien.Pose(centre)))
     return out
