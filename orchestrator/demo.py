@@ -3,9 +3,9 @@
 1. build a small dataset of procedural homes (Fetch explores each; instructions with ground truth);
 2. run the test split's episodes with 2 workers: retrieval with the project's shipped `relaxformer`
    checkpoint (no training step: `retrieval/checkpoints/default/`, trained on other homes as its
-   provenance.json says) → oracle user selection → planar navigation → mplib grasp → surface placement,
-   recording every episode that reaches the simulator and printing the video of the first that reached
-   placement;
+   provenance.json says) → oracle user selection → planar navigation → perception grasp → perception
+   placement, recording every episode that reaches the simulator and printing the video of the first that
+   reached placement;
 3. print the per-phase report and where the artifacts are.
 
 Each step is the CLI a user would type (shown before it runs), except the dataset build, which uses a
@@ -83,7 +83,7 @@ def main() -> None:
     print(f"\n$ fetchcarry run --dataset {dataset} --split test ... --json > {out}", flush=True)
     args = ["run", "--dataset", str(dataset), "--split", "test", "--limit", "10", "--workers", "2",
             "--retriever", "relaxformer", "--config", f"retriever.cache_dir={(dataset / '.features-cache').resolve()}",
-            "--selector", "oracle", "--navigator", "planar", "--grasper", "mplib", "--placer", "surface",
+            "--selector", "oracle", "--navigator", "planar", "--grasper", "perception", "--placer", "perception",
             "--k", "10", "--record", "10", "--run-dir", str(run_dir), "--json"]
     from contextlib import redirect_stdout
     from io import StringIO
