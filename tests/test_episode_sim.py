@@ -20,11 +20,13 @@ def test_dataset_episode_end_to_end(small_dataset, work_dir):
     result = CliRunner().invoke(app, [
         "run", "--dataset", str(dataset), "--split", "train", "--limit", "1", "--workers", "1",
         "--retriever", "relaxformer", "--k", "1000", "--navigator", "teleport", "--grasper", "kinematic-attach",
-        "--record", "1", "--run-dir", work_dir, "--json"])
+        "--record", "1", "--run-dir", work_dir, "--json",
+        # a loaded 2-core machine can take minutes to featurize the gallery (Ray workers run niced)
+        "--phase-timeout", "retrieving=1800"])
     assert result.exit_code == 0, result.output
     batch = json.loads(result.stdout.strip().splitlines()[-1])["batch_id"]
     report = json.loads(CliRunner().invoke(app, ["report", batch, "--run-dir", work_dir, "--json"]).stdout)
-    assert report["finished"] == 1 and report["target_in_topk"] == 1.0
+    assert report["finished"] == 1 and report["target_in_topk"] == 1.0, report["failures"]
     from orchestrator.session import open_store
 
     with open_store(Path(work_dir), None) as store:
