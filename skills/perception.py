@@ -117,10 +117,16 @@ def support_below(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.
     return float(np.median(points[near][:, 2]))
 
 
+OBJECT_MIN_RISE = 0.008  # metres: an object's top stands this far above its support (a patch of texture does not)
+
+
 def is_object(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> bool:
     """A plausible hand-sized object standing on a support (see the module docstring)."""
-    return (seg.pixels >= OBJECT_MIN_PIXELS and seg.extent <= OBJECT_MAX_EXTENT and seg.height <= OBJECT_MAX_HEIGHT
-            and float(seg.points[:, 2].min()) > FLOOR_Z and support_below(seg, points, nrm, labels) is not None)
+    if not (seg.pixels >= OBJECT_MIN_PIXELS and seg.extent <= OBJECT_MAX_EXTENT and seg.height <= OBJECT_MAX_HEIGHT
+            and float(seg.points[:, 2].min()) > FLOOR_Z):
+        return False
+    support = support_below(seg, points, nrm, labels)
+    return support is not None and float(np.percentile(seg.points[:, 2], 98)) - support >= OBJECT_MIN_RISE
 
 
 def pointed_segment(labels: np.ndarray, pixel: tuple[int, int] | None, candidates: list[Segment]) -> Segment | None:
@@ -145,6 +151,39 @@ def pointed_segment(labels: np.ndarray, pixel: tuple[int, int] | None, candidate
     return min(candidates, key=lambda s: math.dist(s.pixel_centre, centre))
 
 
+POINT_WINDOW = 3  # pixels each side of the pointed pixel whose depth points locate it
+POINT_MATCH = 0.06  # metres from the pointed surface point to an object segment's centroid, horizontally
+
+
+def pointed_point(labels: np.ndarray, points: np.ndarray, pixel: tuple[int, int] | None,
+                  candidates: list[Segment]) -> tuple[np.ndarray | None, Segment | None]:
+    """Where the user points, in the world: the centroid of the object segment under `pixel`; when the
+    segmenter did not cut the pointed object out as one (merged with its support, split in slivers), the
+    surface point under the pixel itself (median of the depth points of its own segment in a small window),
+    or the centroid of an object segment within POINT_MATCH of it. Without a pixel: `pointed_segment`'s
+    guess. Returns (point, segment or None); (None, None) when nothing is there."""
+    if pixel is None:
+        seg = pointed_segment(labels, None, candidates)
+        return (seg.centroid, seg) if seg is not None else (None, None)
+    h, w = labels.shape
+    u, v = int(pixel[0]), int(pixel[1])
+    if not (0 <= v < h and 0 <= u < w):
+        return None, None
+    by_label = {s.label: s for s in candidates}
+    if int(labels[v, u]) in by_label:
+        seg = by_label[int(labels[v, u])]
+        return seg.centroid, seg
+    r = POINT_WINDOW
+    win = points[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1].reshape(-1, 3)
+    same = (labels[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1] == labels[v, u]).reshape(-1)
+    win = win[same & np.isfinite(win).all(1)]
+    if len(win) == 0:
+        return None, None
+    at = np.median(win, 0)
+    seg = nearest_segment(candidates, at, POINT_MATCH)
+    return (seg.centroid, seg) if seg is not None else (at, None)
+
+
 def nearest_segment(candidates: list[Segment], expected, max_distance: float) -> Segment | None:
     """The candidate whose 3D centroid is nearest `expected` (within `max_distance` metres, horizontally)."""
     best = min(candidates, key=lambda s: float(np.linalg.norm(s.centroid[:2] - np.asarray(expected)[:2])),
@@ -152,6 +191,38 @@ def nearest_segment(candidates: list[Segment], expected, max_distance: float) ->
     if best is None or float(np.linalg.norm(best.centroid[:2] - np.asarray(expected)[:2])) > max_distance:
         return None
     return best
+
+
+def raised_segment(points: np.ndarray, labels: np.ndarray, plane_z: float, near_xy, radius: float,
+                   min_pixels: int = OBJECT_MIN_PIXELS) -> tuple[Segment, np.ndarray] | None:
+    """The object found by height alone where the segmenter found none: the connected pixels standing at least
+    OBJECT_MIN_RISE above the support plane at `plane_z`, within `radius` of `near_xy` (horizontally), nearest
+    it. A small object whose colour is close to its support's gets merged into it by a colour segmenter; its
+    depth still rises above the plane. Returns the segment (a new label) and the labels with it cut out."""
+    from scipy import ndimage
+
+    with np.errstate(invalid="ignore"):
+        near = np.linalg.norm(points[..., :2] - np.asarray(near_xy)[:2], axis=-1) < radius
+        mask = (np.isfinite(points).all(-1) & near & (points[..., 2] > plane_z + OBJECT_MIN_RISE)
+                & (points[..., 2] < plane_z + OBJECT_MAX_HEIGHT))
+    parts, n = ndimage.label(mask)
+    best, best_d = None, math.inf
+    for k in range(1, n + 1):
+        part = parts == k
+        if part.sum() < min_pixels:
+            continue
+        d = float(np.linalg.norm(points[part][:, :2].mean(0) - np.asarray(near_xy)[:2]))
+        if d < best_d:
+            best, best_d = part, d
+    if best is None:
+        return None
+    cut = labels.copy()
+    label = int(labels.max()) + 1
+    cut[best] = label
+    seg = segments(np.where(best, label, 0), points, min_pixels)
+    if not seg or seg[0].extent > OBJECT_MAX_EXTENT:
+        return None
+    return seg[0], cut
 
 
 def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, gap: float = 0.012,

@@ -8,13 +8,15 @@ Steps:
    the stand-off in front of the furniture under the expected point (the map: skills/approach.py).
 3. Re-observe: the arm to its look pose (out of the head camera's view), the head pointed at the expected
    point, a fresh RGB-D view, segmented the same way; the object segment whose 3D centroid is nearest the
-   expected point is the one to grasp.
+   expected point is the one to grasp. When the segmenter cut out none there (a small object coloured like
+   its support merges into it), what rises above the support plane near the expected point is the object.
 4. Its cloud gives the grasp (skills/perception.py): top-down at the footprint's centre, fingers closing
    across its principal axis, the palm at its top. The other seen objects become planner obstacles (the
    planner gets the furniture map and these boxes, never the objects' true poses). The motion is the oracle
    grasper's (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
-   after the lift and after the carry.
+   after the lift and after the carry. When it failed (the object slipped out, or the fingers closed on
+   nothing), steps 3-4 run once more: a dropped object usually lies on its support, near where it was.
 
 Whether the right object was taken is scored afterwards from ground truth (skills/scoring.py).
 """
@@ -40,6 +42,7 @@ from skills.robot import LOOK_ARM, Attachment, Robot, robot_for
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
+RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
 def seen_boxes(segments: list[perception.Segment], skip: int | None) -> list[tuple[str, list[float], sapien.Pose]]:
@@ -147,14 +150,24 @@ class PerceptionGrasper:
         return self._segmenter
 
     def expected_point(self, world, target: Sighting, detail: dict) -> np.ndarray | None:
-        """The 3D centroid of the pointed object segment in the selected image (None: no object seen)."""
+        """Where the selected image shows the object (`perception.pointed_point`; None: nothing there)."""
         view = load_view(target, world)
         labels = view.labels(self.segmenter)
-        seg = perception.pointed_segment(labels, target.pixel, view.object_segments(labels))
-        if seg is None:
-            return None
-        detail["image_segment"] = {"pixels": seg.pixels, "pixel_centre": [round(v, 1) for v in seg.pixel_centre]}
-        return seg.centroid
+        point, seg = perception.pointed_point(labels, view.points, target.pixel, view.object_segments(labels))
+        if seg is not None:
+            detail["image_segment"] = {"pixels": seg.pixels, "pixel_centre": [round(v, 1) for v in seg.pixel_centre]}
+        elif point is not None:
+            detail["image_segment"] = "none cut out: the pointed surface point"
+        return point
+
+    def _raised(self, view, labels: np.ndarray, expected: np.ndarray):
+        """(segment, labels) of what rises above the support plane near `expected`, or (None, labels)."""
+        plane = perception.support_plane(view.points, view.normals, expected, radius=0.5, min_area=0.03,
+                                         max_z=float(expected[2]) + 0.05)
+        if plane is None:
+            return None, labels
+        got = perception.raised_segment(view.points, labels, plane.z, expected, self.match_distance)
+        return got if got is not None else (None, labels)
 
     def grasp(self, world, target: Sighting) -> SkillResult:
         t0 = time.perf_counter()
@@ -185,6 +198,14 @@ class PerceptionGrasper:
                 result = fail if choice == 0 else None
                 break
             result = self._at_standoff(world, robot, planner, expected, detail)
+            for _ in range(RETRIES):
+                if result is not None or "candidate" not in detail:
+                    break
+                # The fingers closed but the object was not held, or it slipped: where it lies now is seen
+                # anew (it may have fallen back on its support) and grasped again.
+                detail.setdefault("retried", []).append(detail.pop("reason", ""))
+                detail.pop("candidate")
+                result = self._at_standoff(world, robot, planner, expected, detail)
             if isinstance(result, SkillResult) and not result.success and "candidate" not in detail:
                 result = None if choice + 1 < STANDOFF_TRIES else result
             if result is not None or "candidate" in detail:
@@ -206,6 +227,9 @@ class PerceptionGrasper:
         objects = view.object_segments(labels)
         found = perception.nearest_segment(objects, expected, self.match_distance)
         detail["seen_objects"] = len(objects)
+        if found is None:
+            found, labels = self._raised(view, labels, expected)
+            detail["seen_by_height"] = found is not None
         if found is None:
             detail["reason"] = f"no object seen within {self.match_distance} m of where the image shows it"
             return SkillResult(False, detail["reason"], detail)

@@ -14,14 +14,21 @@ from skills.approach import lowest_point
 from skills.placing import rests_on
 
 TAKEN = 0.05  # metres: an object whose bottom is this far above its support was taken off it
+OFF_FOOTPRINT = 0.03  # metres beyond its support's footprint: held over the robot's base, not on the furniture
 
 
 def taken(world) -> list[str]:
-    """Objects lifted off the furniture they started on."""
+    """Objects lifted off the furniture they started on: above its top, or off its footprint and off the
+    floor (held over the base in the carry pose, which is lower than a tall cabinet's top)."""
     out = []
     for obj in world.spec.objects:
-        top = world.spec.receptacle(obj.on).top_height
-        if lowest_point(world.actor(obj.id)) > top + TAKEN:
+        rec = world.spec.receptacle(obj.on)
+        actor = world.actor(obj.id)
+        bottom = lowest_point(actor)
+        x, y = (float(v) for v in actor.pose.sp.p[:2])
+        x0, y0, x1, y1 = rec.footprint
+        off = max(x0 - x, x - x1, y0 - y, y - y1) > OFF_FOOTPRINT
+        if bottom > rec.top_height + TAKEN or (off and bottom > TAKEN):
             out.append(obj.id)
     return out
 

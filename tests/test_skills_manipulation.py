@@ -209,3 +209,24 @@ def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
 
     res = score_grasp(world, KinematicAttachGrasper().grasp(world, other), "obj0" if TARGET != "obj0" else "obj1")
     assert not res.success and res.reason == "wrong object", res.reason
+
+
+def test_taken_means_off_its_surface_even_below_its_top(fresh_world):
+    """An object held over the base sits lower than a tall cabinet's top and is still taken; one on the floor
+    or back on its surface is not."""
+    import sapien
+
+    from skills.scoring import taken
+
+    world = fresh_world(WORLD)
+    obj = world.spec.object(TARGET)
+    rec = world.spec.receptacle(obj.on)
+    actor = world.actor(TARGET)
+    x0, y0, x1, y1 = rec.footprint
+    assert TARGET not in taken(world)
+    actor.set_pose(sapien.Pose([x1 + 0.4, (y0 + y1) / 2, rec.top_height - 0.1]))
+    assert TARGET in taken(world)
+    actor.set_pose(sapien.Pose([x1 + 0.4, (y0 + y1) / 2, 0.0]))
+    assert TARGET not in taken(world)
+    actor.set_pose(sapien.Pose([(x0 + x1) / 2, (y0 + y1) / 2, rec.top_height + 0.2]))
+    assert TARGET in taken(world)

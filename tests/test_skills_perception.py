@@ -104,6 +104,42 @@ def test_objects_are_found_on_their_support_and_matched_by_position():
     assert perception.pointed_segment(label, (0, 0), []) is None
 
 
+def test_a_patch_level_with_its_support_is_no_object():
+    pose = _pitched_camera(0.9)
+    depth, label = _render(pose, [(0.8, -0.25, 0.86, -0.19, 0.78), (0.95, 0.1, 1.05, 0.2, 0.703)])
+    pts = perception.backproject(depth, K, pose)
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    objects = [s.label for s in perception.segments(label, pts, 5) if perception.is_object(s, pts, nrm, label)]
+    assert objects == [2]  # the 3 mm mat on the table is texture, not something to grasp
+
+
+def test_pointing_at_an_object_merged_into_its_support_gives_its_surface_point():
+    pose = _pitched_camera(0.9)
+    box = (0.9, -0.03, 0.96, 0.03, 0.76)
+    depth, label = _render(pose, [box])
+    pts = perception.backproject(depth, K, pose)
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    merged = np.where(label == 2, 1, label)  # a colour segmenter merged the box into the table
+    objects = [s for s in perception.segments(merged, pts, 5) if perception.is_object(s, pts, nrm, merged)]
+    assert objects == []
+    vs, us = np.nonzero(label == 2)
+    pixel = (int(us.mean()), int(vs.mean()))
+    point, seg = perception.pointed_point(merged, pts, pixel, objects)
+    assert seg is None and abs(point[0] - 0.93) < 0.04 and abs(point[1]) < 0.03 and 0.7 < point[2] <= 0.765
+    # with the object cut out, pointing anywhere on it gives its segment's centroid
+    objects = [s for s in perception.segments(label, pts, 5) if perception.is_object(s, pts, nrm, label)]
+    point, seg = perception.pointed_point(label, pts, pixel, objects)
+    assert seg.label == 2 and np.allclose(point, seg.centroid)
+    assert perception.pointed_point(label, pts, (500, 500), objects) == (None, None)
+    # and found again by height alone: what rises above the table near the expected point
+    got = perception.raised_segment(pts, merged, 0.7, (0.93, 0.0), 0.15)
+    assert got is not None
+    seg, cut = got
+    assert seg.label == int(merged.max()) + 1 and (cut == seg.label).sum() == seg.pixels
+    assert abs(seg.centroid[0] - 0.93) < 0.03 and abs(seg.centroid[1]) < 0.02 and seg.points[:, 2].max() <= 0.761
+    assert perception.raised_segment(pts, merged, 0.7, (0.5, 0.4), 0.15) is None  # nothing rises there
+
+
 def test_support_plane_is_the_table_and_free_spots_avoid_objects():
     pose = _pitched_camera(0.9)
     box = (0.85, -0.05, 0.95, 0.05, 0.8)

@@ -41,6 +41,9 @@ AGENT_UID = "fetch_headcam"
 HEAD_CAMERA = "fetch_head"
 HEAD_FOV = 1.3  # radians, vertical; wide enough that a view shows several pieces of furniture
 CEILING_HEIGHT = 2.4
+# Household objects are mostly hollow (a mug, a bottle, a cereal box): their solid collision hulls at water's
+# density would make a cereal box 3.6 kg. This puts them near their real weights (0.5 kg for that box).
+OBJECT_DENSITY = 200.0  # kg per cubic metre
 AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
 # Fetch's standard "tucked" arm: folded beside the torso, out of the head camera's view.
@@ -195,26 +198,30 @@ class HomeEnv(BaseEnv):
             pose, scale = _mesh_placement(cat.mesh, s)
             builder._procedural_shapes.append(visuals.mesh(cat.mesh, pose, scale, body, tile))
             if cat.mesh.parts:
-                builder.add_multiple_convex_collisions_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
+                builder.add_multiple_convex_collisions_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale,
+                                                                 density=OBJECT_DENSITY)
             else:
-                builder.add_convex_collision_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale)
+                builder.add_convex_collision_from_file(str(catalog.mesh_path(cat.mesh)), pose, scale,
+                                                       density=OBJECT_DENSITY)
             if cat.mesh.seat:
                 lo, hi = _placed_bounds(cat.mesh, s)
                 half = [(hi[a] - lo[a]) * cat.mesh.seat / 2 for a in range(2)] + [0.005]
-                builder.add_box_collision(sapien.Pose([(hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, 0.005]), half)
+                builder.add_box_collision(sapien.Pose([(hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, 0.005]), half,
+                                          density=OBJECT_DENSITY)
         for shape in cat.shapes:
             mat = accent if shape.accent else body
             centre = [c * s for c in shape.centre]
             if shape.kind == "box":
                 half = [v * s for v in shape.size]
-                builder.add_box_collision(sapien.Pose(centre), half)
+                builder.add_box_collision(sapien.Pose(centre), half, density=OBJECT_DENSITY)
             elif shape.kind == "cylinder":  # SAPIEN cylinders lie along x: stand them up
                 pose = sapien.Pose(centre, [0.7071068, 0, -0.7071068, 0])
-                builder.add_cylinder_collision(pose, shape.size[0] * s, shape.size[1] * s)
+                builder.add_cylinder_collision(pose, shape.size[0] * s, shape.size[1] * s, density=OBJECT_DENSITY)
             elif shape.kind == "sphere":
-                builder.add_sphere_collision(sapien.Pose(centre), shape.size[0] * s)
+                builder.add_sphere_collision(sapien.Pose(centre), shape.size[0] * s, density=OBJECT_DENSITY)
             else:  # capsule along x
-                builder.add_capsule_collision(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s)
+                builder.add_capsule_collision(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s,
+                                              density=OBJECT_DENSITY)
             builder._procedural_shapes.append(
                 visuals.primitive(shape.kind, [v * s for v in shape.size], centre, mat, tile))
         builder.initial_pose = sapien.Pose(list(obj.position), _yaw_quat(obj.yaw))
