@@ -35,7 +35,7 @@ from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.oracle import sighted_entity
-from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, robot_for
+from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
@@ -43,6 +43,7 @@ MAX_CANDIDATES = 6
 STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach from the first
 OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
+CARRY_SPEED = 0.5  # rad/s of the arm's move to the carry pose with the object in the hand
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
 
@@ -131,6 +132,24 @@ def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_a
     return traj is not None
 
 
+def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
+    """Bring the held object to the carry pose with the fingers pointing down all the way
+    (`ArmPlanner.level_path`): from the reaching arm the elbow must flip through straight, and a plain
+    joint-space move tilts the hand sideways 2 m up on the way, where a friction grip lets go. Falls back to
+    the plain move, then to a planned one. Returns which ran."""
+    carry = carry_arm_near(robot.arm_qpos())
+    robot.point_head(0.0, -0.3, max_steps=15)  # head up and ahead: out of the elbow's way
+    for how, plan in (("level", lambda: planner.level_path(carry, use_attach=True, speed=CARRY_SPEED)),
+                      ("joints", lambda: planner.straight(carry, use_attach=True, speed=CARRY_SPEED)),
+                      ("planned", lambda: planner.plan_qpos(carry, use_attach=True, planning_time=planning_time))):
+        traj = plan()
+        if traj is not None:
+            robot.follow(traj)
+            return how
+    robot.move_arm(carry, speed=0.6)
+    return "unchecked"
+
+
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float):
     """Try the candidates in order: plan to a pre-grasp above, descend straight, close, lift straight up (at
     the edge of the reach: up and back), check the hold, carry. A SkillResult once the fingers closed on
@@ -177,14 +196,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         hold.attach(robot)
         size, offset = hold.carry_box(robot)
         planner.attach_box(size, offset)
-        # slowly and straight when that is free: a fast swing flings a friction-held object out
-        traj = planner.straight(np.asarray(CARRY_ARM), use_attach=True, speed=0.5)
-        if traj is None:
-            traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=True, planning_time=planning_time)
-        if traj is not None:
-            robot.follow(traj)
-        else:
-            robot.move_arm(np.asarray(CARRY_ARM), speed=0.6)
+        detail["carry_move"] = to_carry_pose(robot, planner, planning_time)
         still = hold.still(robot)
         detail["held_after_carry"] = still
         if not still:

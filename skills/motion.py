@@ -30,6 +30,13 @@ PLAN_ACCEL = 2.0
 # not when the gripper is there: near the edge of the reach it can end 10 cm off. Its result is kept
 # only when it ends this close to the goal (metres; see ArmPlanner.miss).
 SCREW_TOL = 0.01
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def x_axis(q) -> np.ndarray:
+    """The x axis of a (w, x, y, z) rotation: where gripper_link's fingers point."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
 
 
 @cache
@@ -215,6 +222,142 @@ class ArmPlanner:
         if rrt and goal is not None:
             return self.plan_qpos(goal, use_attach=use_attach, planning_time=planning_time)
         return None
+
+    def fk(self, arm_q: np.ndarray) -> sapien.Pose:
+        """World pose of gripper_link with the arm at `arm_q` (the base where it is now), by the planner's
+        kinematics."""
+        full = self._sync()
+        full[self.planner.move_group_joint_indices] = arm_q
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(full)
+        got = model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])
+        return self.robot.base_link_pose() * sapien.Pose(got[:3], got[3:])
+
+    def cartesian(self, pose: sapien.Pose, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
+                  step: float = 0.02, max_jump: float = 0.4, toward: np.ndarray | None = None,
+                  partial: bool = False) -> np.ndarray | None:
+        """Arm positions (one per control step) that move gripper_link along the straight line to `pose`
+        with `pose`'s orientation held: IK at every `step` metres, each solution seeded with the previous
+        one (drifting evenly towards the configuration `toward`, so that the arm's redundant elbow ends up
+        there rather than where the start left it), each checked collision-free. None when a waypoint has no
+        solution near the last, or collides; with `partial`, the path as far as it went (None if nowhere).
+        mplib's screw motion does the same in principle but fails on most retracting moves here."""
+        full = self._sync()
+        idx = self.planner.move_group_joint_indices
+        model = self.planner.pinocchio_model
+        link = self.planner.link_name_2_idx["gripper_link"]
+        start = self.fk(full[idx]).p
+        n = max(1, int(math.ceil(float(np.linalg.norm(pose.p - start)) / step)))
+        world = self.planner.planning_world
+        world.set_use_attach(use_attach)
+        cur, arm = full.copy(), [full[idx].copy()]
+        t0 = time.perf_counter()
+        try:
+            for k in range(1, n + 1):
+                p = start + (pose.p - start) * (k / n)
+                goal = self.planner.transform_goal_to_wrt_base(np.concatenate([p, pose.q]))
+                seed = cur.copy()
+                if toward is not None:
+                    seed[idx] = arm[-1] + (unwrap_like(np.asarray(toward), arm[-1]) - arm[-1]) / (n - k + 1)
+                q, ok, _ = model.compute_IK_CLIK(link, goal, seed, [])
+                q = np.asarray(q, dtype=np.float64)
+                why = self._line_step_blocked(ok, q, arm[-1], max_jump)
+                if why:
+                    self.last_status = f"{why} at {k}/{n} along the line"
+                    if not partial or len(arm) < 2:
+                        return None
+                    break
+                cur = q
+                arm.append(q[idx].copy())
+        finally:
+            world.set_use_attach(False)
+            self.plan_s += time.perf_counter() - t0
+        out = []
+        for a, b in zip(arm[:-1], arm[1:], strict=True):
+            m = max(1, int(np.ceil(float(np.abs(b - a).max()) / speed * self.robot.control_freq)))
+            out.extend(a + (b - a) * (j / m) for j in range(1, m + 1))
+        if len(arm) == n + 1:
+            self.last_status = "Success"
+        return np.asarray(out)
+
+    def level_path(self, goal: np.ndarray, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
+                   check_every: float = 0.05) -> np.ndarray | None:
+        """The straight joint-space path to `goal` with the wrist (forearm roll, wrist flex) corrected at
+        every step so that the fingers keep pointing down: from the reaching arm to the carry pose the elbow
+        must flip through straight, and uncorrected the hand tilts sideways up at 2 m on the way. Both ends
+        must point down. None when a corrected configuration collides or the wrist cannot keep up."""
+        full = self._sync()
+        idx = list(self.planner.move_group_joint_indices)
+        start = full[idx].copy()
+        goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
+        span = float(np.abs(goal - start).max())
+        n = max(2, int(np.ceil(span / speed * self.robot.control_freq)))
+        s = 0.5 - 0.5 * np.cos(np.pi * np.linspace(0.0, 1.0, n + 1)[1:])
+        world = self.planner.planning_world
+        world.set_use_attach(use_attach)
+        out, wrist, last_checked = [], start[4:6].copy(), start
+        t0 = time.perf_counter()
+        try:
+            for t in s:
+                q = start + (goal - start) * t
+                wrist = self._wrist_down(full, idx, q, wrist)
+                if wrist is None:
+                    self.last_status = "the wrist cannot keep the hand down"
+                    return None
+                q[4:6] = wrist
+                if float(np.abs(q - last_checked).max()) >= check_every or t == s[-1]:
+                    world.set_qpos_all(q)
+                    if world.collide_full():
+                        self.last_status = "level path collides"
+                        return None
+                    last_checked = q
+                out.append(q)
+        finally:
+            world.set_use_attach(False)
+            self.plan_s += time.perf_counter() - t0
+        if float(np.abs(out[-1] - goal).max()) > 0.05:
+            self.last_status = "level path ends off the goal"
+            return None
+        return np.asarray(out)
+
+    def _wrist_down(self, full: np.ndarray, idx: list[int], q: np.ndarray, seed: np.ndarray,
+                    iters: int = 8) -> np.ndarray | None:
+        """Forearm roll and wrist flex (near `seed`) that point gripper_link's x axis straight down with the
+        other joints at `q`: Gauss-Newton on the axis error, finite-difference Jacobian."""
+        model = self.planner.pinocchio_model
+        link = self.planner.link_name_2_idx["gripper_link"]
+        probe = full.copy()
+
+        def axis(w):
+            probe[idx] = q
+            probe[idx[4]], probe[idx[5]] = w
+            model.compute_forward_kinematics(probe)
+            return x_axis(model.get_link_pose(link)[3:]) - DOWN
+
+        w = np.asarray(seed, dtype=np.float64).copy()
+        for _ in range(iters):
+            e = axis(w)
+            if float(np.linalg.norm(e)) < 1e-3:
+                return w
+            jac = np.stack([(axis(w + d) - e) / 1e-4 for d in (np.array([1e-4, 0.0]), np.array([0.0, 1e-4]))], 1)
+            w = w + np.linalg.lstsq(jac, -e, rcond=None)[0]
+        return w if float(np.linalg.norm(axis(w))) < 0.02 else None
+
+    def _line_step_blocked(self, ok: bool, q: np.ndarray, last: np.ndarray, max_jump: float) -> str:
+        """Why a waypoint's IK solution `q` (full configuration; its arm joints unwrapped in place) cannot
+        follow `last`: no solution, a jump, a collision; "" when it can."""
+        if not ok:
+            return "no IK"
+        idx = self.planner.move_group_joint_indices
+        q[idx] = unwrap_like(q[idx], last)
+        if float(np.abs(q[idx] - last).max()) > max_jump:
+            return "an IK jump"
+        self.planner.planning_world.set_qpos_all(q[idx])
+        hits = self.planner.planning_world.collide_full()
+        if hits:
+            c = hits[0]
+            return f"a collision ({c.link_name1}/{c.object_name2 if c.object_name2 != 'robot' else c.link_name2})"
+        return ""
 
     def miss(self, arm_q: np.ndarray, pose: sapien.Pose) -> float:
         """Distance (m, plus 0.1 m per radian of rotation) between gripper_link at arm configuration `arm_q`

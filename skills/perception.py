@@ -295,6 +295,36 @@ def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp
                       float(b_hi - b_lo) * 1.04, float(a_hi - a_lo) * 1.04, top, bottom)
 
 
+NECK_DEPTH = 0.02  # metres of a narrower top part the finger tips need (as worlds/catalog.py's rule)
+NECK_STEP = 0.005
+NECK_WIDENING = 0.012  # metres wider than the neck's top: the slice reached the shoulder
+
+
+def neck_grasp(cloud: np.ndarray, support_z: float | None, max_width: float) -> CloudGrasp | None:
+    """A grasp of the object's narrow top part (a vase's neck, a kettle's knob) when the whole is too wide:
+    the deepest slice from the top, at least NECK_DEPTH deep, that the fingers span; its `bottom` is the
+    slice's lower edge, so the finger tips stop above the wider part. None when there is no such slice."""
+    z = cloud[:, 2]
+    top = float(np.percentile(z, 98))
+    floor = float(support_z) if support_z is not None else float(np.percentile(z, 1))
+    best, narrowest = None, math.inf
+    depth = NECK_STEP
+    while top - depth > floor + NECK_STEP:
+        band = cloud[(z > top - depth) & (z <= top - depth + NECK_STEP)]
+        if len(band) >= 10:
+            b = cloud_grasp(band, top - depth)
+            narrowest = min(narrowest, min(b.width, b.length))
+            if min(b.width, b.length) > min(max_width, narrowest + NECK_WIDENING):  # the band reached the shoulder
+                break
+        if depth >= NECK_DEPTH - 1e-9:
+            g = cloud_grasp(cloud[z > top - depth], top - depth)
+            if min(g.width, g.length) > max_width:
+                break
+            best = g
+        depth += NECK_STEP
+    return best
+
+
 @dataclass(frozen=True)
 class Plane:
     """A horizontal support seen in a view: its height and the world xy of its seen points."""

@@ -11,7 +11,8 @@ Steps:
    expected point is the one to grasp. When the segmenter cut out none there (a small object coloured like
    its support merges into it), what rises above the support plane near the expected point is the object.
 4. Its cloud gives the grasp (skills/perception.py): top-down at the footprint's centre, fingers closing
-   across its principal axis, the palm at its top. The other seen objects become planner obstacles (the
+   across its principal axis, the palm at its top; for an object too wide for that, its narrow top part
+   (a neck, a knob), the finger tips stopping above the wider part. The other seen objects become planner obstacles (the
    planner gets the furniture map and these boxes, never the objects' true poses). The motion is the oracle
    grasper's (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
@@ -59,18 +60,21 @@ def seen_boxes(segments: list[perception.Segment], skip: int | None) -> list[tup
 
 
 class SeenHold:
-    """The perception grasper's hold check: the fingers' opening (proprioception) only."""
+    """The perception grasper's hold check: the fingers' opening (proprioception) only. `whole` is the seen
+    object's extent (`grasp` may be of its neck only): what the placer must put down."""
 
-    def __init__(self, grasp: perception.CloudGrasp):
+    def __init__(self, grasp: perception.CloudGrasp, whole: perception.CloudGrasp | None = None):
         self.grasp = grasp
+        self.whole = whole or grasp
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
 
     def closed(self, robot: Robot) -> None:
         tcp = robot.tcp_pose()
-        centre = sapien.Pose([self.grasp.x, self.grasp.y, (self.grasp.top + self.grasp.bottom) / 2])
+        w = self.whole
+        centre = sapien.Pose([w.x, w.y, (w.top + w.bottom) / 2])
         self.offset = tcp.inv() * centre
-        self.below_tcp = float(tcp.p[2]) - self.grasp.bottom
+        self.below_tcp = float(tcp.p[2]) - w.bottom
 
     def check(self, robot: Robot) -> tuple[bool, dict]:
         opening = robot.gripper_opening()
@@ -83,12 +87,12 @@ class SeenHold:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
         offset = robot.tcp_pose().inv() * actor.pose.sp if actor is not None else sapien.Pose()
         robot.held = Attachment("", actor, offset, kinematic=False)
-        g = self.grasp
+        g = self.whole
         robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
                                         "height": g.top - g.bottom}
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
-        g = self.grasp
+        g = self.whole
         return [max(g.width, 0.03), max(g.length, 0.03), max(g.top - g.bottom, 0.03)], self.offset
 
 
@@ -242,13 +246,18 @@ class PerceptionGrasper:
                           "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(
                               found.centroid[:2] - expected[:2])), 3)}
         detail["width"] = round(min(g.width, g.length), 3)
+        whole = g
         if min(g.width, g.length) > MAX_OPENING:
-            detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
-            return SkillResult(False, detail["reason"], detail)
+            neck = perception.neck_grasp(cloud, support_z, MAX_OPENING)
+            if neck is None:
+                detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
+                return SkillResult(False, detail["reason"], detail)
+            g = neck
+            detail["neck"] = {"width": round(min(g.width, g.length), 3), "depth": round(g.top - g.bottom, 3)}
         near = [o for o in objects if float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) < 0.4
                 and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
                 and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
         planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
         cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
                                     reach_yaw(robot, (g.x, g.y)))
-        return attempt_grasps(robot, planner, cands, detail, SeenHold(g), self.planning_time)
+        return attempt_grasps(robot, planner, cands, detail, SeenHold(g, whole), self.planning_time)

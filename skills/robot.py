@@ -269,6 +269,15 @@ class Robot:
         return h
 
 
+def carry_arm_near(q: np.ndarray) -> np.ndarray:
+    """CARRY_ARM with the wrist roll turned by half turns to lie nearest `q`'s: the two fingers are
+    symmetric, so the hand holds the object the same way, and the arm need not spin a held object through
+    up to 4 radians on the way (a friction grip lets go under that)."""
+    goal = np.asarray(CARRY_ARM, dtype=np.float64).copy()
+    goal[6] += math.pi * round((float(q[6]) - goal[6]) / math.pi)
+    return goal
+
+
 def unwrap_like(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """Shift the continuous joints (upperarm, forearm and wrist roll) by whole turns to lie nearest `ref`, so
     a planned angle of 0.1 does not make the PD controller spin a joint that reads 2*pi + 0.1."""

@@ -51,7 +51,7 @@ def test_cli_names_what_it_skipped(tmp_path):
 @pytest.mark.parametrize("size", sorted(catalog.SIZES))
 def test_catalog_width_matches_the_simulator(world_loader, size):
     """Every category, built by the env at each size: its narrowest horizontal collision extent equals the
-    catalog's `grip_width` (the rule must not drift from the geometry it stands for)."""
+    catalog's `footprint_width` (the rule must not drift from the geometry it stands for)."""
     from skills.approach import local_extents
     from worlds.generator import generate
     from worlds.spec import WorldSpec
@@ -74,7 +74,17 @@ def test_catalog_width_matches_the_simulator(world_loader, size):
         world = world_loader.load_spec(spec)
         for obj, cat in zip(spec.objects, chunk, strict=False):
             lo, hi = local_extents(world.actor(obj.id))
-            widths[cat] = (float(min(hi[:2] - lo[:2])), obj.grip_width)
+            widths[cat] = (float(min(hi[:2] - lo[:2])), catalog.OBJECT_CATEGORIES[cat].footprint_width * obj.scale)
     assert set(widths) == set(cats)
     for cat, (simulated, catalogued) in widths.items():
         assert math.isclose(simulated, catalogued, abs_tol=2e-3), (cat, simulated, catalogued)
+
+
+def test_a_narrow_top_part_is_what_the_fingers_span():
+    """A vase's neck and a kettle's lid knob stand clear above the wider body: a top-down grasp closes on
+    them; a tissue box's 4 mm slot cover is too shallow to close on, so the box stays too wide."""
+    cats = catalog.OBJECT_CATEGORIES
+    assert math.isclose(cats["vase"].grip_width, 0.06) and math.isclose(cats["vase"].footprint_width, 0.10)
+    assert cats["kettle"].grip_width < 0.03 < MAX_OPENING < cats["kettle"].footprint_width
+    assert cats["tissue box"].grip_width == cats["tissue box"].footprint_width > MAX_OPENING
+    assert cats["mug"].grip_width == cats["mug"].footprint_width  # its handle is no top part

@@ -140,6 +140,28 @@ def test_pointing_at_an_object_merged_into_its_support_gives_its_surface_point()
     assert perception.raised_segment(pts, merged, 0.7, (0.5, 0.4), 0.15) is None  # nothing rises there
 
 
+def test_a_wide_body_is_grasped_by_its_neck():
+    """A vase-like cloud: a 10 cm body 20 cm high, a 6 cm neck 5 cm high on it. Too wide as a whole; the neck
+    slice is spanned, and the finger tips stop above the body."""
+    rng = np.random.default_rng(0)
+
+    def cylinder(r, z0, z1, n):
+        a, z = rng.uniform(0, 2 * math.pi, n), rng.uniform(z0, z1, n)
+        rr = r * np.sqrt(rng.uniform(0, 1, n))
+        side = rng.uniform(0, 1, n) < 0.7
+        rr[side] = r
+        return np.stack([1.0 + rr * np.cos(a), 0.2 + rr * np.sin(a), z], 1)
+
+    cloud = np.concatenate([cylinder(0.05, 0.7, 0.9, 3000), cylinder(0.03, 0.9, 0.95, 1000)])
+    whole = perception.cloud_grasp(cloud, 0.7)
+    assert min(whole.width, whole.length) > 0.097
+    neck = perception.neck_grasp(cloud, 0.7, 0.097)
+    assert neck is not None and min(neck.width, neck.length) <= 0.07
+    assert 0.895 <= neck.bottom <= 0.93 and abs(neck.top - 0.95) < 0.005
+    assert abs(neck.x - 1.0) < 0.01 and abs(neck.y - 0.2) < 0.01
+    assert perception.neck_grasp(cylinder(0.06, 0.7, 0.8, 2000), 0.7, 0.097) is None  # a wide drum: no neck
+
+
 def test_support_plane_is_the_table_and_free_spots_avoid_objects():
     pose = _pitched_camera(0.9)
     box = (0.85, -0.05, 0.95, 0.05, 0.8)

@@ -226,18 +226,41 @@ class ObjectCategory:
         return max(s.centre[2] + s.half_extents[2] for s in self.shapes)
 
     @property
-    def grip_width(self) -> float:
-        """Narrowest horizontal extent at scale 1 (metres): what a top-down parallel grasp must span.
-
-        Known from the geometry alone, so whether a robot's gripper can hold an object is decided without a
-        simulator (episode selection reads it from a world spec); the env builds exactly these shapes."""
+    def footprint_width(self) -> float:
+        """Narrowest horizontal extent of the whole object at scale 1 (metres)."""
         if self.mesh is not None:
             lo, hi = mesh_bounds(self.mesh)
             up = "xyz".index(self.mesh.up)
             s = self.mesh.height / (hi[up] - lo[up])
             return min(hi[a] - lo[a] for a in range(3) if a != up) * s
-        return min(max(s.centre[a] + s.half_extents[a] for s in self.shapes)
-                   - min(s.centre[a] - s.half_extents[a] for s in self.shapes) for a in range(2))
+        return _narrowest(self.shapes)
+
+    @property
+    def grip_width(self) -> float:
+        """What a top-down parallel grasp must span at scale 1 (metres): the whole object's narrowest width, or
+        that of its top part (a vase's neck, a kettle's knob) where that part stands at least NECK_DEPTH above
+        everything else, so that the finger tips close on it above the wider part.
+
+        Known from the geometry alone, so whether a robot's gripper can hold an object is decided without a
+        simulator (episode selection reads it from a world spec); the env builds exactly these shapes. The
+        perception grasper finds the same neck in the cloud it sees (skills/perception.py `neck_grasp`)."""
+        whole = self.footprint_width
+        if self.mesh is not None or len(self.shapes) < 2:
+            return whole
+        top = max(s.centre[2] + s.half_extents[2] for s in self.shapes)
+        upper = [s for s in self.shapes if s.centre[2] + s.half_extents[2] > top - 0.001]
+        rest = [s for s in self.shapes if s not in upper]
+        if not rest or max(s.centre[2] + s.half_extents[2] for s in rest) > top - NECK_DEPTH:
+            return whole
+        return min(whole, _narrowest(upper))
+
+
+NECK_DEPTH = 0.02  # metres of a narrower top part the finger tips need to close on
+
+
+def _narrowest(shapes) -> float:
+    return min(max(s.centre[a] + s.half_extents[a] for s in shapes)
+               - min(s.centre[a] - s.half_extents[a] for s in shapes) for a in range(2))
 
 
 def _cyl(radius: float, height: float, z0: float = 0.0, accent: bool = False) -> Shape:
