@@ -31,6 +31,7 @@ PLAN_ACCEL = 2.0
 # only when it ends this close to the goal (metres; see ArmPlanner.miss).
 SCREW_TOL = 0.01
 DOWN = np.array([0.0, 0.0, -1.0])
+MAX_TILT = math.radians(25.0)  # fingers from the vertical on a level path: wider would fold the wrist into the elbow
 
 
 def x_axis(q) -> np.ndarray:
@@ -283,9 +284,10 @@ class ArmPlanner:
     def level_path(self, goal: np.ndarray, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
                    check_every: float = 0.05) -> np.ndarray | None:
         """The straight joint-space path to `goal` with the wrist (forearm roll, wrist flex) corrected at
-        every step so that the fingers keep pointing down: from the reaching arm to the carry pose the elbow
-        must flip through straight, and uncorrected the hand tilts sideways up at 2 m on the way. Both ends
-        must point down. None when a corrected configuration collides or the wrist cannot keep up."""
+        every step so that the fingers keep pointing down (within MAX_TILT): from the reaching arm to the
+        carry pose the elbow must flip through straight, and uncorrected the hand tilts sideways up at 2 m on
+        the way. Both ends must point down. None when a corrected configuration collides or the wrist cannot
+        keep up."""
         full = self._sync()
         idx = list(self.planner.move_group_joint_indices)
         start = full[idx].copy()
@@ -306,9 +308,9 @@ class ArmPlanner:
                     return None
                 q[4:6] = wrist
                 if float(np.abs(q - last_checked).max()) >= check_every or t == s[-1]:
-                    world.set_qpos_all(q)
-                    if world.collide_full():
-                        self.last_status = "level path collides"
+                    why = self._collision(q)
+                    if why:
+                        self.last_status = f"{why} on the level path at {t:.2f}"
                         return None
                     last_checked = q
                 out.append(q)
@@ -322,17 +324,30 @@ class ArmPlanner:
 
     def _wrist_down(self, full: np.ndarray, idx: list[int], q: np.ndarray, seed: np.ndarray,
                     iters: int = 8) -> np.ndarray | None:
-        """Forearm roll and wrist flex (near `seed`) that point gripper_link's x axis straight down with the
-        other joints at `q`: Gauss-Newton on the axis error, finite-difference Jacobian."""
+        """Forearm roll and wrist flex (near `seed`) that keep gripper_link's x axis (the fingers) within
+        MAX_TILT of straight down with the other joints at `q` (`q`'s own wrist when it already does):
+        Gauss-Newton on the axis error, finite-difference Jacobian."""
         model = self.planner.pinocchio_model
         link = self.planner.link_name_2_idx["gripper_link"]
         probe = full.copy()
 
-        def axis(w):
+        def fingers(w):
             probe[idx] = q
             probe[idx[4]], probe[idx[5]] = w
             model.compute_forward_kinematics(probe)
-            return x_axis(model.get_link_pose(link)[3:]) - DOWN
+            return x_axis(model.get_link_pose(link)[3:])
+
+        # the target: the plain path's finger direction, tipped back into the cone of MAX_TILT around down
+        plain = fingers(q[4:6])
+        tilt = math.acos(float(np.clip(-plain[2], -1.0, 1.0)))
+        if tilt <= MAX_TILT:
+            return q[4:6].copy()
+        side = plain - DOWN * float(plain @ DOWN)
+        side /= float(np.linalg.norm(side)) or 1.0
+        want = DOWN * math.cos(MAX_TILT) + side * math.sin(MAX_TILT)
+
+        def axis(w):
+            return fingers(w) - want
 
         w = np.asarray(seed, dtype=np.float64).copy()
         for _ in range(iters):
@@ -352,7 +367,11 @@ class ArmPlanner:
         q[idx] = unwrap_like(q[idx], last)
         if float(np.abs(q[idx] - last).max()) > max_jump:
             return "an IK jump"
-        self.planner.planning_world.set_qpos_all(q[idx])
+        return self._collision(q[idx])
+
+    def _collision(self, arm_q: np.ndarray) -> str:
+        """"" when the arm at `arm_q` is collision-free, else "a collision (link/other)"."""
+        self.planner.planning_world.set_qpos_all(arm_q)
         hits = self.planner.planning_world.collide_full()
         if hits:
             c = hits[0]
