@@ -133,14 +133,10 @@ def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_a
 
 
 def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
-    """Bring the held object to the carry pose with the fingers pointing down all the way
-    (`ArmPlanner.level_path`): from the reaching arm the elbow must flip through straight, and a plain
-    joint-space move tilts the hand sideways 2 m up on the way, where a friction grip lets go. Falls back to
-    the plain move, then to a planned one. Returns which ran."""
+    """Bring the held object to the carry pose, slowly: a straight joint-space move where it is free, else a
+    planned one. Returns which ran."""
     carry = carry_arm_near(robot.arm_qpos())
-    robot.point_head(0.0, -0.3, max_steps=15)  # head up and ahead: out of the elbow's way
-    for how, plan in (("level", lambda: planner.level_path(carry, use_attach=True, speed=CARRY_SPEED)),
-                      ("joints", lambda: planner.straight(carry, use_attach=True, speed=CARRY_SPEED)),
+    for how, plan in (("joints", lambda: planner.straight(carry, use_attach=True, speed=CARRY_SPEED)),
                       ("planned", lambda: planner.plan_qpos(carry, use_attach=True, planning_time=planning_time))):
         traj = plan()
         if traj is not None:

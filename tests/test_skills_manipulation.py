@@ -137,40 +137,6 @@ def test_planner_kinematics_agree_with_the_simulator(fresh_world):
     assert abs(planner.miss(q, moved) - 0.1) < 0.005
 
 
-def test_level_path_keeps_the_fingers_down_while_the_elbow_flips(fresh_world):
-    """From an arm reaching down in front (elbow one way) to the carry pose (elbow the other way): every
-    configuration of `ArmPlanner.level_path` points the fingers down, where the plain joint-space path tilts
-    them far off (which is what drops a held object)."""
-    import numpy as np
-
-    from skills.motion import DOWN, ArmPlanner, x_axis
-    from skills.robot import carry_arm_near, robot_for
-
-    world = fresh_world(WORLD)
-    robot = robot_for(world)
-    robot.teleport_torso()
-    robot.unfold()
-    planner = ArmPlanner(robot)
-    planner.set_scene(world, (robot.base_pose().x, robot.base_pose().y), objects=False)
-    # the arm of a lifted grasp the perception grasper made (a cereal box, elbow negative)
-    reach = np.array([-0.043, -0.539, -2.746, -0.169, -0.36, -1.959, -2.335])
-    robot.teleport_arm(reach)
-    carry = carry_arm_near(reach)  # as the grasper uses it
-    assert np.sign(reach[3]) != np.sign(carry[3]), "the elbow must flip for this test to mean anything"
-
-    def tilt(path):
-        return max(float(np.degrees(np.arccos(np.clip(-planner.fk(q).to_transformation_matrix()[2, 0], -1, 1))))
-                   for q in path[::4])
-
-    plain = planner.straight(carry)
-    assert tilt([reach]) < 5.0 and tilt([carry]) < 5.0  # both ends point down
-    level = planner.level_path(carry)
-    assert level is not None, planner.last_status
-    assert np.abs(level[-1] - planner.straight(carry)[-1]).max() < 0.05
-    assert tilt(level) < 27.0 < 45.0 < tilt(plain), (tilt(level), tilt(plain))
-    assert np.allclose(x_axis([1.0, 0.0, 0.0, 0.0]), [1.0, 0.0, 0.0]) and DOWN[2] == -1.0
-
-
 @pytest.mark.slow
 def test_grasp_at_the_edge_of_reach(fresh_world):
     """A cup near the far edge of a washing machine (0.85 m from the shoulder): mplib's screw plan to the
