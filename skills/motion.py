@@ -32,7 +32,6 @@ PLAN_ACCEL = 2.0
 SCREW_TOL = 0.01
 
 
-
 @cache
 def _planner(urdf: str):
     import mplib
