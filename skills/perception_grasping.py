@@ -43,6 +43,9 @@ from skills.robot import LOOK_ARM, Attachment, Robot, robot_for
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
+SETTLE_STEPS = 5  # control steps the fingers get to close on a slid-out object before the hold is judged
+SLID = 0.008  # metres the fingers closed further since the lift: the object slid out of them
+SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (the cloud's extent is widened so)
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
@@ -68,6 +71,7 @@ class SeenHold:
         self.whole = whole or grasp
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
+        self.opening = 0.0
 
     def closed(self, robot: Robot) -> None:
         tcp = robot.tcp_pose()
@@ -77,11 +81,15 @@ class SeenHold:
         self.below_tcp = float(tcp.p[2]) - w.bottom
 
     def check(self, robot: Robot) -> tuple[bool, dict]:
-        opening = robot.gripper_opening()
-        return opening > HELD_OPENING, {"finger_opening_m": round(opening, 4)}
+        self.opening = robot.gripper_opening()
+        return self.opening > HELD_OPENING, {"finger_opening_m": round(self.opening, 4)}
 
     def still(self, robot: Robot) -> bool:
-        return robot.gripper_opening() > HELD_OPENING
+        """After the carry move: the fingers, given a few steps to follow their closing command, still stand
+        apart about as far as when they closed on it (an object that slid out lets them close further)."""
+        robot.step(n=SETTLE_STEPS)
+        opening = robot.gripper_opening()
+        return opening > HELD_OPENING and opening > self.opening - SLID
 
     def attach(self, robot: Robot) -> None:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
@@ -247,7 +255,7 @@ class PerceptionGrasper:
                               found.centroid[:2] - expected[:2])), 3)}
         detail["width"] = round(min(g.width, g.length), 3)
         whole = g
-        if min(g.width, g.length) > MAX_OPENING:
+        if min(g.width, g.length) > MAX_OPENING * SEEN_MARGIN:
             neck = perception.neck_grasp(cloud, support_z, MAX_OPENING)
             if neck is None:
                 detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
@@ -259,5 +267,5 @@ class PerceptionGrasper:
                 and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
         planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
         cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
-                                    reach_yaw(robot, (g.x, g.y)))
+                                    reach_yaw(robot, (g.x, g.y)), MAX_OPENING * SEEN_MARGIN)
         return attempt_grasps(robot, planner, cands, detail, SeenHold(g, whole), self.planning_time)
