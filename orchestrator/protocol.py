@@ -80,7 +80,10 @@ def paper_batch(dataset: Path, split: str, setups: int = PAPER_SETUPS, repeats: 
                             ["instructions"]}
         item = items[world][ep["id"]]
         for r in range(repeats):
-            text = ep["instruction"] if r == 0 else rephrase(specs[world], item, seed * 1_000_003 + n * 101 + r)
+            try:
+                text = ep["instruction"] if r == 0 else rephrase(specs[world], item, seed * 1_000_003 + n * 101 + r)
+            except ValueError as exc:  # instructions.json edited or from another world
+                raise SpecError(f"dataset {dataset}: {exc}") from None
             episodes.append({**ep, "id": f"{ep['id']}-r{r}", "instruction": text, "setup": n})
     return {"schema": SPEC_SCHEMA, "episodes": episodes, "skipped": pool["skipped"], "k": PAPER_K,
             "setups": len(chosen), "repeats": repeats}

@@ -14,7 +14,7 @@ from orchestrator.protocol import choose_setups, paper_batch
 from plugins.types import Exploration, ImageRecord, Pose2D
 from tests.factories import write_dataset
 from worlds.generator import generate
-from worlds.instructions import make_instructions, rephrase
+from worlds.instructions import make_instructions, receptacle_clauses, rephrase
 from worlds.spec import WorldSpec
 
 
@@ -95,3 +95,17 @@ def test_cli_bad_input(dataset, tmp_path, args, message):
     assert message in res.output and "Traceback" not in res.output
     assert len(res.output.strip().splitlines()) == 1, res.output
     assert not json.dumps(res.output).count("\\n  File")
+
+
+def test_a_clause_the_world_gives_twice_is_reworded():
+    """Two neighbours of one kind give a receptacle the same clause ("next to the washing machine") twice;
+    its instruction stores it once, and rewording must still find it (it raised before)."""
+    spec = generate(0, "wd")
+    rec = spec.receptacle("rec2")
+    keys = [(c.slot, c.value, c.words) for c in receptacle_clauses(spec, rec)]
+    twice = next(k for k in keys if keys.count(k) > 1)
+    obj = spec.objects[0]
+    item = {"id": "i0", "target_id": obj.id, "receptacle_id": rec.id, "shape": 0,
+            "target_clauses": [], "receptacle_clauses": [list(twice)]}
+    text = rephrase(spec, item, 1)
+    assert "next to" in text.lower() or "beside" in text.lower() or "by the" in text.lower(), text

@@ -770,7 +770,8 @@ def rephrase(spec: WorldSpec, item: dict, seed: int) -> str:
 
     def stored(clauses: list[Clause], key: str) -> list[Clause]:
         wanted = {tuple(c) for c in item.get(key) or []}
-        found = [c for c in clauses if (c.slot, c.value, c.words) in wanted]
+        # one clause per key: two neighbours of one kind give the same clause twice
+        found = list({(c.slot, c.value, c.words): c for c in clauses if (c.slot, c.value, c.words) in wanted}.values())
         if len(found) != len(wanted):
             raise ValueError(f"instruction {item.get('id')!r}: its {key} do not match world {spec.world_id}")
         return found
