@@ -7,7 +7,8 @@ Steps:
 2. Approach the stand-off in front of the furniture under it (the map: skills/approach.py).
 3. Re-observe: the arm stays in the carry pose (its points filtered out), the head looks at the expected
    point and 0.3 m to either side of it (the hand hides the middle of a view); the highest large horizontal
-   plane near it is the surface; a free spot on it (seen plane all around the held object's footprint, no
+   plane near it, over the map's footprint of that furniture and no higher than the image shows it, is the
+   surface; a free spot on it (seen plane all around the held object's footprint, no
    point above the plane there, within the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
    hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
@@ -46,6 +47,14 @@ DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the g
 def shoulder_xy(robot: Robot) -> tuple[float, float]:
     b = robot.base_pose()
     return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
+
+
+def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndarray:
+    """Which points (... x 3) lie over a map footprint (x0, y0, x1, y1), `margin` inside its edge."""
+    x0, y0, x1, y1 = footprint
+    with np.errstate(invalid="ignore"):
+        return ((points[..., 0] > x0 + margin) & (points[..., 0] < x1 - margin)
+                & (points[..., 1] > y0 + margin) & (points[..., 1] < y1 - margin))
 
 
 def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None:
@@ -121,7 +130,7 @@ class PerceptionPlacer:
             if fail is not None:
                 result = result or fail
                 break
-            result = self._at_standoff(world, robot, planner, expected, held, detail)
+            result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id)
             if result is not None and (result.success or "released" in detail):
                 break
         detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
@@ -129,7 +138,8 @@ class PerceptionPlacer:
             return SkillResult(False, detail.get("reason", "could not put the object down"), detail)
         return SkillResult(result.success, result.reason, detail)
 
-    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict):
+    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict,
+                     rec_id: str):
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         size = [2 * held["radius"], 2 * held["radius"], held["height"]]
@@ -149,7 +159,11 @@ class PerceptionPlacer:
                           "head": [round(float(v), 3) for v in robot.qpos()[robot.head_idx]]}
         points = np.concatenate([v.points for v in views])  # stacked images: the geometry is per point
         normals = np.concatenate([v.normals for v in views])
-        plane = perception.support_plane(points, normals, xy, max_z=float(expected[2]) + 0.08)
+        # the surface is looked for on the receptacle the map has there, at about the height the image shows:
+        # the highest plane around may be a neighbour's top (a counter beside a washing machine)
+        on_it = on_footprint(points, world.spec.receptacle(rec_id).footprint)
+        plane = perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, xy,
+                                         max_z=float(expected[2]) + 0.04)
         if plane is None:
             move_arm_to(robot, planner, carry_arm_near(robot.arm_qpos()), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
