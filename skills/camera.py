@@ -119,14 +119,16 @@ SELF_MARGIN = 0.09  # metres around the arm's link chain whose points are the ro
 
 def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
     """The view without the robot's own arm (and what it holds): points within `margin` of the chain of arm
-    link origins, or of the segment from the hand 0.25 m down (fingers and a held object), become NaN. From
-    the joint state, as a robot filters itself out of its depth images."""
+    link origins, or of the segment from the hand 0.25 m down (fingers and a held object; 3 cm when nothing
+    is held), become NaN. From the joint state, as a robot filters itself out of its depth images."""
     from scipy.spatial import cKDTree
 
     links = robot.agent.robot.links_map
     chain = [links[name].pose.sp.p for name in ARM_LINKS]
     tcp = robot.tcp_pose().p
-    chain += [tcp, tcp - np.array([0.0, 0.0, 0.25])]
+    # what hangs below the hand is the robot's only while it holds something: after a release, the object
+    # just put down under the hand must stay in the view (the placer looks for it there)
+    chain += [tcp, tcp - np.array([0.0, 0.0, 0.25 if robot.held is not None else 0.03])]
     samples = []
     for a, b in zip(chain[:-1], chain[1:], strict=True):
         n = max(2, int(np.linalg.norm(b - a) / 0.02) + 1)
