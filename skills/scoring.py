@@ -47,13 +47,18 @@ def score_grasp(world, result: SkillResult, target_id: str) -> SkillResult:
 
 def score_place(world, result: SkillResult, target_id: str, receptacle_id: str, steps_run) -> SkillResult:
     """`result` as ground truth judges it: a success only if the target rests on the receptacle after a
-    settle time (`steps_run(n)` steps the simulator)."""
-    if not result.success:
+    settle time (`steps_run(n)` steps the simulator). A placer that let go of the object (`released` in its
+    detail) is judged the same way even when its own look afterwards did not confirm it: whether the task is
+    done is the world's call, not the robot's belief ("believed" in the detail says when they disagree)."""
+    released = bool(result.detail.get("released"))
+    if not result.success and not released:
         return result
     check = rests_on(world, target_id, receptacle_id, steps_run)
-    detail = {**result.detail, "scored": check}
+    detail = {**result.detail, "scored": check, "believed": result.success}
     if check["rests"]:
         return SkillResult(True, "", detail)
+    if not result.success:
+        return SkillResult(False, result.reason, detail)
     on_other = [o.id for o in world.spec.objects if o.id != target_id
                 and rests_on_quick(world, o.id, receptacle_id) and o.on != receptacle_id]
     why = "wrong object" if on_other else "target does not rest on the receptacle (ground truth)"

@@ -73,6 +73,20 @@ def test_kinematic_attach_and_surface_place(fresh_world):
     x0, y0, x1, y1 = rec.footprint
     assert x0 <= pos[0] <= x1 and y0 <= pos[1] <= y1
     assert abs(lowest_point(world.actor(TARGET)) - rec.top_height) < 0.02
+    # a placer that let go but did not see the object afterwards: the ground truth decides, and says so
+    from plugins.types import SkillResult
+    from skills.robot import robot_for
+    from skills.scoring import score_place
+
+    def steps(n):
+        robot_for(world).step(n=n)
+
+    unsure = score_place(world, SkillResult(False, "not seen", {"released": True}), TARGET, RECEPTACLE, steps)
+    assert unsure.success and unsure.detail["believed"] is False
+    kept = score_place(world, SkillResult(False, "no free spot", {}), TARGET, RECEPTACLE, steps)
+    assert not kept.success and kept.reason == "no free spot"  # never let go: nothing to judge
+    elsewhere = score_place(world, SkillResult(False, "not seen", {"released": True}), TARGET, "rec0", steps)
+    assert not elsewhere.success and elsewhere.reason == "not seen"
 
 
 @pytest.mark.slow
