@@ -208,7 +208,13 @@ class PerceptionPlacer:
         """Look at the spot: enough points standing on the plane there (the object, released)."""
         robot.step(n=10)  # let it settle
         planner.set_scene(world, spot, objects=False)
-        arm_out_of_view(robot, planner, 0.5)
+        if arm_out_of_view(robot, planner, 0.5):
+            # the hand stayed over the spot, and the robot's view of itself (camera.drop_self) would hide
+            # what stands just below it: up and out of the way first
+            here = robot.tcp_pose()
+            up = planner.plan_pose(sapien.Pose(here.p + np.array([0.0, 0.0, 0.15]), here.q), rrt=False)
+            if up is not None:
+                robot.follow(up)
         view = look_at(robot, (spot[0], spot[1], plane.z))
         pts = view.points
         with np.errstate(invalid="ignore"):
