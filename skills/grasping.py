@@ -124,26 +124,28 @@ def held_geometry(robot: Robot, actor) -> dict:
 
 
 def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:
-    traj = planner.straight(np.asarray(CARRY_ARM), use_attach=use_attach)
+    return move_arm_to(robot, planner, CARRY_ARM, planning_time, use_attach)
+
+
+def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False,
+                rrt: bool = True, speed: float = 0.9) -> bool:
+    """Straight (at `speed` rad/s) when free, else planned (`rrt`); False when neither was found (the arm
+    stays)."""
+    traj = planner.straight(np.asarray(goal), use_attach=use_attach, speed=speed)
+    if traj is None and rrt:
+        traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
     if traj is None:
-        traj = planner.plan_qpos(np.asarray(CARRY_ARM), use_attach=use_attach, planning_time=planning_time)
-    if traj is not None:
-        robot.follow(traj)
-    return traj is not None
+        return False
+    robot.follow(traj)
+    return True
 
 
-def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
-    """Bring the held object to the carry pose, slowly: a straight joint-space move where it is free, else a
-    planned one. Returns which ran."""
+def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> None:
+    """Bring the held object to the carry pose (at the nearest wrist half turn: `carry_arm_near`), slowly:
+    a straight joint-space move where it is free, else a planned one, else unchecked."""
     carry = carry_arm_near(robot.arm_qpos())
-    for how, plan in (("joints", lambda: planner.straight(carry, use_attach=True, speed=CARRY_SPEED)),
-                      ("planned", lambda: planner.plan_qpos(carry, use_attach=True, planning_time=planning_time))):
-        traj = plan()
-        if traj is not None:
-            robot.follow(traj)
-            return how
-    robot.move_arm(carry, speed=0.6)
-    return "unchecked"
+    if not move_arm_to(robot, planner, carry, planning_time, use_attach=True, speed=CARRY_SPEED):
+        robot.move_arm(carry, speed=0.6)
 
 
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float):
@@ -192,7 +194,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         hold.attach(robot)
         size, offset = hold.carry_box(robot)
         planner.attach_box(size, offset)
-        detail["carry_move"] = to_carry_pose(robot, planner, planning_time)
+        to_carry_pose(robot, planner, planning_time)
         still = hold.still(robot)
         detail["held_after_carry"] = still
         if not still:

@@ -12,9 +12,9 @@ Steps:
    its support merges into it), what rises above the support plane near the expected point is the object.
 4. Its cloud gives the grasp (skills/perception.py): top-down at the footprint's centre, fingers closing
    across its principal axis, the palm at its top; for an object too wide for that, its narrow top part
-   (a neck, a knob), the finger tips stopping above the wider part. The other seen objects become planner obstacles (the
-   planner gets the furniture map and these boxes, never the objects' true poses). The motion is the oracle
-   grasper's (skills/grasping.py `attempt_grasps`).
+   (a neck, a knob), the finger tips stopping above the wider part. The other seen objects become planner
+   obstacles (the planner gets the furniture map and these boxes, never the objects' true poses). The motion
+   is the oracle grasper's (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
    after the lift and after the carry. When it failed (the object slipped out, or the fingers closed on
    nothing), steps 3-4 run once more: a dropped object usually lies on its support, near where it was.
@@ -35,7 +35,14 @@ from plugins.types import SkillResult
 from skills import perception
 from skills.approach import furniture_under, grasp_height, top_down, top_down_candidates
 from skills.camera import ViewError, load_view, look_at
-from skills.grasping import STANDOFF_TRIES, approach_entity, attempt_grasps, back_to_carry, reach_yaw
+from skills.grasping import (
+    STANDOFF_TRIES,
+    approach_entity,
+    attempt_grasps,
+    back_to_carry,
+    move_arm_to,
+    reach_yaw,
+)
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
@@ -64,11 +71,10 @@ def seen_boxes(segments: list[perception.Segment], skip: int | None) -> list[tup
 
 class SeenHold:
     """The perception grasper's hold check: the fingers' opening (proprioception) only. `whole` is the seen
-    object's extent (`grasp` may be of its neck only): what the placer must put down."""
+    object's extent (the grasp may be of its neck only): what the planner carries and the placer puts down."""
 
-    def __init__(self, grasp: perception.CloudGrasp, whole: perception.CloudGrasp | None = None):
-        self.grasp = grasp
-        self.whole = whole or grasp
+    def __init__(self, whole: perception.CloudGrasp):
+        self.whole = whole
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
         self.opening = 0.0
@@ -123,19 +129,6 @@ def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use
         if q is not None and move_arm_to(robot, planner, q, planning_time, use_attach):
             return ""
     return planner.last_status or "no look pose"
-
-
-def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False,
-                rrt: bool = True, speed: float = 0.9) -> bool:
-    """Straight (at `speed` rad/s) when free, else planned (`rrt`); False when neither was found (the arm
-    stays)."""
-    traj = planner.straight(np.asarray(goal), use_attach=use_attach, speed=speed)
-    if traj is None and rrt:
-        traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
-    if traj is None:
-        return False
-    robot.follow(traj)
-    return True
 
 
 class PerceptionGrasper:
@@ -268,4 +261,4 @@ class PerceptionGrasper:
         planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
         cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
                                     reach_yaw(robot, (g.x, g.y)), MAX_OPENING * SEEN_MARGIN)
-        return attempt_grasps(robot, planner, cands, detail, SeenHold(g, whole), self.planning_time)
+        return attempt_grasps(robot, planner, cands, detail, SeenHold(whole), self.planning_time)

@@ -30,10 +30,10 @@ from plugins.types import SkillResult
 from skills import perception
 from skills.approach import SHOULDER_FORWARD, furniture_under, top_down
 from skills.camera import ViewError, load_view, look_at
-from skills.grasping import approach_entity
+from skills.grasping import approach_entity, move_arm_to
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
-from skills.perception_grasping import HELD_OPENING, arm_out_of_view, move_arm_to
+from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, carry_arm_near, robot_for
 
 DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)

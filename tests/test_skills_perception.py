@@ -50,6 +50,18 @@ def _render(pose, boxes, table_z=0.7, h=128, w=128):
     return np.where(np.isfinite(depth), depth, 0.0), label
 
 
+def _seen(boxes, pitch=0.9):
+    """A rendered view of the table and `boxes`: world points, normals, ground-truth labels."""
+    pose = _pitched_camera(pitch)
+    depth, label = _render(pose, boxes)
+    pts = perception.backproject(depth, K, pose)
+    return pts, perception.normals(pts, np.asarray(pose[:3])), label
+
+
+def _objects(label, pts, nrm):
+    return [s for s in perception.segments(label, pts, 5) if perception.is_object(s, pts, nrm, label)]
+
+
 def test_backprojection_recovers_the_table_height():
     pose = _pitched_camera(0.8)
     depth, label = _render(pose, [])
@@ -105,29 +117,22 @@ def test_objects_are_found_on_their_support_and_matched_by_position():
 
 
 def test_a_patch_level_with_its_support_is_no_object():
-    pose = _pitched_camera(0.9)
-    depth, label = _render(pose, [(0.8, -0.25, 0.86, -0.19, 0.78), (0.95, 0.1, 1.05, 0.2, 0.703)])
-    pts = perception.backproject(depth, K, pose)
-    nrm = perception.normals(pts, np.asarray(pose[:3]))
-    objects = [s.label for s in perception.segments(label, pts, 5) if perception.is_object(s, pts, nrm, label)]
-    assert objects == [2]  # the 3 mm mat on the table is texture, not something to grasp
+    pts, nrm, label = _seen([(0.8, -0.25, 0.86, -0.19, 0.78), (0.95, 0.1, 1.05, 0.2, 0.703)])
+    # the 3 mm mat on the table is texture, not something to grasp
+    assert [s.label for s in _objects(label, pts, nrm)] == [2]
 
 
 def test_pointing_at_an_object_merged_into_its_support_gives_its_surface_point():
-    pose = _pitched_camera(0.9)
-    box = (0.9, -0.03, 0.96, 0.03, 0.76)
-    depth, label = _render(pose, [box])
-    pts = perception.backproject(depth, K, pose)
-    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    pts, nrm, label = _seen([(0.9, -0.03, 0.96, 0.03, 0.76)])
     merged = np.where(label == 2, 1, label)  # a colour segmenter merged the box into the table
-    objects = [s for s in perception.segments(merged, pts, 5) if perception.is_object(s, pts, nrm, merged)]
+    objects = _objects(merged, pts, nrm)
     assert objects == []
     vs, us = np.nonzero(label == 2)
     pixel = (int(us.mean()), int(vs.mean()))
     point, seg = perception.pointed_point(merged, pts, pixel, objects)
     assert seg is None and abs(point[0] - 0.93) < 0.04 and abs(point[1]) < 0.03 and 0.7 < point[2] <= 0.765
     # with the object cut out, pointing anywhere on it gives its segment's centroid
-    objects = [s for s in perception.segments(label, pts, 5) if perception.is_object(s, pts, nrm, label)]
+    objects = _objects(label, pts, nrm)
     point, seg = perception.pointed_point(label, pts, pixel, objects)
     assert seg.label == 2 and np.allclose(point, seg.centroid)
     assert perception.pointed_point(label, pts, (500, 500), objects) == (None, None)
