@@ -34,6 +34,9 @@ SHOULDER_FORWARD = 0.03  # shoulder_pan_link ahead of the base centre
 FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
 PALM = 0.030  # palm above gripper_link origin
 TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps
+SIDE_Z = 0.05  # metres from the support up to gripper_link for a level (side) grasp
+SIDE_MIN_HEIGHT = 0.08  # objects lower than this are grasped from above only
+SIDE_ANGLE = 1.7  # radians off the direction from the shoulder: past a right angle (from beside)
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,12 @@ def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: Floor
                 break
     # a free lead point first (turning there is safe), then the nearest reach
     return sorted(out, key=lambda s: (not s.lead_free, s.reach))
+
+
+def shoulder_xy(robot) -> tuple[float, float]:
+    """Where the arm's shoulder is over the floor (for reach distances)."""
+    b = robot.base_pose()
+    return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
 
 
 def standoff_plan(spec) -> FloorPlan:
@@ -142,6 +151,50 @@ class GraspCandidate:
     pose: sapien.Pose
     width: float
     closing_yaw: float
+    approach: tuple[float, float, float] = (0.0, 0.0, -1.0)  # the hand's last straight move: down, or level
+
+
+def level(x: float, y: float, z: float, approach_yaw: float, up: bool = True) -> sapien.Pose:
+    """gripper_link pose at (x, y, z) with the fingers pointing level along `approach_yaw` and closing
+    horizontally across it; `up`: the gripper's z axis up (False: the hand rolled half a turn)."""
+    gx = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
+    gz = np.array([0.0, 0.0, 1.0 if up else -1.0])
+    gy = np.cross(gz, gx)
+    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, gz], axis=1)))
+
+
+def side_candidates(x: float, y: float, top: float, bottom: float, yaw: float, extents: tuple[float, float],
+                    shoulder: tuple[float, float], max_width: float = MAX_OPENING) -> list[GraspCandidate]:
+    """Level grasps from the side of an upright object (footprint centred at (x, y), `extents[0]` along the
+    horizontal axis at `yaw`, `extents[1]` across it), for what a hand pointing down cannot reach: tops above
+    the shoulder, the far edge of a table. The fingers come in along one of the footprint's axes within
+    SIDE_ANGLE of the direction from the shoulder, close across it at mid-height (no lower than SIDE_Z above
+    the support: the housing behind the fingers reaches 0.04 m below them), the palm just short of the near
+    face. None for objects lower than SIDE_MIN_HEIGHT. Most direct first."""
+    if top - bottom < SIDE_MIN_HEIGHT:
+        return []
+    z = max(bottom + SIDE_Z, min((top + bottom) / 2, top - 0.03))
+    reach = math.atan2(y - shoulder[1], x - shoulder[0])
+    out = []
+    for k in range(4):
+        a = yaw + k * math.pi / 2
+        off = abs(math.remainder(a - reach, 2 * math.pi))
+        depth, width = extents[k % 2], extents[(k + 1) % 2]
+        if off > SIDE_ANGLE or width > max_width:
+            continue
+        back = depth / 2 - min(depth / 2, PALM + 0.005)  # origin this far short of the centre
+        px, py = x - back * math.cos(a), y - back * math.sin(a)
+        for up, extra in ((True, 0.0), (False, 0.3)):
+            pose = level(px, py, z, a, up)
+            closing = math.atan2(*(pose.to_transformation_matrix()[1::-1, 1]))
+            out.append((off + extra, GraspCandidate(pose, width, closing, (math.cos(a), math.sin(a), 0.0))))
+    out.sort(key=lambda t: t[0])
+    return [c for _, c in out]
+
+
+def hand_is_level(pose: sapien.Pose) -> bool:
+    """Whether gripper_link at `pose` points sideways (a side grasp) rather than down."""
+    return abs(float(pose.to_transformation_matrix()[2, 0])) < 0.5
 
 
 def grasp_candidates(actor, reach_yaw: float, surface_top: float,

@@ -26,6 +26,7 @@ from skills.approach import (
     FINGER_TIP,
     LEAD,
     grasp_candidates,
+    hand_is_level,
     local_extents,
     lowest_point,
     stand_offs,
@@ -35,7 +36,7 @@ from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.oracle import sighted_entity
-from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for
+from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
@@ -44,6 +45,7 @@ STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach
 OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
 CARRY_SPEED = 0.5  # rad/s of the arm's move to the carry pose with the object in the hand
+UNREACHED = 2  # further stand-offs tried when the drive to one found no path
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
 
@@ -55,17 +57,32 @@ def touching(world, actor, other_id: str) -> bool:
 def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
                     drive_params: DriveParams | None = None, choice: int = 0) -> SkillResult | None:
     """Bring the base to the `choice`-th best stand-off (0: the best) for reaching `point` on the receptacle,
-    with the navigator that ran last (driving when none did). Returns a failed SkillResult, or None."""
+    with the navigator that ran last (driving when none did); when the drive there did not even start (no
+    path on the grid: the stand-off lies in a pocket between furniture), the next ones, up to UNREACHED more.
+    Returns a failed SkillResult, or None."""
     if "standoff_plan" not in robot.cache:
         robot.cache["standoff_plan"] = standoff_plan(world.spec)
     options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world))
     if len(options) <= choice or (choice and options[choice].reach > MAX_REACH):
         return SkillResult(False, f"no {'further ' if choice else ''}place to stand in front of {receptacle_id}",
                            detail)
-    best = options[choice]
-    if best.reach > OUT_OF_REACH:
-        return SkillResult(False, f"out of reach: {best.reach:.2f} m from the shoulder at the best stand-off in "
-                           f"front of {receptacle_id}", detail)
+    if options[choice].reach > OUT_OF_REACH:
+        return SkillResult(False, f"out of reach: {options[choice].reach:.2f} m from the shoulder at the best "
+                           f"stand-off in front of {receptacle_id}", detail)
+    fail = None
+    for best in options[choice:choice + 1 + UNREACHED]:
+        if best.reach > OUT_OF_REACH:
+            break
+        start = robot.base_pose()
+        fail = _drive_to_standoff(world, robot, best, detail, drive_params)
+        moved = math.hypot(robot.base_pose().x - start.x, robot.base_pose().y - start.y) > 0.02
+        if fail is None or moved:
+            return fail
+        detail.setdefault("standoffs_unreached", []).append(best.side)
+    return fail
+
+
+def _drive_to_standoff(world, robot: Robot, best, detail: dict, drive_params: DriveParams | None):
     detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
                                                       round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
     go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
@@ -82,6 +99,51 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
     if not res.success:
         return SkillResult(False, f"approach failed: {res.reason}", detail)
     return None
+
+
+TOP_SPACE = 0.35  # metres above a furniture top that objects standing on it may fill
+UNFOLD_TURNS = (0.0, 0.7, -0.7, 1.4, -1.4, 2.1, -2.1, math.pi)  # radians the base may turn before unfolding
+
+
+def top_spaces(spec, near: tuple[float, float], radius: float = 2.0) -> list[tuple[str, list[float], sapien.Pose]]:
+    """Planner boxes over the furniture tops near `near`, TOP_SPACE high: where objects may stand (a robot
+    does not know where they are until it looks)."""
+    out = []
+    for rec in spec.receptacles:
+        x0, y0, x1, y1 = rec.footprint
+        if math.dist(((x0 + x1) / 2, (y0 + y1) / 2), near) > radius + max(x1 - x0, y1 - y0):
+            continue
+        out.append((f"top_{rec.id}", [x1 - x0, y1 - y0, TOP_SPACE],
+                    sapien.Pose([(x0 + x1) / 2, (y0 + y1) / 2, rec.top_height + TOP_SPACE / 2])))
+    return out
+
+
+def unfold_clear(world, robot: Robot, planner: ArmPlanner, detail: dict,
+                 drive_params: DriveParams | None = None) -> None:
+    """Unfold the arm (Robot.unfold) facing where its sweep misses the furniture and the space over its tops:
+    a close-view image is taken half a metre from a shelf, and unfolding there swept a bottle off it. The
+    base turns on the spot first (by the smallest of UNFOLD_TURNS that is clear; none clear: it unfolds as
+    it stands, and the detail says what it may touch)."""
+    if not robot.tucked():
+        return
+    b = robot.base_pose()
+    planner.set_scene(world, (b.x, b.y), objects=False, seen=top_spaces(world.spec, (b.x, b.y)))
+    path = unfold_path()
+    at = robot.base_link_pose().p
+    turn, hits = 0.0, []
+    for turn in UNFOLD_TURNS:
+        yaw = b.yaw + turn
+        hits = planner.path_touches(path, sapien.Pose(at, [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+        if not hits:
+            break
+    if hits:
+        detail["unfold_touches"] = hits
+        turn = 0.0
+    if turn:
+        go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+        res = go(world, Pose2D(b.x, b.y, math.remainder(b.yaw + turn, 2 * math.pi)))
+        detail["unfold_turn"] = {"rad": turn, "ok": res.success}
+    robot.unfold()
 
 
 def reach_yaw(robot: Robot, point) -> float:
@@ -120,7 +182,17 @@ def held_geometry(robot: Robot, actor) -> dict:
     below the hand, its footprint radius and height; here from the simulator (the oracle graspers)."""
     lo, hi = local_extents(actor)
     return {"below_tcp": float(robot.tcp_pose().p[2]) - lowest_point(actor),
-            "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2])}
+            "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2]),
+            **hand_hold(robot.tcp_pose(), actor.pose.sp.p)}
+
+
+def hand_hold(tcp: sapien.Pose, centre) -> dict:
+    """How the hand held the object when it closed: `level` (a side grasp: the placer puts it down with the
+    hand level again, the object upright), `up` (the hand's z axis up, not rolled over) and `ahead` (metres
+    from gripper_link to the object's centre along the fingers, horizontally)."""
+    m = tcp.to_transformation_matrix()
+    return {"level": hand_is_level(tcp), "up": bool(m[2, 2] > 0.0),
+            "ahead": float(np.dot(np.asarray(centre[:2]) - tcp.p[:2], m[:2, 0]))}
 
 
 def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:
@@ -159,7 +231,8 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
     robot.set_gripper(GRIPPER_OPEN, steps=3)
     planner.unstick(np.asarray(CARRY_ARM))
     for k, cand in enumerate(cands[:MAX_CANDIDATES]):
-        pre = sapien.Pose(cand.pose.p + np.array([0.0, 0.0, PRE_GRASP]), cand.pose.q)
+        detail["tried"] = k + 1
+        pre = sapien.Pose(cand.pose.p - PRE_GRASP * np.asarray(cand.approach), cand.pose.q)
         traj = planner.plan_pose(pre, planning_time=planning_time)
         if traj is None:
             detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
@@ -168,7 +241,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)
         down = planner.plan_pose(cand.pose, rrt=False)
         if down is None:
-            detail["reason"] = f"no straight descent to the grasp ({planner.last_status})"
+            detail["reason"] = f"no straight move into the grasp ({planner.last_status})"
             continue
         robot.follow(down, settle=10, tol=0.01)
         robot.set_gripper(GRIPPER_CLOSED, steps=15)
@@ -178,6 +251,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         # Straight up; at the edge of the reach, up and back towards the base; then less high.
         here = robot.tcp_pose()
         back = -np.array([math.cos(reach_yaw(robot, here.p)), math.sin(reach_yaw(robot, here.p)), 0.0])
+        up = None
         for dz, db in ((LIFT, 0.0), (LIFT, 0.08), (0.06, 0.1), (0.05, 0.0)):
             lift = sapien.Pose(here.p + np.array([0.0, 0.0, dz]) + db * back, here.q)
             up = planner.plan_pose(lift, rrt=False)
@@ -185,6 +259,10 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
             if up is not None:
                 robot.follow(up, settle=10)
                 break
+        if up is None:  # carried off from here, the object would be dragged across its support
+            detail["reason"] = f"no straight lift after closing ({planner.last_status})"
+            robot.set_gripper(GRIPPER_OPEN, steps=10)
+            return None
         held, info = hold.check(robot)
         detail.update(info)
         if not held:
@@ -239,12 +317,12 @@ class MplibGrasper:
         if width > MAX_OPENING:  # known before moving: no top-down grasp closes around it
             detail["width"] = round(width, 3)
             return SkillResult(False, f"object too wide for the gripper ({width:.3f} m)", detail)
-        # Unfold here, at the image pose in open floor: the unfolding arm sweeps wide of the base.
+        # Unfold here, at the image pose, facing open floor: the unfolding arm sweeps wide of the base.
         torso_err = robot.raise_torso()
         if torso_err > 0.01:
             return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
-        robot.unfold()
         planner = ArmPlanner(robot, self.cache_dir)
+        unfold_clear(world, robot, planner, detail, self.drive)
         result = None
         for choice in range(STANDOFF_TRIES):
             fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice)

@@ -128,6 +128,24 @@ class ArmPlanner:
         self.planner.planning_world.set_qpos_all(full[self.planner.move_group_joint_indices])
         return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
 
+    def path_touches(self, arm_path, base: sapien.Pose) -> list[str]:
+        """The scene's obstacles the arm would touch going through `arm_path` (configurations) with the base
+        at `base`, a pose it has not taken yet (which way to turn before a wide move). The robot touching
+        itself is not counted (the tucked arm touches the torso's hull)."""
+        full = self._sync()
+        self.planner.set_base_pose(np.concatenate([base.p, base.q]))
+        world = self.planner.planning_world
+        hit: set[str] = set()
+        try:
+            for q in arm_path:
+                world.set_qpos_all(np.asarray(q, dtype=np.float64))
+                for c in world.collide_full():
+                    hit.update(n for n in (c.object_name1, c.object_name2) if n in self.names_in_scene)
+        finally:
+            world.set_qpos_all(full[self.planner.move_group_joint_indices])
+            self._sync()
+        return sorted(hit)
+
     def unstick(self, toward: np.ndarray, max_tries: int = 5) -> None:
         """Move the arm a little toward `toward` while its current configuration collides in the planner
         (the tucked arm touches the torso's convex hull there, which makes every plan from it fail)."""

@@ -334,11 +334,14 @@ class Plane:
 
 
 def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 0.9, min_area: float = 0.06,
-                  min_z: float = 0.15, max_z: float = 1.6, bin_m: float = 0.01, cell: float = 0.02) -> Plane | None:
+                  min_z: float = 0.15, max_z: float = 1.6, bin_m: float = 0.01, cell: float = 0.02,
+                  prefer_z: float | None = None) -> Plane | None:
     """The highest large horizontal plane within `radius` (horizontally) of `near_xy`: upward-facing points
     binned by height; from the highest bin down, the first whose points (with its neighbour bins') cover at
     least `min_area` square metres of `cell`-sized floor cells (an area, not a pixel count: a box top close
-    to the camera has as many pixels as a table top far away)."""
+    to the camera has as many pixels as a table top far away). With `prefer_z` (the height the selected image
+    shows the surface at), the large plane nearest that height instead: a plate or a tray lying on a counter is
+    a large plane too, a little above the counter, and an object put on it does not rest on the counter."""
     with np.errstate(invalid="ignore"):
         ok = (np.isfinite(points).all(-1) & (nrm[..., 2] > UP) & (points[..., 2] > min_z) & (points[..., 2] < max_z)
               & (np.linalg.norm(points[..., :2] - np.asarray(near_xy)[:2], axis=-1) < radius))
@@ -346,12 +349,20 @@ def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 
     if len(pts) < 10:
         return None
     bins = np.floor(pts[:, 2] / bin_m).astype(int)
+    best = None
     for b in np.unique(bins)[::-1]:
         inl = np.abs(bins - b) <= 1
         cells = np.unique(np.floor(pts[inl, :2] / cell).astype(int), axis=0)
-        if len(cells) * cell * cell >= min_area:
-            return Plane(float(np.median(pts[inl, 2])), pts[inl, :2])
-    return None
+        if len(cells) * cell * cell < min_area:
+            continue
+        plane = Plane(float(np.median(pts[inl, 2])), pts[inl, :2])
+        if prefer_z is None:
+            return plane
+        if best is None or abs(plane.z - prefer_z) < abs(best.z - prefer_z):
+            best = plane
+        elif plane.z < prefer_z:
+            break  # lower still is farther from the preferred height
+    return best
 
 
 def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,

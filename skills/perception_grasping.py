@@ -4,7 +4,8 @@ Steps:
 1. The selected image (skills/camera.py): segment it with the `rgbd` segmenter (RGB-D only), take the object
    segment the sighting points at (or the plausible object nearest the image centre), and its depth points'
    centroid in the world: the expected point.
-2. At the image pose, raise the torso and unfold the arm (as the oracle grasper does: open floor); approach
+2. At the image pose, raise the torso and unfold the arm, turned first to where the sweep misses the furniture
+   and the space over its tops (skills/grasping.py `unfold_clear`, as the oracle grasper does); approach
    the stand-off in front of the furniture under the expected point (the map: skills/approach.py).
 3. Re-observe: the arm to its look pose (out of the head camera's view), the head pointed at the expected
    point, a fresh RGB-D view, segmented the same way; the object segment whose 3D centroid is nearest the
@@ -33,15 +34,25 @@ import sapien
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import perception
-from skills.approach import furniture_under, grasp_height, top_down, top_down_candidates
+from skills.approach import (
+    GraspCandidate,
+    furniture_under,
+    grasp_height,
+    shoulder_xy,
+    side_candidates,
+    top_down,
+    top_down_candidates,
+)
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
     STANDOFF_TRIES,
     approach_entity,
     attempt_grasps,
     back_to_carry,
+    hand_hold,
     move_arm_to,
     reach_yaw,
+    unfold_clear,
 )
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
@@ -54,6 +65,18 @@ SETTLE_STEPS = 5  # control steps the fingers get to close on a slid-out object 
 SLID = 0.008  # metres the fingers closed further since the lift: the object slid out of them
 SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (the cloud's extent is widened so)
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
+
+
+HIGH_HAND = 1.3  # metres: a hand pointing down at a grasp this high is at the edge of Fetch's workspace
+
+
+def merge_candidates(top: list[GraspCandidate], side: list[GraspCandidate], z: float) -> list[GraspCandidate]:
+    """The order grasps are tried in (the first MAX_CANDIDATES): the two most natural top-down grasps, then
+    the side grasps, then the leaning top-down ones; side grasps first where the hand pointing down would be
+    above HIGH_HAND (an object on a 1.2 m shelf)."""
+    if z > HIGH_HAND:
+        return side[:2] + top
+    return top[:2] + side[:2] + top[2:]
 
 
 def seen_boxes(segments: list[perception.Segment], skip: int | None) -> list[tuple[str, list[float], sapien.Pose]]:
@@ -78,6 +101,7 @@ class SeenHold:
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
         self.opening = 0.0
+        self.hand: dict = {}
 
     def closed(self, robot: Robot) -> None:
         tcp = robot.tcp_pose()
@@ -85,6 +109,7 @@ class SeenHold:
         centre = sapien.Pose([w.x, w.y, (w.top + w.bottom) / 2])
         self.offset = tcp.inv() * centre
         self.below_tcp = float(tcp.p[2]) - w.bottom
+        self.hand = hand_hold(tcp, centre.p)
 
     def check(self, robot: Robot) -> tuple[bool, dict]:
         self.opening = robot.gripper_opening()
@@ -103,7 +128,7 @@ class SeenHold:
         robot.held = Attachment("", actor, offset, kinematic=False)
         g = self.whole
         robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
-                                        "height": g.top - g.bottom}
+                                        "height": g.top - g.bottom, **self.hand}
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         g = self.whole
@@ -193,8 +218,8 @@ class PerceptionGrasper:
         torso_err = robot.raise_torso()
         if torso_err > 0.01:
             return SkillResult(False, f"torso stopped {torso_err:.3f} m short of its manipulation height", detail)
-        robot.unfold()
         planner = ArmPlanner(robot, self.cache_dir)
+        unfold_clear(world, robot, planner, detail, self.drive)
         xy = (float(expected[0]), float(expected[1]))
         result = None
         for choice in range(STANDOFF_TRIES):
@@ -259,6 +284,11 @@ class PerceptionGrasper:
                 and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
                 and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
         planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
-        cands = top_down_candidates(g.x, g.y, grasp_height(g.top, g.bottom), g.major_yaw, (g.length, g.width),
-                                    reach_yaw(robot, (g.x, g.y)), MAX_OPENING * SEEN_MARGIN)
+        z = grasp_height(g.top, g.bottom)
+        cands = top_down_candidates(g.x, g.y, z, g.major_yaw, (g.length, g.width), reach_yaw(robot, (g.x, g.y)),
+                                    MAX_OPENING * SEEN_MARGIN)
+        side = side_candidates(g.x, g.y, g.top, g.bottom, g.major_yaw, (g.length, g.width), shoulder_xy(robot),
+                               MAX_OPENING * SEEN_MARGIN) if g is whole else []
+        detail["candidates"] = {"top_down": len(cands), "side": len(side)}
+        cands = merge_candidates(cands, side, z)
         return attempt_grasps(robot, planner, cands, detail, SeenHold(whole), self.planning_time)

@@ -6,10 +6,10 @@ Steps:
    sighting points at (else of the image centre's surroundings) give the expected receptacle point.
 2. Approach the stand-off in front of the furniture under it (the map: skills/approach.py).
 3. Re-observe: the arm stays in the carry pose (its points filtered out), the head looks at the expected
-   point and 0.3 m to either side of it (the hand hides the middle of a view); the highest large horizontal
-   plane near it, over the map's footprint of that furniture and no higher than the image shows it, is the
-   surface; a free spot on it (seen plane all around the held object's footprint, no
-   point above the plane there, within the arm's reach; skills/perception.py).
+   point and 0.3 m to either side of it (the hand hides the middle of a view); the large horizontal plane
+   near it, over the map's footprint of that furniture, nearest the height the image shows it at, is the
+   surface (a plate lying on it is a large plane too); a free spot on it (seen plane all around the held
+   object's footprint, no point above the plane there, within the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
    hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
@@ -28,7 +28,7 @@ import sapien
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import perception
-from skills.approach import SHOULDER_FORWARD, furniture_under, top_down
+from skills.approach import furniture_under, level, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import approach_entity, move_arm_to
 from skills.motion import ArmPlanner
@@ -42,11 +42,6 @@ MAX_REACH = 0.85  # metres from the shoulder to a spot
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
-
-
-def shoulder_xy(robot: Robot) -> tuple[float, float]:
-    b = robot.base_pose()
-    return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
 
 
 def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndarray:
@@ -143,8 +138,12 @@ class PerceptionPlacer:
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         size = [2 * held["radius"], 2 * held["radius"], held["height"]]
-        tcp = robot.tcp_pose()
-        box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
+        hang = held["below_tcp"] - held["height"] / 2  # object centre below the hand as it was grasped
+        if held.get("level"):  # held from the side: in the hand's frame, ahead of the fingers and below them
+            box_offset = sapien.Pose([held.get("ahead", 0.0), 0.0, -hang if held.get("up", True) else hang])
+        else:
+            tcp = robot.tcp_pose()
+            box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, hang]))
         planner.attach_box(size, box_offset)
         # The arm stays in the carry pose: every move aside that was tried (the grasper's look pose, slowly;
         # a level shift of the hand) dropped objects. The hand hides the middle of the view, so the head looks
@@ -163,7 +162,7 @@ class PerceptionPlacer:
         # the highest plane around may be a neighbour's top (a counter beside a washing machine)
         on_it = on_footprint(points, world.spec.receptacle(rec_id).footprint)
         plane = perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, xy,
-                                         max_z=float(expected[2]) + 0.04)
+                                         max_z=float(expected[2]) + 0.04, prefer_z=float(expected[2]))
         if plane is None:
             move_arm_to(robot, planner, carry_arm_near(robot.arm_qpos()), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
@@ -178,8 +177,7 @@ class PerceptionPlacer:
         yaw0 = closing_yaw(robot)
         for k, (x, y, reach) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
-            for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2):
-                release = top_down(x, y, z, yaw)
+            for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot)):
                 above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
                 traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
                 if traj is None:
@@ -221,6 +219,21 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float,
+                  shoulder: tuple[float, float]) -> list[sapien.Pose]:
+    """Hand poses that put the held object down upright at `spot` (x, y, and the hand's height): pointing
+    down, turned about the vertical from the closing direction `yaw0`; or, held from the side (`level`), level
+    again as it was grasped, pointing from the shoulder towards the spot (or a little to either side), short
+    of it by how far the object's centre was ahead of the fingers."""
+    x, y, z = spot
+    if not held.get("level"):
+        return [top_down(x, y, z, yaw) for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2)]
+    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
+    d = float(held.get("ahead", 0.0))
+    return [level(x - d * math.cos(a), y - d * math.sin(a), z, a, bool(held.get("up", True)))
+            for a in (a0, a0 + 0.4, a0 - 0.4)]
 
 
 def closing_yaw(robot: Robot) -> float:

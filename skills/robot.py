@@ -179,9 +179,12 @@ class Robot:
         n = max(2, int(math.ceil(np.abs(goal - start).max() / speed * self.control_freq)))
         return self.follow([start + (goal - start) * t for t in np.linspace(0, 1, n + 1)[1:]], settle)
 
+    def tucked(self) -> bool:
+        return bool(np.abs(self.arm_qpos() - np.asarray(TUCKED)).max() <= 0.15)
+
     def unfold(self, speed: float = 1.5) -> None:
         """Bring the arm from the tucked pose to the carry pose along UNFOLD (no-op when not tucked)."""
-        if np.abs(self.arm_qpos() - np.asarray(TUCKED)).max() > 0.15:
+        if not self.tucked():
             return
         for q in UNFOLD:
             self.move_arm(np.asarray(q), speed=speed, settle=2)
@@ -267,6 +270,16 @@ class Robot:
             body.wake_up()  # a body that was kinematic may be asleep: it would hang in the air
         self.held = None
         return h
+
+
+def unfold_path(per_segment: int = 8) -> list[np.ndarray]:
+    """Arm configurations along Robot.unfold's joint-space moves, from TUCKED (for checking the sweep)."""
+    out, prev = [], np.asarray(TUCKED, dtype=np.float64)
+    for q in UNFOLD:
+        q = np.asarray(q, dtype=np.float64)
+        out += [prev + (q - prev) * t for t in np.linspace(0.0, 1.0, per_segment + 1)[1:]]
+        prev = q
+    return out
 
 
 def carry_arm_near(q: np.ndarray) -> np.ndarray:

@@ -208,3 +208,16 @@ def test_sighting_round_trip_drops_ground_truth_and_checks_the_pixel():
     assert sel.target_pixel == (3, 4) and sel.receptacle_pixel is None
     with pytest.raises(ContractError):
         Selection.from_dict({"target_image": "a", "receptacle_image": None, "target_pixel": [3]})
+
+
+def test_a_plate_on_the_table_is_not_the_surface_the_image_shows():
+    """A 26 cm plate 2.5 cm above the table top is a large plane too; an object put on it does not rest on
+    the table. The height the selected image shows the surface at picks the table."""
+    plate = (0.75, -0.13, 1.01, 0.13, 0.725)
+    pts, nrm, _ = _seen([plate])
+    highest = perception.support_plane(pts, nrm, (0.9, 0.0), min_area=0.05)
+    assert highest is not None and abs(highest.z - 0.725) < 0.005, "the plate is the highest large plane"
+    plane = perception.support_plane(pts, nrm, (0.9, 0.0), min_area=0.05, prefer_z=0.71)
+    assert plane is not None and abs(plane.z - 0.7) < 0.005
+    spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
+    assert spots and not any(0.75 - 0.04 < x < 1.01 + 0.04 and abs(y) < 0.13 + 0.04 for x, y, _ in spots)
