@@ -26,7 +26,6 @@ from skills.approach import (
     FINGER_TIP,
     LEAD,
     grasp_candidates,
-    hand_is_level,
     local_extents,
     lowest_point,
     stand_offs,
@@ -103,6 +102,7 @@ def _drive_to_standoff(world, robot: Robot, best, detail: dict, drive_params: Dr
 
 TOP_SPACE = 0.35  # metres above a furniture top that objects standing on it may fill
 UNFOLD_TURNS = (0.0, 0.7, -0.7, 1.4, -1.4, 2.1, -2.1, math.pi)  # radians the base may turn before unfolding
+UNFOLD_MOVES = (0.25, 0.5)  # metres it may drive first when no turn on the spot is clear
 
 
 def top_spaces(spec, near: tuple[float, float], radius: float = 2.0) -> list[tuple[str, list[float], sapien.Pose]]:
@@ -120,29 +120,38 @@ def top_spaces(spec, near: tuple[float, float], radius: float = 2.0) -> list[tup
 
 def unfold_clear(world, robot: Robot, planner: ArmPlanner, detail: dict,
                  drive_params: DriveParams | None = None) -> None:
-    """Unfold the arm (Robot.unfold) facing where its sweep misses the furniture and the space over its tops:
-    a close-view image is taken half a metre from a shelf, and unfolding there swept a bottle off it. The
-    base turns on the spot first (by the smallest of UNFOLD_TURNS that is clear; none clear: it unfolds as
-    it stands, and the detail says what it may touch)."""
+    """Unfold the arm (Robot.unfold) where its sweep misses the furniture, the walls and the space over the
+    furniture tops: the unfolding arm swings up to a metre out to the left and 0.65 m ahead at head height,
+    and a close-view image is taken half a metre from a shelf (unfolding there swept a bottle off it). The
+    base turns on the spot first, by the smallest of UNFOLD_TURNS that is clear, or else drives to the
+    nearest clear spot of UNFOLD_MOVES (free on the navigation grid); nothing clear: it unfolds as it stands,
+    and the detail says what it may touch."""
     if not robot.tucked():
         return
     b = robot.base_pose()
-    planner.set_scene(world, (b.x, b.y), objects=False, seen=top_spaces(world.spec, (b.x, b.y)))
+    planner.set_scene(world, (b.x, b.y), objects=False, seen=top_spaces(world.spec, (b.x, b.y)), radius=2.5)
     path = unfold_path()
-    at = robot.base_link_pose().p
-    turn, hits = 0.0, []
-    for turn in UNFOLD_TURNS:
-        yaw = b.yaw + turn
-        hits = planner.path_touches(path, sapien.Pose(at, [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
-        if not hits:
-            break
-    if hits:
-        detail["unfold_touches"] = hits
-        turn = 0.0
-    if turn:
-        go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
-        res = go(world, Pose2D(b.x, b.y, math.remainder(b.yaw + turn, 2 * math.pi)))
-        detail["unfold_turn"] = {"rad": turn, "ok": res.success}
+    z = float(robot.base_link_pose().p[2])
+    plan = floor_plan(world)
+    hits: list[str] = []
+    for r in (0.0, *UNFOLD_MOVES):
+        for k in range(8 if r else 1):
+            x, y = b.x + r * math.cos(b.yaw + k * math.pi / 4), b.y + r * math.sin(b.yaw + k * math.pi / 4)
+            if r and not plan.is_free(x, y):
+                continue
+            for turn in UNFOLD_TURNS:
+                yaw = b.yaw + turn
+                touched = planner.path_touches(path, sapien.Pose([x, y, z], [math.cos(yaw / 2), 0.0, 0.0,
+                                                                              math.sin(yaw / 2)]))
+                if not touched:
+                    if r or turn:
+                        go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+                        res = go(world, Pose2D(x, y, math.remainder(yaw, 2 * math.pi)))
+                        detail["unfold_from"] = {"moved_m": r, "turned_rad": turn, "ok": res.success}
+                    robot.unfold()
+                    return
+                hits = hits or touched
+    detail["unfold_touches"] = hits
     robot.unfold()
 
 
@@ -183,16 +192,23 @@ def held_geometry(robot: Robot, actor) -> dict:
     lo, hi = local_extents(actor)
     return {"below_tcp": float(robot.tcp_pose().p[2]) - lowest_point(actor),
             "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2]),
-            **hand_hold(robot.tcp_pose(), actor.pose.sp.p)}
+            **hand_hold(robot.tcp_pose(), (actor.pose.sp * sapien.Pose((lo + hi) / 2)).p)}
 
 
 def hand_hold(tcp: sapien.Pose, centre) -> dict:
-    """How the hand held the object when it closed: `level` (a side grasp: the placer puts it down with the
-    hand level again, the object upright), `up` (the hand's z axis up, not rolled over) and `ahead` (metres
-    from gripper_link to the object's centre along the fingers, horizontally)."""
+    """How the hand held the object when it closed, for the placer to put it down the same way up: `tilt`
+    (radians of the fingers from pointing straight down, signed as `approach.top_down`'s: a side grasp is
+    +-pi/2; the fingers always close horizontally), `ahead` (metres from gripper_link to the object's centre,
+    horizontally, the way the fingers lean) and `in_hand` (the centre in gripper_link's frame)."""
     m = tcp.to_transformation_matrix()
-    return {"level": hand_is_level(tcp), "up": bool(m[2, 2] > 0.0),
-            "ahead": float(np.dot(np.asarray(centre[:2]) - tcp.p[:2], m[:2, 0]))}
+    gx, gy = m[:3, 0], m[:3, 1]
+    cy = math.atan2(gy[1], gy[0])
+    out = np.array([math.sin(cy), -math.cos(cy), 0.0])
+    tilt = math.atan2(float(gx @ out), float(-gx[2]))
+    lean = gx[:2] / max(float(np.linalg.norm(gx[:2])), 1e-9)
+    c = np.asarray(centre, dtype=np.float64)
+    return {"tilt": tilt, "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
+            "in_hand": [float(v) for v in (tcp.inv() * sapien.Pose(c)).p]}
 
 
 def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:

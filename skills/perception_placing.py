@@ -28,7 +28,7 @@ import sapien
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import perception
-from skills.approach import furniture_under, level, shoulder_xy, top_down
+from skills.approach import furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import approach_entity, move_arm_to
 from skills.motion import ArmPlanner
@@ -39,6 +39,7 @@ from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, carry_arm_near, robot_f
 DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
+LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
@@ -138,12 +139,11 @@ class PerceptionPlacer:
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         size = [2 * held["radius"], 2 * held["radius"], held["height"]]
-        hang = held["below_tcp"] - held["height"] / 2  # object centre below the hand as it was grasped
-        if held.get("level"):  # held from the side: in the hand's frame, ahead of the fingers and below them
-            box_offset = sapien.Pose([held.get("ahead", 0.0), 0.0, -hang if held.get("up", True) else hang])
+        if "in_hand" in held:  # where the object's centre was in the hand when it closed
+            box_offset = sapien.Pose(held["in_hand"])
         else:
             tcp = robot.tcp_pose()
-            box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, hang]))
+            box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
         planner.attach_box(size, box_offset)
         # The arm stays in the carry pose: every move aside that was tried (the grasper's look pose, slowly;
         # a level shift of the hand) dropped objects. The hand hides the middle of the view, so the head looks
@@ -175,6 +175,8 @@ class PerceptionPlacer:
         planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(points, plane, xy))
         planner.attach_box(size, box_offset)
         yaw0 = closing_yaw(robot)
+        if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hand gets to spots far out, not near the base
+            spots = sorted(spots, key=lambda s: abs(s[2] - LEAN_REACH))
         for k, (x, y, reach) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
             for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot)):
@@ -223,17 +225,19 @@ class PerceptionPlacer:
 
 def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float,
                   shoulder: tuple[float, float]) -> list[sapien.Pose]:
-    """Hand poses that put the held object down upright at `spot` (x, y, and the hand's height): pointing
-    down, turned about the vertical from the closing direction `yaw0`; or, held from the side (`level`), level
-    again as it was grasped, pointing from the shoulder towards the spot (or a little to either side), short
-    of it by how far the object's centre was ahead of the fingers."""
+    """Hand poses that put the held object down upright at `spot` (x, y, and the hand's height), the hand as
+    it was when it grasped (`held["tilt"]`, skills/grasping.py `hand_hold`): pointing down, turned about the
+    vertical from the closing direction `yaw0`; or leaning (a side grasp: level) away from the shoulder
+    towards the spot (or a little to either side), short of it by how far the object's centre was ahead of
+    the fingers. A leaning hold put down pointing straight down would stand the object on its edge."""
     x, y, z = spot
-    if not held.get("level"):
+    tilt = float(held.get("tilt", 0.0))
+    if abs(tilt) <= 0.1:
         return [top_down(x, y, z, yaw) for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2)]
     a0 = math.atan2(y - shoulder[1], x - shoulder[0])
     d = float(held.get("ahead", 0.0))
-    return [level(x - d * math.cos(a), y - d * math.sin(a), z, a, bool(held.get("up", True)))
-            for a in (a0, a0 + 0.4, a0 - 0.4)]
+    turn = math.pi / 2 if tilt > 0 else -math.pi / 2  # the closing direction whose lean points along a
+    return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in (a0, a0 + 0.4, a0 - 0.4)]
 
 
 def closing_yaw(robot: Robot) -> float:

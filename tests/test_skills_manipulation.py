@@ -246,3 +246,41 @@ def test_taken_means_off_its_surface_even_below_its_top(fresh_world):
     assert TARGET not in taken(world)
     actor.set_pose(sapien.Pose([(x0 + x1) / 2, (y0 + y1) / 2, rec.top_height + 0.2]))
     assert TARGET in taken(world)
+
+
+def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
+    """Beside a table (a close-view image is taken as near), unfolding sweeps the arm up to a metre out to the
+    left, through the space over the table top where objects stand: `unfold_clear` sees that in the planner
+    (the map's furniture and the space above its tops, no object poses), turns the base first, and nothing on
+    the table moves."""
+    import math
+
+    import numpy as np
+
+    from skills.approach import stand_offs, standoff_plan
+    from skills.grasping import unfold_clear
+    from skills.motion import ArmPlanner
+    from skills.navigation import TeleportNavigator, floor_plan
+    from skills.robot import robot_for, unfold_path
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    obj = world.spec.object(TARGET)
+    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.spec), floor_plan(world))[0]
+    pose = Pose2D(best.pose.x, best.pose.y, best.pose.yaw - math.pi / 2)  # the table on the left
+    TeleportNavigator().navigate(world, pose)
+    assert robot.raise_torso() < 0.01 and robot.tucked()
+    planner = ArmPlanner(robot)
+    from skills.grasping import top_spaces
+
+    planner.set_scene(world, (pose.x, pose.y), objects=False, seen=top_spaces(world.spec, (pose.x, pose.y)))
+    assert f"top_{obj.on}" in planner.path_touches(unfold_path(), robot.base_link_pose()), \
+        "the premise: straight ahead, the unfolding arm passes over the table top"
+    on_it = [o.id for o in world.spec.objects if o.on == obj.on]
+    before = {i: world.actor(i).pose.sp.p.copy() for i in on_it}
+    detail: dict = {}
+    unfold_clear(world, robot, planner, detail)
+    assert detail.get("unfold_from", {}).get("ok"), detail
+    assert not robot.tucked() and "unfold_touches" not in detail
+    for i in on_it:
+        assert np.linalg.norm(world.actor(i).pose.sp.p - before[i]) < 0.01, f"{i} moved"

@@ -221,3 +221,56 @@ def test_a_plate_on_the_table_is_not_the_surface_the_image_shows():
     assert plane is not None and abs(plane.z - 0.7) < 0.005
     spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
     assert spots and not any(0.75 - 0.04 < x < 1.01 + 0.04 and abs(y) < 0.13 + 0.04 for x, y, _ in spots)
+
+
+def test_side_grasps_close_across_the_thin_side_at_mid_height():
+    """A cereal box on a 1.17 m shelf, its broad face to the robot: the level grasps close across its 6.6 cm
+    thickness, the fingers coming from beside it (no hand pointing down reaches above it there), at
+    mid-height, the pre-grasp straight back along the approach; too low an object gets none."""
+    from skills.approach import SIDE_Z, hand_is_level, side_candidates, top_down
+
+    x, y, bottom, top = 1.0, 0.0, 1.17, 1.44
+    cands = side_candidates(x, y, top, bottom, math.pi / 2, (0.197, 0.066), (0.0, 0.0))
+    assert cands and all(hand_is_level(c.pose) for c in cands)
+    for c in cands:
+        m = c.pose.to_transformation_matrix()
+        closing = m[:3, 1]
+        assert abs(closing[0]) > 0.99, "fingers close along x: across the box's 6.6 cm"
+        assert c.width == pytest.approx(0.066)
+        assert np.allclose(c.approach, m[:3, 0], atol=1e-5) and abs(c.approach[2]) < 1e-9
+        assert bottom + SIDE_Z <= c.pose.p[2] <= top - 0.03
+        assert abs(c.pose.p[0] - x) < 1e-5  # along the box's long axis, the palm 3.5 cm inside its end
+        assert abs(abs(c.pose.p[1] - y) - (0.197 / 2 - 0.035)) < 1e-5
+    assert side_candidates(x, y, bottom + 0.05, bottom, 0.0, (0.05, 0.05), (0.0, 0.0)) == []
+    assert not hand_is_level(top_down(x, y, 1.3, 0.0))
+
+
+def test_a_side_held_object_is_put_down_level_as_it_was_held():
+    """The placer's release poses: an object held from the side (or by a leaning hand) is released with the
+    hand as it grasped (rolling a level hand over would turn the object upside down), leaning away from the
+    shoulder, short of the spot by how far ahead of the fingers the object was; a top-down hold is released
+    pointing down."""
+    from skills.approach import hand_is_level, level, top_down
+    from skills.grasping import hand_hold
+    from skills.perception_placing import release_poses
+
+    for up in (True, False):
+        tcp = level(1.0, 0.0, 1.0, 0.0, up=up)
+        held = hand_hold(tcp, np.array([1.03, 0.0, 0.95]))
+        assert abs(abs(held["tilt"]) - math.pi / 2) < 1e-3 and held["ahead"] == pytest.approx(0.03, abs=1e-4)
+        assert np.allclose(held["in_hand"], [0.03, 0.0, -0.05 if up else 0.05], atol=1e-4)
+        poses = release_poses(held, (2.0, 1.0, 0.8), 0.0, (2.0, 0.0))
+        assert len(poses) == 3
+        for p in poses:
+            m = p.to_transformation_matrix()
+            assert hand_is_level(p) and (m[2, 2] > 0.99 if up else m[2, 2] < -0.99)
+            assert m[:2, 0] @ np.array([0.0, 1.0]) > 0.9, "leaning away from the shoulder"
+            assert np.allclose(p.p[:2] + 0.03 * m[:2, 0], (2.0, 1.0), atol=1e-3) and p.p[2] == pytest.approx(0.8)
+    leaning = hand_hold(top_down(1.0, 0.0, 1.0, math.pi / 2, 0.45), np.array([1.0, 0.0, 0.9]))
+    assert leaning["tilt"] == pytest.approx(0.45, abs=1e-3)
+    again = release_poses(leaning, (2.0, 1.0, 0.8), 0.0, (0.0, 1.0))[0]
+    assert np.allclose(again.to_transformation_matrix()[:3, :3],
+                       top_down(0, 0, 0, math.pi / 2, 0.45).to_transformation_matrix()[:3, :3], atol=1e-4)
+    down = release_poses(hand_hold(top_down(1.0, 0.0, 1.0, 0.3), np.array([1.0, 0.0, 0.9])), (2.0, 1.0, 0.8),
+                         0.3, (2.0, 0.0))
+    assert all(not hand_is_level(p) and np.allclose(p.p, (2.0, 1.0, 0.8)) for p in down)
