@@ -30,6 +30,7 @@ from skills.approach import (
     lowest_point,
     stand_offs,
     standoff_plan,
+    top_down,
 )
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
@@ -228,12 +229,30 @@ def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, u
     return True
 
 
-def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> None:
-    """Bring the held object to the carry pose (at the nearest wrist half turn: `carry_arm_near`), slowly:
-    a straight joint-space move where it is free, else a planned one, else unchecked."""
+def carry_goal(robot: Robot, planner: ArmPlanner) -> np.ndarray:
+    """The arm configuration to carry the held object in: CARRY_ARM at the nearest wrist half turn
+    (`carry_arm_near`); for an object a leaning or level hand holds (`hand_hold`'s tilt), the hand where
+    CARRY_ARM puts it but leaning forward as it grasped, so the object stays upright (a box held from the side
+    and turned by CARRY_ARM slipped out)."""
     carry = carry_arm_near(robot.arm_qpos())
+    tilt = float(robot.cache.get("held_geometry", {}).get("tilt", 0.0))
+    if abs(tilt) <= 0.1:
+        return carry
+    at = planner.fk(carry).p
+    lean = robot.base_pose().yaw + (math.pi / 2 if tilt > 0 else -math.pi / 2)
+    q = planner.ik(top_down(float(at[0]), float(at[1]), float(at[2]), lean, tilt))
+    return carry if q is None else q
+
+
+def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
+    """Bring the held object to the carry pose (`carry_goal`), slowly: a straight joint-space move where it
+    is free, else a planned one, else unchecked. Returns how it went (for the detail)."""
+    carry = carry_goal(robot, planner)
+    how = "leaning" if np.abs(carry - carry_arm_near(robot.arm_qpos())).max() > 1e-6 else "carry pose"
     if not move_arm_to(robot, planner, carry, planning_time, use_attach=True, speed=CARRY_SPEED):
         robot.move_arm(carry, speed=0.6)
+        how += ", unchecked"
+    return how
 
 
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float):
@@ -288,7 +307,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         hold.attach(robot)
         size, offset = hold.carry_box(robot)
         planner.attach_box(size, offset)
-        to_carry_pose(robot, planner, planning_time)
+        detail["carry"] = to_carry_pose(robot, planner, planning_time)
         still = hold.still(robot)
         detail["held_after_carry"] = still
         if not still:

@@ -45,6 +45,9 @@ class DriveParams:
         return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
 
 
+TIGHT_RADIUS = 0.30  # metres the grid is grown by where the default one has no path (Fetch's base: 0.28)
+
+
 def wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -136,6 +139,19 @@ class GridPlanner:
             return None
         pts = [self.centre(c) for c in self.shortcut(cells)]
         return [start, *pts[1:-1], goal] if len(pts) > 1 else [start, goal]
+
+
+def route(plans: list[FloorPlan], start: tuple[float, float], goal: tuple[float, float],
+          clearance_weight: float = 2.0) -> tuple[list[tuple[float, float]] | None, FloorPlan]:
+    """The path on the first of `plans` that has one, and that plan (the last one when none has). The
+    default grid's margin is for turning in place anywhere; it closes a gap between two beds that the base
+    fits through, which a grid grown by less (TIGHT_RADIUS) leaves open."""
+    path = None
+    for plan in plans:
+        path = GridPlanner(plan, clearance_weight).plan_path(start, goal)
+        if path is not None:
+            return path, plan
+    return path, plans[-1]
 
 
 def path_cells_free(plan: FloorPlan, path: list[tuple[float, float]], skip_ends: float = 0.0) -> bool:
@@ -260,12 +276,11 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
     params = params or DriveParams()
     t0 = time.perf_counter()
     robot = robot_for(world)
-    plan = plan or floor_plan(world)
-    planner = GridPlanner(plan, params.clearance_weight)
     start = robot.base_pose()
-    path = planner.plan_path((start.x, start.y), (goal.x, goal.y))
-    t_plan = time.perf_counter() - t0
-    detail = {"navigator": navigator, "plan_s": round(t_plan, 4)}
+    plans = [plan] if plan is not None else [floor_plan(world), floor_plan(world, TIGHT_RADIUS)]
+    path, plan = route(plans, (start.x, start.y), (goal.x, goal.y), params.clearance_weight)
+    planner = GridPlanner(plan, params.clearance_weight)
+    detail: dict = {"navigator": navigator, "plan_s": round(time.perf_counter() - t0, 4)}
     if path is None:
         return SkillResult(False, "no path on the occupancy grid", detail)
     steps0 = robot.steps
@@ -277,6 +292,8 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
         detail["backed_out_m"] = round(backed, 3)
         start = robot.base_pose()
         path = planner.plan_path((start.x, start.y), (goal.x, goal.y)) or path
+    if plan is not plans[0]:
+        detail["tight_grid"] = True
     driver.follow(path, goal.yaw)
     end = robot.base_pose()
     err = math.hypot(end.x - goal.x, end.y - goal.y)
@@ -301,12 +318,14 @@ def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
                                   "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
 
 
-def floor_plan(world) -> FloorPlan:
-    """The world's floor plan, built once per World (it is pure geometry of the spec)."""
+def floor_plan(world, radius: float | None = None) -> FloorPlan:
+    """The world's floor plan (grown by `radius`, default the base radius with a turning margin), built once
+    per World and radius (it is pure geometry of the spec)."""
     robot = robot_for(world)
-    if robot.cache.get("floor_plan") is None:
-        robot.cache["floor_plan"] = FloorPlan(world.spec)
-    return robot.cache["floor_plan"]
+    key = "floor_plan" if radius is None else f"floor_plan_{radius}"
+    if robot.cache.get(key) is None:
+        robot.cache[key] = FloorPlan(world.spec) if radius is None else FloorPlan(world.spec, radius=radius)
+    return robot.cache[key]
 
 
 class PlanarNavigator:

@@ -30,11 +30,11 @@ from plugins.types import SkillResult
 from skills import perception
 from skills.approach import furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
-from skills.grasping import approach_entity, move_arm_to
+from skills.grasping import approach_entity, carry_goal, move_arm_to
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
-from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, carry_arm_near, robot_for
+from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
 
 DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)
 ABOVE = 0.10  # the hand comes down from this far above the release pose
@@ -164,12 +164,12 @@ class PerceptionPlacer:
         plane = perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, xy,
                                          max_z=float(expected[2]) + 0.04, prefer_z=float(expected[2]))
         if plane is None:
-            move_arm_to(robot, planner, carry_arm_near(robot.arm_qpos()), self.planning_time, use_attach=True)
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
         spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
         if not spots:
-            move_arm_to(robot, planner, carry_arm_near(robot.arm_qpos()), self.planning_time, use_attach=True)
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
         planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(points, plane, xy))
@@ -201,7 +201,7 @@ class PerceptionPlacer:
                 move_arm_to(robot, planner, CARRY_ARM, 0.3)
                 return SkillResult(seen, "" if seen else "the object is not seen on the surface after release",
                                    detail)
-        move_arm_to(robot, planner, carry_arm_near(robot.arm_qpos()), self.planning_time, use_attach=True)
+        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
         return None
 
     def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict) -> bool:

@@ -63,3 +63,33 @@ def test_teleport_navigator_sets_the_pose(fresh_world):
     assert res.success and res.detail["navigator"] == "teleport"
     end = world.base_pose()
     assert math.hypot(end.x - goal.x, end.y - goal.y) < 1e-3
+
+
+def test_a_gap_the_base_fits_through_is_taken_on_the_tight_grid():
+    """Two beds across a room with 0.65 m between them (Fetch's base is 0.56 m wide): the default grid's
+    turning margin closes the gap, so `route` plans on the tight grid, through the gap."""
+    import dataclasses
+
+    from skills.navigation import TIGHT_RADIUS, path_cells_free, route
+    from worlds.floorplan import FloorPlan
+    from worlds.generator import generate
+
+    spec = generate(3, "w3")
+    room = spec.rooms[0]
+    mid_x, mid_y = (room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2
+    gap, depth = 0.65, 0.6
+
+    def bed(rid, x0, x1):
+        return dataclasses.replace(spec.receptacles[0], id=rid, room=room.id, kind="bed", yaw=0.0,
+                                   position=((x0 + x1) / 2, mid_y, 0.0), dims=(x1 - x0, depth, 0.5))
+
+    beds = [bed("left", room.x0, mid_x - gap / 2), bed("right", mid_x + gap / 2, room.x1)]
+    walled = dataclasses.replace(spec, receptacles=beds, objects=[])
+    start, goal = (mid_x, mid_y - depth / 2 - 0.6), (mid_x, mid_y + depth / 2 + 0.6)
+    default, tight = FloorPlan(walled), FloorPlan(walled, radius=TIGHT_RADIUS)
+    assert default.is_free(*start) and default.is_free(*goal)
+    path, plan = route([default], start, goal)
+    assert path is None, "the default grid closes the gap"
+    path, plan = route([default, tight], start, goal)
+    assert path is not None and plan is tight and path_cells_free(tight, path)
+    assert any(abs(y - mid_y) < depth / 2 and abs(x - mid_x) < gap / 2 for x, y in path) or len(path) == 2
