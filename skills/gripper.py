@@ -4,4 +4,5 @@ Why a module of its own: episode selection (the orchestrator) skips instructions
 opening could span, and it must not pull in SAPIEN to learn one number.
 """
 
-MAX_OPENING = 0.097  # metres: widest object the fingers close around (0.1 m fully open)
+MAX_OPENING = 0.097  # metres: widest object the fingers close around
+FULLY_OPEN = 0.1  # metres between the fingers when open

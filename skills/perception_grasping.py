@@ -54,7 +54,7 @@ from skills.grasping import (
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import MAX_OPENING
+from skills.gripper import FULLY_OPEN, MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.robot import LOOK_ARM, Attachment, Robot, robot_for
@@ -64,7 +64,14 @@ MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's c
 SETTLE_STEPS = 5  # control steps the fingers get to close on a slid-out object before the hold is judged
 SLID = 0.008  # metres the fingers closed further since the lift: the object slid out of them
 SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (the cloud's extent is widened so)
+STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not close at all
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
+
+
+def looks_alike(size: tuple[float, float], other) -> bool:
+    """Whether two seen objects (height, longest horizontal extent) could be the same one, allowing for what
+    different views see of it."""
+    return all(abs(a - b) <= max(0.03, 0.35 * max(a, b)) for a, b in zip(size, other, strict=True))
 
 
 HIGH_HAND = 1.3  # metres: a hand pointing down at a grasp this high is at the edge of Fetch's workspace
@@ -112,15 +119,18 @@ class SeenHold:
         self.hand = hand_hold(tcp, centre.p)
 
     def check(self, robot: Robot) -> tuple[bool, dict]:
+        """The fingers stopped between closed and open: something is between them (fingers left wide open by
+        the closing command did not close on anything, however wide they stand)."""
         self.opening = robot.gripper_opening()
-        return self.opening > HELD_OPENING, {"finger_opening_m": round(self.opening, 4)}
+        return HELD_OPENING < self.opening < FULLY_OPEN - STUCK_OPEN, {"finger_opening_m": round(self.opening, 4)}
 
     def still(self, robot: Robot) -> bool:
         """After the carry move: the fingers, given a few steps to follow their closing command, still stand
-        apart about as far as when they closed on it (an object that slid out lets them close further)."""
+        apart about as far as when they closed on it (an object that slid out lets them close further; one
+        knocked out of the hand on the way can leave them forced wide open)."""
         robot.step(n=SETTLE_STEPS)
         opening = robot.gripper_opening()
-        return opening > HELD_OPENING and opening > self.opening - SLID
+        return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and abs(opening - self.opening) < SLID
 
     def attach(self, robot: Robot) -> None:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
@@ -272,6 +282,13 @@ class PerceptionGrasper:
                           "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(
                               found.centroid[:2] - expected[:2])), 3)}
         detail["width"] = round(min(g.width, g.length), 3)
+        size = (g.top - g.bottom, max(g.width, g.length))
+        first = detail.setdefault("first_seen", [round(v, 3) for v in size])
+        if not looks_alike(size, first):
+            # a retry after a slip: the object fell off (to the floor), and what is there now is another one
+            detail["reason"] = (f"what is seen there now ({size[0]:.2f} m high, {size[1]:.2f} m long) is not what "
+                                f"slipped ({first[0]:.2f}, {first[1]:.2f})")
+            return SkillResult(False, detail["reason"], detail)
         whole = g
         if min(g.width, g.length) > MAX_OPENING * SEEN_MARGIN:
             neck = perception.neck_grasp(cloud, support_z, MAX_OPENING)

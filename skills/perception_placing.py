@@ -106,6 +106,7 @@ class PerceptionPlacer:
         if not robot.held.kinematic and robot.gripper_opening() <= HELD_OPENING:
             return SkillResult(False, "the hand closed on nothing: the object was lost on the way", detail)
         held = robot.cache.get("held_geometry", DEFAULT_HELD)
+        detail["held"] = {k: round(v, 3) for k, v in held.items() if isinstance(v, float)}
         try:
             view = load_view(receptacle, world)
         except ViewError as exc:
