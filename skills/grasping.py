@@ -193,23 +193,26 @@ def held_geometry(robot: Robot, actor) -> dict:
     lo, hi = local_extents(actor)
     return {"below_tcp": float(robot.tcp_pose().p[2]) - lowest_point(actor),
             "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2]),
-            **hand_hold(robot.tcp_pose(), (actor.pose.sp * sapien.Pose((lo + hi) / 2)).p)}
+            **hand_hold(robot.tcp_pose(), actor.pose.sp * sapien.Pose((lo + hi) / 2))}
 
 
 def hand_hold(tcp: sapien.Pose, centre) -> dict:
     """How the hand held the object when it closed, for the placer to put it down the same way up: `tilt`
     (radians of the fingers from pointing straight down, signed as `approach.top_down`'s: a side grasp is
     +-pi/2; the fingers always close horizontally), `ahead` (metres from gripper_link to the object's centre,
-    horizontally, the way the fingers lean) and `in_hand` (the centre in gripper_link's frame)."""
+    horizontally, the way the fingers lean), and `in_hand` / `in_hand_q`: the object's frame (`centre`, a
+    pose: its box centre, its axes; or a point) in gripper_link's frame, where the planner carries its box."""
+    centre = centre if isinstance(centre, sapien.Pose) else sapien.Pose(np.asarray(centre, dtype=np.float64))
+    rel = tcp.inv() * centre
     m = tcp.to_transformation_matrix()
     gx, gy = m[:3, 0], m[:3, 1]
     cy = math.atan2(gy[1], gy[0])
     out = np.array([math.sin(cy), -math.cos(cy), 0.0])
     tilt = math.atan2(float(gx @ out), float(-gx[2]))
     lean = gx[:2] / max(float(np.linalg.norm(gx[:2])), 1e-9)
-    c = np.asarray(centre, dtype=np.float64)
+    c = np.asarray(centre.p, dtype=np.float64)
     return {"tilt": tilt, "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
-            "in_hand": [float(v) for v in (tcp.inv() * sapien.Pose(c)).p]}
+            "in_hand": [float(v) for v in rel.p], "in_hand_q": [float(v) for v in rel.q]}
 
 
 def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_attach: bool = False) -> bool:

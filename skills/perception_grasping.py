@@ -113,10 +113,12 @@ class SeenHold:
     def closed(self, robot: Robot) -> None:
         tcp = robot.tcp_pose()
         w = self.whole
-        centre = sapien.Pose([w.x, w.y, (w.top + w.bottom) / 2])
+        # the object's frame: its box centre, x along its principal axis, z up
+        centre = sapien.Pose([w.x, w.y, (w.top + w.bottom) / 2],
+                             [math.cos(w.major_yaw / 2), 0.0, 0.0, math.sin(w.major_yaw / 2)])
         self.offset = tcp.inv() * centre
         self.below_tcp = float(tcp.p[2]) - w.bottom
-        self.hand = hand_hold(tcp, centre.p)
+        self.hand = hand_hold(tcp, centre)
 
     def check(self, robot: Robot) -> tuple[bool, dict]:
         """The fingers stopped between closed and open: something is between them (fingers left wide open by
@@ -142,7 +144,9 @@ class SeenHold:
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         g = self.whole
-        return [max(g.width, 0.03), max(g.length, 0.03), max(g.top - g.bottom, 0.03)], self.offset
+        """The seen object's box in the hand: along its principal axis, across it, up (in the object's frame,
+        `offset` from gripper_link; not in the hand's axes, which point down or sideways)."""
+        return [max(g.length, 0.03), max(g.width, 0.03), max(g.top - g.bottom, 0.03)], self.offset
 
 
 LOOK_SPOTS = ((0.0, 0.5, 1.0), (-0.1, 0.45, 1.2), (0.1, -0.45, 1.1), (-0.15, 0.0, 1.35))  # base frame, metres

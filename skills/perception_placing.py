@@ -140,8 +140,8 @@ class PerceptionPlacer:
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         size = [2 * held["radius"], 2 * held["radius"], held["height"]]
-        if "in_hand" in held:  # where the object's centre was in the hand when it closed
-            box_offset = sapien.Pose(held["in_hand"])
+        if "in_hand" in held:  # the object's frame in the hand when it closed (its z axis up then)
+            box_offset = sapien.Pose(held["in_hand"], held.get("in_hand_q", [1.0, 0.0, 0.0, 0.0]))
         else:
             tcp = robot.tcp_pose()
             box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))

@@ -274,3 +274,31 @@ def test_a_side_held_object_is_put_down_level_as_it_was_held():
     down = release_poses(hand_hold(top_down(1.0, 0.0, 1.0, 0.3), np.array([1.0, 0.0, 0.9])), (2.0, 1.0, 0.8),
                          0.3, (2.0, 0.0))
     assert all(not hand_is_level(p) and np.allclose(p.p, (2.0, 1.0, 0.8)) for p in down)
+
+
+def test_the_planner_carries_the_seen_box_upright_whatever_the_hand_points():
+    """The box the planner carries for a held object (SeenHold.carry_box) stands as the object stood: 20 cm
+    tall along the world's z, whether the hand points down or grasped it from the side (the box was once
+    given in the hand's axes, which lay a tall object down in the planner, and carry moves dragged it
+    through the shelf it stood on)."""
+    from skills.approach import level, top_down
+    from skills.perception_grasping import SeenHold
+
+    class Hand:  # the one thing SeenHold.closed reads of the robot
+        def __init__(self, pose):
+            self.pose = pose
+
+        def tcp_pose(self):
+            return self.pose
+
+    seen = perception.CloudGrasp(1.0, 0.0, 0.4, 0.05, 0.1, 1.2, 1.0)
+    for pose in (top_down(1.0, 0.0, 1.17, 0.4 + math.pi / 2), level(0.97, 0.0, 1.1, 0.0)):
+        hold = SeenHold(seen)
+        hold.closed(Hand(pose))
+        size, offset = hold.carry_box(None)
+        box = pose * offset
+        m = box.to_transformation_matrix()[:3, :3]
+        extent = np.abs(m) @ np.asarray(size)  # the box's extent along the world axes
+        assert extent[2] == pytest.approx(0.2, abs=1e-4)
+        assert np.allclose(box.p, (1.0, 0.0, 1.1), atol=1e-4)
+        assert math.atan2(m[1, 0], m[0, 0]) == pytest.approx(0.4, abs=1e-4)  # along the object's axis
