@@ -193,6 +193,7 @@ def held_geometry(robot: Robot, actor) -> dict:
     lo, hi = local_extents(actor)
     return {"below_tcp": float(robot.tcp_pose().p[2]) - lowest_point(actor),
             "radius": 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])), "height": float(hi[2] - lo[2]),
+            "length": float(hi[0] - lo[0]), "width": float(hi[1] - lo[1]),
             **hand_hold(robot.tcp_pose(), actor.pose.sp * sapien.Pose((lo + hi) / 2))}
 
 
@@ -200,8 +201,9 @@ def hand_hold(tcp: sapien.Pose, centre) -> dict:
     """How the hand held the object when it closed, for the placer to put it down the same way up: `tilt`
     (radians of the fingers from pointing straight down, signed as `approach.top_down`'s: a side grasp is
     +-pi/2; the fingers always close horizontally), `ahead` (metres from gripper_link to the object's centre,
-    horizontally, the way the fingers lean), and `in_hand` / `in_hand_q`: the object's frame (`centre`, a
-    pose: its box centre, its axes; or a point) in gripper_link's frame, where the planner carries its box."""
+    horizontally, the way the fingers lean), `yaw_in_hand` (the object's x axis from the closing direction,
+    about the vertical), and `in_hand` / `in_hand_q`: the object's frame (`centre`, a pose: its box centre,
+    its axes; or a point) in gripper_link's frame, where the planner carries its box."""
     centre = centre if isinstance(centre, sapien.Pose) else sapien.Pose(np.asarray(centre, dtype=np.float64))
     rel = tcp.inv() * centre
     m = tcp.to_transformation_matrix()
@@ -211,7 +213,9 @@ def hand_hold(tcp: sapien.Pose, centre) -> dict:
     tilt = math.atan2(float(gx @ out), float(-gx[2]))
     lean = gx[:2] / max(float(np.linalg.norm(gx[:2])), 1e-9)
     c = np.asarray(centre.p, dtype=np.float64)
-    return {"tilt": tilt, "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
+    ox = centre.to_transformation_matrix()[:3, 0]
+    return {"tilt": tilt, "yaw_in_hand": math.remainder(math.atan2(ox[1], ox[0]) - cy, 2 * math.pi),
+            "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
             "in_hand": [float(v) for v in rel.p], "in_hand_q": [float(v) for v in rel.q]}
 
 

@@ -366,11 +366,14 @@ def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 
 
 
 def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,
-               clearance: float = 0.015, cell: float = 0.01,
-               edge_margin: float = 0.02) -> list[tuple[float, float, float]]:
-    """Spots (x, y, reach) on `plane` where a footprint of `radius` fits: every cell within radius + margin is
-    a seen plane cell, and no point stands more than `clearance` above the plane within radius + margin;
-    within `max_reach` of the shoulder; nearest the shoulder first."""
+               clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02,
+               footprint: tuple[float, float] | None = None,
+               yaws: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)) -> list[tuple]:
+    """Spots (x, y, reach, yaw) on `plane` where the held object fits: every cell within `edge_margin` of its
+    footprint is a seen plane cell, and no point stands more than `clearance` above the plane there; within
+    `max_reach` of the shoulder; nearest the shoulder first. The footprint is a disk of `radius` (yaw None),
+    or with `footprint` (length, width) that rectangle turned to the first of `yaws` (the object's long axis)
+    that fits: a phone 15 cm long fits a gap a 17 cm disk does not."""
     from scipy import ndimage
 
     lo = plane.xy.min(0) - 0.05
@@ -387,16 +390,40 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     inside = (ij >= 0).all(1) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
     blocked[ij[inside, 0], ij[inside, 1]] = True
     free = seen & ~blocked
-    r_cells = int(math.ceil((radius + edge_margin) / cell))
-    yy, xx = np.mgrid[-r_cells:r_cells + 1, -r_cells:r_cells + 1]
-    disk = xx ** 2 + yy ** 2 <= r_cells ** 2
-    fits = ndimage.binary_erosion(free, structure=disk, border_value=0)
-    ii, jj = np.nonzero(fits)
-    xy = lo + (np.stack([ii, jj], 1) + 0.5) * cell
+    if footprint is None:
+        shapes = [(None, _disk(radius + edge_margin, cell))]
+    else:
+        shapes = [(yaw, _rectangle(footprint[0] + 2 * edge_margin, footprint[1] + 2 * edge_margin, yaw, cell))
+                  for yaw in yaws]
+    best: dict[tuple[int, int], float | None] = {}
+    for yaw, structure in shapes:
+        fits = ndimage.binary_erosion(free, structure=structure, border_value=0)
+        for i, j in zip(*np.nonzero(fits), strict=True):
+            best.setdefault((int(i), int(j)), yaw)
+    if not best:
+        return []
+    cells = np.array(list(best))
+    xy = lo + (cells + 0.5) * cell
     reach = np.linalg.norm(xy - np.asarray(shoulder_xy)[:2], axis=1)
-    keep = reach <= max_reach
-    order = np.argsort(reach[keep])
-    return [(float(x), float(y), float(r)) for (x, y), r in zip(xy[keep][order], reach[keep][order], strict=True)]
+    keep = np.nonzero(reach <= max_reach)[0]
+    order = keep[np.argsort(reach[keep])]
+    found = list(best.values())
+    return [(float(xy[k, 0]), float(xy[k, 1]), float(reach[k]), found[k]) for k in order]
+
+
+def _disk(radius: float, cell: float) -> np.ndarray:
+    r = int(math.ceil(radius / cell))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    return xx ** 2 + yy ** 2 <= r ** 2
+
+
+def _rectangle(length: float, width: float, yaw: float, cell: float) -> np.ndarray:
+    """Grid cells (first index x, second y) covered by a length x width rectangle along `yaw`, centred."""
+    r = int(math.ceil(0.5 * math.hypot(length, width) / cell))
+    ii, jj = np.mgrid[-r:r + 1, -r:r + 1] * cell
+    a = ii * math.cos(yaw) + jj * math.sin(yaw)
+    b = -ii * math.sin(yaw) + jj * math.cos(yaw)
+    return (np.abs(a) <= length / 2 + cell / 2) & (np.abs(b) <= width / 2 + cell / 2)
 
 
 def spread(spots: list[tuple[float, float, float]], n: int, min_gap: float = 0.06) -> list[tuple[float, float, float]]:

@@ -140,7 +140,8 @@ class SeenHold:
         robot.held = Attachment("", actor, offset, kinematic=False)
         g = self.whole
         robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
-                                        "height": g.top - g.bottom, **self.hand}
+                                        "height": g.top - g.bottom, "length": g.length, "width": g.width,
+                                        **self.hand}
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         g = self.whole

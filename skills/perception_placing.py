@@ -167,7 +167,11 @@ class PerceptionPlacer:
         if plane is None:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
-        spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH)
+        # an object put down by a hand pointing down can be turned to fit (its footprint's rectangle); one held
+        # by a leaning hand faces the way the lean goes (its disk)
+        upright = abs(float(held.get("tilt", 0.0))) <= 0.1 and "length" in held and "yaw_in_hand" in held
+        spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH,
+                                      footprint=(held["length"], held["width"]) if upright else None)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
         if not spots:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
@@ -178,9 +182,9 @@ class PerceptionPlacer:
         yaw0 = closing_yaw(robot)
         if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hand gets to spots far out, not near the base
             spots = sorted(spots, key=lambda s: abs(s[2] - LEAN_REACH))
-        for k, (x, y, reach) in enumerate(perception.spread(spots, SPOTS)):
+        for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
-            for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot)):
+            for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw):
                 above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
                 traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
                 if traj is None:
@@ -224,16 +228,22 @@ class PerceptionPlacer:
         return int(near.sum()) >= 15
 
 
-def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float,
-                  shoulder: tuple[float, float]) -> list[sapien.Pose]:
+def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, shoulder: tuple[float, float],
+                  object_yaw: float | None = None) -> list[sapien.Pose]:
     """Hand poses that put the held object down upright at `spot` (x, y, and the hand's height), the hand as
-    it was when it grasped (`held["tilt"]`, skills/grasping.py `hand_hold`): pointing down, turned about the
-    vertical from the closing direction `yaw0`; or leaning (a side grasp: level) away from the shoulder
-    towards the spot (or a little to either side), short of it by how far the object's centre was ahead of
-    the fingers. A leaning hold put down pointing straight down would stand the object on its edge."""
+    it was when it grasped (`held["tilt"]`, skills/grasping.py `hand_hold`): pointing down, closing so that
+    the object's long axis lies along `object_yaw` (the way it fits the spot; of the two closing directions
+    the one nearer the hand's now, `yaw0`), or without one turned about the vertical from `yaw0`; or leaning
+    (a side grasp: level) away from the shoulder towards the spot (or a little to either side), short of it
+    by how far the object's centre was ahead of the fingers. A leaning hold put down pointing straight down
+    would stand the object on its edge."""
     x, y, z = spot
     tilt = float(held.get("tilt", 0.0))
     if abs(tilt) <= 0.1:
+        if object_yaw is not None and "yaw_in_hand" in held:
+            cy = object_yaw - float(held["yaw_in_hand"])
+            cy += math.pi * round((yaw0 - cy) / math.pi)  # the fingers are symmetric: a half turn is the same
+            return [top_down(x, y, z, cy)]
         return [top_down(x, y, z, yaw) for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2)]
     a0 = math.atan2(y - shoulder[1], x - shoulder[0])
     d = float(held.get("ahead", 0.0))

@@ -177,7 +177,7 @@ def test_support_plane_is_the_table_and_free_spots_avoid_objects():
     assert plane is not None and abs(plane.z - 0.7) < 0.005
     spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
     assert spots, "the table has room"
-    for x, y, _ in spots:
+    for x, y, *_ in spots:
         assert not (box[0] - 0.04 < x < box[2] + 0.04 and box[1] - 0.04 < y < box[3] + 0.04)
         assert 0.4 + 0.04 <= x <= 1.4 - 0.04 and abs(y) <= 0.6 - 0.04
     assert [s[2] for s in spots] == sorted(s[2] for s in spots)  # nearest the shoulder first
@@ -220,7 +220,7 @@ def test_a_plate_on_the_table_is_not_the_surface_the_image_shows():
     plane = perception.support_plane(pts, nrm, (0.9, 0.0), min_area=0.05, prefer_z=0.71)
     assert plane is not None and abs(plane.z - 0.7) < 0.005
     spots = perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=1.5)
-    assert spots and not any(0.75 - 0.04 < x < 1.01 + 0.04 and abs(y) < 0.13 + 0.04 for x, y, _ in spots)
+    assert spots and not any(0.75 - 0.04 < x < 1.01 + 0.04 and abs(y) < 0.13 + 0.04 for x, y, *_ in spots)
 
 
 def test_side_grasps_close_across_the_thin_side_at_mid_height():
@@ -302,3 +302,37 @@ def test_the_planner_carries_the_seen_box_upright_whatever_the_hand_points():
         assert extent[2] == pytest.approx(0.2, abs=1e-4)
         assert np.allclose(box.p, (1.0, 0.0, 1.1), atol=1e-4)
         assert math.atan2(m[1, 0], m[0, 0]) == pytest.approx(0.4, abs=1e-4)  # along the object's axis
+
+
+def test_a_long_object_fits_a_gap_its_disk_does_not():
+    """An 18 cm wide free strip between two low boxes on the table: a phone (15 x 7 cm) put down along the
+    strip fits, the disk around its footprint (8.3 cm radius) does not; the spot says which way it fits, and
+    the release turns the hand so that the phone lies that way."""
+    from skills.grasping import hand_hold
+    from skills.perception_placing import release_poses
+
+    walls = [(0.4, -0.6, 1.4, -0.09, 0.75), (0.4, 0.09, 1.4, 0.6, 0.75)]
+    pts, nrm, _ = _seen(walls)
+    plane = perception.support_plane(pts, nrm, (0.9, 0.0), prefer_z=0.7)
+    assert plane is not None and abs(plane.z - 0.7) < 0.005
+    radius = 0.5 * math.hypot(0.15, 0.07)
+    assert perception.free_spots(plane, pts, radius, (0.0, 0.0), 1.5) == []
+    spots = perception.free_spots(plane, pts, radius, (0.0, 0.0), 1.5, footprint=(0.15, 0.07))
+    assert spots and all(abs(y) < 0.02 and abs(math.remainder(yaw, math.pi)) < 0.01 for _, y, _, yaw in spots)
+    from skills.approach import top_down
+
+    # held across its long axis (the fingers close across the phone's width): the object's x axis lies a
+    # quarter turn from the closing direction
+    tcp = top_down(0.0, 0.0, 1.0, math.pi / 2)
+    phone = sapien_pose_with_yaw(0.0, 0.0, 0.95, 0.0)
+    held = {**hand_hold(tcp, phone), "length": 0.15, "width": 0.07}
+    x, y, _, yaw = spots[0]
+    (release,) = release_poses(held, (x, y, 0.8), 0.0, (0.0, 0.0), yaw)
+    closing = release.to_transformation_matrix()[:3, 1]
+    assert abs(closing[0]) < 1e-3, "the fingers close across the strip: the phone lies along it"
+
+
+def sapien_pose_with_yaw(x, y, z, yaw):
+    import sapien
+
+    return sapien.Pose([x, y, z], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
