@@ -45,6 +45,7 @@ STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach
 OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
 CARRY_SPEED = 0.5  # rad/s of the arm's move to the carry pose with the object in the hand
+CARRY_LEANS = (math.pi / 2, 2.0, 1.0, 0.0)  # radians from the base's heading a leaning carried hand may point
 UNREACHED = 2  # further stand-offs tried when the drive to one found no path
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
 
@@ -239,16 +240,21 @@ def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, u
 def carry_goal(robot: Robot, planner: ArmPlanner) -> np.ndarray:
     """The arm configuration to carry the held object in: CARRY_ARM at the nearest wrist half turn
     (`carry_arm_near`); for an object a leaning or level hand holds (`hand_hold`'s tilt), the hand where
-    CARRY_ARM puts it but leaning forward as it grasped, so the object stays upright (a box held from the side
-    and turned by CARRY_ARM slipped out)."""
+    CARRY_ARM puts it (in front of the head) but leaning as it grasped, so the object stays upright (a box
+    held from the side and turned by CARRY_ARM slipped out): pointing left across the body, where Fetch's
+    wrist gets to, else less far round."""
     carry = carry_arm_near(robot.arm_qpos())
     tilt = float(robot.cache.get("held_geometry", {}).get("tilt", 0.0))
     if abs(tilt) <= 0.1:
         return carry
     at = planner.fk(carry).p
-    lean = robot.base_pose().yaw + (math.pi / 2 if tilt > 0 else -math.pi / 2)
-    q = planner.ik(top_down(float(at[0]), float(at[1]), float(at[2]), lean, tilt))
-    return carry if q is None else q
+    yaw = robot.base_pose().yaw
+    for lean in CARRY_LEANS:  # the way the fingers point, from the base's heading; the first Fetch reaches
+        q = planner.ik(top_down(float(at[0]), float(at[1]), float(at[2]),
+                                yaw + lean + (math.pi / 2 if tilt > 0 else -math.pi / 2), tilt))
+        if q is not None:
+            return q
+    return carry
 
 
 def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:

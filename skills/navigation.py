@@ -45,6 +45,7 @@ class DriveParams:
         return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
 
 
+STUCK_STEPS = 25  # control steps a turn may make no progress before it goes the other way round
 TIGHT_RADIUS = 0.30  # metres the grid is grown by where the default one has no path (Fetch's base: 0.28)
 
 
@@ -190,11 +191,19 @@ class BaseDriver:
         # The yaw joint is continuous (unbounded): fix the absolute target once, so a half turn does not
         # dither between +pi and -pi.
         target = self.robot.base_pose().yaw + wrap(yaw - self.robot.base_pose().yaw)
-        used = 0
+        used, other_way = 0, False
+        best, best_at = math.inf, 0
         while used < budget:
             err = target - self.robot.base_pose().yaw
             if abs(err) < self.p.yaw_tol:
                 break
+            if abs(err) < best - 0.02:
+                best, best_at = abs(err), used
+            elif used - best_at > STUCK_STEPS and not other_way:
+                # blocked (the arm against a wall or a shelf): the other way round sweeps the other side
+                target -= math.copysign(2 * math.pi, err)
+                other_way, best, best_at = True, math.inf, used
+                continue
             w = float(np.clip(2.5 * err, -self.p.max_turn, self.p.max_turn))
             if abs(w) < 0.15:
                 w = math.copysign(0.15, err)

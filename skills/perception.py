@@ -365,13 +365,17 @@ def support_plane(points: np.ndarray, nrm: np.ndarray, near_xy, radius: float = 
     return best
 
 
+SPARE_ROOM = 0.05  # metres of free surface beyond a spot's footprint that make it a safe one
+
+
 def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,
                clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02,
                footprint: tuple[float, float] | None = None,
                yaws: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)) -> list[tuple]:
     """Spots (x, y, reach, yaw) on `plane` where the held object fits: every cell within `edge_margin` of its
     footprint is a seen plane cell, and no point stands more than `clearance` above the plane there; within
-    `max_reach` of the shoulder; nearest the shoulder first. The footprint is a disk of `radius` (yaw None),
+    `max_reach` of the shoulder; those with SPARE_ROOM more around them first, then nearest the shoulder first.
+    The footprint is a disk of `radius` (yaw None),
     or with `footprint` (length, width) that rectangle turned to the first of `yaws` (the object's long axis)
     that fits: a phone 15 cm long fits a gap a 17 cm disk does not."""
     from scipy import ndimage
@@ -395,6 +399,7 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     else:
         shapes = [(yaw, _rectangle(footprint[0] + 2 * edge_margin, footprint[1] + 2 * edge_margin, yaw, cell))
                   for yaw in yaws]
+    room = ndimage.distance_transform_edt(free) * cell  # metres to the nearest edge, unseen or occupied cell
     best: dict[tuple[int, int], float | None] = {}
     for yaw, structure in shapes:
         fits = ndimage.binary_erosion(free, structure=structure, border_value=0)
@@ -406,7 +411,10 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     xy = lo + (cells + 0.5) * cell
     reach = np.linalg.norm(xy - np.asarray(shoulder_xy)[:2], axis=1)
     keep = np.nonzero(reach <= max_reach)[0]
-    order = keep[np.argsort(reach[keep])]
+    # spots with room to spare around the object first (an object put down 2 cm from the front edge, where
+    # the nearest spots are, fell off it), then the rest; nearest the shoulder first within each
+    tight = room[cells[:, 0], cells[:, 1]] < radius + edge_margin + SPARE_ROOM
+    order = keep[np.lexsort((reach[keep], tight[keep]))]
     found = list(best.values())
     return [(float(xy[k, 0]), float(xy[k, 1]), float(reach[k]), found[k]) for k in order]
 

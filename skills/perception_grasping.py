@@ -128,11 +128,12 @@ class SeenHold:
 
     def still(self, robot: Robot) -> bool:
         """After the carry move: the fingers, given a few steps to follow their closing command, still stand
-        apart about as far as when they closed on it (an object that slid out lets them close further; one
-        knocked out of the hand on the way can leave them forced wide open)."""
+        apart at least about as far as when they closed on it (an object that slid out lets them close further;
+        one knocked out of the hand on the way can leave them forced wide open; one turned between them spans
+        them wider and is still held)."""
         robot.step(n=SETTLE_STEPS)
         opening = robot.gripper_opening()
-        return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and abs(opening - self.opening) < SLID
+        return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and opening > self.opening - SLID
 
     def attach(self, robot: Robot) -> None:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)

@@ -36,7 +36,10 @@ from skills.navigation import DriveParams
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
 
-DROP = 0.01  # object bottom this far above the plane when released (a dropped bar rolls)
+DROP = 0.01  # object bottom this far above the plane at the release pose (the hand goes on down to contact)
+GUARD = 0.03  # metres the hand may go on below the release pose until it meets the surface
+LAG = 0.01  # metres the hand may trail its commanded height before that counts as contact
+STEP_DOWN = 0.003  # metres per control step the hand is lowered at
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
@@ -191,8 +194,7 @@ class PerceptionPlacer:
                     detail["reason"] = f"no path above a free spot ({planner.last_status})"
                     continue
                 robot.follow(traj)
-                down = planner.plan_pose(release, rrt=False)
-                robot.follow(down if down is not None else np.array([robot.arm_target]), settle=10, tol=0.01)
+                detail["lowered_past_m"] = lower_until_contact(robot, planner, release)
                 detail.update(spot=[round(x, 3), round(y, 3), k], reach=round(reach, 3),
                               release_error_m=round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4))
                 robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
@@ -200,6 +202,7 @@ class PerceptionPlacer:
                 robot.cache.pop("held_geometry", None)
                 detail["released"] = True
                 up = planner.plan_pose(above, rrt=False)
+                detail["hand_up"] = up is not None
                 robot.follow(up if up is not None else np.array([robot.arm_target]))
                 seen = self._seen_at(world, robot, planner, plane, (x, y), held)
                 detail["seen_on_surface"] = seen
@@ -212,7 +215,12 @@ class PerceptionPlacer:
     def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict) -> bool:
         """Look at the spot: enough points standing on the plane there (the object, released)."""
         robot.step(n=10)  # let it settle
-        planner.set_scene(world, spot, objects=False)
+        # what was just put down is where the arm must not go now (a move to the look pose swept a candle
+        # off a nightstand)
+        r, h = held["radius"], held["height"]
+        planner.set_scene(world, spot, objects=False,
+                          seen=[("placed", [2 * r + 0.02, 2 * r + 0.02, h + 0.02],
+                                 sapien.Pose([spot[0], spot[1], plane.z + h / 2 + 0.01]))])
         if arm_out_of_view(robot, planner, 0.5):
             # the hand stayed over the spot, and the robot's view of itself (camera.drop_self) would hide
             # what stands just below it: up and out of the way first
@@ -226,6 +234,34 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float:
+    """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
+    resistance: the hand lags LAG behind the height its joints were commanded to (the object, or the finger
+    tips, on the surface), as a robot feels contact through its joint efforts. How far the held object's
+    bottom hangs below the hand is only known from the grasp, so the release pose alone leaves it dropped
+    or pressed in by a few centimetres: a tall bottle dropped 3 cm topples. Returns how far below the
+    release pose the hand stopped (negative: above it)."""
+    path = planner.plan_pose(sapien.Pose(release.p - np.array([0.0, 0.0, GUARD]), release.q), rrt=False)
+    if path is None:
+        path = planner.plan_pose(release, rrt=False)
+        if path is None:
+            return round(float(release.p[2] - robot.tcp_pose().p[2]), 4)
+    # slowly (STEP_DOWN per control step): at the planner's pace the hand trails its command by 4 cm anyway
+    start, goal = robot.arm_qpos(), np.asarray(path[-1])
+    drop = float(robot.tcp_pose().p[2] - planner.fk(goal).p[2])
+    lagging = 0
+    for t in np.linspace(0.0, 1.0, max(2, int(math.ceil(abs(drop) / STEP_DOWN)) + 1))[1:]:
+        q = start + (goal - start) * t
+        robot.follow([q], settle=0)
+        lagging = lagging + 1 if robot.tcp_pose().p[2] - planner.fk(q).p[2] > LAG else 0
+        if lagging >= 2:
+            robot.follow([robot.arm_qpos()], settle=0)  # hold where it stopped, not pressing on
+            break
+    else:
+        robot.follow([], settle=10, tol=0.01)
+    return round(float(release.p[2] - robot.tcp_pose().p[2]), 4)
 
 
 def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, shoulder: tuple[float, float],

@@ -180,7 +180,13 @@ def test_support_plane_is_the_table_and_free_spots_avoid_objects():
     for x, y, *_ in spots:
         assert not (box[0] - 0.04 < x < box[2] + 0.04 and box[1] - 0.04 < y < box[3] + 0.04)
         assert 0.4 + 0.04 <= x <= 1.4 - 0.04 and abs(y) <= 0.6 - 0.04
-    assert [s[2] for s in spots] == sorted(s[2] for s in spots)  # nearest the shoulder first
+    # spots with room to spare first (away from the table's edges and the box), nearest the shoulder first
+    x, y, *_ = spots[0]
+    spare = 0.04 + 0.02 + perception.SPARE_ROOM - 0.015
+    assert x - 0.4 >= spare and 1.4 - x >= spare and 0.6 - abs(y) >= spare
+    assert not (box[0] - spare < x < box[2] + spare and box[1] - spare < y < box[3] + spare)
+    near = min(spots, key=lambda s: s[2])
+    assert near[2] < spots[0][2], "the nearest spot is at the front edge: not the first"
     assert perception.free_spots(plane, pts, radius=0.04, shoulder_xy=(0.0, 0.0), max_reach=0.3) == []
     picked = perception.spread(spots, 3)
     assert len(picked) == 3 and all(math.dist(a[:2], b[:2]) >= 0.06 for a in picked for b in picked if a is not b)
