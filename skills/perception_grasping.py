@@ -65,13 +65,15 @@ SETTLE_STEPS = 5  # control steps the fingers get to close on a slid-out object 
 SLID = 0.008  # metres the fingers closed further since the lift: the object slid out of them
 SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (the cloud's extent is widened so)
 STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not close at all
+RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object is looked for
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
-def looks_alike(size: tuple[float, float], other) -> bool:
-    """Whether two seen objects (height, longest horizontal extent) could be the same one, allowing for what
-    different views see of it."""
-    return all(abs(a - b) <= max(0.03, 0.35 * max(a, b)) for a, b in zip(size, other, strict=True))
+def looks_alike(size: tuple[float, float], first) -> bool:
+    """Whether an object seen now (height, longest horizontal extent) could be the one first seen as `first`,
+    allowing for what different views see of it: not larger than it. It may look smaller: the first look can
+    merge an object with what stands behind it (a 9 cm toy seen 33 cm high), never the other way round."""
+    return all(a - b <= max(0.03, 0.35 * b) for a, b in zip(size, first, strict=True))
 
 
 HIGH_HAND = 1.3  # metres: a hand pointing down at a grasp this high is at the edge of Fetch's workspace
@@ -206,13 +208,13 @@ class PerceptionGrasper:
             detail["image_segment"] = "none cut out: the pointed surface point"
         return point
 
-    def _raised(self, view, labels: np.ndarray, expected: np.ndarray):
+    def _raised(self, view, labels: np.ndarray, expected: np.ndarray, match: float):
         """(segment, labels) of what rises above the support plane near `expected`, or (None, labels)."""
         plane = perception.support_plane(view.points, view.normals, expected, radius=0.5, min_area=0.03,
                                          max_z=float(expected[2]) + 0.05)
         if plane is None:
             return None, labels
-        got = perception.raised_segment(view.points, labels, plane.z, expected, self.match_distance)
+        got = perception.raised_segment(view.points, labels, plane.z, expected, match)
         return got if got is not None else (None, labels)
 
     def grasp(self, world, target: Sighting) -> SkillResult:
@@ -251,7 +253,11 @@ class PerceptionGrasper:
                 # anew (it may have fallen back on its support) and grasped again.
                 detail.setdefault("retried", []).append(detail.pop("reason", ""))
                 detail.pop("candidate")
-                result = self._at_standoff(world, robot, planner, expected, detail)
+                # around where it was grasped (where it was seen, not where the image showed it), farther out:
+                # a dropped object topples or rolls; `looks_alike` keeps a neighbour from being taken instead
+                cx, cy = detail["seen"]["centre"]
+                there = np.array([cx, cy, float(expected[2])])
+                result = self._at_standoff(world, robot, planner, there, detail, RETRY_DISTANCE)
             if isinstance(result, SkillResult) and not result.success and "candidate" not in detail:
                 result = None if choice + 1 < STANDOFF_TRIES else result
             if result is not None or "candidate" in detail:
@@ -262,7 +268,9 @@ class PerceptionGrasper:
             return SkillResult(False, detail.get("reason", "no grasp"), detail)
         return SkillResult(result.success, result.reason, detail)
 
-    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict):
+    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
+                     match_distance: float | None = None):
+        match = match_distance or self.match_distance
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         why = arm_out_of_view(robot, planner, self.planning_time)
@@ -271,13 +279,14 @@ class PerceptionGrasper:
         view = look_at(robot, expected)
         labels = view.labels(self.segmenter)
         objects = view.object_segments(labels)
-        found = perception.nearest_segment(objects, expected, self.match_distance)
+        found = perception.nearest_segment(objects, expected, match)
         detail["seen_objects"] = len(objects)
         if found is None:
-            found, labels = self._raised(view, labels, expected)
+            found, labels = self._raised(view, labels, expected, match)
             detail["seen_by_height"] = found is not None
         if found is None:
-            detail["reason"] = f"no object seen within {self.match_distance} m of where the image shows it"
+            detail["reason"] = f"no object seen within {match} m of where the image shows it" if match_distance \
+                is None else f"the object that slipped is not seen within {match} m of where it was"
             return SkillResult(False, detail["reason"], detail)
         support_z = perception.support_below(found, view.points, view.normals, labels)
         pieces = perception.segments(labels, view.points, 3)

@@ -342,3 +342,15 @@ def sapien_pose_with_yaw(x, y, z, yaw):
     import sapien
 
     return sapien.Pose([x, y, z], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def test_a_retry_takes_only_what_could_be_the_object_that_slipped():
+    """After a slip the grasper looks again around where it grasped; what it finds there must not be larger
+    than what it first saw (a neighbour, once the target fell to the floor), and may be smaller (the first
+    look merged a 9 cm toy with what stood behind it)."""
+    from skills.perception_grasping import looks_alike
+
+    assert looks_alike((0.09, 0.04), (0.33, 0.24))
+    assert looks_alike((0.05, 0.11), (0.04, 0.10))
+    assert not looks_alike((0.18, 0.14), (0.04, 0.10))
+    assert not looks_alike((0.04, 0.30), (0.04, 0.10))
