@@ -258,6 +258,9 @@ class PerceptionGrasper:
                 cx, cy = detail["seen"]["centre"]
                 there = np.array([cx, cy, float(expected[2])])
                 result = self._at_standoff(world, robot, planner, there, detail, RETRY_DISTANCE)
+            detail.setdefault("standoffs_tried", []).append(
+                {"side": detail["standoff"]["side"], "reach": detail["standoff"]["reach"],
+                 "reason": detail.get("reason", "") if result is None or not result.success else ""})
             if isinstance(result, SkillResult) and not result.success and "candidate" not in detail:
                 result = None if choice + 1 < STANDOFF_TRIES else result
             if result is not None or "candidate" in detail:
