@@ -180,14 +180,7 @@ class PerceptionPlacer:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
-        boxes = above_plane_boxes(points, plane, xy)
-        planner.set_scene(world, xy, objects=False, seen=boxes)
-        # what the arm stands in now is the arm itself, seen past the self-filter's margin (every plan from a
-        # start in collision fails): not an obstacle
-        inside = {name for pair in planner.in_collision() for name in pair if name.startswith("above")}
-        if inside:
-            detail["own_arm_boxes"] = len(inside)
-            planner.set_scene(world, xy, objects=False, seen=[b for b in boxes if b[0] not in inside])
+        planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(points, plane, xy))
         planner.attach_box(size, box_offset)
         yaw0 = closing_yaw(robot)
         if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hand gets to spots far out, not near the base
