@@ -83,10 +83,15 @@ def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float,
     return fail
 
 
+def _navigator(robot: Robot, drive_params: DriveParams | None):
+    """How the base moves from here: the navigator that ran last (`Robot.approach`), else driving."""
+    return robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+
+
 def _drive_to_standoff(world, robot: Robot, best, detail: dict, drive_params: DriveParams | None):
     detail["standoff"] = {"side": best.side, "pose": [round(best.pose.x, 3), round(best.pose.y, 3),
                                                       round(best.pose.yaw, 3)], "reach": round(best.reach, 3)}
-    go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
+    go = _navigator(robot, drive_params)
     # First to a point LEAD metres further out, turning there in open floor to face the target, then straight
     # in: a base turning on the spot at the stand-off would sweep the carried arm over the furniture.
     pose = best.pose
@@ -147,8 +152,7 @@ def unfold_clear(world, robot: Robot, planner: ArmPlanner, detail: dict,
                                                                               math.sin(yaw / 2)]))
                 if not touched:
                     if r or turn:
-                        go = robot.approach or (lambda w, pose: drive(w, pose, drive_params))
-                        res = go(world, Pose2D(x, y, math.remainder(yaw, 2 * math.pi)))
+                        res = _navigator(robot, drive_params)(world, Pose2D(x, y, math.remainder(yaw, 2 * math.pi)))
                         detail["unfold_from"] = {"moved_m": r, "turned_rad": turn, "ok": res.success}
                     robot.unfold()
                     return

@@ -237,24 +237,23 @@ class ArmPlanner:
     def miss(self, arm_q: np.ndarray, pose: sapien.Pose) -> float:
         """Distance (m, plus 0.1 m per radian of rotation) between gripper_link at arm configuration `arm_q`
         and `pose`, by the planner's own kinematics."""
-        full = self._sync()
-        full[self.planner.move_group_joint_indices] = arm_q
-        model = self.planner.pinocchio_model
-        model.compute_forward_kinematics(full)
-        got = model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])
+        got = self._fk_base(arm_q)
         want = self.planner.transform_goal_to_wrt_base(np.concatenate([pose.p, pose.q]))
         dot = min(1.0, abs(float(np.dot(got[3:], want[3:]))))
         return float(np.linalg.norm(got[:3] - want[:3])) + 0.1 * 2 * math.acos(dot)
 
-    def fk(self, arm_q: np.ndarray) -> sapien.Pose:
-        """gripper_link's world pose at arm configuration `arm_q`, by the planner's kinematics."""
+    def _fk_base(self, arm_q: np.ndarray) -> np.ndarray:
+        """gripper_link's pose (xyz, wxyz) in the base frame at arm configuration `arm_q`."""
         full = self._sync()
         full[self.planner.move_group_joint_indices] = arm_q
         model = self.planner.pinocchio_model
         model.compute_forward_kinematics(full)
-        got = model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])  # in the base frame
-        base = self.robot.base_link_pose()
-        return base * sapien.Pose(got[:3], got[3:])
+        return model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])
+
+    def fk(self, arm_q: np.ndarray) -> sapien.Pose:
+        """gripper_link's world pose at arm configuration `arm_q`, by the planner's kinematics."""
+        got = self._fk_base(arm_q)
+        return self.robot.base_link_pose() * sapien.Pose(got[:3], got[3:])
 
     def straight(self, goal: np.ndarray, use_attach: bool = False, speed: float = PLAN_SPEED * 0.6,
                  check_every: float = 0.05) -> np.ndarray | None:

@@ -288,7 +288,6 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
     start = robot.base_pose()
     plans = [plan] if plan is not None else [floor_plan(world), floor_plan(world, TIGHT_RADIUS)]
     path, plan = route(plans, (start.x, start.y), (goal.x, goal.y), params.clearance_weight)
-    planner = GridPlanner(plan, params.clearance_weight)
     detail: dict = {"navigator": navigator, "plan_s": round(time.perf_counter() - t0, 4)}
     if path is None:
         return SkillResult(False, "no path on the occupancy grid", detail)
@@ -300,7 +299,7 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
         backed = driver.back_out(lambda p: plan.is_free(p.x, p.y))
         detail["backed_out_m"] = round(backed, 3)
         start = robot.base_pose()
-        path = planner.plan_path((start.x, start.y), (goal.x, goal.y)) or path
+        path = GridPlanner(plan, params.clearance_weight).plan_path((start.x, start.y), (goal.x, goal.y)) or path
     if plan is not plans[0]:
         detail["tight_grid"] = True
     driver.follow(path, goal.yaw)

@@ -375,9 +375,9 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     """Spots (x, y, reach, yaw) on `plane` where the held object fits: every cell within `edge_margin` of its
     footprint is a seen plane cell, and no point stands more than `clearance` above the plane there; within
     `max_reach` of the shoulder; those with SPARE_ROOM more around them first, then nearest the shoulder first.
-    The footprint is a disk of `radius` (yaw None),
-    or with `footprint` (length, width) that rectangle turned to the first of `yaws` (the object's long axis)
-    that fits: a phone 15 cm long fits a gap a 17 cm disk does not."""
+    The footprint is a disk of `radius` (yaw None), or with `footprint` (length, width) that rectangle turned
+    to the first of `yaws` (the object's long axis) that fits: a phone 15 cm long fits a gap a 17 cm disk
+    does not."""
     from scipy import ndimage
 
     lo = plane.xy.min(0) - 0.05
