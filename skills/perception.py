@@ -102,19 +102,56 @@ def segments(labels: np.ndarray, points: np.ndarray, min_pixels: int = 1) -> lis
     return out
 
 
-def support_below(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> float | None:
-    """Height of the horizontal surface the segment stands on: the median z of upward-facing points of other
-    segments within SUPPORT_RING of its footprint and at most 3 cm above its bottom; None when there is none."""
+def _support_pixels(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Mask of the upward-facing pixels of other segments within SUPPORT_RING of the segment's footprint and at
+    most 3 cm above its bottom (8 cm below at most): what it stands on."""
     lo, hi = seg.points[:, :2].min(0) - SUPPORT_RING, seg.points[:, :2].max(0) + SUPPORT_RING
     bottom = float(np.percentile(seg.points[:, 2], 2))
     with np.errstate(invalid="ignore"):
-        near = ((labels != seg.label) & (nrm[..., 2] > UP) & np.isfinite(points).all(-1)
+        return ((labels != seg.label) & (nrm[..., 2] > UP) & np.isfinite(points).all(-1)
                 & (points[..., 0] >= lo[0]) & (points[..., 0] <= hi[0])
                 & (points[..., 1] >= lo[1]) & (points[..., 1] <= hi[1])
                 & (points[..., 2] < bottom + 0.03) & (points[..., 2] > bottom - 0.08) & (points[..., 2] > FLOOR_Z))
+
+
+def support_below(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray) -> float | None:
+    """Height of the horizontal surface the segment stands on: the median z of `_support_pixels`; None when
+    there is none."""
+    near = _support_pixels(seg, points, nrm, labels)
     if near.sum() < 5:
         return None
     return float(np.median(points[near][:, 2]))
+
+
+PART_MAX_EXTENT = 0.25  # metres: a piece under a segment no larger than this can be the same object's body
+PART_MIN_HEIGHT = 0.04  # metres: ... and no flatter (a plate or a book under an object is another object)
+
+
+def with_its_body(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.ndarray,
+                  pieces: list[Segment]) -> tuple[Segment, np.ndarray]:
+    """The segment with the pieces it stands on that are the same object's lower part: a spray bottle's trigger
+    head (another colour) "stands" on its body's top, and alone it is a 5 cm object on a 17 cm high support.
+    A piece is taken when most of the seed's support pixels are its own, it is hand-sized and not flat
+    (PART_MAX_EXTENT, PART_MIN_HEIGHT), and it stands on a support of its own (a table): a piece of furniture
+    does not. Returns the merged segment (the seed's label) and the labels with the piece relabelled so."""
+    by_label = {s.label: s for s in pieces}
+    for _ in range(3):
+        under = labels[_support_pixels(seg, points, nrm, labels)]
+        if len(under) < 5:
+            break
+        values, counts = np.unique(under, return_counts=True)
+        piece = by_label.get(int(values[np.argmax(counts)]))
+        if piece is None or piece.extent > PART_MAX_EXTENT or piece.height < PART_MIN_HEIGHT:
+            break
+        if support_below(piece, points, nrm, labels) is None:
+            break
+        labels = np.where(labels == piece.label, seg.label, labels)
+        pts = np.concatenate([seg.points, piece.points])
+        n = seg.pixels + piece.pixels
+        centre = ((seg.pixel_centre[0] * seg.pixels + piece.pixel_centre[0] * piece.pixels) / n,
+                  (seg.pixel_centre[1] * seg.pixels + piece.pixel_centre[1] * piece.pixels) / n)
+        seg = Segment(seg.label, n, pts, pts.mean(0), centre)
+    return seg, labels
 
 
 OBJECT_MIN_RISE = 0.008  # metres: an object's top stands this far above its support (a patch of texture does not)
@@ -251,6 +288,16 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
     return cloud
 
 
+def top_of(z: np.ndarray) -> float:
+    """An object's top: its TOP_POINTS-th highest point (or 0.2 % of them), not a percentile: a trigger head
+    or a knob on top is a few percent of the points and the palm must stop above it."""
+    k = min(len(z), max(TOP_POINTS, len(z) // 500))
+    return float(np.partition(z, len(z) - k)[len(z) - k])
+
+
+TOP_POINTS = 5
+
+
 @dataclass(frozen=True)
 class CloudGrasp:
     """A top-down grasp read off an object's cloud: centre of its footprint, yaw of its principal (long) axis,
@@ -284,7 +331,7 @@ def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp
     a_lo, a_hi = np.percentile(a, [2, 98])
     b_lo, b_hi = np.percentile(b, [2, 98])
     centre = mean + major * (a_lo + a_hi) / 2 + minor * (b_lo + b_hi) / 2
-    top = float(np.percentile(cloud[:, 2], 98))
+    top = top_of(cloud[:, 2])
     lid = xy[cloud[:, 2] > top - 0.012]
     if len(lid) >= 20 and top - float(np.percentile(cloud[:, 2], 2)) > 0.04:
         # an upright object: its top face spans the whole footprint, unlike the sides one view sees
@@ -305,7 +352,7 @@ def neck_grasp(cloud: np.ndarray, support_z: float | None, max_width: float) -> 
     the deepest slice from the top, at least NECK_DEPTH deep, that the fingers span; its `bottom` is the
     slice's lower edge, so the finger tips stop above the wider part. None when there is no such slice."""
     z = cloud[:, 2]
-    top = float(np.percentile(z, 98))
+    top = top_of(z)
     floor = float(support_z) if support_z is not None else float(np.percentile(z, 1))
     best, narrowest = None, math.inf
     depth = NECK_STEP

@@ -291,8 +291,11 @@ class PerceptionGrasper:
             detail["reason"] = f"no object seen within {match} m of where the image shows it" if match_distance \
                 is None else f"the object that slipped is not seen within {match} m of where it was"
             return SkillResult(False, detail["reason"], detail)
-        support_z = perception.support_below(found, view.points, view.normals, labels)
         pieces = perception.segments(labels, view.points, 3)
+        merged, labels = perception.with_its_body(found, view.points, view.normals, labels, pieces)
+        if merged is not found:
+            found, pieces = merged, perception.segments(labels, view.points, 3)
+        support_z = perception.support_below(found, view.points, view.normals, labels)
         cloud = perception.grow_cloud(found, pieces, support_z)
         g = perception.cloud_grasp(cloud, support_z)
         detail["seen"] = {"pixels": found.pixels, "points": len(cloud), "centre": [round(g.x, 3), round(g.y, 3)],

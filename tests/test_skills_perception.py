@@ -23,7 +23,8 @@ def _pitched_camera(pitch: float, at=(0.0, 0.0, 1.4)) -> tuple[float, ...]:
 
 def _render(pose, boxes, table_z=0.7, h=128, w=128):
     """Ray-cast depth of a floor, a table top (z = table_z, x in [0.4, 1.4], |y| < 0.6) and axis-aligned
-    boxes ((x0, y0, x1, y1, z1) standing on the table), plus each pixel's label (1 table, 2.. boxes)."""
+    boxes ((x0, y0, x1, y1, z1) standing on the table, or (..., z1, z0) from z0 up), plus each pixel's label
+    (1 table, 2.. boxes)."""
     rot = perception.quat_to_matrix(pose[3:])
     origin = np.asarray(pose[:3])
     u = (np.arange(w) - K[0, 2]) / K[0, 0]
@@ -44,8 +45,8 @@ def _render(pose, boxes, table_z=0.7, h=128, w=128):
 
     slab((-5, -5, -1), (5, 5, 0.0), 0)
     slab((0.4, -0.6, table_z - 0.04), (1.4, 0.6, table_z), 1)
-    for k, (x0, y0, x1, y1, z1) in enumerate(boxes):
-        slab((x0, y0, table_z), (x1, y1, z1), 2 + k)
+    for k, (x0, y0, x1, y1, z1, *z0) in enumerate(boxes):
+        slab((x0, y0, z0[0] if z0 else table_z), (x1, y1, z1), 2 + k)
     depth = best  # t along a ray whose forward component is 1: the depth along the optical axis
     return np.where(np.isfinite(depth), depth, 0.0), label
 
@@ -354,3 +355,25 @@ def test_a_retry_takes_only_what_could_be_the_object_that_slipped():
     assert looks_alike((0.05, 0.11), (0.04, 0.10))
     assert not looks_alike((0.18, 0.14), (0.04, 0.10))
     assert not looks_alike((0.04, 0.30), (0.04, 0.10))
+
+
+def test_a_head_of_another_colour_is_grasped_with_the_body_it_stands_on():
+    """A spray bottle: a 7 cm body 17 cm high, its trigger head (another segment) on top. Alone the head
+    "stands" on the body's top; with its body it stands on the table. A cube on a flat book stays alone."""
+    body, head = (0.9, -0.035, 0.97, 0.035, 0.87), (0.92, -0.015, 0.95, 0.015, 0.895, 0.87)
+    pts, nrm, label = _seen([body, head])
+    segs = perception.segments(label, pts, 3)
+    top = next(s for s in segs if s.label == 3)
+    assert perception.support_below(top, pts, nrm, label) == pytest.approx(0.87, abs=0.005)  # the premise
+    whole, merged = perception.with_its_body(top, pts, nrm, label, segs)
+    assert whole.label == 3 and whole.pixels == (label >= 2).sum() and not (merged == 2).any()
+    support = perception.support_below(whole, pts, nrm, merged)
+    assert support == pytest.approx(0.7, abs=0.005)
+    g = perception.cloud_grasp(whole.points, support)
+    assert g.top == pytest.approx(0.895, abs=0.005) and g.bottom == pytest.approx(0.7)
+    assert abs(g.x - 0.935) < 0.01 and abs(g.y) < 0.01
+    book, cube = (0.85, -0.1, 1.05, 0.1, 0.73), (0.93, -0.03, 0.99, 0.03, 0.79, 0.73)
+    pts, nrm, label = _seen([book, cube])
+    segs = perception.segments(label, pts, 3)
+    alone = next(s for s in segs if s.label == 3)
+    assert perception.with_its_body(alone, pts, nrm, label, segs)[0] is alone
