@@ -36,7 +36,15 @@ from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.oracle import sighted_entity
-from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
+from skills.robot import (
+    CARRY_ARM,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    Robot,
+    carry_arm_near,
+    robot_for,
+    unfold_path,
+)
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
@@ -247,8 +255,11 @@ def carry_goal(robot: Robot, planner: ArmPlanner) -> np.ndarray:
     CARRY_ARM puts it (in front of the head) but leaning as it grasped, so the object stays upright (a box
     held from the side and turned by CARRY_ARM slipped out): pointing left across the body, where Fetch's
     wrist gets to, else less far round."""
+    held = robot.cache.get("held_geometry", {})
+    if "carry_arm" in held:  # where `to_carry_pose` brought it with the hand pointing down
+        return np.asarray(held["carry_arm"], dtype=np.float64)
     carry = carry_arm_near(robot.arm_qpos())
-    tilt = float(robot.cache.get("held_geometry", {}).get("tilt", 0.0))
+    tilt = float(held.get("tilt", 0.0))
     if abs(tilt) <= 0.1:
         return carry
     at = planner.fk(carry).p
@@ -261,9 +272,52 @@ def carry_goal(robot: Robot, planner: ArmPlanner) -> np.ndarray:
     return carry
 
 
+HAND_DOWN = 0.7  # cosine: a hand pointing within 45 degrees of straight down
+
+
+def hand_stays_down(planner: ArmPlanner, path: np.ndarray, samples: int = 12) -> bool:
+    """Whether the fingers point down (within 45 degrees) all along `path` (arm configurations)."""
+    for k in np.linspace(0, len(path) - 1, min(samples, len(path))).astype(int):
+        if -float(planner.fk(path[k]).to_transformation_matrix()[2, 0]) < HAND_DOWN:
+            return False
+    return True
+
+
+# Hand positions (ahead of the base centre, to its left, height; metres) tried for carrying an object held by
+# a hand pointing down without turning it over: CARRY_ARM's hand is 0.28 m ahead at 1.2 m, and on the grasp's
+# elbow branch the arm reaches hand-down poses a little further out (measured on a replayed episode).
+DOWN_CARRY_SPOTS = ((0.30, 0.0, 1.25), (0.30, 0.0, 1.15), (0.35, 0.0, 1.2), (0.35, 0.15, 1.15),
+                    (0.35, -0.15, 1.15), (0.35, 0.0, 1.1), (0.30, 0.15, 1.2))
+CARRY_REACH = 0.38  # metres from the base centre the carrying arm may reach (CARRY_ARM's elbow: 0.32)
+
+
 def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
     """Bring the held object to the carry pose (`carry_goal`), slowly: a straight joint-space move where it
-    is free, else a planned one, else unchecked. Returns how it went (for the detail)."""
+    is free, else a planned one, else unchecked. Returns how it went (for the detail).
+
+    An object held by a hand pointing down is first carried with the hand pointing down all the way, to one of
+    DOWN_CARRY_SPOTS, when a straight joint-space move there is free and keeps the hand down: CARRY_ARM is
+    often on the other elbow and wrist branch than the grasp, and the move there turns the hand upside down
+    on the way; a tall object pivots between the fingers (a candle held 37 degrees off upright was put down
+    and toppled)."""
+    held = robot.cache.get("held_geometry", {})
+    if abs(float(held.get("tilt", 0.0))) <= 0.1 and "carry_arm" not in held:
+        b = robot.base_pose()
+        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        m = robot.tcp_pose().to_transformation_matrix()
+        closing = math.atan2(m[1, 1], m[0, 1])
+        lifted = float(robot.tcp_pose().p[2])
+        for fwd, left, z in DOWN_CARRY_SPOTS:
+            if z < lifted - 0.02:  # lower than the lift: the object would be carried into its support's edge
+                continue
+            q = planner.ik(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, closing))
+            if q is None or planner.reach(q) > CARRY_REACH:
+                continue
+            path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
+            if path is not None and hand_stays_down(planner, path):
+                robot.follow(path, settle=10)
+                held["carry_arm"] = [float(v) for v in path[-1]]
+                return "hand down"
     carry = carry_goal(robot, planner)
     how = "leaning" if np.abs(carry - carry_arm_near(robot.arm_qpos())).max() > 1e-6 else "carry pose"
     if not move_arm_to(robot, planner, carry, planning_time, use_attach=True, speed=CARRY_SPEED):

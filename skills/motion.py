@@ -30,6 +30,12 @@ PLAN_ACCEL = 2.0
 # not when the gripper is there: near the edge of the reach it can end 10 cm off. Its result is kept
 # only when it ends this close to the goal (metres; see ArmPlanner.miss).
 SCREW_TOL = 0.01
+# A short straight move (descend, lift, lower onto a surface) takes the straight joint-space path to the IK
+# goal only when the hand stays within this of the straight line (metres): IK from random seeds can return
+# the other elbow or wrist branch, and the path there swings the hand through a wide arc (it released
+# objects 0.6 m above the surface).
+SHORT_STRAY = 0.03
+ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
 
 
 @cache
@@ -213,26 +219,51 @@ class ArmPlanner:
         """Arm positions (one per control step) that take gripper_link to `pose`: an IK solution near the
         current configuration reached by a straight joint-space path when that path is collision-free (the
         common case for short moves: descend, lift, retreat), else a screw motion, else RRTConnect
-        (`rrt=False` for moves that must stay short and straight). None when nothing was found."""
+        (`rrt=False` for moves that must stay short and straight: then a joint-space path whose hand strays
+        more than SHORT_STRAY from the straight line is left for the screw motion). None when nothing was found."""
         goal = self.ik(pose)
         if goal is not None:
             path = self.straight(goal, use_attach)
+            if path is not None and not rrt and self.strays(path, pose) > SHORT_STRAY:
+                self.last_status = f"the joint-space path strays {self.strays(path, pose):.2f} m off the line"
+                path = None
             if path is not None:
                 return path
         if screw:
-            full = self._sync()
-            res = self._timed(self.planner.plan_screw, np.concatenate([pose.p, pose.q]), full,
-                              time_step=1.0 / self.robot.control_freq, use_attach=use_attach)
-            self.last_status = res["status"]
-            if res["status"] == "Success" and len(res["position"]):
-                path = np.asarray(res["position"])
-                miss = self.miss(path[-1], pose)
-                if miss <= SCREW_TOL:
-                    return path
-                self.last_status = f"screw plan ends {miss:.3f} m off"
+            path = self.plan_screw(pose, use_attach)
+            if path is not None:
+                return path
         if rrt and goal is not None:
             return self.plan_qpos(goal, use_attach=use_attach, planning_time=planning_time)
         return None
+
+    def plan_screw(self, pose: sapien.Pose, use_attach: bool = False) -> np.ndarray | None:
+        """Arm positions (one per control step) moving gripper_link along the straight line (and the
+        shortest turn) to `pose`, collision-checked: the Jacobian follows the arm's current branch all the way.
+        None when it collides or ends more than SCREW_TOL off."""
+        full = self._sync()
+        res = self._timed(self.planner.plan_screw, np.concatenate([pose.p, pose.q]), full,
+                          time_step=1.0 / self.robot.control_freq, use_attach=use_attach)
+        self.last_status = res["status"]
+        if res["status"] != "Success" or not len(res["position"]):
+            return None
+        path = np.asarray(res["position"])
+        miss = self.miss(path[-1], pose)
+        if miss > SCREW_TOL:
+            self.last_status = f"screw plan ends {miss:.3f} m off"
+            return None
+        return path
+
+    def strays(self, path: np.ndarray, pose: sapien.Pose, samples: int = 8) -> float:
+        """How far (m) gripper_link strays along `path` from the straight line from where it is to `pose`."""
+        a, b = self.robot.tcp_pose().p, np.asarray(pose.p)
+        ab = b - a
+        worst = 0.0
+        for k in np.linspace(0, len(path) - 1, min(samples, len(path))).astype(int):
+            p = self.fk(path[k]).p
+            t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-9), 0.0, 1.0))
+            worst = max(worst, float(np.linalg.norm(p - (a + t * ab))))
+        return worst
 
     def miss(self, arm_q: np.ndarray, pose: sapien.Pose) -> float:
         """Distance (m, plus 0.1 m per radian of rotation) between gripper_link at arm configuration `arm_q`
@@ -249,6 +280,16 @@ class ArmPlanner:
         model = self.planner.pinocchio_model
         model.compute_forward_kinematics(full)
         return model.get_link_pose(self.planner.link_name_2_idx["gripper_link"])
+
+    def reach(self, arm_q: np.ndarray) -> float:
+        """How far (m, horizontally) the elbow, forearm, wrist and hand reach from the base centre at `arm_q`:
+        what the navigator's clearance around the base must cover while the arm is held so."""
+        full = self._sync()
+        full[self.planner.move_group_joint_indices] = arm_q
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(full)
+        idx = self.planner.link_name_2_idx
+        return max(float(np.hypot(*model.get_link_pose(idx[n])[:2])) for n in ARM_LINKS if n in idx)
 
     def fk(self, arm_q: np.ndarray) -> sapien.Pose:
         """gripper_link's world pose at arm configuration `arm_q`, by the planner's kinematics."""

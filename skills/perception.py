@@ -288,16 +288,6 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
     return cloud
 
 
-def top_of(z: np.ndarray) -> float:
-    """An object's top: its TOP_POINTS-th highest point (or 0.2 % of them), not a percentile: a trigger head
-    or a knob on top is a few percent of the points and the palm must stop above it."""
-    k = min(len(z), max(TOP_POINTS, len(z) // 500))
-    return float(np.partition(z, len(z) - k)[len(z) - k])
-
-
-TOP_POINTS = 5
-
-
 @dataclass(frozen=True)
 class CloudGrasp:
     """A top-down grasp read off an object's cloud: centre of its footprint, yaw of its principal (long) axis,
@@ -331,7 +321,7 @@ def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp
     a_lo, a_hi = np.percentile(a, [2, 98])
     b_lo, b_hi = np.percentile(b, [2, 98])
     centre = mean + major * (a_lo + a_hi) / 2 + minor * (b_lo + b_hi) / 2
-    top = top_of(cloud[:, 2])
+    top = float(np.percentile(cloud[:, 2], 98))
     lid = xy[cloud[:, 2] > top - 0.012]
     if len(lid) >= 20 and top - float(np.percentile(cloud[:, 2], 2)) > 0.04:
         # an upright object: its top face spans the whole footprint, unlike the sides one view sees
@@ -352,7 +342,7 @@ def neck_grasp(cloud: np.ndarray, support_z: float | None, max_width: float) -> 
     the deepest slice from the top, at least NECK_DEPTH deep, that the fingers span; its `bottom` is the
     slice's lower edge, so the finger tips stop above the wider part. None when there is no such slice."""
     z = cloud[:, 2]
-    top = top_of(z)
+    top = float(np.percentile(z, 98))
     floor = float(support_z) if support_z is not None else float(np.percentile(z, 1))
     best, narrowest = None, math.inf
     depth = NECK_STEP

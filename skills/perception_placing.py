@@ -34,7 +34,7 @@ from skills.grasping import approach_entity, carry_goal, move_arm_to
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
-from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
+from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
 
 DROP = 0.01  # object bottom this far above the plane at the release pose (the hand goes on down to contact)
 GUARD = 0.03  # metres the hand may go on below the release pose until it meets the surface
@@ -249,7 +249,8 @@ def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose)
         if path is None:
             return round(float(release.p[2] - robot.tcp_pose().p[2]), 4)
     # slowly (STEP_DOWN per control step): at the planner's pace the hand trails its command by 4 cm anyway
-    start, goal = robot.arm_qpos(), np.asarray(path[-1])
+    start = robot.arm_qpos()
+    goal = unwrap_like(np.asarray(path[-1], dtype=np.float64), start)  # a roll joint a turn away must not spin
     drop = float(robot.tcp_pose().p[2] - planner.fk(goal).p[2])
     lagging = 0
     for t in np.linspace(0.0, 1.0, max(2, int(math.ceil(abs(drop) / STEP_DOWN)) + 1))[1:]:
