@@ -69,11 +69,14 @@ RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object 
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
-def looks_alike(size: tuple[float, float], first) -> bool:
-    """Whether an object seen now (height, longest horizontal extent) could be the one first seen as `first`,
-    allowing for what different views see of it: not larger than it. It may look smaller: the first look can
-    merge an object with what stands behind it (a 9 cm toy seen 33 cm high), never the other way round."""
-    return all(a - b <= max(0.03, 0.35 * b) for a, b in zip(size, first, strict=True))
+def looks_alike(size: tuple[float, ...], first) -> bool:
+    """Whether an object seen now (its height and horizontal extents) could be the one first seen as `first`,
+    allowing for what different views see of it: its extents, largest first, each not larger than first
+    seen; a dropped object lies on its side (a spray bottle 24 cm high lies 24 cm long). It may look
+    smaller: the first look can merge an object with what stands behind it (a 9 cm toy seen 33 cm high),
+    never the other way round."""
+    return all(a - b <= max(0.03, 0.35 * b)
+               for a, b in zip(sorted(size, reverse=True), sorted(first, reverse=True), strict=True))
 
 
 HIGH_HAND = 1.3  # metres: a hand pointing down at a grasp this high is at the edge of Fetch's workspace
@@ -303,12 +306,12 @@ class PerceptionGrasper:
                           "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(
                               found.centroid[:2] - expected[:2])), 3)}
         detail["width"] = round(min(g.width, g.length), 3)
-        size = (g.top - g.bottom, max(g.width, g.length))
+        size = (g.top - g.bottom, g.length, g.width)
         first = detail.setdefault("first_seen", [round(v, 3) for v in size])
         if not looks_alike(size, first):
             # a retry after a slip: the object fell off (to the floor), and what is there now is another one
-            detail["reason"] = (f"what is seen there now ({size[0]:.2f} m high, {size[1]:.2f} m long) is not what "
-                                f"slipped ({first[0]:.2f}, {first[1]:.2f})")
+            detail["reason"] = (f"what is seen there now ({size[0]:.2f} m high, {size[1]:.2f} x {size[2]:.2f} m) is "
+                                f"not what slipped ({first[0]:.2f}, {first[1]:.2f} x {first[2]:.2f})")
             return SkillResult(False, detail["reason"], detail)
         whole = g
         if min(g.width, g.length) > MAX_OPENING * SEEN_MARGIN:

@@ -284,3 +284,36 @@ def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
     assert not robot.tucked() and "unfold_touches" not in detail
     for i in on_it:
         assert np.linalg.norm(world.actor(i).pose.sp.p - before[i]) < 0.01, f"{i} moved"
+
+
+@pytest.mark.slow
+def test_the_guarded_lowering_goes_straight_down_whatever_turn_a_roll_joint_reads(fresh_world):
+    """A roll joint reading a whole turn more than the planner's angle for it (the arm got there by turning)
+    is the same pose: lowering the hand 10 cm must go straight down, not spin the joint back through a turn
+    (that swept held objects away and let them go 0.6 m above the surface)."""
+    import math
+
+    import numpy as np
+    import sapien
+
+    from skills.approach import top_down
+    from skills.motion import ArmPlanner
+    from skills.perception_placing import GUARD, lower_until_contact
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    b = robot.base_pose()
+    q = planner.ik(top_down(b.x + 0.6 * math.cos(b.yaw), b.y + 0.6 * math.sin(b.yaw), 1.0, b.yaw + math.pi / 2))
+    assert q is not None
+    q[2] += 2 * math.pi  # upperarm roll: the same arm pose
+    robot.teleport_arm(q)
+    here = robot.tcp_pose().p.copy()
+    lower_until_contact(robot, planner, sapien.Pose(here - np.array([0.0, 0.0, 0.1]), robot.tcp_pose().q))
+    end = robot.tcp_pose().p
+    assert np.linalg.norm(end[:2] - here[:2]) < 0.02, (here, end)
+    assert abs(end[2] - (here[2] - 0.1 - GUARD)) < 0.02, (here, end)

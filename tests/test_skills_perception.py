@@ -348,13 +348,14 @@ def sapien_pose_with_yaw(x, y, z, yaw):
 def test_a_retry_takes_only_what_could_be_the_object_that_slipped():
     """After a slip the grasper looks again around where it grasped; what it finds there must not be larger
     than what it first saw (a neighbour, once the target fell to the floor), and may be smaller (the first
-    look merged a 9 cm toy with what stood behind it)."""
+    look merged a 9 cm toy with what stood behind it), or lie on its side."""
     from skills.perception_grasping import looks_alike
 
-    assert looks_alike((0.09, 0.04), (0.33, 0.24))
-    assert looks_alike((0.05, 0.11), (0.04, 0.10))
-    assert not looks_alike((0.18, 0.14), (0.04, 0.10))
-    assert not looks_alike((0.04, 0.30), (0.04, 0.10))
+    assert looks_alike((0.09, 0.04, 0.04), (0.33, 0.24, 0.1))
+    assert looks_alike((0.05, 0.11, 0.05), (0.04, 0.10, 0.05))
+    assert not looks_alike((0.18, 0.14, 0.07), (0.04, 0.10, 0.05))
+    assert not looks_alike((0.04, 0.30, 0.05), (0.04, 0.10, 0.05))
+    assert looks_alike((0.07, 0.24, 0.07), (0.235, 0.07, 0.07))  # toppled: lying as long as it stood high
 
 
 def test_a_head_of_another_colour_is_grasped_with_the_body_it_stands_on():
