@@ -131,15 +131,16 @@ def with_its_body(seg: Segment, points: np.ndarray, nrm: np.ndarray, labels: np.
                   pieces: list[Segment]) -> tuple[Segment, np.ndarray]:
     """The segment with the pieces it stands on that are the same object's lower part: a spray bottle's trigger
     head (another colour) "stands" on its body's top, and alone it is a 5 cm object on a 17 cm high support.
-    A piece is taken when most of the seed's support pixels are its own, it is hand-sized and not flat
+    A piece is taken when a third of the seed's support pixels or more are its own (the segmenter leaves some
+    unlabelled) and more than any other segment's, it is hand-sized and not flat
     (PART_MAX_EXTENT, PART_MIN_HEIGHT), and it stands on a support of its own (a table): a piece of furniture
     does not. Returns the merged segment (the seed's label) and the labels with the piece relabelled so."""
     by_label = {s.label: s for s in pieces}
     for _ in range(3):
         under = labels[_support_pixels(seg, points, nrm, labels)]
-        if len(under) < 5:
+        values, counts = np.unique(under[under > 0], return_counts=True)
+        if len(under) < 5 or not len(values) or counts.max() < len(under) / 3:
             break
-        values, counts = np.unique(under, return_counts=True)
         piece = by_label.get(int(values[np.argmax(counts)]))
         if piece is None or piece.extent > PART_MAX_EXTENT or piece.height < PART_MIN_HEIGHT:
             break
