@@ -36,15 +36,7 @@ from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, drive, floor_plan
 from skills.oracle import sighted_entity
-from skills.robot import (
-    CARRY_ARM,
-    GRIPPER_CLOSED,
-    GRIPPER_OPEN,
-    Robot,
-    carry_arm_near,
-    robot_for,
-    unfold_path,
-)
+from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
