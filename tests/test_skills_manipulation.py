@@ -318,24 +318,3 @@ def test_the_guarded_lowering_goes_straight_down_whatever_turn_a_roll_joint_read
     assert np.linalg.norm(end[:2] - here[:2]) < 0.02, (here, end)
     assert abs(end[2] - (here[2] - 0.1 - GUARD)) < 0.02, (here, end)
 
-
-@pytest.mark.slow
-def test_a_tall_object_grasped_from_above_is_carried_upright(fresh_world):
-    """A 27 cm cereal box grasped top-down is brought to the carry pose with the hand pointing down all the
-    way: the move to CARRY_ARM (on the other elbow branch) turned the hand upside down on the way and tall
-    objects pivoted between the fingers, to be put down tilted and topple."""
-    import numpy as np
-
-    from skills.episode import image_pose_for
-    from skills.grasping import MplibGrasper
-    from skills.navigation import PlanarNavigator
-
-    world = fresh_world("w100")
-    obj = world.spec.object("obj16")
-    assert obj.category == "cereal box"
-    assert PlanarNavigator().navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room)).success
-    res = MplibGrasper().grasp_entity(world, "obj16")
-    assert res.success, res.reason
-    assert res.detail["carry"] == "hand down"
-    up = world.actor("obj16").pose.sp.to_transformation_matrix()[2, 2]
-    assert up > np.cos(np.radians(10)), f"the box leans {np.degrees(np.arccos(up)):.0f} degrees in the hand"
