@@ -264,6 +264,12 @@ def carry_goal(robot: Robot, planner: ArmPlanner) -> np.ndarray:
     return carry
 
 
+def closing_yaw(robot: Robot) -> float:
+    """The hand's closing direction (gripper_link y) as a yaw."""
+    m = robot.tcp_pose().to_transformation_matrix()
+    return math.atan2(m[1, 1], m[0, 1])
+
+
 HAND_DOWN = 0.7  # cosine: a hand pointing within 45 degrees of straight down
 
 
@@ -296,8 +302,7 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
     if abs(float(held.get("tilt", 0.0))) <= 0.1 and "carry_arm" not in held:
         b = robot.base_pose()
         c, s = math.cos(b.yaw), math.sin(b.yaw)
-        m = robot.tcp_pose().to_transformation_matrix()
-        closing = math.atan2(m[1, 1], m[0, 1])
+        closing = closing_yaw(robot)
         lifted = float(robot.tcp_pose().p[2])
         for fwd, left, z in DOWN_CARRY_SPOTS:
             if z < lifted - 0.02:  # lower than the lift: the object would be carried into its support's edge

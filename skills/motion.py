@@ -224,8 +224,9 @@ class ArmPlanner:
         goal = self.ik(pose)
         if goal is not None:
             path = self.straight(goal, use_attach)
-            if path is not None and not rrt and self.strays(path, pose) > SHORT_STRAY:
-                self.last_status = f"the joint-space path strays {self.strays(path, pose):.2f} m off the line"
+            stray = self.strays(path, pose) if path is not None and not rrt else 0.0
+            if stray > SHORT_STRAY:
+                self.last_status = f"the joint-space path strays {stray:.2f} m off the line"
                 path = None
             if path is not None:
                 return path

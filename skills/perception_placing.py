@@ -30,7 +30,7 @@ from plugins.types import SkillResult
 from skills import perception
 from skills.approach import furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
-from skills.grasping import approach_entity, carry_goal, move_arm_to
+from skills.grasping import approach_entity, carry_goal, closing_yaw, move_arm_to
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
@@ -286,12 +286,6 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     d = float(held.get("ahead", 0.0))
     turn = math.pi / 2 if tilt > 0 else -math.pi / 2  # the closing direction whose lean points along a
     return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in (a0, a0 + 0.4, a0 - 0.4)]
-
-
-def closing_yaw(robot: Robot) -> float:
-    """The hand's closing direction (gripper_link y) as a yaw."""
-    m = robot.tcp_pose().to_transformation_matrix()
-    return math.atan2(m[1, 1], m[0, 1])
 
 
 def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 0.7):
