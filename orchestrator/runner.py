@@ -301,13 +301,16 @@ class _Attempt:
                 shared.ready.clear()
             ray.kill(actor, no_restart=False)
             if shared is not None:
-                await self._restarted(actor, shared, self.runner.cfg.timeouts[phase])
+                await self._restarted(actor, shared, self.runner.cfg.host_restart_s)
             raise _PhaseFailed(f"timed out after {self.runner.cfg.timeouts[phase]:g} s") from None
 
     @staticmethod
     async def _restarted(actor: Any, shared: _Shared, within_s: float) -> None:
         """Wait until a shared host killed here answers from its new process. Until then a call could
-        still reach the dying one (Ray learns of the death a moment after the kill) and fail for nothing."""
+        still reach the dying one (Ray learns of the death a moment after the kill) and fail for nothing.
+        Waits as long as a world host may take to restart, not the phase's timeout: on a loaded machine a
+        new process can take longer than a short timeout to import its plugins, and a call let through
+        before it answers fails and spends an attempt."""
         end = time.monotonic() + within_s
         while time.monotonic() < end:
             try:

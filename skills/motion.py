@@ -35,6 +35,7 @@ SCREW_TOL = 0.01
 # the other elbow or wrist branch, and the path there swings the hand through a wide arc (it released
 # objects 0.6 m above the surface).
 SHORT_STRAY = 0.03
+RRT_RETRY = 2.0  # a failed RRTConnect is tried once more with this many times its time budget
 ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
 
 
@@ -331,11 +332,14 @@ class ArmPlanner:
         goal_full = full.copy()
         idx = self.planner.move_group_joint_indices
         goal_full[idx] = goal
-        res = self._timed(self.planner.plan_qpos_to_qpos, [goal_full], full, time_step=1.0 / self.robot.control_freq,
-                          use_attach=use_attach, planning_time=planning_time)
-        self.last_status = res["status"]
-        if res["status"] == "Success" and len(res["position"]):
-            return np.asarray(res["position"])
+        # RRTConnect's budget is wall time: on a loaded machine (parallel workers, CI) one second holds fewer
+        # samples, and a path found in 0.7 s when idle is missed. A second try gets twice the time.
+        for budget in (planning_time, RRT_RETRY * planning_time):
+            res = self._timed(self.planner.plan_qpos_to_qpos, [goal_full], full,
+                              time_step=1.0 / self.robot.control_freq, use_attach=use_attach, planning_time=budget)
+            self.last_status = res["status"]
+            if res["status"] == "Success" and len(res["position"]):
+                return np.asarray(res["position"])
         return None
 
     def stats(self) -> dict:
