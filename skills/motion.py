@@ -90,6 +90,7 @@ class ArmPlanner:
         self.group = [names[i] for i in self.planner.move_group_joint_indices]
         assert self.group == list(ARM_JOINTS), f"unexpected move group {self.group}"
         self.names_in_scene: list[str] = []
+        self.held_box: tuple[np.ndarray, sapien.Pose] | None = None  # (size, offset from gripper_link)
         self.plan_s = 0.0
         self.plans = 0
         self.last_status = ""
@@ -126,14 +127,39 @@ class ArmPlanner:
     def attach_box(self, size, offset: sapien.Pose) -> None:
         """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link."""
         link = self.planner.link_name_2_idx["gripper_link"]
-        self.planner.update_attached_box(np.asarray(size, dtype=np.float64), np.concatenate([offset.p, offset.q]),
-                                         link_id=link)
+        self.held_box = (np.asarray(size, dtype=np.float64), offset)
+        self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
 
     def in_collision(self) -> list[tuple[str, str]]:
         full = self._sync()
         self.planner.robot.set_qpos(full, True)
         self.planner.planning_world.set_qpos_all(full[self.planner.move_group_joint_indices])
         return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
+
+    def forget_touching(self, among) -> list[str]:
+        """Remove those of the scene's obstacles named `among` that the arm, or what it holds, touches where it
+        is now; their names.
+        Boxes built from what the camera saw stand where the robot itself is when the self-filter missed some
+        of its points (a forearm's edge, a held object's side): the arm cannot be inside a real obstacle, and a
+        start in collision fails every plan. Only seen boxes are given: the map's furniture stays whatever the arm
+        touches. Call it once the seen boxes and the held box are set."""
+        from mplib.pymp.collision_detection import fcl
+
+        among = set(among) & set(self.names_in_scene)
+        full = self._sync()
+        world = self.planner.planning_world
+        self.planner.robot.set_qpos(full, True)
+        world.set_qpos_all(full[self.planner.move_group_joint_indices])
+        hit = {n for c in world.collide_full() for n in (c.object_name1, c.object_name2) if n in among}
+        if self.held_box is not None:  # collide_full leaves the attached box out
+            size, offset = self.held_box
+            held = fcl_box(size, self.fk(full[self.planner.move_group_joint_indices]) * offset)
+            objects = dict(zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True))
+            hit |= {n for n in among - hit if fcl.collide(held, objects[n], fcl.CollisionRequest()).is_collision()}
+        for name in hit:
+            self.planner.remove_normal_object(name)
+            self.names_in_scene.remove(name)
+        return sorted(hit)
 
     def path_touches(self, arm_path, base: sapien.Pose) -> list[str]:
         """The scene's obstacles the arm would touch going through `arm_path` (configurations) with the base

@@ -324,7 +324,9 @@ class PerceptionGrasper:
         near = [o for o in objects if float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) < 0.4
                 and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
                 and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
-        planner.set_scene(world, xy, objects=False, seen=seen_boxes(near, found.label))
+        seen = seen_boxes(near, found.label)
+        planner.set_scene(world, xy, objects=False, seen=seen)
+        detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
         z = grasp_height(g.top, g.bottom)
         cands = top_down_candidates(g.x, g.y, z, g.major_yaw, (g.length, g.width), reach_yaw(robot, (g.x, g.y)),
                                     MAX_OPENING * SEEN_MARGIN)

@@ -180,8 +180,10 @@ class PerceptionPlacer:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
-        planner.set_scene(world, xy, objects=False, seen=above_plane_boxes(points, plane, xy))
+        seen = above_plane_boxes(points, plane, xy)
+        planner.set_scene(world, xy, objects=False, seen=seen)
         planner.attach_box(size, box_offset)
+        detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
         yaw0 = closing_yaw(robot)
         if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hand gets to spots far out, not near the base
             spots = sorted(spots, key=lambda s: abs(s[2] - LEAN_REACH))

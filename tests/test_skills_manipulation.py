@@ -318,3 +318,37 @@ def test_the_guarded_lowering_goes_straight_down_whatever_turn_a_roll_joint_read
     assert np.linalg.norm(end[:2] - here[:2]) < 0.02, (here, end)
     assert abs(end[2] - (here[2] - 0.1 - GUARD)) < 0.02, (here, end)
 
+
+
+def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
+    """Boxes built from the camera's points where the self-filter missed the robot (around its hand, or the
+    box it holds) must leave the planner's scene, or every plan starts in collision; a seen box clear of the
+    arm, and the map's furniture, stay."""
+    import numpy as np
+    import sapien
+
+    from skills.motion import ArmPlanner
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    tcp = robot.tcp_pose()
+    wrist = robot.agent.robot.links_map["gripper_link"].pose.sp.p
+    held_at = tcp.p - np.array([0.0, 0.0, 0.12])  # a held 10 cm box hangs below the hand
+    far = tcp.p + np.array([0.0, 0.0, 0.6])
+    seen = [("at_hand", [0.1, 0.1, 0.1], sapien.Pose(wrist)), ("at_held", [0.04, 0.04, 0.04], sapien.Pose(held_at)),
+            ("clear", [0.05, 0.05, 0.05], sapien.Pose(far))]
+    b = robot.base_pose()
+    planner.set_scene(world, (b.x, b.y), objects=False, seen=seen)
+    furniture = [n for n in planner.names_in_scene if n not in {"at_hand", "at_held", "clear"}]
+    planner.attach_box([0.1, 0.1, 0.1], tcp.inv() * sapien.Pose(held_at))
+    touching = planner.in_collision()  # the premise: the hand is in one box (the held box is not listed)
+    assert ("gripper_link", "at_hand") in touching and {box for _, box in touching} == {"at_hand"}, touching
+    assert planner.forget_touching([name for name, _, _ in seen]) == ["at_hand", "at_held"]
+    assert "clear" in planner.names_in_scene and all(n in planner.names_in_scene for n in furniture)
+    assert not planner.in_collision() and planner.plan_pose(sapien.Pose(tcp.p + np.array([0.0, 0.0, 0.03]), tcp.q),
+                                                            use_attach=True) is not None
