@@ -258,9 +258,12 @@ class ArmPlanner:
             if path is not None:
                 return path
         if screw:
+            ik_status = self.last_status if goal is None else ""
             path = self.plan_screw(pose, use_attach)
             if path is not None:
                 return path
+            if ik_status:  # why there was no IK goal says more than the screw motion's failure
+                self.last_status = f"IK: {ik_status}; screw: {self.last_status}"
         if rrt and goal is not None:
             return self.plan_qpos(goal, use_attach=use_attach, planning_time=planning_time)
         return None
