@@ -352,4 +352,3 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
     assert "clear" in planner.names_in_scene and all(n in planner.names_in_scene for n in furniture)
     assert not planner.in_collision() and planner.plan_pose(sapien.Pose(tcp.p + np.array([0.0, 0.0, 0.03]), tcp.q),
                                                             use_attach=True) is not None
-
