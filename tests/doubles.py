@@ -194,8 +194,12 @@ class CrashOnceGrasper:
         self.marker = Path(config["marker"])
 
     def grasp(self, world: FakeWorld, target: Sighting) -> SkillResult:
-        if not self.marker.exists():
-            self.marker.write_text("crashed once")
+        # exclusive create: two hosts grasping at once must not both see no marker and both crash
+        try:
+            os.close(os.open(self.marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            pass
+        else:
             os.kill(os.getpid(), signal.SIGKILL)
         world.holding = target.image.image_id
         return SkillResult(True)

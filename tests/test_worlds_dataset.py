@@ -231,8 +231,11 @@ class CrashOnceBuilder:
 
     def build(self, seed, world_id, out_dir, config):
         marker = os.path.join(out_dir, "crashed-once")
-        if not os.path.exists(marker):
-            open(marker, "w").close()
+        try:  # exclusive create: two workers starting at once must not both die
+            os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            pass
+        else:
             os._exit(1)
         return self.inner.build(seed, world_id, out_dir, config)
 
