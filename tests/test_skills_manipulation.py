@@ -352,3 +352,48 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
     assert "clear" in planner.names_in_scene and all(n in planner.names_in_scene for n in furniture)
     assert not planner.in_collision() and planner.plan_pose(sapien.Pose(tcp.p + np.array([0.0, 0.0, 0.03]), tcp.q),
                                                             use_attach=True) is not None
+
+
+@pytest.mark.slow
+def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world):
+    """After a top-down grasp off a table, the move to the carry position keeps the fingers pointing down all
+    the way and ends near the base (the fixed carry pose lies on the other elbow branch: the move there turned
+    the hand upside down, and tall objects pivoted between the fingers)."""
+    import math
+
+    import numpy as np
+
+    from skills.approach import top_down
+    from skills.grasping import CARRY_REACH, HAND_DOWN, to_carry_pose
+    from skills.motion import ArmPlanner
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    b = robot.base_pose()
+    lifted = None
+    for fwd in (0.65, 0.6, 0.7):  # IK from random seeds: the first spot it reaches, a lift over a 0.8 m table
+        lifted = planner.ik(top_down(b.x + fwd * math.cos(b.yaw), b.y + fwd * math.sin(b.yaw), 1.05,
+                                     b.yaw + math.pi / 2))
+        if lifted is not None:
+            break
+    assert lifted is not None
+    robot.teleport_arm(lifted)
+    robot.cache["held_geometry"] = {"tilt": 0.0}
+    samples = []
+    follow = robot.follow
+
+    def watched(path, *args, **kwargs):
+        samples.extend(-float(planner.fk(q).to_transformation_matrix()[2, 0]) for q in path)
+        return follow(path, *args, **kwargs)
+
+    robot.follow = watched
+    assert to_carry_pose(robot, planner, 1.0) == "hand down"
+    assert samples and min(samples) >= HAND_DOWN, min(samples)
+    assert -robot.tcp_pose().to_transformation_matrix()[2, 0] >= HAND_DOWN
+    assert planner.reach(np.asarray(robot.arm_target)) <= CARRY_REACH + 1e-6
+    assert robot.cache["held_geometry"]["carry_arm"]  # where the navigator's clearance and the placer start
