@@ -229,12 +229,12 @@ def back_to_carry(robot: Robot, planner: ArmPlanner, planning_time: float, use_a
 
 
 def move_arm_to(robot: Robot, planner: ArmPlanner, goal, planning_time: float, use_attach: bool = False,
-                rrt: bool = True, speed: float = 0.9) -> bool:
-    """Straight (at `speed` rad/s) when free, else planned (`rrt`); False when neither was found (the arm
-    stays)."""
+                rrt: bool = True, speed: float = 0.9, retry: bool = True) -> bool:
+    """Straight (at `speed` rad/s) when free, else planned (`rrt`; `retry`: see `ArmPlanner.plan_qpos`);
+    False when neither was found (the arm stays)."""
     traj = planner.straight(np.asarray(goal), use_attach=use_attach, speed=speed)
     if traj is None and rrt:
-        traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time)
+        traj = planner.plan_qpos(np.asarray(goal), use_attach=use_attach, planning_time=planning_time, retry=retry)
     if traj is None:
         return False
     robot.follow(traj)

@@ -36,6 +36,7 @@ SCREW_TOL = 0.01
 # objects 0.6 m above the surface).
 SHORT_STRAY = 0.03
 RRT_RETRY = 2.0  # a failed RRTConnect is tried once more with this many times its time budget
+RRT_RANGE = 0.1  # RRTConnect's step (rad), mplib's default
 ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
 
 
@@ -353,23 +354,70 @@ class ArmPlanner:
         s = 0.5 - 0.5 * np.cos(np.pi * s)  # ease in and out: no velocity jumps at the ends
         return start + (goal - start) * s[:, None]
 
-    def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0) -> np.ndarray | None:
+    def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0,
+                  retry: bool = True) -> np.ndarray | None:
+        """RRTConnect to arm configuration `goal`, its path shortcut (`shortcut`) and time-parametrised (one
+        point per control step); `retry=False` for moves that may fail at no cost (one try).
+
+        OMPL's own path simplification is skipped: it took 1.3 s of a 1.4 s plan (the search 0.08 s), most of
+        an episode's planning time; greedy shortcutting over the waypoints takes a few hundred collision
+        checks."""
         if self.in_collision():  # RRT from a colliding start spends its whole time budget and fails
             self.last_status = f"start in collision {self.in_collision()[:2]}"
             return None
         full = self._sync()
-        goal_full = full.copy()
+        limits = self.planner.joint_limits  # as mplib does: a start a hair outside a limit is invalid to OMPL
+        full = np.clip(full, limits[:len(full), 0] + 1e-3, limits[:len(full), 1] - 1e-3)
         idx = self.planner.move_group_joint_indices
-        goal_full[idx] = goal
-        # RRTConnect's budget is wall time: on a loaded machine (parallel workers, CI) one second holds fewer
-        # samples, and a path found in 0.7 s when idle is missed. A second try gets twice the time.
-        for budget in (planning_time, RRT_RETRY * planning_time):
-            res = self._timed(self.planner.plan_qpos_to_qpos, [goal_full], full,
-                              time_step=1.0 / self.robot.control_freq, use_attach=use_attach, planning_time=budget)
-            self.last_status = res["status"]
-            if res["status"] == "Success" and len(res["position"]):
-                return np.asarray(res["position"])
-        return None
+        goal = np.asarray(goal, dtype=np.float64)
+        world = self.planner.planning_world
+        world.set_use_point_cloud(False)
+        world.set_use_attach(use_attach)
+        self.planner.robot.set_qpos(full, True)
+        try:
+            # RRTConnect's budget is wall time: on a loaded machine (parallel workers, CI) one second holds
+            # fewer samples, and a path found in 0.7 s when idle is missed. A second try gets twice the time.
+            for budget in (planning_time, RRT_RETRY * planning_time)[:2 if retry else 1]:
+                status, path = self._timed(self.planner.planner.plan, full[idx], [goal], time=budget,
+                                           range=RRT_RANGE, no_simplification=True)
+                self.last_status = "Success" if status == "Exact solution" else f"RRT Failed. {status}"
+                if status == "Exact solution":
+                    t0 = time.perf_counter()
+                    path = self.shortcut(np.asarray(path))
+                    self.plan_s += time.perf_counter() - t0
+                    break
+            else:
+                return None
+        finally:
+            world.set_use_attach(False)
+            self._sync()
+        if len(path) < 2:
+            return np.asarray([goal])
+        _, position, _, _, _ = self.planner.TOPP(path, 1.0 / self.robot.control_freq)
+        return np.asarray(position)
+
+    def shortcut(self, path: np.ndarray, check_every: float = 0.05) -> np.ndarray:
+        """`path` (waypoints, first the start) with every run of waypoints that a straight joint-space segment
+        can skip collision-free, checked every `check_every` rad, skipped: from each kept waypoint, to the
+        farthest one it sees. The planning world must hold what the path was planned in."""
+        world = self.planner.planning_world
+
+        def free(a, b) -> bool:
+            n = max(2, int(float(np.abs(b - a).max()) / check_every) + 1)
+            for t in np.linspace(0.0, 1.0, n)[1:-1]:
+                world.set_qpos_all(a + (b - a) * t)
+                if world.collide():
+                    return False
+            return True
+
+        kept = [0]
+        while kept[-1] < len(path) - 1:
+            i = kept[-1]
+            j = len(path) - 1
+            while j > i + 1 and not free(path[i], path[j]):
+                j -= 1
+            kept.append(j)
+        return path[kept]
 
     def stats(self) -> dict:
         return {"planner_build_s": round(self.build_s, 3), "plan_s": round(self.plan_s, 4), "plans": self.plans}

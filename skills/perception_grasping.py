@@ -172,7 +172,8 @@ def arm_out_of_view(robot: Robot, planner: ArmPlanner, planning_time: float, use
     c, s = math.cos(b.yaw), math.sin(b.yaw)
     for fwd, left, z in LOOK_SPOTS:
         q = planner.ik(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, b.yaw))
-        if q is not None and move_arm_to(robot, planner, q, planning_time, use_attach):
+        # one RRT try per spot: staying in view costs nothing (`camera.drop_self`), the next spot is as good
+        if q is not None and move_arm_to(robot, planner, q, planning_time, use_attach, retry=False):
             return ""
     return planner.last_status or "no look pose"
 
