@@ -349,15 +349,22 @@ class ArmPlanner:
         finally:
             world.set_use_attach(False)
             self.plan_s += time.perf_counter() - t0
+        return self.segment(start, goal, speed)
+
+    def segment(self, a: np.ndarray, b: np.ndarray, speed: float = PLAN_SPEED * 0.6) -> np.ndarray:
+        """Arm configurations (one per control step, `a` itself left out) along the straight joint-space line
+        from `a` to `b`, at `speed` rad/s on average for the joint that moves most, easing in and out (no
+        velocity jumps at the ends)."""
+        span = float(np.abs(b - a).max())
         n = max(2, int(np.ceil(span / speed * self.robot.control_freq)))
         s = np.linspace(0.0, 1.0, n + 1)[1:]
-        s = 0.5 - 0.5 * np.cos(np.pi * s)  # ease in and out: no velocity jumps at the ends
-        return start + (goal - start) * s[:, None]
+        s = 0.5 - 0.5 * np.cos(np.pi * s)
+        return a + (b - a) * s[:, None]
 
     def plan_qpos(self, goal: np.ndarray, use_attach: bool = False, planning_time: float = 1.0,
                   retry: bool = True) -> np.ndarray | None:
-        """RRTConnect to arm configuration `goal`, its path shortcut (`shortcut`) and time-parametrised (one
-        point per control step); `retry=False` for moves that may fail at no cost (one try).
+        """RRTConnect to arm configuration `goal`: one arm configuration per control step along its shortcut
+        path (`shortcut`); `retry=False` for moves that may fail at no cost (one try).
 
         OMPL's own path simplification is skipped: it took 1.3 s of a 1.4 s plan (the search 0.08 s), most of
         an episode's planning time; greedy shortcutting over the waypoints takes a few hundred collision
@@ -385,39 +392,39 @@ class ArmPlanner:
                     t0 = time.perf_counter()
                     path = self.shortcut(np.asarray(path))
                     self.plan_s += time.perf_counter() - t0
-                    break
-            else:
-                return None
+                    return path
+            return None
         finally:
             world.set_use_attach(False)
             self._sync()
-        if len(path) < 2:
-            return np.asarray([goal])
-        _, position, _, _, _ = self.planner.TOPP(path, 1.0 / self.robot.control_freq)
-        return np.asarray(position)
 
-    def shortcut(self, path: np.ndarray, check_every: float = 0.05) -> np.ndarray:
-        """`path` (waypoints, first the start) with every run of waypoints that a straight joint-space segment
-        can skip collision-free, checked every `check_every` rad, skipped: from each kept waypoint, to the
-        farthest one it sees. The planning world must hold what the path was planned in."""
+    def shortcut(self, waypoints: np.ndarray) -> np.ndarray:
+        """The control steps of straight segments (`segment`) through `waypoints` (first the start), where
+        every run of waypoints that one segment can skip is skipped: from each kept waypoint, to the farthest
+        one whose segment is collision-free at each of its control steps. The steps are what was checked (a
+        spline through the kept points, as a time parametrisation fits one, bulges off the segments: mplib's
+        own paths touched an obstacle at up to 4 control steps in such a test). The planning world must hold
+        what the path was planned in."""
         world = self.planner.planning_world
 
-        def free(a, b) -> bool:
-            n = max(2, int(float(np.abs(b - a).max()) / check_every) + 1)
-            for t in np.linspace(0.0, 1.0, n)[1:-1]:
-                world.set_qpos_all(a + (b - a) * t)
+        def steps_if_free(a, b):
+            steps = self.segment(a, b)
+            for q in steps:
+                world.set_qpos_all(q)
                 if world.collide():
-                    return False
-            return True
+                    return None
+            return steps
 
-        kept = [0]
-        while kept[-1] < len(path) - 1:
-            i = kept[-1]
-            j = len(path) - 1
-            while j > i + 1 and not free(path[i], path[j]):
-                j -= 1
-            kept.append(j)
-        return path[kept]
+        out: list[np.ndarray] = []
+        i = 0
+        while i < len(waypoints) - 1:
+            for j in range(len(waypoints) - 1, i, -1):
+                steps = steps_if_free(waypoints[i], waypoints[j])
+                if steps is not None or j == i + 1:  # an RRT edge is kept even where it grazes between checks
+                    out.append(steps if steps is not None else self.segment(waypoints[i], waypoints[j]))
+                    i = j
+                    break
+        return np.concatenate(out) if out else np.asarray(waypoints[-1:])
 
     def stats(self) -> dict:
         return {"planner_build_s": round(self.build_s, 3), "plan_s": round(self.plan_s, 4), "plans": self.plans}

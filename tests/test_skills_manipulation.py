@@ -397,3 +397,45 @@ def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world):
     assert -robot.tcp_pose().to_transformation_matrix()[2, 0] >= HAND_DOWN
     assert planner.reach(np.asarray(robot.arm_target)) <= CARRY_REACH + 1e-6
     assert robot.cache["held_geometry"]["carry_arm"]  # where the navigator's clearance and the placer start
+
+
+def test_an_rrt_path_around_an_obstacle_is_free_at_every_control_step(fresh_world):
+    """A box where the straight joint-space move would take the hand: the RRT path (`ArmPlanner.plan_qpos`:
+    shortcut straight segments) ends at the goal, and every control step of it is collision-free in the
+    planner's world (mplib's spline-timed paths touched the box at up to 7 steps in such a setup)."""
+    import math
+
+    import numpy as np
+    import sapien
+
+    from skills.approach import top_down
+    from skills.motion import ArmPlanner
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    b = robot.base_pose()
+    goal = None
+    for fwd in (0.6, 0.55, 0.65):
+        goal = planner.ik(top_down(b.x + fwd * math.cos(b.yaw), b.y + fwd * math.sin(b.yaw), 1.0, b.yaw + math.pi / 2))
+        if goal is not None:
+            break
+    assert goal is not None
+    start = robot.arm_qpos()
+    middle = planner.fk((np.asarray(start) + goal) / 2).p
+    planner.set_scene(world, (b.x, b.y), objects=False, seen=[("block", [0.08, 0.08, 0.08], sapien.Pose(middle))])
+    assert planner.straight(goal) is None, (robot.tcp_pose().p, middle, planner.fk(goal).p)  # the premise
+    path = planner.plan_qpos(goal)
+    assert path is not None, planner.last_status
+    assert np.abs(path[-1] - goal).max() < 1e-3
+    world_ = planner.planner.planning_world
+    blocked = []
+    for k, q in enumerate(path):
+        world_.set_qpos_all(np.asarray(q, dtype=np.float64))
+        if world_.collide():
+            blocked.append(k)
+    assert not blocked, (len(path), blocked[:5])
