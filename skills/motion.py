@@ -392,19 +392,22 @@ class ArmPlanner:
                     t0 = time.perf_counter()
                     path = self.shortcut(np.asarray(path))
                     self.plan_s += time.perf_counter() - t0
-                    return path
+                    if path is not None:
+                        return path
+                    self.last_status = "RRT path touches an obstacle between OMPL's checks"
             return None
         finally:
             world.set_use_attach(False)
             self._sync()
 
-    def shortcut(self, waypoints: np.ndarray) -> np.ndarray:
+    def shortcut(self, waypoints: np.ndarray) -> np.ndarray | None:
         """The control steps of straight segments (`segment`) through `waypoints` (first the start), where
         every run of waypoints that one segment can skip is skipped: from each kept waypoint, to the farthest
         one whose segment is collision-free at each of its control steps. The steps are what was checked (a
         spline through the kept points, as a time parametrisation fits one, bulges off the segments: mplib's
-        own paths touched an obstacle at up to 4 control steps in such a test). The planning world must hold
-        what the path was planned in."""
+        own paths touched an obstacle at up to 7 control steps in such a test). None when an edge of the
+        RRT's own path collides at a control step (OMPL checks its edges more coarsely). The planning world
+        must hold what the path was planned in."""
         world = self.planner.planning_world
 
         def steps_if_free(a, b):
@@ -420,10 +423,12 @@ class ArmPlanner:
         while i < len(waypoints) - 1:
             for j in range(len(waypoints) - 1, i, -1):
                 steps = steps_if_free(waypoints[i], waypoints[j])
-                if steps is not None or j == i + 1:  # an RRT edge is kept even where it grazes between checks
-                    out.append(steps if steps is not None else self.segment(waypoints[i], waypoints[j]))
+                if steps is not None:
+                    out.append(steps)
                     i = j
                     break
+            else:
+                return None
         return np.concatenate(out) if out else np.asarray(waypoints[-1:])
 
     def stats(self) -> dict:
