@@ -131,10 +131,15 @@ class ArmPlanner:
         self.held_box = (np.asarray(size, dtype=np.float64), offset)
         self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
 
-    def in_collision(self) -> list[tuple[str, str]]:
+    def _posed(self) -> np.ndarray:
+        """Put the planner's robot where the real one is (base and joints); its full configuration."""
         full = self._sync()
         self.planner.robot.set_qpos(full, True)
         self.planner.planning_world.set_qpos_all(full[self.planner.move_group_joint_indices])
+        return full
+
+    def in_collision(self) -> list[tuple[str, str]]:
+        self._posed()
         return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
 
     def forget_touching(self, among) -> list[str]:
@@ -147,10 +152,8 @@ class ArmPlanner:
         from mplib.pymp.collision_detection import fcl
 
         among = set(among) & set(self.names_in_scene)
-        full = self._sync()
+        full = self._posed()
         world = self.planner.planning_world
-        self.planner.robot.set_qpos(full, True)
-        world.set_qpos_all(full[self.planner.move_group_joint_indices])
         hit = {n for c in world.collide_full() for n in (c.object_name1, c.object_name2) if n in among}
         if self.held_box is not None:  # collide_full leaves the attached box out
             size, offset = self.held_box

@@ -286,6 +286,34 @@ def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
         assert np.linalg.norm(world.actor(i).pose.sp.p - before[i]) < 0.01, f"{i} moved"
 
 
+def _unfolded_at_start(fresh_world):
+    """A fresh world WORLD with the robot at its start, torso up, arm unfolded; and an arm planner."""
+    from skills.motion import ArmPlanner
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    world.set_base_pose(Pose2D(*world.spec.robot_start))
+    robot.teleport_torso()
+    robot.unfold()
+    return world, robot, ArmPlanner(robot)
+
+
+def _top_down_ahead(robot, planner, fwds, z):
+    """An arm configuration with the hand pointing down `fwd` metres ahead of the base at height `z`, for the
+    first of `fwds` the planner's IK (from random seeds) reaches."""
+    import math
+
+    from skills.approach import top_down
+
+    b = robot.base_pose()
+    for fwd in fwds:
+        q = planner.ik(top_down(b.x + fwd * math.cos(b.yaw), b.y + fwd * math.sin(b.yaw), z, b.yaw + math.pi / 2))
+        if q is not None:
+            return q
+    raise AssertionError(f"no IK for a hand pointing down {fwds} m ahead at {z} m")
+
+
 @pytest.mark.slow
 def test_the_guarded_lowering_goes_straight_down_whatever_turn_a_roll_joint_reads(fresh_world):
     """A roll joint reading a whole turn more than the planner's angle for it (the arm got there by turning)
@@ -296,20 +324,10 @@ def test_the_guarded_lowering_goes_straight_down_whatever_turn_a_roll_joint_read
     import numpy as np
     import sapien
 
-    from skills.approach import top_down
-    from skills.motion import ArmPlanner
     from skills.perception_placing import GUARD, lower_until_contact
-    from skills.robot import robot_for
 
-    world = fresh_world(WORLD)
-    robot = robot_for(world)
-    world.set_base_pose(Pose2D(*world.spec.robot_start))
-    robot.teleport_torso()
-    robot.unfold()
-    planner = ArmPlanner(robot)
-    b = robot.base_pose()
-    q = planner.ik(top_down(b.x + 0.6 * math.cos(b.yaw), b.y + 0.6 * math.sin(b.yaw), 1.0, b.yaw + math.pi / 2))
-    assert q is not None
+    world, robot, planner = _unfolded_at_start(fresh_world)
+    q = _top_down_ahead(robot, planner, (0.6,), 1.0)
     q[2] += 2 * math.pi  # upperarm roll: the same arm pose
     robot.teleport_arm(q)
     here = robot.tcp_pose().p.copy()
@@ -327,15 +345,8 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
     import numpy as np
     import sapien
 
-    from skills.motion import ArmPlanner
-    from skills.robot import robot_for
 
-    world = fresh_world(WORLD)
-    robot = robot_for(world)
-    world.set_base_pose(Pose2D(*world.spec.robot_start))
-    robot.teleport_torso()
-    robot.unfold()
-    planner = ArmPlanner(robot)
+    world, robot, planner = _unfolded_at_start(fresh_world)
     tcp = robot.tcp_pose()
     wrist = robot.agent.robot.links_map["gripper_link"].pose.sp.p
     held_at = tcp.p - np.array([0.0, 0.0, 0.12])  # a held 10 cm box hangs below the hand
@@ -359,29 +370,13 @@ def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world):
     """After a top-down grasp off a table, the move to the carry position keeps the fingers pointing down all
     the way and ends near the base (the fixed carry pose lies on the other elbow branch: the move there turned
     the hand upside down, and tall objects pivoted between the fingers)."""
-    import math
 
     import numpy as np
 
-    from skills.approach import top_down
     from skills.grasping import CARRY_REACH, HAND_DOWN, to_carry_pose
-    from skills.motion import ArmPlanner
-    from skills.robot import robot_for
 
-    world = fresh_world(WORLD)
-    robot = robot_for(world)
-    world.set_base_pose(Pose2D(*world.spec.robot_start))
-    robot.teleport_torso()
-    robot.unfold()
-    planner = ArmPlanner(robot)
-    b = robot.base_pose()
-    lifted = None
-    for fwd in (0.65, 0.6, 0.7):  # IK from random seeds: the first spot it reaches, a lift over a 0.8 m table
-        lifted = planner.ik(top_down(b.x + fwd * math.cos(b.yaw), b.y + fwd * math.sin(b.yaw), 1.05,
-                                     b.yaw + math.pi / 2))
-        if lifted is not None:
-            break
-    assert lifted is not None
+    world, robot, planner = _unfolded_at_start(fresh_world)
+    lifted = _top_down_ahead(robot, planner, (0.65, 0.6, 0.7), 1.05)  # a lift over a 0.8 m table
     robot.teleport_arm(lifted)
     robot.cache["held_geometry"] = {"tilt": 0.0}
     samples = []
@@ -403,30 +398,16 @@ def test_an_rrt_path_around_an_obstacle_is_free_at_every_control_step(fresh_worl
     """A box where the straight joint-space move would take the hand: the RRT path (`ArmPlanner.plan_qpos`:
     shortcut straight segments) ends at the goal, and every control step of it is collision-free in the
     planner's world (mplib's spline-timed paths touched the box at up to 7 steps in such a setup)."""
-    import math
 
     import numpy as np
     import sapien
 
-    from skills.approach import top_down
-    from skills.motion import ArmPlanner
-    from skills.robot import robot_for
 
-    world = fresh_world(WORLD)
-    robot = robot_for(world)
-    world.set_base_pose(Pose2D(*world.spec.robot_start))
-    robot.teleport_torso()
-    robot.unfold()
-    planner = ArmPlanner(robot)
-    b = robot.base_pose()
-    goal = None
-    for fwd in (0.6, 0.55, 0.65):
-        goal = planner.ik(top_down(b.x + fwd * math.cos(b.yaw), b.y + fwd * math.sin(b.yaw), 1.0, b.yaw + math.pi / 2))
-        if goal is not None:
-            break
-    assert goal is not None
+    world, robot, planner = _unfolded_at_start(fresh_world)
+    goal = _top_down_ahead(robot, planner, (0.6, 0.55, 0.65), 1.0)
     start = robot.arm_qpos()
     middle = planner.fk((np.asarray(start) + goal) / 2).p
+    b = robot.base_pose()
     planner.set_scene(world, (b.x, b.y), objects=False, seen=[("block", [0.08, 0.08, 0.08], sapien.Pose(middle))])
     assert planner.straight(goal) is None, (robot.tcp_pose().p, middle, planner.fk(goal).p)  # the premise
     path = planner.plan_qpos(goal)
