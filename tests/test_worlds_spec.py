@@ -45,6 +45,24 @@ def test_generated_worlds_have_lookalikes_and_attributes():
         assert all(o["on"] in {r["id"] for r in data["receptacles"]} for o in data["objects"])
 
 
+def test_every_object_is_within_reach_of_a_free_stand_off():
+    """The skills' own stand-offs (skills/approach.py) reach every generated object: before the generator
+    checked, 31 of 785 objects in these worlds were over 0.9 m from the shoulder (the back of a deep table,
+    a bed's middle), some with no free stand-off at all."""
+    from skills.approach import stand_offs, standoff_plan
+    from skills.grasping import MAX_REACH
+
+    far = []
+    for seed in range(40):
+        spec = generate(seed)
+        plan = standoff_plan(spec)
+        for o in spec.objects:
+            reach = min((s.reach for s in stand_offs(spec, o.on, o.position[:2], plan)), default=math.inf)
+            if reach > MAX_REACH:
+                far.append((seed, o.id, round(reach, 2)))
+    assert not far
+
+
 def _with(spec: WorldSpec, **changes) -> WorldSpec:
     return dataclasses.replace(spec, **changes)
 

@@ -26,6 +26,13 @@ DOOR_WIDTH = 1.1
 # Keep this much floor free in front of a door and between furniture, so the base can pass.
 DOOR_CLEARANCE = 1.2
 FURNITURE_GAP = 0.15
+# Objects rest where a Fetch can reach them, as a person laying out a test setup would put them: within
+# ARM_REACH (horizontal, metres) of a base standing STANDOFF out from an open edge of their furniture (the
+# front, or an end not against a wall or a neighbour), with BASE_CLEARANCE of floor around the base.
+# skills/approach.py stands the base there; its arm gets 0.85 m from the shoulder with an object in hand.
+ARM_REACH = 0.8
+STANDOFF = 0.36
+BASE_CLEARANCE = 0.31
 
 
 @dataclass(frozen=True)
@@ -202,6 +209,7 @@ def _decorate(rng: np.random.Generator, params: GeneratorParams, rooms: list[Roo
               receptacles: list[Receptacle]) -> list[WorldObject]:
     objects: list[WorldObject] = []
     categories = list(catalog.OBJECT_CATEGORIES)
+    room_of = {r.id: r for r in rooms}
     for rec in receptacles:
         n = int(rng.integers(params.objects_per_receptacle[0], params.objects_per_receptacle[1] + 1))
         on_this: list[WorldObject] = []
@@ -211,15 +219,29 @@ def _decorate(rng: np.random.Generator, params: GeneratorParams, rooms: list[Roo
                 category = _pick(rng, seen)
             else:
                 category = _pick(rng, categories)
-            obj = _place_object(rng, rec, category, len(objects), on_this)
+            obj = _place_object(rng, rec, category, len(objects), on_this, room_of[rec.room], receptacles)
             if obj is not None:
                 objects.append(obj)
                 on_this.append(obj)
     return objects
 
 
+def _reachable(rec: Receptacle, lx: float, ly: float, room: Room, receptacles: list[Receptacle]) -> bool:
+    """Whether an object at `rec`'s local (lx, ly) is within ARM_REACH of a free base spot by an open edge:
+    level with it along the front, or at either end (the back is against the wall)."""
+    w, d = rec.dims[0], rec.dims[1]
+    others = [o.footprint for o in receptacles if o.id != rec.id]
+    for bx, by in ((lx, d / 2 + STANDOFF), (-w / 2 - STANDOFF, ly), (w / 2 + STANDOFF, ly)):
+        if math.hypot(bx - lx, by - ly) > ARM_REACH:
+            continue
+        x, y = rec.to_world(bx, by)
+        if room.contains(x, y, BASE_CLEARANCE) and not any(_near_rect((x, y), fp, BASE_CLEARANCE) for fp in others):
+            return True
+    return False
+
+
 def _place_object(rng: np.random.Generator, rec: Receptacle, category_name: str, index: int,
-                  on_this: list[WorldObject]) -> WorldObject | None:
+                  on_this: list[WorldObject], room: Room, receptacles: list[Receptacle]) -> WorldObject | None:
     cat = catalog.OBJECT_CATEGORIES[category_name]
     size = _pick(rng, catalog.SIZES)
     scale = catalog.SIZES[size]
@@ -231,6 +253,8 @@ def _place_object(rng: np.random.Generator, rec: Receptacle, category_name: str,
         return None
     for _ in range(30):
         lx, ly = float(rng.uniform(x0 + r, x1 - r)), float(rng.uniform(y0 + r, y1 - r))
+        if not _reachable(rec, lx, ly, room, receptacles):
+            continue
         x, y = rec.to_world(lx, ly)
         if all(math.dist((x, y), o.position[:2]) >= r + o.radius + 0.02 for o in on_this):
             yaw = round(float(rng.uniform(-math.pi, math.pi)), 4)
