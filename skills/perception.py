@@ -20,6 +20,7 @@ Why these choices:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -409,13 +410,16 @@ SPARE_ROOM = 0.05  # metres of free surface beyond a spot's footprint that make 
 def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max_reach: float,
                clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02,
                footprint: tuple[float, float] | None = None,
-               yaws: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)) -> list[tuple]:
+               yaws: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4),
+               yaw_of: Callable[[np.ndarray], np.ndarray] | None = None) -> list[tuple]:
     """Spots (x, y, reach, yaw) on `plane` where the held object fits: every cell within `edge_margin` of its
     footprint is a seen plane cell, and no point stands more than `clearance` above the plane there; within
     `max_reach` of the shoulder; those with SPARE_ROOM more around them first, then nearest the shoulder first.
     The footprint is a disk of `radius` (yaw None), or with `footprint` (length, width) that rectangle turned
     to the first of `yaws` (the object's long axis) that fits: a phone 15 cm long fits a gap a 17 cm disk
-    does not."""
+    does not. With `yaw_of` the yaw is not free: it maps cell centres (N, 2) to the yaws (N, k) the hand can
+    give the object there (a hand leaning out from the shoulder turns it with the direction it reaches in),
+    the first that fits (to within half a step of YAW_STEPS) wins."""
     from scipy import ndimage
 
     lo = plane.xy.min(0) - 0.05
@@ -435,26 +439,36 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     if footprint is None:
         shapes = [(None, _disk(radius + edge_margin, cell))]
     else:
+        if yaw_of is not None:
+            yaws = tuple(k * math.pi / YAW_STEPS for k in range(YAW_STEPS))
         shapes = [(yaw, _rectangle(footprint[0] + 2 * edge_margin, footprint[1] + 2 * edge_margin, yaw, cell))
                   for yaw in yaws]
-    room = ndimage.distance_transform_edt(free) * cell  # metres to the nearest edge, unseen or occupied cell
-    best: dict[tuple[int, int], float | None] = {}
-    for yaw, structure in shapes:
-        fits = ndimage.binary_erosion(free, structure=structure, border_value=0)
-        for i, j in zip(*np.nonzero(fits), strict=True):
-            best.setdefault((int(i), int(j)), yaw)
-    if not best:
+    fits = np.stack([ndimage.binary_erosion(free, structure=structure, border_value=0) for _, structure in shapes])
+    cells = np.argwhere(fits.any(0))
+    if not len(cells):
         return []
-    cells = np.array(list(best))
     xy = lo + (cells + 0.5) * cell
+    if yaw_of is None:  # the first shape that fits
+        found = np.array([shapes[k][0] for k in np.argmax(fits[:, cells[:, 0], cells[:, 1]], axis=0)], dtype=object)
+        ok = np.ones(len(cells), bool)
+    else:  # the first of the hand's yaws there whose (nearest) rectangle fits
+        candidates = np.asarray(yaw_of(xy), dtype=np.float64).reshape(len(xy), -1)
+        k = np.round(np.mod(candidates, math.pi) / (math.pi / YAW_STEPS)).astype(int) % YAW_STEPS
+        fit = fits[k, cells[:, 0, None], cells[:, 1, None]]
+        ok = fit.any(1)
+        found = candidates[np.arange(len(cells)), np.argmax(fit, axis=1)]
     reach = np.linalg.norm(xy - np.asarray(shoulder_xy)[:2], axis=1)
-    keep = np.nonzero(reach <= max_reach)[0]
+    keep = np.nonzero(ok & (reach <= max_reach))[0]
     # spots with room to spare around the object first (an object put down 2 cm from the front edge, where
     # the nearest spots are, fell off it), then the rest; nearest the shoulder first within each
+    room = ndimage.distance_transform_edt(free) * cell  # metres to the nearest edge, unseen or occupied cell
     tight = room[cells[:, 0], cells[:, 1]] < radius + edge_margin + SPARE_ROOM
     order = keep[np.lexsort((reach[keep], tight[keep]))]
-    found = list(best.values())
-    return [(float(xy[k, 0]), float(xy[k, 1]), float(reach[k]), found[k]) for k in order]
+    return [(float(xy[n, 0]), float(xy[n, 1]), float(reach[n]), None if found[n] is None else float(found[n]))
+            for n in order]
+
+
+YAW_STEPS = 12  # rectangles over a half turn where the hand decides the object's yaw (15 degree steps)
 
 
 def _disk(radius: float, cell: float) -> np.ndarray:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import sapien
@@ -42,6 +43,7 @@ LAG = 0.01  # metres the hand may trail its commanded height before that counts 
 STEP_DOWN = 0.003  # metres per control step the hand is lowered at
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
+LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to either side of the reach
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
@@ -171,10 +173,11 @@ class PerceptionPlacer:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
         # an object put down by a hand pointing down can be turned to fit (its footprint's rectangle); one held
-        # by a leaning hand faces the way the lean goes (its disk)
-        upright = abs(float(held.get("tilt", 0.0))) <= 0.1 and "length" in held and "yaw_in_hand" in held
+        # by a leaning hand lies the way the lean goes (the rectangle turned with the reach's direction)
+        shaped = "length" in held and "yaw_in_hand" in held
         spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH,
-                                      footprint=(held["length"], held["width"]) if upright else None)
+                                      footprint=(held["length"], held["width"]) if shaped else None,
+                                      yaw_of=leaning_yaws(held, shoulder_xy(robot)) if shaped else None)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
         if not spots:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
@@ -273,21 +276,44 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     it was when it grasped (`held["tilt"]`, skills/grasping.py `hand_hold`): pointing down, closing so that
     the object's long axis lies along `object_yaw` (the way it fits the spot; of the two closing directions
     the one nearer the hand's now, `yaw0`), or without one turned about the vertical from `yaw0`; or leaning
-    (a side grasp: level) away from the shoulder towards the spot (or a little to either side), short of it
-    by how far the object's centre was ahead of the fingers. A leaning hold put down pointing straight down
+    (a side grasp: level) away from the shoulder about towards the spot, the way that lays the object along
+    `object_yaw` (or without one straight at it and LEAN_ASIDE to either side), short of it by how far the
+    object's centre was ahead of the fingers. A leaning hold put down pointing straight down
     would stand the object on its edge."""
     x, y, z = spot
     tilt = float(held.get("tilt", 0.0))
+    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
+    turn = math.pi / 2 if tilt > 0 else -math.pi / 2  # the closing direction whose lean points along a
     if abs(tilt) <= 0.1:
         if object_yaw is not None and "yaw_in_hand" in held:
             cy = object_yaw - float(held["yaw_in_hand"])
             cy += math.pi * round((yaw0 - cy) / math.pi)  # the fingers are symmetric: a half turn is the same
             return [top_down(x, y, z, cy)]
         return [top_down(x, y, z, yaw) for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2)]
-    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
     d = float(held.get("ahead", 0.0))
-    turn = math.pi / 2 if tilt > 0 else -math.pi / 2  # the closing direction whose lean points along a
-    return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in (a0, a0 + 0.4, a0 - 0.4)]
+    if object_yaw is not None and "yaw_in_hand" in held:  # the lean that lays it along object_yaw
+        a = object_yaw - turn - float(held["yaw_in_hand"])
+        leans = (a + math.pi * round((a0 - a) / math.pi),)
+    else:
+        leans = (a0, a0 + LEAN_ASIDE, a0 - LEAN_ASIDE)
+    return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in leans]
+
+
+def leaning_yaws(held: dict, shoulder) -> Callable[[np.ndarray], np.ndarray] | None:
+    """For `free_spots`: the yaws of the held object's long axis that a leaning hand can give it at each
+    spot (leaning from the shoulder towards it, or LEAN_ASIDE to either side); None for a hand pointing down
+    (it turns the object freely)."""
+    tilt = float(held.get("tilt", 0.0))
+    if abs(tilt) <= 0.1:
+        return None
+    turn = math.pi / 2 if tilt > 0 else -math.pi / 2
+    offsets = np.array([0.0, LEAN_ASIDE, -LEAN_ASIDE]) + turn + float(held["yaw_in_hand"])
+
+    def yaws(xy: np.ndarray) -> np.ndarray:
+        a = np.arctan2(xy[:, 1] - shoulder[1], xy[:, 0] - shoulder[0])
+        return a[:, None] + offsets[None, :]
+
+    return yaws
 
 
 def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 0.7):

@@ -339,6 +339,35 @@ def test_a_long_object_fits_a_gap_its_disk_does_not():
     assert abs(closing[0]) < 1e-3, "the fingers close across the strip: the phone lies along it"
 
 
+def test_a_long_object_held_by_a_leaning_hand_fits_where_the_lean_lays_it():
+    """A phone held from the side, along the lean: the leaning hand lays it along the direction it reaches
+    in, so it fits the 18 cm strip reached along from its end (as a disk it fits nowhere), and nowhere when
+    the strip is reached across from beside it; the release leans the way that lays it along the strip."""
+    from skills.approach import top_down
+    from skills.grasping import hand_hold
+    from skills.perception_placing import leaning_yaws, release_poses
+
+    walls = [(0.4, -0.6, 1.4, -0.09, 0.75), (0.4, 0.09, 1.4, 0.6, 0.75)]
+    pts, nrm, _ = _seen(walls)
+    plane = perception.support_plane(pts, nrm, (0.9, 0.0), prefer_z=0.7)
+    held = {**hand_hold(top_down(0.5, 0.0, 1.0, math.pi / 2, math.pi / 2), sapien_pose_with_yaw(0.55, 0.0, 1.0, 0.0)),
+            "length": 0.15, "width": 0.07}
+    radius = 0.5 * math.hypot(0.15, 0.07)
+
+    def spots(shoulder):
+        return perception.free_spots(plane, pts, radius, shoulder, 1.5, footprint=(0.15, 0.07),
+                                     yaw_of=leaning_yaws(held, shoulder))
+
+    along = spots((0.0, 0.0))
+    assert along and all(abs(y) < 0.02 and abs(math.remainder(yaw, math.pi)) < 0.3 for _, y, _, yaw in along)
+    assert spots((0.9, -1.0)) == []
+    x, y, _, yaw = along[0]
+    (release,) = release_poses(held, (x, y, 0.8), 0.0, (0.0, 0.0), yaw)
+    lean = release.to_transformation_matrix()[:3, 0]
+    assert lean[0] > 0.9, "leaning out along the strip, away from the shoulder"
+    assert abs(math.remainder(math.atan2(lean[1], lean[0]) - yaw, math.pi)) < 1e-6
+
+
 def sapien_pose_with_yaw(x, y, z, yaw):
     import sapien
 
