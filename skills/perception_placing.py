@@ -43,6 +43,8 @@ LAG = 0.01  # metres the hand may trail its commanded height before that counts 
 STEP_DOWN = 0.003  # metres per control step the hand is lowered at
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 MAX_REACH = 0.85  # metres from the shoulder to a spot
+FRONT_SHARE = 0.15  # a pointed segment with fewer of its points facing up is seen from the front
+TOP_NEAR = 0.8  # metres: how far from the front's middle its top may reach (a deep counter's)
 LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to either side of the reach
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
@@ -60,17 +62,25 @@ def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndar
 
 def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None:
     """The receptacle point a sighting shows: the upward-facing points (above the floor) of the pointed
-    segment, else those within the central fifth of the image; their median."""
+    segment; for a segment seen mostly from the front (a washing machine's door, where a user points), the
+    top just above it in the image; else the highest surface within the central fifth of the image; their
+    median."""
     pts, nrm = view.points, view.normals
     with np.errstate(invalid="ignore"):
         up = np.isfinite(pts).all(-1) & (nrm[..., 2] > perception.UP) & (pts[..., 2] > 0.15)
     h, w = labels.shape
+    vv, uu = np.mgrid[0:h, 0:w]
     if pixel is not None and 0 <= pixel[1] < h and 0 <= pixel[0] < w and labels[pixel[1], pixel[0]] > 0:
-        mask = up & (labels == labels[pixel[1], pixel[0]])
+        seg = (labels == labels[pixel[1], pixel[0]]) & np.isfinite(pts).all(-1)
+        mask = up & seg
+        if mask.sum() >= max(20, FRONT_SHARE * seg.sum()):
+            return np.median(pts[mask], axis=0)
+        top = top_above(pts, up, seg, uu, vv)
+        if top is not None:
+            return top
         if mask.sum() >= 20:
             return np.median(pts[mask], axis=0)
     cu, cv = (pixel if pixel is not None else ((w - 1) / 2, (h - 1) / 2))
-    vv, uu = np.mgrid[0:h, 0:w]
     for frac in (0.1, 0.2, 0.35):
         mask = up & (np.abs(uu - cu) < frac * w) & (np.abs(vv - cv) < frac * h)
         if mask.sum() >= 50:
@@ -78,6 +88,27 @@ def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None
             top = np.percentile(sel[:, 2], 90)  # the highest surface there: a top, not the floor around it
             return np.median(sel[np.abs(sel[:, 2] - top) < 0.03], axis=0)
     return None
+
+
+def top_above(pts: np.ndarray, up: np.ndarray, seg: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
+    """The top of what segment `seg` is the front of: among the upward-facing points over the segment's
+    columns, from as far above it in the image as it is tall down to its bottom, within TOP_NEAR of it
+    horizontally and above its middle, the 2 cm height band holding most points (a top, not a ledge or an
+    object standing on it); their median. None if too few."""
+    vs, us = np.nonzero(seg)
+    if not len(vs):
+        return None
+    centre = np.median(pts[seg], axis=0)
+    region = up & (uu >= us.min()) & (uu <= us.max()) & (vv >= 2 * vs.min() - vs.max()) & (vv <= vs.max())
+    with np.errstate(invalid="ignore"):
+        region &= (np.linalg.norm(pts[..., :2] - centre[:2], axis=-1) < TOP_NEAR) & (pts[..., 2] > centre[2])
+    cand = pts[region]
+    if len(cand) < 50:
+        return None
+    bands = np.floor(cand[:, 2] / 0.02)
+    values, counts = np.unique(bands, return_counts=True)
+    best = values[np.argmax(counts)]
+    return np.median(cand[np.abs(bands - best) <= 1], axis=0)
 
 
 class PerceptionPlacer:

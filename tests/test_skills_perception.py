@@ -368,6 +368,29 @@ def test_a_long_object_held_by_a_leaning_hand_fits_where_the_lean_lays_it():
     assert abs(math.remainder(math.atan2(lean[1], lean[0]) - yaw, math.pi)) < 1e-6
 
 
+def test_a_receptacle_pointed_at_on_its_front_is_expected_at_its_top():
+    """A washing machine 0.8 m high seen from the robot's head, the user pointing at its door: the segment is
+    the front and a door ledge (a small level face at 0.64 m); the surface to put things on is the top, a
+    segment of its own above it in the image (the door's ledge was taken for it, and no furniture was
+    found under it)."""
+    from types import SimpleNamespace
+
+    from skills.perception_placing import expected_surface_point
+
+    pose = _pitched_camera(0.35, at=(0.0, 0.0, 1.05))
+    depth, label = _render(pose, [(0.6, -0.3, 1.2, 0.3, 0.8, 0.0), (0.57, -0.15, 0.6, 0.15, 0.64, 0.3)], table_z=-0.5)
+    pts = perception.backproject(depth, K, pose)
+    nrm = perception.normals(pts, np.asarray(pose[:3]))
+    with np.errstate(invalid="ignore"):
+        top = (label == 2) & (nrm[..., 2] > perception.UP)
+    segments = np.where((label >= 2) & ~top, 7, np.where(top, 8, 0))
+    vs, us = np.nonzero(segments == 7)
+    pixel = (int(np.median(us)), int(vs.max()) - 3)
+    assert segments[pixel[1], pixel[0]] == 7 and (top.sum() > 50)
+    got = expected_surface_point(SimpleNamespace(points=pts, normals=nrm), segments, pixel)
+    assert got is not None and got[2] == pytest.approx(0.8, abs=0.01) and 0.6 < got[0] < 1.2
+
+
 def sapien_pose_with_yaw(x, y, z, yaw):
     import sapien
 
