@@ -309,14 +309,23 @@ class CloudGrasp:
         return self.major_yaw + math.pi / 2
 
 
+AXIS_STEPS = 45  # rectangle orientations tried over a quarter turn (2 degree steps)
+
+
 def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp:
     """The grasp frame of an object cloud (N x 3), see CloudGrasp and the module docstring."""
     xy = cloud[:, :2]
     mean = xy.mean(0)
-    cov = np.cov((xy - mean).T) if len(xy) > 2 else np.eye(2)
-    vals, vecs = np.linalg.eigh(cov)
-    major = vecs[:, int(np.argmax(vals))]
-    minor = np.array([-major[1], major[0]])
+    # the axes of the smallest rectangle around the cloud, closing across its narrower side (not the
+    # covariance's axes: a square box's covariance has none, and closing along its diagonal the fingers
+    # landed on its top)
+    angles = np.arange(2 * AXIS_STEPS) * (math.pi / (2 * AXIS_STEPS))
+    dirs = np.stack([np.cos(angles), np.sin(angles)], 1)
+    lo, hi = np.percentile((xy - mean) @ dirs.T, [2, 98], axis=0)
+    w = hi - lo
+    k = int(np.argmin(w[:AXIS_STEPS] * w[AXIS_STEPS:]))
+    minor = dirs[k] if w[k] <= w[k + AXIS_STEPS] else dirs[k + AXIS_STEPS]
+    major = np.array([minor[1], -minor[0]])
     a = (xy - mean) @ major
     b = (xy - mean) @ minor
     # robust extents: 2nd to 98th percentile, widened by the spacing those percentiles leave out

@@ -73,6 +73,19 @@ def test_backprojection_recovers_the_table_height():
     assert np.nanmedian(nrm[label == 1][:, 2]) > 0.99
 
 
+def test_cloud_grasp_of_a_square_box_closes_across_a_side_not_its_diagonal():
+    """An 8 cm square box turned 0.73 rad: its cloud's covariance has no axis, and closing along one at
+    random (42 degrees off, 11 cm across the diagonal) put the fingers on its top."""
+    rng = np.random.default_rng(1)
+    yaw = 0.73
+    a, b = rng.uniform(-0.04, 0.04, (2, 3000))
+    x = 1.0 + a * math.cos(yaw) - b * math.sin(yaw)
+    y = 0.2 + a * math.sin(yaw) + b * math.cos(yaw)
+    g = perception.cloud_grasp(np.stack([x, y, rng.uniform(0.7, 0.82, 3000)], 1), support_z=0.7)
+    assert g.width == pytest.approx(0.08, abs=0.006) and g.length == pytest.approx(0.08, abs=0.006)
+    assert abs(math.remainder(g.major_yaw - yaw, math.pi / 2)) < 0.05
+
+
 def test_cloud_grasp_of_a_rotated_bar_closes_across_it():
     rng = np.random.default_rng(0)
     yaw = 0.6
