@@ -64,6 +64,7 @@ MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's c
 SETTLE_STEPS = 5  # control steps the fingers get to close on a slid-out object before the hold is judged
 SLID = 0.008  # metres the fingers closed further since the lift: the object slid out of them
 SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (the cloud's extent is widened so)
+TURNED_FLAT = 0.012  # metres under the seen narrowest width: fingers closed on the object's flat sides
 STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not close at all
 RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object is looked for
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
@@ -135,10 +136,12 @@ class SeenHold:
         """After the carry move: the fingers, given a few steps to follow their closing command, still stand
         apart at least about as far as when they closed on it (an object that slid out lets them close further;
         one knocked out of the hand on the way can leave them forced wide open; one turned between them spans
-        them wider and is still held)."""
+        them wider and is still held, as is one closed on across a corner that turned to lie flat between
+        them: they stand about the object's narrowest seen width apart)."""
         robot.step(n=SETTLE_STEPS)
         opening = robot.gripper_opening()
-        return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and opening > self.opening - SLID
+        flat = min(self.whole.width, self.whole.length) - TURNED_FLAT
+        return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and (opening > self.opening - SLID or opening > flat)
 
     def attach(self, robot: Robot) -> None:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)

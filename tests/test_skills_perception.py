@@ -296,6 +296,33 @@ def test_a_side_held_object_is_put_down_level_as_it_was_held():
     assert all(not hand_is_level(p) and np.allclose(p.p, (2.0, 1.0, 0.8)) for p in down)
 
 
+def test_a_block_that_turned_flat_between_the_fingers_is_still_held_one_that_slid_out_is_not():
+    """A 5.6 cm block closed on across a corner (7.4 cm) turned flat in the hand on the way (6.4 cm): still
+    held (it was taken for a slip, and the retry looked for it on the table). A bottle held round its 7 cm
+    body that slid down to its 3 cm neck, and fingers closed on nothing, are not."""
+    from skills.perception_grasping import SeenHold
+
+    class Fingers:  # what SeenHold.still reads of the robot
+        def __init__(self, opening):
+            self.opening = opening
+
+        def step(self, n=1):
+            pass
+
+        def gripper_opening(self):
+            return self.opening
+
+    def still(seen_width, at_close, now):
+        hold = SeenHold(perception.CloudGrasp(1.0, 0.0, 0.0, seen_width, seen_width + 0.01, 0.8, 0.74))
+        hold.opening = at_close
+        return hold.still(Fingers(now))
+
+    assert still(0.067, 0.074, 0.0645)
+    assert not still(0.072, 0.07, 0.03)
+    assert not still(0.067, 0.074, 0.001)
+    assert still(0.067, 0.07, 0.069)
+
+
 def test_the_planner_carries_the_seen_box_upright_whatever_the_hand_points():
     """The box the planner carries for a held object (SeenHold.carry_box) stands as the object stood: 20 cm
     tall along the world's z, whether the hand points down or grasped it from the side (the box was once
