@@ -290,6 +290,53 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
     return cloud
 
 
+def round_width(cloud: np.ndarray, support_z: float | None = None) -> float | None:
+    """The diameter of the circle the cloud's side (its middle half in height) lies on, when it does: a round
+    object seen from one side shows half its depth (a kettle 12.8 cm across looked 7.9 cm deep), and only a
+    circle says what is hidden. None when the side is not a circle's arc (a flat face, a corner)."""
+    z = cloud[:, 2]
+    lo = float(support_z) if support_z is not None else float(np.percentile(z, 1))
+    hi = float(np.percentile(z, 98))
+    if hi - lo < ROUND_MIN_HEIGHT:
+        return None
+    xy = cloud[(z > lo + 0.25 * (hi - lo)) & (z < hi - 0.25 * (hi - lo)), :2]
+    if len(xy) < 50:
+        return None
+    keep = np.ones(len(xy), bool)
+    for _ in range(3):  # fit, drop what sticks out (a handle, a spout), fit again
+        p = xy[keep]
+        a = np.column_stack([2 * p, np.ones(len(p))])
+        (cx, cy, c), *_ = np.linalg.lstsq(a, (p ** 2).sum(1), rcond=None)
+        r = math.sqrt(max(c + cx ** 2 + cy ** 2, 0.0))
+        res = np.abs(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) - r)
+        keep = res < ROUND_FIT
+    p = xy[keep]
+    if keep.mean() < ROUND_SHARE or float(np.sqrt(np.mean(res[keep] ** 2))) > ROUND_RMS \
+            or not ROUND_RADII[0] <= r <= ROUND_RADII[1]:
+        return None
+    angles = np.sort(np.arctan2(p[:, 1] - cy, p[:, 0] - cx))
+    gaps = np.diff(np.concatenate([angles, angles[:1] + 2 * math.pi]))
+    if 2 * math.pi - gaps.max() < ROUND_MIN_ARC:  # a flat face fits a huge circle's short arc
+        return None
+    return 2 * r
+
+
+ROUND_MIN_HEIGHT = 0.06  # metres: lower objects have too little side to fit
+ROUND_FIT = 0.006  # metres off the circle a side point may be
+ROUND_SHARE = 0.8  # of the side points that must be on it (a handle, a spout are not)
+ROUND_RMS = 0.002  # metres: how close to it they must be (a box's corner fits a small circle roughly)
+ROUND_RADII = (0.02, 0.15)
+ROUND_MIN_ARC = 1.4  # radians of arc the side must show (80 degrees)
+
+
+def part_of(segment: Segment, cloud: np.ndarray, gap: float = 0.012, share: float = 0.5) -> bool:
+    """Whether most of the segment's points lie within `gap` of the cloud: a piece of the object it is."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(cloud).query(segment.points, k=1, distance_upper_bound=gap)
+    return float(np.isfinite(d).mean()) >= share
+
+
 @dataclass(frozen=True)
 class CloudGrasp:
     """A top-down grasp read off an object's cloud: centre of its footprint, yaw of its principal (long) axis,

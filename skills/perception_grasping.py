@@ -318,16 +318,25 @@ class PerceptionGrasper:
                                 f"not what slipped ({first[0]:.2f}, {first[1]:.2f} x {first[2]:.2f})")
             return SkillResult(False, detail["reason"], detail)
         whole = g
-        if min(g.width, g.length) > MAX_OPENING * SEEN_MARGIN:
+        # a round object's hidden half is as deep as the seen one is wide: too wide, if only a neck is not
+        roundw = perception.round_width(cloud, support_z)
+        if roundw is not None:
+            detail["round_width"] = round(roundw, 3)
+        too_wide = min(g.width, g.length) > MAX_OPENING * SEEN_MARGIN
+        if too_wide or (roundw or 0.0) > MAX_OPENING * SEEN_MARGIN:
             neck = perception.neck_grasp(cloud, support_z, MAX_OPENING)
-            if neck is None:
+            if neck is None and too_wide:
                 detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
                 return SkillResult(False, detail["reason"], detail)
-            g = neck
-            detail["neck"] = {"width": round(min(g.width, g.length), 3), "depth": round(g.top - g.bottom, 3)}
+            if neck is not None:
+                g = neck
+                detail["neck"] = {"width": round(min(g.width, g.length), 3), "depth": round(g.top - g.bottom, 3)}
+        # the obstacles around: the other objects, not the pieces of this one (a kettle's body under its lid,
+        # kept as an obstacle, left the fingers no way down to the lid)
         near = [o for o in objects if float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) < 0.4
                 and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
-                and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03]
+                and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03
+                and not perception.part_of(o, cloud)]
         seen = seen_boxes(near, found.label)
         planner.set_scene(world, xy, objects=False, seen=seen)
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])

@@ -42,6 +42,7 @@ GUARD = 0.03  # metres the hand may go on below the release pose until it meets 
 LAG = 0.01  # metres the hand may trail its commanded height before that counts as contact
 STEP_DOWN = 0.003  # metres per control step the hand is lowered at
 ABOVE = 0.10  # the hand comes down from this far above the release pose
+ABOVE_LOW = 0.04  # or from this far, where it cannot get as high
 MAX_REACH = 0.85  # metres from the shoulder to a spot
 FRONT_SHARE = 0.15  # a pointed segment with fewer of its points facing up is seen from the front
 TOP_NEAR = 0.8  # metres: how far from the front's middle its top may reach (a deep counter's)
@@ -224,8 +225,13 @@ class PerceptionPlacer:
         for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
             for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw):
-                above = sapien.Pose(release.p + np.array([0.0, 0.0, ABOVE]), release.q)
-                traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
+                # from ABOVE; where the hand cannot get that high (a kettle held by its knob over a shelf
+                # top at 1.17 m), from just above
+                for rise in (ABOVE, ABOVE_LOW):
+                    above = sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q)
+                    traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
+                    if traj is not None or not planner.last_status.startswith("IK"):
+                        break
                 if traj is None:
                     detail["reason"] = f"no path above a free spot ({planner.last_status})"
                     continue

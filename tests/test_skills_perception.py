@@ -86,6 +86,24 @@ def test_cloud_grasp_of_a_square_box_closes_across_a_side_not_its_diagonal():
     assert abs(math.remainder(g.major_yaw - yaw, math.pi / 2)) < 0.05
 
 
+def test_a_round_object_seen_from_one_side_is_as_wide_as_its_circle():
+    """A kettle body 12.8 cm across seen from one side: the cloud is the near half of its side (6.4 cm
+    deep) and a handle; its circle says 12.8 cm. A flat face and a box's corner are no circle's arc."""
+    rng = np.random.default_rng(2)
+    n = 2000
+    t = rng.uniform(-math.pi / 2, math.pi / 2, n)  # the half facing a camera on -x
+    z = rng.uniform(0.7, 0.86, n)
+    side = np.stack([1.0 - 0.064 * np.cos(t), 0.064 * np.sin(t), z], 1)
+    handle = np.stack([rng.uniform(0.93, 0.94, 100), rng.uniform(0.07, 0.12, 100), rng.uniform(0.77, 0.79, 100)], 1)
+    got = perception.round_width(np.concatenate([side, handle]), support_z=0.7)
+    assert got == pytest.approx(0.128, abs=0.006)
+    u = rng.uniform(-0.05, 0.05, n)
+    face = np.stack([np.full(n, 1.0), u, z], 1)
+    assert perception.round_width(face, support_z=0.7) is None
+    corner = np.stack([np.where(u < 0, 1.0, 1.0 + u), np.where(u < 0, u, 0.0), z], 1)
+    assert perception.round_width(corner, support_z=0.7) is None
+
+
 def test_cloud_grasp_of_a_rotated_bar_closes_across_it():
     rng = np.random.default_rng(0)
     yaw = 0.6
