@@ -104,6 +104,21 @@ def test_a_round_object_seen_from_one_side_is_as_wide_as_its_circle():
     assert perception.round_width(corner, support_z=0.7) is None
 
 
+def test_a_piece_of_the_grasped_object_is_no_obstacle_a_neighbour_is():
+    """The kettle's body, a segment of its own under the lid the grasp is of, lies in the grown cloud; it was
+    kept as an obstacle box around the lid and no hand pose was free. A toy 16 cm away stays one."""
+    rng = np.random.default_rng(3)
+
+    def seg(label, centre, half):
+        pts = np.asarray(centre) + rng.uniform(-1, 1, (400, 3)) * np.asarray(half)
+        return perception.Segment(label, 400, pts, pts.mean(0), (0.0, 0.0))
+
+    body, lid = seg(3, (1.0, 0.0, 0.78), (0.05, 0.05, 0.08)), seg(2, (1.0, 0.0, 0.87), (0.03, 0.03, 0.01))
+    toy = seg(6, (1.0, 0.16, 0.74), (0.03, 0.03, 0.03))
+    cloud = np.concatenate([lid.points, body.points])
+    assert perception.part_of(body, cloud) and not perception.part_of(toy, cloud)
+
+
 def test_cloud_grasp_of_a_rotated_bar_closes_across_it():
     rng = np.random.default_rng(0)
     yaw = 0.6
