@@ -33,6 +33,7 @@ STANDOFF_RADIUS = 0.31  # clearance the base needs at the stand-off
 SHOULDER_FORWARD = 0.03  # shoulder_pan_link ahead of the base centre
 FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
 PALM = 0.030  # palm above gripper_link origin
+ELONGATED = 1.5  # a footprint this many times longer than wide is grasped across its short side first
 TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps
 SIDE_Z = 0.05  # metres from the support up to gripper_link for a level (side) grasp
 SIDE_MIN_HEIGHT = 0.08  # objects lower than this are grasped from above only
@@ -224,20 +225,23 @@ def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[
                         max_width: float = MAX_OPENING) -> list[GraspCandidate]:
     """Top-down grasps at (x, y, z) of an object whose extent along the horizontal axis at `yaw` is
     `widths[0]` and across it `widths[1]`: fingers closing along an axis the gripper spans, most natural
-    first for an arm reaching along `reach_yaw` (closing across the reach), then leaning variants."""
+    first for an arm reaching along `reach_yaw` (closing across the reach), then leaning variants; across the
+    long side of an elongated footprint after the natural ones across its short side (a kettle's knob, 2 x 8
+    cm, held at its small ends slipped out)."""
     out = []
     for axis, width in enumerate(widths):
         if width > max_width:
             continue
         base_yaw = yaw + axis * math.pi / 2
+        lengthwise = math.pi if width > ELONGATED * widths[1 - axis] else 0.0
         for flip in (0.0, math.pi):
             cy = base_yaw + flip
             # natural: closing axis across the reach direction, fingers' y to the robot's left
             badness = abs(math.atan2(math.sin(cy - reach_yaw - math.pi / 2), math.cos(cy - reach_yaw - math.pi / 2)))
-            out.append((badness, GraspCandidate(top_down(x, y, z, cy), width, cy)))
+            out.append((lengthwise + badness, GraspCandidate(top_down(x, y, z, cy), width, cy)))
             if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
                 for k, tilt in enumerate(TILTS):
-                    out.append((badness + 1.0 + k, GraspCandidate(top_down(x, y, z, cy, tilt), width, cy)))
+                    out.append((lengthwise + badness + 1.0 + k, GraspCandidate(top_down(x, y, z, cy, tilt), width, cy)))
     out.sort(key=lambda t: t[0])
     return [c for _, c in out]
 

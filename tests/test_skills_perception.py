@@ -119,6 +119,16 @@ def test_a_piece_of_the_grasped_object_is_no_obstacle_a_neighbour_is():
     assert perception.part_of(body, cloud) and not perception.part_of(toy, cloud)
 
 
+def test_an_elongated_knob_is_grasped_across_its_short_side_first():
+    """A kettle's knob, 8 x 1.9 cm, reached along its short side: the most natural wrist closes along its
+    length (the fingers 7.9 cm apart on its small ends, where it slipped out); across its 1.9 cm comes first."""
+    from skills.approach import top_down_candidates
+
+    cands = top_down_candidates(1.0, 0.0, 1.2, 0.0, (0.08, 0.019), reach_yaw=math.pi / 2)
+    assert abs(math.sin(cands[0].closing_yaw)) > 0.99 and cands[0].width == pytest.approx(0.019)
+    assert any(abs(math.cos(c.closing_yaw)) > 0.99 for c in cands)  # along its length too, later
+
+
 def test_cloud_grasp_of_a_rotated_bar_closes_across_it():
     rng = np.random.default_rng(0)
     yaw = 0.6
