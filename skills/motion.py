@@ -415,8 +415,8 @@ class ArmPlanner:
 
         def steps_if_free(a, b):
             steps = self.segment(a, b)
-            for q in steps:
-                world.set_qpos_all(q)
+            for k in bisection_order(len(steps)):  # every step, the middle ones first: a blocked segment
+                world.set_qpos_all(steps[k])      # is mostly blocked in its middle, found in a few checks
                 if world.collide():
                     return None
             return steps
@@ -436,3 +436,19 @@ class ArmPlanner:
 
     def stats(self) -> dict:
         return {"planner_build_s": round(self.build_s, 3), "plan_s": round(self.plan_s, 4), "plans": self.plans}
+
+
+def bisection_order(n: int) -> list[int]:
+    """0..n-1, each once: the last, then the middle, then the middles of the halves, of the quarters, ..."""
+    out = [n - 1] if n > 0 else []
+    spans = [(0, n - 2)]
+    while spans:
+        nxt = []
+        for lo, hi in spans:
+            if lo > hi:
+                continue
+            mid = (lo + hi) // 2
+            out.append(mid)
+            nxt += [(lo, mid - 1), (mid + 1, hi)]
+        spans = nxt
+    return out

@@ -513,3 +513,15 @@ def test_a_head_of_another_colour_is_grasped_with_the_body_it_stands_on():
     segs = perception.segments(label, pts, 3)
     alone = next(s for s in segs if s.label == 3)
     assert perception.with_its_body(alone, pts, nrm, label, segs)[0] is alone
+
+
+def test_segment_checks_come_in_bisection_order_and_cover_every_step():
+    """The shortcut's collision checks of a segment: every control step once, the end and the middle first
+    (a blocked segment is mostly blocked in its middle: found in a few checks, a 3.4 s plan took 1.3 s)."""
+    from skills.motion import bisection_order
+
+    for n in (0, 1, 2, 3, 7, 100):
+        assert sorted(bisection_order(n)) == list(range(n))
+    order = bisection_order(101)
+    assert order[:2] == [100, 49] and set(order[:7]) == {100, 49, 24, 74, 11, 36, 61}
+
