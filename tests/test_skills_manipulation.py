@@ -10,7 +10,7 @@ import pytest
 from plugins.types import Pose2D
 
 WORLD = "w5"
-TARGET = "obj4"  # a medium toy block on a table (graspable: 7 cm wide)
+TARGET = "obj3"  # a medium toy duck on a table (graspable: 6.8 cm wide)
 RECEPTACLE = "rec11"  # a coffee table with one object: room to place
 
 
@@ -152,19 +152,28 @@ def test_planner_kinematics_agree_with_the_simulator(fresh_world):
 
 
 @pytest.mark.slow
-def test_grasp_at_the_edge_of_reach(fresh_world):
-    """A cup near the far edge of a washing machine (0.85 m from the shoulder): mplib's screw plan to the
-    pre-grasp ends 12 cm off there and must be rejected for a leaning grasp that gets there."""
+def test_grasp_at_the_edge_of_reach(skills_loader):
+    """A toy block moved to the far edge of a washing machine (over 0.8 m from the shoulder; the generator
+    puts objects nearer): mplib's screw plan to the pre-grasp ends 12 cm off there and must be rejected for a
+    leaning grasp that gets there."""
+    import dataclasses
+
     from skills.episode import image_pose_for
     from skills.grasping import MplibGrasper
     from skills.navigation import PlanarNavigator
 
-    world = fresh_world("w100")
-    obj = world.spec.object("obj17")
-    assert obj.category == "cup" and world.spec.receptacle(obj.on).kind == "washing machine"
+    spec = skills_loader.spec("w100")
+    obj = spec.object("obj14")
+    rec = spec.receptacle(obj.on)
+    assert obj.category == "toy block" and rec.kind == "washing machine"
+    assert [o.id for o in spec.objects if o.on == rec.id] == [obj.id]
+    far = (*rec.to_world(0.0, rec.surface[1] + 0.06), obj.position[2])
+    spec = dataclasses.replace(spec, objects=tuple(dataclasses.replace(o, position=far) if o.id == obj.id else o
+                                                   for o in spec.objects))
+    world = skills_loader.load_spec(spec)
     nav = PlanarNavigator()
-    assert nav.navigate(world, image_pose_for(world.spec, obj.position[:2], obj.room)).success
-    res = MplibGrasper().grasp_entity(world, "obj17")
+    assert nav.navigate(world, image_pose_for(world.spec, far[:2], obj.room)).success
+    res = MplibGrasper().grasp_entity(world, obj.id)
     assert res.success, res.reason
     assert res.detail["standoff"]["reach"] > 0.8 and res.detail["tcp_error_m"] < 0.02
 
