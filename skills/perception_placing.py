@@ -207,9 +207,10 @@ class PerceptionPlacer:
         # an object put down by a hand pointing down can be turned to fit (its footprint's rectangle); one held
         # by a leaning hand lies the way the lean goes (the rectangle turned with the reach's direction)
         shaped = "length" in held and "yaw_in_hand" in held
-        spots = perception.free_spots(plane, points, held["radius"], shoulder_xy(robot), MAX_REACH,
+        shoulder = shoulder_xy(robot)
+        spots = perception.free_spots(plane, points, held["radius"], shoulder, MAX_REACH,
                                       footprint=(held["length"], held["width"]) if shaped else None,
-                                      yaw_of=leaning_yaws(held, shoulder_xy(robot)) if shaped else None)
+                                      yaw_of=leaning_yaws(held, shoulder) if shaped else None)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
         if not spots:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
@@ -319,14 +320,14 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     would stand the object on its edge."""
     x, y, z = spot
     tilt = float(held.get("tilt", 0.0))
-    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
-    turn = math.pi / 2 if tilt > 0 else -math.pi / 2  # the closing direction whose lean points along a
-    if abs(tilt) <= 0.1:
+    turn = lean_turn(tilt)
+    if turn is None:
         if object_yaw is not None and "yaw_in_hand" in held:
             cy = object_yaw - float(held["yaw_in_hand"])
             cy += math.pi * round((yaw0 - cy) / math.pi)  # the fingers are symmetric: a half turn is the same
             return [top_down(x, y, z, cy)]
         return [top_down(x, y, z, yaw) for yaw in (yaw0, yaw0 + math.pi / 2, yaw0 - math.pi / 2)]
+    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
     d = float(held.get("ahead", 0.0))
     if object_yaw is not None and "yaw_in_hand" in held:  # the lean that lays it along object_yaw
         a = object_yaw - turn - float(held["yaw_in_hand"])
@@ -336,14 +337,21 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in leans]
 
 
+def lean_turn(tilt: float) -> float | None:
+    """For a leaning hand (`tilt` from the vertical, signed): the closing direction's turn from the direction
+    it leans in; None for a hand pointing down."""
+    if abs(tilt) <= 0.1:
+        return None
+    return math.pi / 2 if tilt > 0 else -math.pi / 2
+
+
 def leaning_yaws(held: dict, shoulder) -> Callable[[np.ndarray], np.ndarray] | None:
     """For `free_spots`: the yaws of the held object's long axis that a leaning hand can give it at each
     spot (leaning from the shoulder towards it, or LEAN_ASIDE to either side); None for a hand pointing down
     (it turns the object freely)."""
-    tilt = float(held.get("tilt", 0.0))
-    if abs(tilt) <= 0.1:
+    turn = lean_turn(float(held.get("tilt", 0.0)))
+    if turn is None:
         return None
-    turn = math.pi / 2 if tilt > 0 else -math.pi / 2
     offsets = np.array([0.0, LEAN_ASIDE, -LEAN_ASIDE]) + turn + float(held["yaw_in_hand"])
 
     def yaws(xy: np.ndarray) -> np.ndarray:
