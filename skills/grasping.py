@@ -287,6 +287,20 @@ def hand_stays_down(planner: ArmPlanner, path: np.ndarray, samples: int = 12) ->
 DOWN_CARRY_SPOTS = ((0.30, 0.0, 1.25), (0.30, 0.0, 1.15), (0.35, 0.0, 1.2), (0.35, 0.15, 1.15),
                     (0.35, -0.15, 1.15), (0.35, 0.0, 1.1), (0.30, 0.15, 1.2))
 CARRY_REACH = 0.38  # metres from the base centre the carrying arm may reach (CARRY_ARM's elbow: 0.32)
+CARRY_IKS = 3  # arm configurations tried per hand-down spot (the nearest one's way there may turn the hand)
+
+
+def down_carry_spots(lifted: float) -> list[tuple[float, float, float]]:
+    """DOWN_CARRY_SPOTS for a hand lifted to `lifted` metres: a spot lower than the lift would carry the
+    object into its support's edge, so it is raised to the lift's height (an object taken off a 1.03 m shelf
+    is carried higher, hand down, rather than turned over in the carry pose: a kettle held by its knob
+    slipped out there); repeats dropped."""
+    out: list[tuple[float, float, float]] = []
+    for fwd, left, z in DOWN_CARRY_SPOTS:
+        spot = (fwd, left, round(max(z, lifted), 3))
+        if spot not in out:
+            out.append(spot)
+    return out
 BESIDE_HAND = 0.03  # metres between the hand and the held object's centre, horizontally: held beside it
 
 
@@ -322,18 +336,15 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
                 return float(p[0] * c + p[1] * s)
 
             closings = sorted((closing + k * math.pi / 2 for k in range(4)), key=lambda cy: -ahead(cy))
-        for fwd, left, z in DOWN_CARRY_SPOTS:
-            if z < lifted - 0.02:  # lower than the lift: the object would be carried into its support's edge
-                continue
+        for fwd, left, z in down_carry_spots(lifted):
             for cy in closings:
-                q = planner.ik(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
-                if q is None or planner.reach(q) > CARRY_REACH:
-                    continue
-                path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
-                if path is not None and hand_stays_down(planner, path):
-                    robot.follow(path, settle=10)
-                    held["carry_arm"] = [float(v) for v in path[-1]]
-                    return "hand down"
+                pose = top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy)
+                for q in [q for q in planner.iks(pose) if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]:
+                    path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
+                    if path is not None and hand_stays_down(planner, path):
+                        robot.follow(path, settle=10)
+                        held["carry_arm"] = [float(v) for v in path[-1]]
+                        return "hand down"
     carry = carry_goal(robot, planner)
     how = "leaning" if np.abs(carry - carry_arm_near(robot.arm_qpos())).max() > 1e-6 else "carry pose"
     if not move_arm_to(robot, planner, carry, planning_time, use_attach=True, speed=CARRY_SPEED):

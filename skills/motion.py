@@ -216,16 +216,23 @@ class ArmPlanner:
     def ik(self, pose: sapien.Pose, n_init: int = 12) -> np.ndarray | None:
         """A collision-free arm configuration putting gripper_link at `pose` (world frame), nearest to the
         current one; None if none was found."""
+        found = self.iks(pose, n_init)
+        return found[0] if found else None
+
+    def iks(self, pose: sapien.Pose, n_init: int = 12) -> list[np.ndarray]:
+        """The distinct collision-free arm configurations found for `pose` (the current one and `n_init` - 1
+        random starts), nearest to the current one first: the nearest is not always the one whose way there
+        is free (`last_status` says why when none was found)."""
         full = self._sync()
         goal = self.planner.transform_goal_to_wrt_base(np.concatenate([pose.p, pose.q]))
         status, results = self._timed(self.planner.IK, goal, full, n_init_qpos=n_init)
         if status != "Success" or not results:
             self.last_status = f"{status} {self.why_ik_failed(goal, full)}"
-            return None
+            return []
         idx = self.planner.move_group_joint_indices
         cur = full[idx]
-        best = min(results, key=lambda r: float(np.abs(r[idx] - cur).sum()))
-        return np.asarray(best[idx], dtype=np.float64)
+        return [np.asarray(r[idx], dtype=np.float64)
+                for r in sorted(results, key=lambda r: float(np.abs(r[idx] - cur).sum()))]
 
     def why_ik_failed(self, goal: np.ndarray, full: np.ndarray, tries: int = 6) -> str:
         """What blocks the IK solutions that ignore collisions (for the failure's detail)."""

@@ -40,6 +40,8 @@ from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
 DROP = 0.01  # object bottom this far above the plane at the release pose (the hand goes on down to contact)
 GUARD = 0.03  # metres the hand may go on below the release pose until it meets the surface
 LAG = 0.01  # metres the hand may trail its commanded height before that counts as contact
+STALL = 0.3  # ... while it goes down less than this share of the commanded step: it stopped there
+CONTACT_ABOVE = 0.03  # metres above the release pose where contact is felt for at the earliest
 STEP_DOWN = 0.003  # metres per control step the hand is lowered at
 ABOVE = 0.10  # the hand comes down from this far above the release pose
 ABOVE_LOW = 0.04  # or from this far, where it cannot get as high
@@ -288,10 +290,11 @@ class PerceptionPlacer:
 
 def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float:
     """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
-    resistance: the hand lags LAG behind the height its joints were commanded to (the object, or the finger
-    tips, on the surface), as a robot feels contact through its joint efforts. How far the held object's
-    bottom hangs below the hand is only known from the grasp, so the release pose alone leaves it dropped
-    or pressed in by a few centimetres: a tall bottle dropped 3 cm topples. Returns how far below the
+    resistance: from CONTACT_ABOVE over the release pose on, the hand lags LAG behind the height its joints
+    were commanded to and has stopped going down (the object, or the finger tips, on the surface), as a robot
+    feels contact through its joint efforts. How far the held object's bottom hangs below the hand is only
+    known from the grasp, so the release pose alone leaves it dropped or pressed in by a few centimetres: a
+    tall bottle dropped 3 cm topples. Returns how far below the
     release pose the hand stopped (negative: above it)."""
     path = planner.plan_pose(sapien.Pose(release.p - np.array([0.0, 0.0, GUARD]), release.q), rrt=False)
     if path is None:
@@ -302,11 +305,20 @@ def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose)
     start = robot.arm_qpos()
     goal = unwrap_like(np.asarray(path[-1], dtype=np.float64), start)  # a roll joint a turn away must not spin
     drop = float(robot.tcp_pose().p[2] - planner.fk(goal).p[2])
-    lagging = 0
-    for t in np.linspace(0.0, 1.0, max(2, int(math.ceil(abs(drop) / STEP_DOWN)) + 1))[1:]:
+    ts = np.linspace(0.0, 1.0, max(2, int(math.ceil(abs(drop) / STEP_DOWN)) + 1))[1:]
+    step = abs(drop) / len(ts)
+    lagging, z = 0, float(robot.tcp_pose().p[2])
+    for t in ts:
         q = start + (goal - start) * t
         robot.follow([q], settle=0)
-        lagging = lagging + 1 if robot.tcp_pose().p[2] - planner.fk(q).p[2] > LAG else 0
+        z, went = float(robot.tcp_pose().p[2]), z
+        went -= z
+        # Contact: behind the command, stopped, and near where the surface is expected. An arm starting to move
+        # under its load (a plate held by its rim) trails by more than LAG too: taken for contact 10 cm above
+        # the bed, it let a plate drop there.
+        commanded = float(planner.fk(q).p[2])
+        near = commanded < release.p[2] + CONTACT_ABOVE
+        lagging = lagging + 1 if near and z - commanded > LAG and went < STALL * step else 0
         if lagging >= 2:
             robot.follow([robot.arm_qpos()], settle=0)  # hold where it stopped, not pressing on
             break

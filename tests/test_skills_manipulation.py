@@ -375,17 +375,20 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
 
 
 @pytest.mark.slow
-def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world):
+@pytest.mark.parametrize("lift_z", [1.05, 1.32], ids=["table", "high-shelf"])
+def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world, lift_z):
     """After a top-down grasp off a table, the move to the carry position keeps the fingers pointing down all
     the way and ends near the base (the fixed carry pose lies on the other elbow branch: the move there turned
-    the hand upside down, and tall objects pivoted between the fingers)."""
+    the hand upside down, and tall objects pivoted between the fingers). Off a high shelf too: the hand is
+    lifted above every carry spot's height there (a kettle by its knob off a 1.03 m shelf), and it is carried
+    at the lift's height rather than turned over in the carry pose."""
 
     import numpy as np
 
     from skills.grasping import CARRY_REACH, HAND_DOWN, to_carry_pose
 
     world, robot, planner = _unfolded_at_start(fresh_world)
-    lifted = _top_down_ahead(robot, planner, (0.65, 0.6, 0.7), 1.05)  # a lift over a 0.8 m table
+    lifted = _top_down_ahead(robot, planner, (0.65, 0.6, 0.7, 0.55, 0.5), lift_z)  # a lift over a 0.8 m table / 1.1 m shelf
     robot.teleport_arm(lifted)
     robot.cache["held_geometry"] = {"tilt": 0.0}
     samples = []
