@@ -388,7 +388,8 @@ def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world, lift_z):
     from skills.grasping import CARRY_REACH, HAND_DOWN, to_carry_pose
 
     world, robot, planner = _unfolded_at_start(fresh_world)
-    lifted = _top_down_ahead(robot, planner, (0.65, 0.6, 0.7, 0.55, 0.5), lift_z)  # a lift over a 0.8 m table / 1.1 m shelf
+    # a lift over a 0.8 m table, or over a 1.1 m shelf
+    lifted = _top_down_ahead(robot, planner, (0.65, 0.6, 0.7, 0.55, 0.5), lift_z)
     robot.teleport_arm(lifted)
     robot.cache["held_geometry"] = {"tilt": 0.0}
     samples = []
