@@ -150,18 +150,23 @@ class WorldHost:
 
     def place(self, spec_dict: dict[str, Any], approach: dict[str, float], sighting: dict[str, Any]) -> dict[str, Any]:
         """Drive to the receptacle image's pose, then place: one phase, as the paper counts it. Scored from
-        ground truth afterwards: the spec's target must rest on the spec's receptacle."""
+        ground truth afterwards: the spec's target must rest on the spec's receptacle.
+
+        A drive that stopped short (the carried arm against a wall in a corner) does not end the phase: the
+        image's pose is only where the receptacle was seen from, and the placer goes on from where the base
+        stopped to a stand-off of its own; its failure then names both."""
         spec = EpisodeSpec.from_dict(spec_dict)
         world = self._world(spec, fresh=False)
         nav_choice = spec.plugins["navigator"].to_dict()
         moved = _expect(self.plugins.get("navigator", nav_choice).navigate(world, Pose2D.from_dict(approach)),
                         SkillResult, f"navigator {nav_choice['name']!r}")
-        if not moved.success:
-            return _plain(SkillResult(False, f"could not reach the receptacle: {moved.reason}",
-                                      moved.detail).to_dict(), nav_choice["name"])
         choice = spec.plugins["placer"].to_dict()
         result = self.plugins.get("placer", choice).place(world, Sighting.from_dict(sighting))
         result = _expect(result, SkillResult, f"placer {choice['name']!r}")
+        if not moved.success:
+            reason = f"could not reach the receptacle ({moved.reason})"
+            result = SkillResult(result.success, f"{reason}, then: {result.reason}" if not result.success else "",
+                                 {**result.detail, "navigate": {"reason": moved.reason, **moved.detail}})
         if hasattr(world, "score_place"):
             result = world.score_place(result, spec.target, spec.receptacle)
         return _plain(result.to_dict(), choice["name"])

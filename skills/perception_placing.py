@@ -167,7 +167,7 @@ class PerceptionPlacer:
                                    self.drive, choice)
             if fail is not None:
                 result = result or fail
-                break
+                continue  # the next stand-off (a base stopped short in a corner may get to another one)
             result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id, view)
             if result is not None and (result.success or "released" in detail):
                 break

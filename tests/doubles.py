@@ -165,6 +165,21 @@ class Navigator:
         return SkillResult(True, detail={"goal": goal.to_dict()})
 
 
+class ShortNavigator:
+    """Drives to the target image's pose; with something held (the drive to the receptacle), stops 0.25 m
+    short of the goal and says so, as a base whose carried arm met a wall."""
+
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def navigate(self, world: FakeWorld, goal: Pose2D) -> SkillResult:
+        if world.holding is None:
+            world.base = goal
+            return SkillResult(True)
+        world.base = Pose2D(goal.x - 0.25, goal.y, goal.yaw)
+        return SkillResult(False, "base stopped 0.250 m / 0.000 rad from the goal", {"final_error_m": 0.25})
+
+
 class Grasper:
     """Grasps after `spin_s` of busy CPU (a CPU-bound skill for throughput benchmarks) and `sleep_s` of
     waiting (a skill that takes time without the CPU, for tests that need episodes in flight)."""
@@ -232,6 +247,14 @@ class Placer:
         return SkillResult(True, detail={"on": receptacle.image.image_id})
 
 
+class FailingPlacer:
+    def __init__(self, config: dict[str, Any]):
+        pass
+
+    def place(self, world: FakeWorld, receptacle: Sighting) -> SkillResult:
+        return SkillResult(False, "no free spot seen")
+
+
 @hookimpl
 def fetchcarry_worlds():
     return [Provided("fake", FakeWorlds)]
@@ -256,7 +279,7 @@ def fetchcarry_selectors():
 
 @hookimpl
 def fetchcarry_navigators():
-    return [Provided("fake", Navigator)]
+    return [Provided("fake", Navigator), Provided("short", ShortNavigator)]
 
 
 @hookimpl
@@ -267,4 +290,4 @@ def fetchcarry_graspers():
 
 @hookimpl
 def fetchcarry_placers():
-    return [Provided("fake", Placer)]
+    return [Provided("fake", Placer), Provided("fail", FailingPlacer)]

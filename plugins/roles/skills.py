@@ -79,7 +79,8 @@ class Grasper(Protocol):
 class Placer(Protocol):
     def place(self, world: Any, receptacle: Sighting) -> SkillResult:
         """Put the held object on the receptacle the sighting shows; the navigator has already brought the
-        robot to the image's base pose. Whether it truly rests on the right receptacle is scored afterwards
+        robot to the image's base pose (or as near to it as it got: a drive that stopped short is not the end
+        of the phase). Whether it truly rests on the right receptacle is scored afterwards
         from ground truth (skills/scoring.py), not here.
         """
 

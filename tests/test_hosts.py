@@ -1,0 +1,38 @@
+"""The world host's skill phases on the test-double plugins, in process (the runner wraps the same class in
+a Ray actor)."""
+
+from __future__ import annotations
+
+from orchestrator.hosts import WorldHost
+from plugins.roles.skills import Sighting
+from plugins.types import Exploration
+from tests.factories import fake_specs
+
+
+def _held(tmp_path, **plugins):
+    """A world host whose robot holds the target, the spec, and a sighting of the receptacle."""
+    spec = fake_specs(1, navigator="short", **plugins)[0]
+    host = WorldHost(str(tmp_path))
+    images = Exploration.from_dict(host.explore(spec.to_dict())).images
+    image = next(im for im in images if im.shows(spec.receptacle, 1))
+    sighting = Sighting(image.without_ground_truth(), None).to_dict()
+    assert host.navigate(spec.to_dict(), images[0].base_pose.to_dict(), True)["success"]
+    assert host.grasp(spec.to_dict(), Sighting(images[0].without_ground_truth(), None).to_dict())["success"]
+    return host, spec, image, sighting
+
+
+def test_a_drive_to_the_receptacle_that_stops_short_still_lets_the_placer_try(tmp_path):
+    """The receptacle image's pose is only where it was seen from: the placer goes on from where the base
+    stopped (a Fetch whose carried arm met a wall in a corner stopped 0.25 m short in 4 of 5 episodes)."""
+    host, spec, image, sighting = _held(tmp_path)
+    out = host.place(spec.to_dict(), image.base_pose.to_dict(), sighting)
+    assert out["success"], out
+    assert out["detail"]["navigate"]["reason"].startswith("base stopped 0.250 m")
+
+
+def test_when_the_placer_fails_after_a_short_stop_the_reason_names_both(tmp_path):
+    host, spec, image, sighting = _held(tmp_path, placer="fail")
+    out = host.place(spec.to_dict(), image.base_pose.to_dict(), sighting)
+    assert not out["success"]
+    assert out["reason"] == ("could not reach the receptacle (base stopped 0.250 m / 0.000 rad from the goal), "
+                             "then: no free spot seen")
