@@ -206,13 +206,15 @@ def pointed_segment(labels: np.ndarray, pixel: tuple[int, int] | None, candidate
 
 POINT_WINDOW = 3  # pixels each side of the pointed pixel whose depth points locate it
 POINT_MATCH = 0.06  # metres from the pointed surface point to an object segment's centroid, horizontally
+POINT_NEAR = 0.02  # metres from the pointed pixel's own point that the window's points may lie
 
 
 def pointed_point(labels: np.ndarray, points: np.ndarray, pixel: tuple[int, int] | None,
                   candidates: list[Segment]) -> tuple[np.ndarray | None, Segment | None]:
     """Where the user points, in the world: the centroid of the object segment under `pixel`; when the
     segmenter did not cut the pointed object out as one (merged with its support, split in slivers), the
-    surface point under the pixel itself (median of the depth points of its own segment in a small window),
+    surface point under the pixel itself (median of the depth points of its own segment in a small window
+    that lie near its own point),
     or the centroid of an object segment within POINT_MATCH of it. Without a pixel: `pointed_segment`'s
     guess. Returns (point, segment or None); (None, None) when nothing is there."""
     if pixel is None:
@@ -230,6 +232,9 @@ def pointed_point(labels: np.ndarray, points: np.ndarray, pixel: tuple[int, int]
     win = points[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1].reshape(-1, 3)
     same = (labels[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1] == labels[v, u]).reshape(-1)
     win = win[same & np.isfinite(win).all(1)]
+    own = points[v, u]
+    if np.isfinite(own).all():  # a small object's pixels are few in the window: the rest lie behind it
+        win = win[np.linalg.norm(win - own, axis=1) < POINT_NEAR]
     if len(win) == 0:
         return None, None
     at = np.median(win, 0)

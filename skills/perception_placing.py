@@ -246,14 +246,24 @@ class PerceptionPlacer:
                     detail["reason"] = f"no path above a free spot ({planner.last_status})"
                     continue
                 robot.follow(traj)
-                detail["lowered_past_m"] = lower_until_contact(robot, planner, release)
+                lowered = lower_until_contact(robot, planner, release)
+                if lowered is None:  # no straight way down from here: opening here would drop it from on high
+                    detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
+                    continue
+                detail["lowered_past_m"] = lowered
                 detail.update(spot=[round(x, 3), round(y, 3), k], reach=round(reach, 3),
                               release_error_m=round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4))
                 robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
                 robot.release()
                 robot.cache.pop("held_geometry", None)
                 detail["released"] = True
-                up = planner.plan_pose(above, rrt=False)
+                # straight up, well clear of the object's top: the moves that follow are joint-space ones, and
+                # from just above it one swept a banana off the counter
+                up = None
+                for rise in (ABOVE + held["height"], ABOVE):
+                    up = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
+                    if up is not None:
+                        break
                 detail["hand_up"] = up is not None
                 robot.follow(up if up is not None else np.array([robot.arm_target]))
                 seen = self._seen_at(world, robot, planner, plane, (x, y), held)
@@ -288,19 +298,19 @@ class PerceptionPlacer:
         return int(near.sum()) >= 15
 
 
-def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float:
+def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float | None:
     """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
     resistance: from CONTACT_ABOVE over the release pose on, the hand lags LAG behind the height its joints
     were commanded to and has stopped going down (the object, or the finger tips, on the surface), as a robot
     feels contact through its joint efforts. How far the held object's bottom hangs below the hand is only
     known from the grasp, so the release pose alone leaves it dropped or pressed in by a few centimetres: a
-    tall bottle dropped 3 cm topples. Returns how far below the
-    release pose the hand stopped (negative: above it)."""
+    tall bottle dropped 3 cm topples. Returns how far below the release pose the hand stopped (negative:
+    above it); None when there is no straight way down."""
     path = planner.plan_pose(sapien.Pose(release.p - np.array([0.0, 0.0, GUARD]), release.q), rrt=False)
     if path is None:
         path = planner.plan_pose(release, rrt=False)
         if path is None:
-            return round(float(release.p[2] - robot.tcp_pose().p[2]), 4)
+            return None
     # slowly (STEP_DOWN per control step): at the planner's pace the hand trails its command by 4 cm anyway
     start = robot.arm_qpos()
     goal = unwrap_like(np.asarray(path[-1], dtype=np.float64), start)  # a roll joint a turn away must not spin

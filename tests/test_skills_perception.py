@@ -628,3 +628,16 @@ def test_a_pointed_surface_point_picks_the_object_it_lies_on_not_the_nearest_cen
     assert perception.nearest_segment([plate, cup], point, 0.15).label == 2  # by centroid: the cup
     assert perception.touched_segment([plate, cup], point, 0.15).label == 1
     assert perception.touched_segment([plate, cup], (5.0, 1.0, 0.9), 0.15) is None
+
+
+def test_pointing_at_a_small_object_merged_into_its_support_gives_a_point_on_it_not_behind_it():
+    """A 2 cm object a colour segmenter merged into the table: the pointed pixel's window holds more table
+    (farther away) than object, and their median lay 45 cm behind a toy duck in a room view; the point is
+    the one under the pixel, with its near neighbours in depth."""
+    pts, nrm, label = _seen([(0.92, -0.01, 0.94, 0.01, 0.76)])
+    vs, us = np.nonzero(label == 2)
+    assert 0 < len(vs) < 49  # fewer pixels than the pointing window
+    merged = np.where(label == 2, 1, label)
+    pixel = (int(np.median(us)), int(np.median(vs)))
+    point, seg = perception.pointed_point(merged, pts, pixel, _objects(merged, pts, nrm))
+    assert seg is None and abs(point[0] - 0.93) < 0.015 and abs(point[1]) < 0.015 and point[2] > 0.705, point
