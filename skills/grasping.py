@@ -288,6 +288,7 @@ DOWN_CARRY_SPOTS = ((0.30, 0.0, 1.25), (0.30, 0.0, 1.15), (0.35, 0.0, 1.2), (0.3
                     (0.35, -0.15, 1.15), (0.35, 0.0, 1.1), (0.30, 0.15, 1.2))
 CARRY_REACH = 0.38  # metres from the base centre the carrying arm may reach (CARRY_ARM's elbow: 0.32)
 CARRY_IKS = 3  # arm configurations tried per hand-down spot (the nearest one's way there may turn the hand)
+BESIDE_HAND = 0.03  # metres between the hand and the held object's centre, horizontally: held beside it
 
 
 def down_carry_spots(lifted: float) -> list[tuple[float, float, float]]:
@@ -301,7 +302,6 @@ def down_carry_spots(lifted: float) -> list[tuple[float, float, float]]:
         if spot not in out:
             out.append(spot)
     return out
-BESIDE_HAND = 0.03  # metres between the hand and the held object's centre, horizontally: held beside it
 
 
 def beside_hand(held: dict) -> float:

@@ -321,8 +321,8 @@ def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose)
     for t in ts:
         q = start + (goal - start) * t
         robot.follow([q], settle=0)
-        z, went = float(robot.tcp_pose().p[2]), z
-        went -= z
+        before, z = z, float(robot.tcp_pose().p[2])
+        went = before - z
         # Contact: behind the command, stopped, and near where the surface is expected. An arm starting to move
         # under its load (a plate held by its rim) trails by more than LAG too: taken for contact 10 cm above
         # the bed, it let a plate drop there.
