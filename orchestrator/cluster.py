@@ -236,17 +236,21 @@ def spread_options() -> dict[str, Any]:
     return {"scheduling_strategy": "SPREAD"}
 
 
-def shared_host_options(gpus: float = 0.0) -> dict[str, Any]:
+def shared_host_options(gpus: float = 0.0, cpus: float = 0.0) -> dict[str, Any]:
     """Ray options for a host every worker calls (retrieval, selection): on a GPU where the cluster has
-    one and `gpus` asks for it, else on the driver's node (softly: if that node is gone, anywhere), the node
-    the batch's driver, store traffic and people's pages are closest to."""
+    one and `gpus` asks for it, else on the driver's node, the node the batch's driver, store traffic and
+    people's pages are closest to, and the one node whose death ends the batch anyway. Firmly where that
+    node has the `cpus` the host needs: a soft affinity let Ray put the selection host (0 CPUs) on another
+    node now and then (1 run in 10 of the two-node test), and that node's death then failed episodes
+    running on the driver's. Softly where it has not (a head node started with no CPUs): anywhere."""
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     if gpus and ray.cluster_resources().get("GPU", 0.0) >= gpus:
         return {"num_gpus": gpus}
-    return {"scheduling_strategy": NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(),
-                                                                  soft=True)}
+    here = ray.get_runtime_context().get_node_id()
+    fits = any(n["NodeID"] == here and n["Resources"].get("CPU", 0.0) >= cpus for n in ray.nodes())
+    return {"scheduling_strategy": NodeAffinitySchedulingStrategy(here, soft=not fits)}
 
 
 def node_alive(node_id: str) -> bool:

@@ -3,7 +3,8 @@
 The driver runs one asyncio task per world host; each takes the next unfinished episode, claims it in
 the store and walks its phases, writing the record at every phase. Faults are handled here, in one place:
 - a host process dies (kill -9, OOM): Ray restarts the actor; the episode gets a new attempt that resumes
-  after its last durable phase (the store's attempt numbers make the dead attempt's writes void);
+  after its last durable phase (the store's attempt numbers make the dead attempt's writes void), once
+  the host answers again (a shared host is waited for: calls made while it restarts fail at once);
 - a phase runs past its timeout: the host is killed (so it is restarted clean) and the episode fails.
   The retrieval and selection hosts serve every worker: a call to one waits at a gate (one call at a time
   for the single-threaded retrieval host, `selection_threads` for the selection host) before its clock
@@ -143,7 +144,7 @@ class BatchRunner:
         self.world_hosts = [world_cls.remote(self.cfg.work_dir) for _ in range(self.cfg.workers)]
         self.retrieval_host = ray.remote(RetrievalHost).options(
             num_cpus=self.cfg.retrieval_host_cpus, max_restarts=-1, max_task_retries=0,
-            runtime_env=env, **shared_host_options(self.cfg.retrieval_host_gpus)).remote()
+            runtime_env=env, **shared_host_options(self.cfg.retrieval_host_gpus, self.cfg.retrieval_host_cpus)).remote()
         self.selection_host = ray.remote(SelectionHost).options(
             num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=self.cfg.selection_threads,
             runtime_env=env, **shared_host_options()).remote(self.store.url, self.store.base)
@@ -278,12 +279,26 @@ class _Attempt:
         while True:
             async with shared.gate:
                 await shared.ready.wait()
-                kills = shared.kills
+                kills, pid = shared.kills, shared.pid
                 try:
                     return await self._call_once(phase, actor, method, args, shared)
                 except _HostDied:
-                    if shared.kills == kills:  # the host died by itself: this attempt is over
+                    if shared.kills == kills:  # the host died by itself (its node, OOM): this attempt is over
+                        await self._back(actor, shared, pid)
                         raise
+
+    async def _back(self, actor: Any, shared: _Shared, pid: int) -> None:
+        """Return once a shared host that died by itself answers again. Ray restarts it, but calls made
+        meanwhile fail at once ("the actor is restarting"): without this wait, the next attempts at an
+        episode were spent in that window, a second or more when the host's node died, and the episode
+        failed with its attempts used up while the host came back."""
+        if shared.pid != pid:  # another worker already saw it back
+            return
+        if not shared.ready.is_set():  # another worker is waiting for it
+            await shared.ready.wait()
+            return
+        shared.ready.clear()
+        await self._restarted(actor, shared, self.runner.cfg.host_restart_s)
 
     async def _call_once(self, phase: str, actor: Any, method: str, args: tuple, shared: _Shared | None) -> Any:
         ref = getattr(actor, method).remote(*args)

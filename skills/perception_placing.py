@@ -162,19 +162,25 @@ class PerceptionPlacer:
         robot.raise_torso()
         planner = ArmPlanner(robot, self.cache_dir)
         result = None
+        why: list[str] = []  # each stand-off's reason, in order: the first is usually the real one
         for choice in range(2):
+            detail.pop("reason", None)
             fail = approach_entity(world, robot, rec_id, (float(expected[0]), float(expected[1])), detail,
                                    self.drive, choice)
             if fail is not None:
-                result = result or fail
+                why.append(fail.reason)
                 continue  # the next stand-off (a base stopped short in a corner may get to another one)
             result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id, view)
             if result is not None and (result.success or "released" in detail):
                 break
+            why.append(result.reason if result is not None
+                       else detail.get("reason", "could not put the object down"))
         detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
-        if result is None:
-            return SkillResult(False, detail.get("reason", "could not put the object down"), detail)
-        return SkillResult(result.success, result.reason, detail)
+        if result is not None and (result.success or "released" in detail):
+            return SkillResult(result.success, result.reason, detail)
+        detail["standoff_reasons"] = why
+        return SkillResult(False, why[0] if len(why) == 1 else f"{why[0]}; then, at the next stand-off: {why[1]}",
+                           detail)
 
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict,
                      rec_id: str, selected=None):

@@ -98,9 +98,8 @@ def test_batch_over_two_nodes_survives_the_worker_nodes_raylet_killed(two_nodes,
         while time.monotonic() < deadline and driver.poll() is None:
             before = {r["episode_id"]: r for r in store.results(batch)}
             ran_on = {r["node"]["id"] for r in before.values()}
-            # Grasping takes 1.5 s here; one that began less than 0.3 s ago is still going when the worker
-            # processes end, ≈ 0.4 s after their raylet (they finish a call in that window, so an episode
-            # caught near the end of its grasp could still be done there).
+            # Grasping takes 1.5 s here; one that began less than 0.3 s ago is mostly still going when the
+            # worker processes end, ≈ 0.4 s after their raylet: the kill then interrupts an episode mid-phase.
             records = {e: store.record(batch, e) for e, p in store.phases(batch).items() if p == "grasping"}
             in_flight = {e for e, rec in records.items() if _node_of(rec) == worker
                          and time.time() - rec["phases"]["grasping"]["started"] < 0.3}
@@ -116,16 +115,23 @@ def test_batch_over_two_nodes_survives_the_worker_nodes_raylet_killed(two_nodes,
             driver.kill()
             driver.wait()
     assert driver.returncode == 0, err[-3000:]
-    assert json.loads(out.strip().splitlines()[-1])["counts"] == {"done": n}
+    failed = {r["episode_id"]: (store.record(batch, r["episode_id"]).get("failure"),
+                                {p: (e.get("node"), e.get("reason")) for p, e in r["phases"].items()})
+              for r in store.results(batch) if r["outcome"] != "done"}
+    failed["nodes"] = {"head": head, "worker": worker}
+    assert json.loads(out.strip().splitlines()[-1])["counts"] == {"done": n}, (failed, err[-3000:])
     results = {r["episode_id"]: r for r in assert_exactly_once(store, batch, n)}  # 0 lost, 0 duplicated
     print(f"batch finished {time.monotonic() - killed_at:.1f} s after the kill; grasping on the worker node: "
           f"{sorted(in_flight)}; {[line for line in err.splitlines() if 'retired' in line]}")
     assert {r["node"]["id"] for r in before.values()} == {head, worker}
-    for episode_id in in_flight:  # interrupted on the worker node, finished on the head, resumed not rerun
-        result = results[episode_id]
-        assert result["node"]["id"] == head and result["attempt"] >= 2, result
-        assert result["phases"]["selecting"]["node"] == worker
-        assert result["phases"]["grasping"]["node"] == head
+    # Interrupted on the worker node: finished on the head, resumed, not rerun. Which ones were is read from
+    # the results, not from `in_flight`: a worker process can outlive its raylet long enough (1.2 s and more
+    # on a loaded machine) to finish the grasp it was in.
+    interrupted = {e: r for e, r in results.items() if r["attempt"] >= 2}
+    assert interrupted, results
+    for result in interrupted.values():
+        assert result["node"]["id"] == head and result["phases"]["grasping"]["node"] == head, result
+    assert any(r["phases"]["selecting"]["node"] == worker for r in interrupted.values()), interrupted
     for episode_id, result in before.items():
         assert results[episode_id] == result  # a result, once written, never changed
 
