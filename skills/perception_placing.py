@@ -52,8 +52,6 @@ LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to ei
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
-SHORT_M = 0.3  # a base that stopped within this of its stand-off (and turned right) tries to place from there
-SHORT_RAD = 0.2
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -116,15 +114,6 @@ def top_above(pts: np.ndarray, up: np.ndarray, seg: np.ndarray, uu: np.ndarray, 
     return np.median(cand[np.abs(bands - best) <= 1], axis=0)
 
 
-def stopped_near(approach: dict | None) -> bool:
-    """Whether a failed drive to a stand-off ended close to it, facing the way it should: free spots may be
-    in reach from there (run T: a bottle held from the side, for a shelf in a room's corner, stopped 0.20 and
-    0.26 m short of both stand-offs, its arm against the wall, and was not put down)."""
-    if not approach or "final_error_m" not in approach:
-        return False
-    return approach["final_error_m"] <= SHORT_M and approach.get("final_yaw_error", math.inf) <= SHORT_RAD
-
-
 class PerceptionPlacer:
     """`perception`: see the module docstring. Config: `cache_dir`, `planning_time`, `drive`,
     `selected_view` (default true: the selected receptacle image's points join the live views')."""
@@ -176,16 +165,11 @@ class PerceptionPlacer:
         why: list[str] = []  # each stand-off's reason, in order: the first is usually the real one
         for choice in range(2):
             detail.pop("reason", None)
-            detail.pop("approach", None)
             fail = approach_entity(world, robot, rec_id, (float(expected[0]), float(expected[1])), detail,
                                    self.drive, choice)
             if fail is not None:
                 why.append(fail.reason)
-                if not stopped_near(detail.get("approach")):
-                    continue  # the next stand-off (a base stopped short in a corner may get to another one)
-                # stopped a little short (the carried arm against a corner's wall): the spots within reach
-                # from here are tried before the next stand-off
-                detail.setdefault("placed_short_of_standoff", []).append(choice)
+                continue  # the next stand-off (a base stopped short in a corner may get to another one)
             result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id, view)
             if result is not None and (result.success or "released" in detail):
                 break
@@ -195,7 +179,8 @@ class PerceptionPlacer:
         if result is not None and (result.success or "released" in detail):
             return SkillResult(result.success, result.reason, detail)
         detail["standoff_reasons"] = why
-        return SkillResult(False, "; then: ".join(why), detail)
+        return SkillResult(False, why[0] if len(why) == 1 else f"{why[0]}; then, at the next stand-off: {why[1]}",
+                           detail)
 
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict,
                      rec_id: str, selected=None):
