@@ -179,8 +179,7 @@ class PerceptionPlacer:
         if result is not None and (result.success or "released" in detail):
             return SkillResult(result.success, result.reason, detail)
         detail["standoff_reasons"] = why
-        return SkillResult(False, why[0] if len(why) == 1 else f"{why[0]}; then, at the next stand-off: {why[1]}",
-                           detail)
+        return SkillResult(False, "; then: ".join(why), detail)
 
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict,
                      rec_id: str, selected=None):
