@@ -52,6 +52,8 @@ LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to ei
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
+HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaning releases (high_releases)
+HIGH_TILT = 0.45  # radians of that lean
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -239,7 +241,8 @@ class PerceptionPlacer:
             spots = sorted(spots, key=lambda s: abs(s[2] - LEAN_REACH))
         for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
-            for release in release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw):
+            upright = release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw)
+            for release in upright + leaned_high(upright, held, shoulder_xy(robot)):
                 # from ABOVE; where the hand cannot get that high (a kettle held by its knob over a shelf
                 # top at 1.17 m), from just above
                 for rise in (ABOVE, ABOVE_LOW):
@@ -375,6 +378,29 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     else:
         leans = (a0, a0 + LEAN_ASIDE, a0 - LEAN_ASIDE)
     return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in leans]
+
+
+def leaned_high(poses: list[sapien.Pose], held: dict, shoulder: tuple[float, float]) -> list[sapien.Pose]:
+    """For release poses of a hand pointing down that is above HIGH_HAND, the same poses leaned HIGH_TILT away
+    from the shoulder about the hand's own point, raised by what that lean lowers the object's rim. A small kettle
+    held by its knob, for a shelf top at 1.17 m, puts the hand at 1.37 m, where Fetch's IK finds no hand
+    pointing down 5 to 35 cm into the top, and several leaning 0.5 rad (0 of 4 placed in run T, 2 of 5 in run
+    V with this). The object then lands on its rim and settles on its base: tipping it over would take a
+    lean past its base's half-width over its centre's height."""
+    if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hold leaned further: the kettle fell off, 2 of 2
+        return []
+    out = []
+    for pose in poses:
+        if pose.p[2] < HIGH_HAND:
+            continue
+        a = math.atan2(pose.p[1] - shoulder[1], pose.p[0] - shoulder[0])
+        # a turn about the horizontal axis across the reach: the hand's axis further down-and-away, its
+        # wrist nearer the shoulder and lower
+        h = -HIGH_TILT / 2
+        lean = sapien.Pose(q=[math.cos(h), -math.sin(a) * math.sin(h), math.cos(a) * math.sin(h), 0.0])
+        p = pose.p + np.array([0.0, 0.0, held["radius"] * math.sin(HIGH_TILT)])
+        out.append(sapien.Pose(p, (lean * sapien.Pose(q=pose.q)).q))
+    return out
 
 
 def centred(pose: sapien.Pose, held: dict, spot_xy) -> sapien.Pose:
