@@ -52,7 +52,7 @@ LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to ei
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
-HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaning releases (high_releases)
+HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaned releases (leaned_high)
 HIGH_TILT = 0.45  # radians of that lean
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
