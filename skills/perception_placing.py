@@ -163,8 +163,8 @@ class PerceptionPlacer:
             return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
         robot.raise_torso()
         planner = ArmPlanner(robot, self.cache_dir)
-        result = None
-        why: list[str] = []  # each stand-off's reason, in order: the first is usually the real one
+        ended = None  # a stand-off's result once it put the object down or let go: no further stand-off then
+        why: list[str] = []  # each other stand-off's reason, in order: the first is usually the real one
         for choice in range(2):
             detail.pop("reason", None)
             fail = approach_entity(world, robot, rec_id, (float(expected[0]), float(expected[1])), detail,
@@ -174,12 +174,13 @@ class PerceptionPlacer:
                 continue  # the next stand-off (a base stopped short in a corner may get to another one)
             result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id, view)
             if result is not None and (result.success or "released" in detail):
+                ended = result
                 break
             why.append(result.reason if result is not None
                        else detail.get("reason", "could not put the object down"))
         detail.update(planner.stats(), env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 3))
-        if result is not None and (result.success or "released" in detail):
-            return SkillResult(result.success, result.reason, detail)
+        if ended is not None:
+            return SkillResult(ended.success, ended.reason, detail)
         detail["standoff_reasons"] = why
         return SkillResult(False, "; then: ".join(why), detail)
 
