@@ -49,6 +49,7 @@ MAX_REACH = 0.85  # metres from the shoulder to a spot
 FRONT_SHARE = 0.15  # a pointed segment with fewer of its points facing up is seen from the front
 TOP_NEAR = 0.8  # metres: how far from the front's middle its top may reach (a deep counter's)
 LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to either side of the reach
+OBSTACLE_MARGIN = 0.05  # metres beyond the furniture's footprint where seen points still count as obstacles
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
@@ -117,7 +118,8 @@ def top_above(pts: np.ndarray, up: np.ndarray, seg: np.ndarray, uu: np.ndarray, 
 
 
 class PerceptionPlacer:
-    """`perception`: see the module docstring. Config: `cache_dir`, `planning_time`, `drive`,
+    """`perception`: see the module docstring. Config: `cache_dir`, `planning_time`, `slow_planning_time`
+    (RRT's budget for one more try of the first pose it missed: `_at_standoff`), `drive`,
     `selected_view` (default true: the selected receptacle image's points join the live views')."""
 
     name = "perception"
@@ -127,6 +129,7 @@ class PerceptionPlacer:
         self.cache_dir = config.get("cache_dir")
         self.selected_view = bool(config.get("selected_view", True))
         self.planning_time = float(config.get("planning_time", 1.0))
+        self.slow_planning_time = float(config.get("slow_planning_time", 4.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
         self._segmenter = None
 
@@ -232,56 +235,77 @@ class PerceptionPlacer:
         if not spots:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
-        # obstacles for the arm: the points standing above the plane, as small boxes on a coarse grid
-        seen = above_plane_boxes(points, plane, xy)
+        # obstacles for the arm: the points standing above the plane over the furniture (the map holds the
+        # furniture and walls around it), as small boxes on a coarse grid. Beside it they were the robot's own
+        # hand and held object where the self-filter missed them, in the air where the arm had to pass: RRT found
+        # no way to a shelf top beside a wall in 3 of 5 episodes (w2900021)
+        seen = above_plane_boxes(points, plane, xy, footprint=world.spec.receptacle(rec_id).footprint)
         planner.set_scene(world, xy, objects=False, seen=seen)
         planner.attach_box(size, box_offset)
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
         yaw0 = closing_yaw(robot)
         if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hand gets to spots far out, not near the base
             spots = sorted(spots, key=lambda s: abs(s[2] - LEAN_REACH))
+        tries = []  # (spot, its index, reach, a release pose), in the order they are tried
         for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
             z = plane.z + DROP + held["below_tcp"]
             upright = release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw)
-            for release in upright + leaned_high(upright, held, shoulder_xy(robot)):
-                # from ABOVE; where the hand cannot get that high (a kettle held by its knob over a shelf
-                # top at 1.17 m), from just above
-                for rise in (ABOVE, ABOVE_LOW):
-                    above = sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q)
-                    traj = planner.plan_pose(above, use_attach=True, planning_time=self.planning_time)
-                    if traj is not None or not planner.last_status.startswith("IK"):
-                        break
-                if traj is None:
-                    detail["reason"] = f"no path above a free spot ({planner.last_status})"
-                    continue
-                robot.follow(traj)
-                lowered = lower_until_contact(robot, planner, release)
-                if lowered is None:  # no straight way down from here: opening here would drop it from on high
-                    detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
-                    continue
-                detail["lowered_past_m"] = lowered
-                detail.update(spot=[round(x, 3), round(y, 3), k], reach=round(reach, 3),
-                              release_error_m=round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4))
-                robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
-                robot.release()
-                robot.cache.pop("held_geometry", None)
-                detail["released"] = True
-                # straight up, well clear of the object's top: the moves that follow are joint-space ones, and
-                # from just above it one swept a banana off the counter
-                up = None
-                for rise in (ABOVE + held["height"], ABOVE):
-                    up = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
-                    if up is not None:
-                        break
-                detail["hand_up"] = up is not None
-                robot.follow(up if up is not None else np.array([robot.arm_target]))
-                seen = self._seen_at(world, robot, planner, plane, (x, y), held)
-                detail["seen_on_surface"] = seen
-                move_arm_to(robot, planner, CARRY_ARM, 0.3)
-                return SkillResult(seen, "" if seen else "the object is not seen on the surface after release",
-                                   detail)
+            tries += [((x, y), k, reach, r) for r in upright + leaned_high(upright, held, shoulder_xy(robot))]
+        plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
+                              lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
+                              self.slow_planning_time)
+        for (spot, k, reach, release), traj, slow in plans:
+            if traj is None:
+                detail["reason"] = f"no path above a free spot ({planner.last_status})"
+                continue
+            if slow:
+                detail["slow_plan"] = True
+            result = self._put_down(world, robot, planner, plane, held, spot, release, traj, detail)
+            if result is not None:
+                detail.update(spot=[round(spot[0], 3), round(spot[1], 3), k], reach=round(reach, 3))
+                return result
         move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
         return None
+
+    def _path_above(self, planner: ArmPlanner, release: sapien.Pose, planning_time: float):
+        """A path to ABOVE the release pose; where the hand cannot get that high (a kettle held by its knob over
+        a shelf top at 1.17 m), to just above it. None when neither was found."""
+        for rise in (ABOVE, ABOVE_LOW):
+            above = sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q)
+            traj = planner.plan_pose(above, use_attach=True, planning_time=planning_time)
+            if traj is not None or not planner.last_status.startswith("IK"):
+                return traj
+        return None
+
+    def _put_down(self, world, robot: Robot, planner: ArmPlanner, plane, held: dict, spot, release: sapien.Pose,
+                  traj, detail: dict) -> SkillResult | None:
+        """Follow `traj` above the release pose (the object's centre over `spot`), lower the object until it
+        meets the surface, let go, lift the hand and look. None (still holding it) when there is no straight
+        way down from there."""
+        robot.follow(traj)
+        lowered = lower_until_contact(robot, planner, release)
+        if lowered is None:  # no straight way down from here: opening here would drop it from on high
+            detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
+            return None
+        detail["lowered_past_m"] = lowered
+        detail["release_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4)
+        robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
+        robot.release()
+        robot.cache.pop("held_geometry", None)
+        detail["released"] = True
+        # straight up, well clear of the object's top: the moves that follow are joint-space ones, and from
+        # just above it one swept a banana off the counter
+        up = None
+        for rise in (ABOVE + held["height"], ABOVE):
+            up = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
+            if up is not None:
+                break
+        detail["hand_up"] = up is not None
+        robot.follow(up if up is not None else np.array([robot.arm_target]))
+        seen = self._seen_at(world, robot, planner, plane, spot, held)
+        detail["seen_on_surface"] = seen
+        move_arm_to(robot, planner, CARRY_ARM, 0.3)
+        return SkillResult(seen, "" if seen else "the object is not seen on the surface after release", detail)
 
     def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict) -> bool:
         """Look at the spot: enough points standing on the plane there (the object, released)."""
@@ -305,6 +329,22 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budget: float, slow_budget: float):
+    """(try, path or None, slow) for each of `tries` planned in order with `budget` (`plan(try, budget)`),
+    then once more with `slow_budget` for the first whose plan `missed()` says ran out of time (RRTConnect
+    found no way there; its IK was found): a short budget for every try keeps the common case fast, and a level
+    hand over a shelf top beside a wall needed 4 s once in two (w2900021). Lazy: each plan starts from where
+    the caller left the arm."""
+    slow = None
+    for t in tries:
+        path = plan(t, budget)
+        if path is None and slow is None and missed():
+            slow = t
+        yield t, path, False
+    if slow is not None:
+        yield slow, plan(slow, slow_budget), True
 
 
 def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float | None:
@@ -437,12 +477,16 @@ def leaning_yaws(held: dict, shoulder) -> Callable[[np.ndarray], np.ndarray] | N
     return yaws
 
 
-def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 0.7):
-    """Boxes over 5 cm cells holding points above the plane (within `radius` of `near_xy`): what the arm
-    must not sweep through when it lowers the object."""
+def above_plane_boxes(points: np.ndarray, plane, near_xy, cell: float = 0.05, radius: float = 0.7,
+                      footprint=None):
+    """Boxes over 5 cm cells holding points above the plane (within `radius` of `near_xy`, and over the
+    furniture's `footprint` grown by OBSTACLE_MARGIN where given): what the arm must not sweep through when it
+    lowers the object."""
     with np.errstate(invalid="ignore"):
         ok = (np.isfinite(points).all(-1) & (points[..., 2] > plane.z + 0.015) & (points[..., 2] < plane.z + 0.5)
               & (np.linalg.norm(points[..., :2] - np.asarray(near_xy), axis=-1) < radius))
+    if footprint is not None:
+        ok &= on_footprint(points, footprint, -OBSTACLE_MARGIN)
     pts = points[ok]
     if not len(pts):
         return []

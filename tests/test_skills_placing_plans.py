@@ -1,0 +1,62 @@
+"""How the placer plans its way above the free spots (skills/perception_placing.py): the obstacles it takes
+from what the camera saw, and the one slow retry of a pose RRTConnect ran out of time for."""
+
+import numpy as np
+
+from skills.perception import Plane
+from skills.perception_placing import above_plane_boxes, plans_in_turn
+
+FOOTPRINT = (0.0, 0.0, 0.8, 0.4)  # the shelf: x0, y0, x1, y1
+
+
+def _column(x: float, y: float, z0: float, z1: float, n: int = 20) -> np.ndarray:
+    return np.stack([np.full(n, x), np.full(n, y), np.linspace(z0, z1, n)], axis=1)
+
+
+def test_only_what_stands_over_the_furniture_is_an_obstacle():
+    plane = Plane(z=1.0, xy=np.zeros((0, 2)))
+    on_shelf = _column(0.32, 0.2, 1.0, 1.2)  # a vase on the shelf top
+    in_front = _column(0.32, 0.62, 1.05, 1.3)  # the robot's own hand, where the self-filter missed it
+    points = np.concatenate([on_shelf, in_front])[:, None, :]
+    names = [name for name, _, _ in above_plane_boxes(points, plane, (0.3, 0.3), footprint=FOOTPRINT)]
+    assert names == ["above6_4"]  # the vase's cell only
+    everything = [name for name, _, _ in above_plane_boxes(points, plane, (0.3, 0.3))]
+    assert sorted(everything) == ["above6_12", "above6_4"]  # without a footprint the hand's points count too
+
+
+def test_a_box_just_beside_the_edge_still_counts():
+    plane = Plane(z=1.0, xy=np.zeros((0, 2)))
+    overhang = _column(0.32, 0.42, 1.02, 1.2)[:, None, :]  # a book's overhang, 2 cm past the edge
+    assert len(above_plane_boxes(overhang, plane, (0.3, 0.3), footprint=FOOTPRINT)) == 1
+
+
+class _Planner:
+    """Plans that fail as listed: "rrt" (out of time), "ik" (unreachable), or succeed with a path."""
+
+    def __init__(self, outcomes: dict[str, list[str]]):
+        self.outcomes = {k: list(v) for k, v in outcomes.items()}
+        self.calls: list[tuple[str, float]] = []
+        self.last = ""
+
+    def plan(self, name: str, budget: float):
+        self.calls.append((name, budget))
+        self.last = self.outcomes[name].pop(0)
+        return None if self.last in ("rrt", "ik") else f"path-{name}"
+
+
+def test_the_first_pose_rrt_missed_gets_one_slow_try_at_the_end():
+    planner = _Planner({"a": ["ik"], "b": ["rrt", "ok"], "c": ["rrt", "ok"], "d": ["ik"]})
+    got = list(plans_in_turn(["a", "b", "c", "d"], planner.plan, lambda: planner.last == "rrt", 1.0, 4.0))
+    assert planner.calls == [("a", 1.0), ("b", 1.0), ("c", 1.0), ("d", 1.0), ("b", 4.0)]
+    assert got[-1] == ("b", "path-b", True)
+    assert [path for _, path, _ in got[:4]] == [None, None, None, None]
+
+
+def test_no_slow_try_when_a_pose_was_reached_or_none_was_missed_for_time():
+    planner = _Planner({"a": ["rrt"], "b": ["ok"]})
+    stream = plans_in_turn(["a", "b"], planner.plan, lambda: planner.last == "rrt", 1.0, 4.0)
+    assert next(stream)[1] is None
+    assert next(stream) == ("b", "path-b", False)  # the caller puts the object down here and stops asking
+    planner = _Planner({"a": ["ik"], "b": ["ik"]})
+    assert [slow for *_, slow in plans_in_turn(["a", "b"], planner.plan, lambda: planner.last == "rrt", 1.0, 4.0)] \
+        == [False, False]
