@@ -34,6 +34,10 @@ class DriveParams:
     max_speed: float = 0.8  # m/s
     max_turn: float = 1.6  # rad/s
     accel: float = 1.2  # m/s^2 ramp, so a held object is not jerked out of the fingers
+    # rad/s^2 ramp of the turn rate, for the same reason: a turn started at full rate in one 50 ms control
+    # step swung the carried hand, half a metre out, at some 15 m/s^2 (jars and plates held by the rim were
+    # lost on the way in 6 of 65 carries on the rim benchmark)
+    turn_accel: float = 4.0
     pos_tol: float = 0.03  # metres at the goal
     yaw_tol: float = 0.03  # radians at the goal
     waypoint_tol: float = 0.12  # metres: when an intermediate waypoint counts as passed
@@ -181,11 +185,14 @@ class BaseDriver:
         self.robot = robot
         self.p = params
         self.v = 0.0
+        self.w = 0.0
 
     def _cmd(self, v: float, w: float) -> None:
         dv = self.p.accel / self.robot.control_freq
+        dw = self.p.turn_accel / self.robot.control_freq
         self.v = float(np.clip(v, self.v - dv, self.v + dv))
-        self.robot.step(base=(self.v, w))
+        self.w = float(np.clip(w, self.w - dw, self.w + dw))
+        self.robot.step(base=(self.v, self.w))
 
     def turn_to(self, yaw: float, budget: int) -> int:
         # The yaw joint is continuous (unbounded): fix the absolute target once, so a half turn does not
@@ -257,10 +264,10 @@ class BaseDriver:
 
     def stop(self) -> int:
         used = 0
-        while abs(self.v) > 1e-3 and used < 20:
+        while (abs(self.v) > 1e-3 or abs(self.w) > 1e-3) and used < 20:
             self._cmd(0.0, 0.0)
             used += 1
-        self.v = 0.0
+        self.v = self.w = 0.0
         return used + self.robot.settle_base()
 
     def follow(self, path: list[tuple[float, float]], yaw: float) -> int:

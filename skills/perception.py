@@ -695,7 +695,7 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
                clearance: float = 0.015, cell: float = 0.01, edge_margin: float = 0.02,
                footprint: tuple[float, float] | None = None,
                yaws: tuple[float, ...] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4),
-               yaw_of: Callable[[np.ndarray], np.ndarray] | None = None) -> list[tuple]:
+               yaw_of: Callable[[np.ndarray], np.ndarray] | None = None, overhang: float = 0.0) -> list[tuple]:
     """Spots (x, y, reach, yaw) on `plane` where the held object fits: every cell within `edge_margin` of its
     footprint is a seen plane cell, and no point stands more than `clearance` above the plane there; within
     `max_reach` of the shoulder; those with SPARE_ROOM more around them first, then nearest the shoulder first.
@@ -703,11 +703,16 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     to the first of `yaws` (the object's long axis) that fits: a phone 15 cm long fits a gap a 17 cm disk
     does not. With `yaw_of` the yaw is not free: it maps cell centres (N, 2) to the yaws (N, k) the hand can
     give the object there (a hand leaning out from the shoulder turns it with the direction it reaches in),
-    the first that fits (to within half a step of YAW_STEPS) wins."""
+    the first that fits (to within half a step of YAW_STEPS) wins. With `overhang` (a share of the footprint's
+    size) only the footprint shrunk by that share must lie on seen free plane, its edge may reach past the
+    plane's edge or over unseen cells; no point may stand above the plane under any of it: a plate 27 cm
+    across rests on a nightstand top with its rim over the edge, its centre well inside."""
     from scipy import ndimage
 
-    lo = plane.xy.min(0) - 0.05
-    hi = plane.xy.max(0) + 0.05
+    half = radius if footprint is None else 0.5 * math.hypot(*footprint)
+    margin = 0.05 + overhang * half  # the grid holds what stands under an edge over the plane's edge too
+    lo = plane.xy.min(0) - margin
+    hi = plane.xy.max(0) + margin
     shape = tuple(np.ceil((hi - lo) / cell).astype(int) + 1)
     seen = np.zeros(shape, bool)
     ij = np.floor((plane.xy - lo) / cell).astype(int)
@@ -720,14 +725,22 @@ def free_spots(plane: Plane, points: np.ndarray, radius: float, shoulder_xy, max
     inside = (ij >= 0).all(1) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
     blocked[ij[inside, 0], ij[inside, 1]] = True
     free = seen & ~blocked
-    if footprint is None:
-        shapes = [(None, _disk(radius + edge_margin, cell))]
-    else:
-        if yaw_of is not None:
-            yaws = tuple(k * math.pi / YAW_STEPS for k in range(YAW_STEPS))
-        shapes = [(yaw, _rectangle(footprint[0] + 2 * edge_margin, footprint[1] + 2 * edge_margin, yaw, cell))
-                  for yaw in yaws]
+
+    def structures(share: float) -> list[tuple]:
+        if footprint is None:
+            return [(None, _disk(share * radius + edge_margin, cell))]
+        return [(yaw, _rectangle(share * footprint[0] + 2 * edge_margin, share * footprint[1] + 2 * edge_margin,
+                                 yaw, cell)) for yaw in yaws]
+
+    if footprint is not None and yaw_of is not None:
+        yaws = tuple(k * math.pi / YAW_STEPS for k in range(YAW_STEPS))
+    shapes = structures(1.0)
     fits = np.stack([ndimage.binary_erosion(free, structure=structure, border_value=0) for _, structure in shapes])
+    if overhang > 0.0:
+        clear = np.stack([ndimage.binary_erosion(~blocked, structure=structure, border_value=1)
+                          for _, structure in shapes])
+        fits = clear & np.stack([ndimage.binary_erosion(free, structure=structure, border_value=0)
+                                 for _, structure in structures(1.0 - overhang)])
     cells = np.argwhere(fits.any(0))
     if not len(cells):
         return []

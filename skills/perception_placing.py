@@ -50,6 +50,7 @@ FRONT_SHARE = 0.15  # a pointed segment with fewer of its points facing up is se
 TOP_NEAR = 0.8  # metres: how far from the front's middle its top may reach (a deep counter's)
 LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to either side of the reach
 OBSTACLE_MARGIN = 0.05  # metres beyond the furniture's footprint where seen points still count as obstacles
+OVERHANG = 0.3  # share of the held object's footprint that may reach past the surface, where nothing else fits
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
@@ -168,14 +169,21 @@ class PerceptionPlacer:
         planner = ArmPlanner(robot, self.cache_dir)
         ended = None  # a stand-off's result once it put the object down or let go: no further stand-off then
         why: list[str] = []  # each other stand-off's reason, in order: the first is usually the real one
+        point = expected
         for choice in range(2):
             detail.pop("reason", None)
-            fail = approach_entity(world, robot, rec_id, (float(expected[0]), float(expected[1])), detail,
-                                   self.drive, choice)
+            free = detail.pop("free_out_of_reach", None)
+            if free is not None:
+                # the free part of the top was out of reach from there (a crowded near half, a long top seen
+                # end-on): the best stand-off for that part instead of the next one for the expected point
+                point = np.array([free[0], free[1], expected[2]])
+                detail["to_free_part"] = free
+            fail = approach_entity(world, robot, rec_id, (float(point[0]), float(point[1])), detail,
+                                   self.drive, 0 if free is not None else choice)
             if fail is not None:
                 why.append(fail.reason)
                 continue  # the next stand-off (a base stopped short in a corner may get to another one)
-            result = self._at_standoff(world, robot, planner, expected, held, detail, rec_id, view)
+            result = self._at_standoff(world, robot, planner, point, held, detail, rec_id, view)
             if result is not None and (result.success or "released" in detail):
                 ended = result
                 break
@@ -228,11 +236,26 @@ class PerceptionPlacer:
         shaped = "length" in held and "yaw_in_hand" in held
         shoulder = shoulder_xy(robot)
         # an object held beside the hand (a bowl by its rim) is put down with the hand on its near side
-        spots = perception.free_spots(plane, points, held["radius"], shoulder, MAX_REACH + beside_hand(held),
-                                      footprint=(held["length"], held["width"]) if shaped else None,
-                                      yaw_of=leaning_yaws(held, shoulder) if shaped else None)
-        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots)}
+        # where no spot holds all of it, one where its edge may reach past the top's edge: a plate held by its
+        # rim is wider than many a nightstand's free space
+        for overhang in (0.0, OVERHANG):
+            spots = perception.free_spots(plane, points, held["radius"], shoulder, MAX_REACH + beside_hand(held),
+                                          footprint=(held["length"], held["width"]) if shaped else None,
+                                          yaw_of=leaning_yaws(held, shoulder) if shaped else None,
+                                          overhang=overhang)
+            if spots:
+                break
+        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots),
+                             "overhang": overhang}
         if not spots:
+            for overhang in (0.0, OVERHANG):
+                anywhere = perception.free_spots(plane, points, held["radius"], shoulder, math.inf,
+                                                 footprint=(held["length"], held["width"]) if shaped else None,
+                                                 yaw_of=leaning_yaws(held, shoulder) if shaped else None,
+                                                 overhang=overhang)
+                if anywhere:
+                    detail["free_out_of_reach"] = [round(anywhere[0][0], 3), round(anywhere[0][1], 3)]
+                    break
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane over the furniture (the map holds the

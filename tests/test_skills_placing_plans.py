@@ -60,3 +60,29 @@ def test_no_slow_try_when_a_pose_was_reached_or_none_was_missed_for_time():
     planner = _Planner({"a": ["ik"], "b": ["ik"]})
     assert [slow for *_, slow in plans_in_turn(["a", "b"], planner.plan, lambda: planner.last == "rrt", 1.0, 4.0)] \
         == [False, False]
+
+
+def _top(x0: float, y0: float, x1: float, y1: float, z: float, step: float = 0.01):
+    """A seen square top: its plane and its points (N x 1 x 3)."""
+    xs, ys = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step), indexing="ij")
+    xy = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    return Plane(z=z, xy=xy), np.concatenate([xy, np.full((len(xy), 1), z)], axis=1)[:, None, :]
+
+
+def test_a_plate_wider_than_the_top_fits_with_its_rim_over_the_edge():
+    from skills.perception import free_spots
+
+    plane, points = _top(0.0, 0.0, 0.26, 0.26, 0.6)  # a nightstand top 26 cm square
+    assert free_spots(plane, points, 0.13, (0.13, -0.5), 1.5) == []  # a 26 cm plate does not fit all on it
+    spots = free_spots(plane, points, 0.13, (0.13, -0.5), 1.5, overhang=0.3)
+    assert spots and all(0.05 < x < 0.21 and 0.05 < y < 0.21 for x, y, *_ in spots)  # the centre stays well in
+
+
+def test_what_stands_beyond_the_edge_still_blocks_an_overhanging_rim():
+    from skills.perception import free_spots
+
+    plane, points = _top(0.0, 0.0, 0.26, 0.26, 0.6)
+    lamp = _column(0.13, 0.27, 0.55, 0.9)[:, None, :]  # beside the top, under where the rim would reach
+    spots = free_spots(plane, np.concatenate([points, lamp]), 0.13, (0.13, -0.5), 1.5, overhang=0.3)
+    assert spots, "room is left on the side away from the lamp"
+    assert all(np.hypot(x - 0.13, y - 0.27) >= 0.13 + 0.02 - 0.005 for x, y, *_ in spots)  # rim and edge margin clear

@@ -1,0 +1,57 @@
+"""The base driver's ramps (skills/navigation.py `BaseDriver`): neither the speed nor the turn rate jumps
+within a control step, since a carried object held by friction is jerked out of the fingers by either."""
+
+import math
+
+import pytest
+
+from plugins.types import Pose2D
+from skills.navigation import BaseDriver, DriveParams
+
+
+class _Base:
+    """A kinematic base: integrates the commanded (v, w) over each control step."""
+
+    control_freq = 20.0
+
+    def __init__(self):
+        self.x = self.y = self.yaw = 0.0
+        self.commands: list[tuple[float, float]] = []
+
+    def base_pose(self) -> Pose2D:
+        return Pose2D(self.x, self.y, self.yaw)
+
+    def step(self, base=(0.0, 0.0), n: int = 1) -> None:
+        v, w = base
+        self.commands.append((v, w))
+        dt = 1.0 / self.control_freq
+        self.yaw += w * dt
+        self.x += v * math.cos(self.yaw) * dt
+        self.y += v * math.sin(self.yaw) * dt
+
+    def settle_base(self) -> int:
+        return 0
+
+
+@pytest.mark.parametrize("turn", [math.pi / 2, -2.5])
+def test_a_turn_ramps_its_rate_up_and_down_and_ends_on_target(turn):
+    base, params = _Base(), DriveParams()
+    driver = BaseDriver(base, params)
+    driver.turn_to(turn, budget=400)
+    driver.stop()
+    rates = [0.0] + [w for _, w in base.commands] + [0.0]
+    step = params.turn_accel / base.control_freq
+    assert max(abs(b - a) for a, b in zip(rates, rates[1:], strict=False)) <= step + 1e-9
+    assert max(abs(w) for w in rates) > 0.5 * params.max_turn  # it does turn at speed in between
+    assert abs(math.remainder(base.yaw - turn, 2 * math.pi)) < 3 * params.yaw_tol
+
+
+def test_a_drive_ramps_speed_and_turn_rate_along_a_path():
+    base, params = _Base(), DriveParams()
+    driver = BaseDriver(base, params)
+    driver.follow([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], math.pi)
+    cmds = [(0.0, 0.0)] + base.commands
+    speed_step, turn_step = params.accel / base.control_freq, params.turn_accel / base.control_freq
+    assert max(abs(b[0] - a[0]) for a, b in zip(cmds, cmds[1:], strict=False)) <= speed_step + 1e-9
+    assert max(abs(b[1] - a[1]) for a, b in zip(cmds, cmds[1:], strict=False)) <= turn_step + 1e-9
+    assert math.hypot(base.x - 1.0, base.y - 1.0) < 3 * params.pos_tol
