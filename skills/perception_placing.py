@@ -235,27 +235,27 @@ class PerceptionPlacer:
         # by a leaning hand lies the way the lean goes (the rectangle turned with the reach's direction)
         shaped = "length" in held and "yaw_in_hand" in held
         shoulder = shoulder_xy(robot)
+
+        def spots_within(max_reach: float) -> tuple[list, float]:
+            # where no spot holds all of it, one where its edge may reach past the top's edge: a plate held by
+            # its rim is wider than many a nightstand's free space
+            for overhang in (0.0, OVERHANG):
+                found = perception.free_spots(plane, points, held["radius"], shoulder, max_reach,
+                                              footprint=(held["length"], held["width"]) if shaped else None,
+                                              yaw_of=leaning_yaws(held, shoulder) if shaped else None,
+                                              overhang=overhang)
+                if found:
+                    break
+            return found, overhang
+
         # an object held beside the hand (a bowl by its rim) is put down with the hand on its near side
-        # where no spot holds all of it, one where its edge may reach past the top's edge: a plate held by its
-        # rim is wider than many a nightstand's free space
-        for overhang in (0.0, OVERHANG):
-            spots = perception.free_spots(plane, points, held["radius"], shoulder, MAX_REACH + beside_hand(held),
-                                          footprint=(held["length"], held["width"]) if shaped else None,
-                                          yaw_of=leaning_yaws(held, shoulder) if shaped else None,
-                                          overhang=overhang)
-            if spots:
-                break
+        spots, overhang = spots_within(MAX_REACH + beside_hand(held))
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "free_cells": len(spots),
                              "overhang": overhang}
         if not spots:
-            for overhang in (0.0, OVERHANG):
-                anywhere = perception.free_spots(plane, points, held["radius"], shoulder, math.inf,
-                                                 footprint=(held["length"], held["width"]) if shaped else None,
-                                                 yaw_of=leaning_yaws(held, shoulder) if shaped else None,
-                                                 overhang=overhang)
-                if anywhere:
-                    detail["free_out_of_reach"] = [round(anywhere[0][0], 3), round(anywhere[0][1], 3)]
-                    break
+            anywhere, _ = spots_within(math.inf)
+            if anywhere:
+                detail["free_out_of_reach"] = [round(anywhere[0][0], 3), round(anywhere[0][1], 3)]
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no free spot seen on the surface within reach", detail)
         # obstacles for the arm: the points standing above the plane over the furniture (the map holds the
