@@ -34,7 +34,7 @@ from skills.approach import (
 )
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams, drive, floor_plan
+from skills.navigation import BaseDriver, DriveParams, drive, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
 
@@ -48,6 +48,11 @@ CARRY_SPEED = 0.5  # rad/s of the arm's move to the carry pose with the object i
 CARRY_LEANS = (math.pi / 2, 2.0, 1.0, 0.0)  # radians from the base's heading a leaning carried hand may point
 UNREACHED = 2  # further stand-offs tried when the drive to one found no path
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
+# After a lift shorter than LIFT (no IK for 12 cm up with the hand pointing down at ~1.3 m, over a tall shelf)
+# the base backs this far (at BACK_SPEED m/s) before the carry: the hand-down carry spots 0.30 m ahead of the
+# base left a kettle held by its knob hanging 1 cm above a 1.03 m shelf, over its top.
+BACK_AFTER_SHORT_LIFT = 0.2
+BACK_SPEED = 0.1
 
 
 def touching(world, actor, other_id: str) -> bool:
@@ -353,6 +358,15 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
     return how
 
 
+def pull_clear(robot: Robot, lift: float) -> float:
+    """After a lift of `lift` metres: the base backs straight away BACK_AFTER_SHORT_LIFT, slowly, where the
+    lift was shorter than LIFT, so the object hangs off its support's front edge, not just above its top,
+    before the arm folds in (the carry spots lie less far ahead than the grasp). Returns metres backed."""
+    if lift >= LIFT:
+        return 0.0
+    return BaseDriver(robot, DriveParams()).back_out(lambda _: False, BACK_AFTER_SHORT_LIFT, BACK_SPEED)
+
+
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float,
                    squeeze: float = GRIPPER_CLOSED):
     """Try the candidates in order: plan to a pre-grasp above, descend straight, close, lift straight up (at
@@ -393,6 +407,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
             detail["lift_plan"] = planner.last_status
             if up is not None:
                 robot.follow(up, settle=10)
+                detail["lift_m"] = dz
                 break
         if up is None:  # carried off from here, the object would be dragged across its support
             detail["reason"] = f"no straight lift after closing ({planner.last_status})"
@@ -407,6 +422,9 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         hold.attach(robot)
         size, offset = hold.carry_box(robot)
         planner.attach_box(size, offset)
+        backed = pull_clear(robot, dz)
+        if backed:
+            detail["backed_m"] = round(backed, 3)
         detail["carry"] = to_carry_pose(robot, planner, planning_time)
         still = hold.still(robot)
         detail["held_after_carry"] = still

@@ -1,5 +1,6 @@
 """The base driver's ramps (skills/navigation.py `BaseDriver`): neither the speed nor the turn rate jumps
-within a control step, since a carried object held by friction is jerked out of the fingers by either."""
+within a control step, since a carried object held by friction is jerked out of the fingers by either; and
+the grasper's pull clear of a support after a short lift."""
 
 import math
 
@@ -55,3 +56,22 @@ def test_a_drive_ramps_speed_and_turn_rate_along_a_path():
     assert max(abs(b[0] - a[0]) for a, b in zip(cmds, cmds[1:], strict=False)) <= speed_step + 1e-9
     assert max(abs(b[1] - a[1]) for a, b in zip(cmds, cmds[1:], strict=False)) <= turn_step + 1e-9
     assert math.hypot(base.x - 1.0, base.y - 1.0) < 3 * params.pos_tol
+
+
+@pytest.mark.parametrize("lift, backs", [(0.05, True), (0.06, True), (0.12, False)])
+def test_after_a_short_lift_the_base_backs_straight_away_slowly(lift, backs):
+    """A lift shorter than LIFT leaves the object just above its support's top (a kettle by its knob off a
+    1.03 m shelf): the base pulls it clear, straight back, before the arm folds in; a full lift needs no move."""
+    from skills.grasping import BACK_AFTER_SHORT_LIFT, BACK_SPEED, pull_clear
+
+    base = _Base()
+    base.yaw = 0.7
+    backed = pull_clear(base, lift)
+    gone = math.hypot(base.x, base.y)
+    if not backs:
+        assert backed == 0.0 and not base.commands
+        return
+    assert backed == pytest.approx(gone) and gone == pytest.approx(BACK_AFTER_SHORT_LIFT, abs=0.02)
+    assert math.atan2(-base.y, -base.x) == pytest.approx(0.7, abs=1e-6)  # straight back along its heading
+    assert base.yaw == 0.7 and all(w == 0.0 for _, w in base.commands)
+    assert min(v for v, _ in base.commands) >= -BACK_SPEED - 1e-9
