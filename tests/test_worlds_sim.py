@@ -181,3 +181,29 @@ def test_the_navigator_reaches_close_view_base_poses(world_loader):
         assert res.success, (view.id, res.reason)
         end = world.base_pose()
         assert math.hypot(end.x - view.base.x, end.y - view.base.y) < 0.1
+
+
+def test_a_banana_nudged_about_its_long_axis_does_not_roll_away(world_loader):
+    """PhysX has no rolling resistance: a banana built as one straight capsule, put down with the least spin
+    (fingers opening beside it), rolled on until it fell off the counter. The bent banana rests flat."""
+    import dataclasses
+
+    import sapien
+
+    from skills.robot import robot_for
+
+    spec = world_loader.spec("w100")
+    obj = spec.object("obj14")
+    banana = dataclasses.replace(obj, category="banana", scale=1.2)
+    spec = dataclasses.replace(spec, objects=tuple(banana if o.id == obj.id else o for o in spec.objects))
+    world = world_loader.load_spec(spec)
+    actor = world.actor(obj.id)
+    body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    robot = robot_for(world)
+    robot.step(n=20)  # settled on its support
+    start = np.asarray(actor.pose.sp.p, dtype=float)
+    long_axis = actor.pose.sp.to_transformation_matrix()[:3, 0]
+    body.set_angular_velocity((3.0 * long_axis).tolist())
+    robot.step(n=100)
+    moved = float(np.linalg.norm(np.asarray(actor.pose.sp.p, dtype=float)[:2] - start[:2]))
+    assert moved < 0.02, moved
