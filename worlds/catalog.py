@@ -193,8 +193,8 @@ ROOM_ANCHORS: dict[str, tuple[str, ...]] = {
 class Shape:
     """One primitive of an object, in metres at scale 1, object frame with z up and origin at the bottom
     centre. kind: box (size = half extents), cylinder (radius, half height; axis z), sphere (radius),
-    capsule (radius, half length; axis x). `accent` shapes take a fixed dark colour (labels, caps). A box or a
-    capsule may be turned by `yaw` about the vertical (the segments of a vessel's wall, of a banana)."""
+    capsule (radius, half length; axis x). `accent` shapes take a fixed dark colour (labels, caps). A box may
+    be turned by `yaw` about the vertical (the segments of a vessel's wall)."""
 
     kind: str
     size: tuple[float, ...]
@@ -212,8 +212,7 @@ class Shape:
         if self.kind == "cylinder":
             return r, r, self.size[1]
         if self.kind == "capsule":
-            c, s = abs(math.cos(self.yaw)), abs(math.sin(self.yaw))
-            return c * self.size[1] + r, s * self.size[1] + r, r
+            return r + self.size[1], r, r
         return r, r, r  # sphere
 
 
@@ -226,6 +225,10 @@ class ObjectCategory:
     radius: float = 0.05  # footprint radius at scale 1, for spacing objects on a surface
     colours: tuple[str, ...] = field(default=())  # empty: the material's colours
     rim: float = 0.0  # > 0: a vessel (plate, bowl, tray) whose wall, this thick at scale 1, fingers can pinch
+    # (x, y) half extents at scale 1 of an invisible flat collision box 1 cm tall at the bottom: a round body
+    # would roll on for ever once nudged (PhysX has no rolling resistance; a banana, a straight capsule, rolled
+    # off a counter after release), and a real one is curved or flattened where it rests
+    seat: tuple[float, float] | None = None
 
     @property
     def height(self) -> float:
@@ -330,12 +333,8 @@ OBJECT_CATEGORIES: dict[str, ObjectCategory] = {c.name: c for c in (
     ObjectCategory("phone", ("plastic", "metal"),
                    (_box(0.075, 0.15, 0.01), _box(0.065, 0.13, 0.002, 0.01, True)),
                    radius=0.08),
-    # bent: three capsules in a shallow arc (a straight capsule rolls on for ever once nudged, as PhysX has no
-    # rolling resistance, and bananas put down rolled off counters; a bent one rests flat)
-    ObjectCategory("banana", ("plastic",), (Shape("capsule", (0.02, 0.022), (0.0, -0.0096, 0.02)),
-                                            Shape("capsule", (0.02, 0.028), (0.0483, 0.0, 0.02), yaw=0.35),
-                                            Shape("capsule", (0.02, 0.028), (-0.0483, 0.0, 0.02), yaw=-0.35)),
-                   radius=0.09, colours=("yellow", "green")),
+    ObjectCategory("banana", ("plastic",), (Shape("capsule", (0.02, 0.07), (0.0, 0.0, 0.02)),), radius=0.09,
+                   colours=("yellow", "green"), seat=(0.05, 0.012)),
     ObjectCategory("vase", ("ceramic", "glass"), (_cyl(0.05, 0.2), _cyl(0.03, 0.05, 0.2)), radius=0.06),
     # meshes shipped in pybullet's pybullet_data package (loaded from the installed package)
     ObjectCategory("teddy bear", ("fabric",), mesh=MeshAsset("pybullet_data", "teddy2_VHACD_CHs.obj", "y", 0.2,

@@ -236,11 +236,14 @@ class HomeEnv(BaseEnv):
             elif shape.kind == "sphere":
                 builder.add_sphere_collision(sapien.Pose(centre), shape.size[0] * s, density=OBJECT_DENSITY)
             else:  # capsule along x
-                builder.add_capsule_collision(sapien.Pose(centre, quat), shape.size[0] * s, shape.size[1] * s,
+                builder.add_capsule_collision(sapien.Pose(centre), shape.size[0] * s, shape.size[1] * s,
                                               density=OBJECT_DENSITY)
             builder._procedural_shapes.append(
                 visuals.primitive(shape.kind, [v * s for v in shape.size], centre, mat, tile,
-                                  quat if shape.kind in ("box", "capsule") else (1.0, 0.0, 0.0, 0.0)))
+                                  quat if shape.kind == "box" else (1.0, 0.0, 0.0, 0.0)))
+        if cat.seat:
+            builder.add_box_collision(sapien.Pose([0.0, 0.0, 0.005 * s]), [cat.seat[0] * s, cat.seat[1] * s, 0.005 * s],
+                                      density=OBJECT_DENSITY)
         builder.initial_pose = sapien.Pose(list(obj.position), _yaw_quat(obj.yaw))
         return builder.build(name=obj.id)
 
