@@ -34,7 +34,7 @@ from skills.approach import (
 )
 from skills.gripper import MAX_OPENING
 from skills.motion import ArmPlanner
-from skills.navigation import BaseDriver, DriveParams, drive, floor_plan
+from skills.navigation import DriveParams, back_straight, drive, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
 
@@ -362,9 +362,7 @@ def pull_clear(robot: Robot, lift: float) -> float:
     """After a lift of `lift` metres: the base backs straight away BACK_AFTER_SHORT_LIFT, slowly, where the
     lift was shorter than LIFT, so the object hangs off its support's front edge, not just above its top,
     before the arm folds in (the carry spots lie less far ahead than the grasp). Returns metres backed."""
-    if lift >= LIFT:
-        return 0.0
-    return BaseDriver(robot, DriveParams()).back_out(lambda _: False, BACK_AFTER_SHORT_LIFT, BACK_SPEED)
+    return 0.0 if lift >= LIFT else back_straight(robot, BACK_AFTER_SHORT_LIFT, BACK_SPEED)
 
 
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float,

@@ -285,6 +285,12 @@ class BaseDriver:
         return used
 
 
+def back_straight(robot: Robot, distance: float, speed: float = 0.1) -> float:
+    """Reverse the base `distance` metres straight back, slowly (the driver's ramps; bounded if blocked), away
+    from the furniture the arm is working at. Returns the metres backed."""
+    return BaseDriver(robot, DriveParams()).back_out(lambda _: False, distance, speed)
+
+
 def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPlan | None = None,
           navigator: str = "planar") -> SkillResult:
     """Plan on the floor plan and drive the base to `goal` by velocity control. The detail records the

@@ -33,7 +33,7 @@ from skills.approach import furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import BESIDE_HAND, approach_entity, beside_hand, carry_goal, closing_yaw, move_arm_to
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams
+from skills.navigation import DriveParams, back_straight
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
 
@@ -56,6 +56,9 @@ SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaned releases (leaned_high)
 HIGH_TILT = 0.45  # radians of that lean
+# metres the base backs after a put-down before the arm folds in: a cereal box 27 cm tall, seen standing on a
+# washing machine, was flung off it by the move to the carry pose, whose hand is 0.28 m ahead at 1.2 m
+BACK_AFTER_PLACING = 0.2
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -327,6 +330,7 @@ class PerceptionPlacer:
         robot.follow(up if up is not None else np.array([robot.arm_target]))
         seen = self._seen_at(world, robot, planner, plane, spot, held)
         detail["seen_on_surface"] = seen
+        detail["backed_m"] = round(back_straight(robot, BACK_AFTER_PLACING), 3)
         move_arm_to(robot, planner, CARRY_ARM, 0.3)
         return SkillResult(seen, "" if seen else "the object is not seen on the surface after release", detail)
 

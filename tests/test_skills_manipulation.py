@@ -212,6 +212,7 @@ def test_perception_grasp_and_place_carry_the_target(fresh_world, explored_w5):
     # the robot's own look after the release usually confirms it; where it did not, the score says so
     place = ep.results["place"].detail
     assert place["seen_on_surface"] == place["believed"]
+    assert place["backed_m"] > 0.15  # away from what it put down before the arm folded in
     rec = world.spec.receptacle(RECEPTACLE)
     pos = world.actor(TARGET).pose.sp.p
     x0, y0, x1, y1 = rec.footprint
