@@ -207,3 +207,19 @@ def test_a_banana_nudged_about_its_long_axis_does_not_roll_away(world_loader):
     robot.step(n=100)
     moved = float(np.linalg.norm(np.asarray(actor.pose.sp.p, dtype=float)[:2] - start[:2]))
     assert moved < 0.02, moved
+
+
+def test_a_roll_joint_driven_past_two_pi_follows_its_target(world_loader):
+    """PhysX keeps a continuous joint's position within (-2*pi, 2*pi]: driven past it, the reading jumped by
+    4*pi and the position drive whirled the arm two turns back (a can swept 2 m off a washing machine). The
+    env's Fetch has unwrapped roll joints (worlds/fetch_urdf.py)."""
+    from skills.robot import robot_for
+
+    world = world_loader.load("w100")
+    robot = robot_for(world)
+    start = robot.arm_qpos().copy()
+    goal = start.copy()
+    joint = 6  # the wrist's roll (the tucked arm's upper arm cannot roll far: the forearm meets the body)
+    goal[joint] -= 8.0
+    robot.follow([start + (goal - start) * t for t in np.linspace(0.0, 1.0, 120)[1:]], settle=20)
+    assert abs(robot.arm_qpos()[joint] - goal[joint]) < 0.1, robot.arm_qpos()[joint]

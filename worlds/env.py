@@ -34,7 +34,7 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 from plugins.roles.worlds import WorldError  # noqa: E402
 from plugins.types import Pose2D  # noqa: E402
 from skills.gripper import FINGER_TARGETS  # noqa: E402
-from worlds import catalog, hulls, textures, visuals  # noqa: E402
+from worlds import catalog, fetch_urdf, hulls, textures, visuals  # noqa: E402
 from worlds.loader import CAMERA_SIZE, WORLD_ID, WorldLoader  # noqa: E402, F401 (re-exported)
 from worlds.spec import Receptacle, WorldObject, WorldSpec  # noqa: E402
 
@@ -60,6 +60,11 @@ class FetchHeadCam(Fetch):
     """ManiSkill's Fetch with only its head camera (CAMERA_SIZE square by default, FOV HEAD_FOV)."""
 
     uid = AGENT_UID
+
+    @property
+    def urdf_path(self):
+        # the arm's roll joints unwrapped (worlds/fetch_urdf.py): PhysX wraps a continuous joint at 2*pi
+        return str(fetch_urdf.sim_urdf())
 
     @property
     def _controller_configs(self):
