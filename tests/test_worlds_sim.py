@@ -185,7 +185,7 @@ def test_the_navigator_reaches_close_view_base_poses(world_loader):
 
 def test_a_banana_nudged_about_its_long_axis_does_not_roll_away(world_loader):
     """PhysX has no rolling resistance: a banana built as one straight capsule, put down with the least spin
-    (fingers opening beside it), rolled on until it fell off the counter. The bent banana rests flat."""
+    (fingers opening beside it), rolled on until it fell off the counter. On its flat seat it rests."""
     import dataclasses
 
     import sapien

@@ -10,7 +10,7 @@ continuous: it is driven by velocity, never to a position. The planner has its o
 (skills/planning_urdf.py).
 
 Cache: `<FETCHCARRY_CACHE or ~/.cache/fetchcarry>/sim/fetch-<key>/fetch.urdf` (key: a hash of the source URDF,
-its SRDF and `VERSION`), mesh paths made absolute, the SRDF copied beside it; written under a temporary name
+its SRDF, its folder and `VERSION`), mesh paths made absolute, the SRDF copied beside it; written under a temporary name
 and renamed into place, so a second process never reads half a file.
 """
 
@@ -62,7 +62,8 @@ def sim_urdf(cache: Path | None = None, urdf: Path | None = None) -> Path:
     """Path of the simulator's Fetch URDF (its SRDF beside it), written on first use."""
     urdf = urdf or source_urdf()
     srdf = urdf.with_suffix(".srdf")
-    h = hashlib.sha256(f"v{VERSION} {ROLL_JOINTS} {ROLL_LIMIT}".encode())
+    # the source's folder too: the copy names its meshes by absolute path
+    h = hashlib.sha256(f"v{VERSION} {ROLL_JOINTS} {ROLL_LIMIT} {urdf.resolve().parent}".encode())
     h.update(urdf.read_bytes())
     if srdf.is_file():
         h.update(srdf.read_bytes())
