@@ -28,17 +28,12 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from skills.robot import TORSO_UP
+from worlds.fetch_urdf import source_urdf
 
 PREPARATION_VERSION = 2
 FROZEN = {"root_x_axis_joint": 0.0, "root_y_axis_joint": 0.0, "root_z_rotation_joint": 0.0,
           "torso_lift_joint": TORSO_UP, "head_pan_joint": 0.0, "head_tilt_joint": 0.0}
 URDF_NAME = "fetch_planning.urdf"
-
-
-def source_urdf() -> Path:
-    from mani_skill import PACKAGE_ASSET_DIR
-
-    return Path(PACKAGE_ASSET_DIR) / "robots" / "fetch" / "fetch.urdf"
 
 
 def default_cache_dir() -> Path:
