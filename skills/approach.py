@@ -52,10 +52,10 @@ LEAD = 0.35  # metres: the base turns to face the target this far out from the s
 
 
 def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: FloorPlan,
-               lead_plan: FloorPlan | None = None) -> list[StandOff]:
-    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first. With `lead_plan`
-    (the navigation grid), the lead point LEAD further out must be free there too: the base turns on the
-    spot at the lead point, with the arm in its carry pose."""
+               lead_plan: FloorPlan | None = None, standoff: float = STANDOFF) -> list[StandOff]:
+    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first, `standoff` out from
+    the edge. With `lead_plan` (the navigation grid), the lead point LEAD further out must be free there too:
+    the base turns on the spot at the lead point, with the arm in its carry pose."""
     rec = spec.receptacle(receptacle_id)
     x0, y0, x1, y1 = rec.footprint
     px, py = point
@@ -66,10 +66,10 @@ def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: Floor
         for shift in (0.0, -0.15, 0.15, -0.3, 0.3):
             if nx == 0.0:
                 edge_y = y0 if ny < 0 else y1
-                sx, sy = float(np.clip(px + shift, x0 + 0.05, x1 - 0.05)), edge_y + ny * STANDOFF
+                sx, sy = float(np.clip(px + shift, x0 + 0.05, x1 - 0.05)), edge_y + ny * standoff
             else:
                 edge_x = x0 if nx < 0 else x1
-                sx, sy = edge_x + nx * STANDOFF, float(np.clip(py + shift, y0 + 0.05, y1 - 0.05))
+                sx, sy = edge_x + nx * standoff, float(np.clip(py + shift, y0 + 0.05, y1 - 0.05))
             if not plan.is_free(sx, sy):
                 continue
             # face the target (not only the edge), so the arm reaches straight ahead

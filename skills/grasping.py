@@ -25,6 +25,7 @@ from plugins.types import Pose2D, SkillResult
 from skills.approach import (
     FINGER_TIP,
     LEAD,
+    STANDOFF,
     grasp_candidates,
     local_extents,
     lowest_point,
@@ -61,14 +62,16 @@ def touching(world, actor, other_id: str) -> bool:
 
 
 def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
-                    drive_params: DriveParams | None = None, choice: int = 0) -> SkillResult | None:
+                    drive_params: DriveParams | None = None, choice: int = 0,
+                    standoff: float = STANDOFF) -> SkillResult | None:
     """Bring the base to the `choice`-th best stand-off (0: the best) for reaching `point` on the receptacle,
-    with the navigator that ran last (driving when none did); when the drive there did not even start (no
-    path on the grid: the stand-off lies in a pocket between furniture), the next ones, up to UNREACHED more.
-    Returns a failed SkillResult, or None."""
+    `standoff` out from its edge, with the navigator that ran last (driving when none did); when the drive
+    there did not even start (no path on the grid: the stand-off lies in a pocket between furniture), the
+    next ones, up to UNREACHED more. Returns a failed SkillResult, or None."""
     if "standoff_plan" not in robot.cache:
         robot.cache["standoff_plan"] = standoff_plan(world.spec)
-    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world))
+    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world),
+                         standoff)
     if len(options) <= choice or (choice and options[choice].reach > MAX_REACH):
         return SkillResult(False, f"no {'further ' if choice else ''}place to stand in front of {receptacle_id}",
                            detail)

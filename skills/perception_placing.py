@@ -29,7 +29,7 @@ import sapien
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import perception
-from skills.approach import furniture_under, shoulder_xy, top_down
+from skills.approach import STANDOFF, furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import BESIDE_HAND, approach_entity, beside_hand, carry_goal, closing_yaw, move_arm_to
 from skills.motion import ArmPlanner
@@ -59,6 +59,8 @@ HIGH_TILT = 0.45  # radians of that lean
 # metres the base backs after a put-down before the arm folds in: a cereal box 27 cm tall, seen standing on a
 # washing machine, was flung off it by the move to the carry pose, whose hand is 0.28 m ahead at 1.2 m
 BACK_AFTER_PLACING = 0.2
+HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
+LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -169,6 +171,9 @@ class PerceptionPlacer:
         if rec_id is None:
             return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
         robot.raise_torso()
+        standoff = held_standoff(robot, held, float(expected[2]))
+        if standoff > STANDOFF:
+            detail["standoff_m"] = round(standoff, 3)
         planner = ArmPlanner(robot, self.cache_dir)
         ended = None  # a stand-off's result once it put the object down or let go: no further stand-off then
         why: list[str] = []  # each other stand-off's reason, in order: the first is usually the real one
@@ -182,7 +187,7 @@ class PerceptionPlacer:
                 point = np.array([free[0], free[1], expected[2]])
                 detail["to_free_part"] = free
             fail = approach_entity(world, robot, rec_id, (float(point[0]), float(point[1])), detail,
-                                   self.drive, 0 if free is not None else choice)
+                                   self.drive, 0 if free is not None else choice, standoff)
             if fail is not None:
                 why.append(fail.reason)
                 continue  # the next stand-off (a base stopped short in a corner may get to another one)
@@ -277,6 +282,7 @@ class PerceptionPlacer:
             z = plane.z + DROP + held["below_tcp"]
             upright = release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw)
             tries += [((x, y), k, reach, r) for r in upright + leaned_high(upright, held, shoulder_xy(robot))]
+        detail["lifted_first_m"] = lift_over(robot, planner, held, plane.z)
         plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
                               lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
                               self.slow_planning_time)
@@ -356,6 +362,40 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def held_standoff(robot: Robot, held: dict, top_z: float) -> float:
+    """How far out from the furniture's edge the base stands to put down what the hand carries: STANDOFF, or
+    further where the held object hangs lower than the top, so that its front stays HELD_CLEAR off the
+    furniture as the base drives in. A kettle held by its knob hangs 0.99 to 1.16 m high in the carry pose:
+    its spout hit the front of a 1.17 m shelf, and the kettle turned 50 to 85 degrees between the fingers and
+    fell when let go (traced in replays)."""
+    tcp = robot.tcp_pose()
+    if float(tcp.p[2]) - held["below_tcp"] > top_z + HELD_CLEAR:
+        return STANDOFF
+    centre = (tcp * sapien.Pose(held["in_hand"])).p if "in_hand" in held else tcp.p
+    base = robot.base_pose()
+    ahead = (centre[0] - base.x) * math.cos(base.yaw) + (centre[1] - base.y) * math.sin(base.yaw)
+    return max(STANDOFF, float(ahead) + held["radius"] + HELD_CLEAR)
+
+
+def lift_over(robot: Robot, planner: ArmPlanner, held: dict, top_z: float) -> float:
+    """Raise the hand straight up until the held object's bottom is HELD_CLEAR over the top at `top_z`, when
+    it hangs lower: the path above a spot then starts over the top instead of sweeping the object up across
+    the furniture's front edge (a kettle dragged over a shelf's edge turned 60 degrees between the fingers:
+    the planner's box is the seen object's, and a view sees less than the whole of it); part of the way where
+    the arm cannot get that high there (LIFT_SHARES). Returns the rise."""
+    tcp = robot.tcp_pose()
+    rise = top_z + HELD_CLEAR - (float(tcp.p[2]) - held["below_tcp"])
+    if rise <= 0:
+        return 0.0
+    for share in LIFT_SHARES:  # as far up as the arm gets there: the hand-down carry pose is near the body
+        up = planner.plan_pose(sapien.Pose(tcp.p + np.array([0.0, 0.0, share * rise]), tcp.q), rrt=False,
+                               use_attach=True)
+        if up is not None:
+            robot.follow(up)
+            return round(share * rise, 3)
+    return 0.0
 
 
 def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budget: float, slow_budget: float):

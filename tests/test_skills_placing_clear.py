@@ -1,0 +1,85 @@
+"""Keeping a held object off the furniture's front on the way to a put-down (skills/perception_placing.py
+`held_standoff`, `lift_over`): a small kettle held by its knob hangs lower than a 1.17 m shelf's top in the
+carry pose; its spout hit the shelf as the base drove in and as the hand swept up over the edge, and it turned
+between the fingers and fell when let go."""
+
+import math
+
+import numpy as np
+import pytest
+import sapien
+
+from plugins.types import Pose2D
+from skills.approach import STANDOFF
+from skills.perception_placing import HELD_CLEAR, LIFT_SHARES, held_standoff, lift_over
+
+KETTLE = {"below_tcp": 0.19, "radius": 0.072, "height": 0.176, "in_hand": [0.09, 0.0, 0.0]}  # hand pointing down
+
+
+class _Robot:
+    """The base at `base` (x, y, yaw), the hand (pointing down) `ahead` metres in front of it at height `z`."""
+
+    def __init__(self, base=(1.0, 2.0, 0.5), ahead=0.28, z=1.27):
+        self.base = Pose2D(*base)
+        self.hand = np.array([base[0] + ahead * math.cos(base[2]), base[1] + ahead * math.sin(base[2]), z])
+        self.followed = []
+
+    def base_pose(self) -> Pose2D:
+        return self.base
+
+    def tcp_pose(self) -> sapien.Pose:
+        return sapien.Pose(self.hand, [0.7071068, 0.0, 0.7071068, 0.0])  # gripper_link x pointing down
+
+    def follow(self, path, **_) -> None:
+        self.followed.append(path)
+        self.hand = np.asarray(path, dtype=np.float64)
+
+
+class _Planner:
+    """Straight moves reach up to `max_z` only."""
+
+    def __init__(self, max_z: float):
+        self.max_z, self.last_status = max_z, ""
+
+    def plan_pose(self, pose: sapien.Pose, rrt: bool = True, use_attach: bool = False):
+        assert not rrt and use_attach  # a straight move, with the held box checked
+        if pose.p[2] > self.max_z + 1e-9:
+            self.last_status = "IK Failed"
+            return None
+        return np.array(pose.p)
+
+
+def test_a_held_object_below_the_top_moves_the_stand_off_out_by_its_reach_ahead():
+    robot = _Robot()
+    standoff = held_standoff(robot, KETTLE, top_z=1.17)
+    # the object's centre hangs beside the hand's axis: 0.09 m below gripper_link along x, which points down
+    assert standoff == pytest.approx(0.28 + KETTLE["radius"] + HELD_CLEAR, abs=1e-6)
+    assert standoff > STANDOFF
+
+
+def test_an_object_carried_over_the_top_keeps_the_standard_stand_off():
+    assert held_standoff(_Robot(), KETTLE, top_z=0.75) == STANDOFF  # a table: the kettle passes over it
+    near = _Robot(ahead=0.1)
+    assert held_standoff(near, KETTLE, top_z=1.17) == STANDOFF  # not as far out as the standard one anyway
+
+
+def test_the_hand_rises_until_the_object_clears_the_top():
+    robot = _Robot(z=1.27)
+    rise = lift_over(robot, _Planner(max_z=2.0), KETTLE, top_z=1.17)
+    assert rise == pytest.approx(1.17 + HELD_CLEAR - (1.27 - KETTLE["below_tcp"]), abs=1e-3)
+    assert robot.hand[2] - KETTLE["below_tcp"] == pytest.approx(1.17 + HELD_CLEAR, abs=1e-3)
+
+
+def test_where_the_arm_cannot_get_that_high_it_rises_part_of_the_way():
+    robot = _Robot(z=1.27)
+    full = 1.17 + HELD_CLEAR - (1.27 - KETTLE["below_tcp"])
+    rise = lift_over(robot, _Planner(max_z=1.27 + 0.6 * full), KETTLE, top_z=1.17)
+    assert rise == pytest.approx(0.5 * full, abs=1e-3)  # the highest share in LIFT_SHARES that fits
+    assert 0.5 in LIFT_SHARES
+
+
+def test_no_rise_when_it_already_clears_the_top_or_cannot_rise_at_all():
+    robot = _Robot(z=1.27)
+    assert lift_over(robot, _Planner(max_z=2.0), KETTLE, top_z=0.9) == 0.0
+    assert lift_over(robot, _Planner(max_z=1.27), KETTLE, top_z=1.17) == 0.0
+    assert robot.followed == []
