@@ -61,6 +61,7 @@ HIGH_TILT = 0.45  # radians of that lean
 BACK_AFTER_PLACING = 0.2
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
+LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
 
@@ -100,6 +101,38 @@ def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None
             top = np.percentile(sel[:, 2], 90)  # the highest surface there: a top, not the floor around it
             return np.median(sel[np.abs(sel[:, 2] - top) < 0.03], axis=0)
     return None
+
+
+FACE_DEPTH = 0.03  # metres off the pointed point's vertical plane that points still count as its face
+FACE_IN = 0.05  # metres behind a front's top edge that the top's point is put (over the footprint)
+
+
+def front_top(view, pixel) -> np.ndarray | None:
+    """Where a user pointed at the front of a piece of furniture whose top the image does not show (a shelf
+    or cabinet as tall as the camera, seen from below its top: the pointed segment is its back panel, a door,
+    or nothing): the top edge of the vertical face at the pixel, up the pixel's column and its neighbours as far
+    as the points stay on that face's plane, put FACE_IN behind the edge. None when the pixel is not on a
+    vertical face."""
+    pts, nrm = view.points, view.normals
+    h, w = pts.shape[:2]
+    if pixel is None or not (0 <= pixel[1] < h and 0 <= pixel[0] < w):
+        return None
+    p0, n0 = pts[pixel[1], pixel[0]], nrm[pixel[1], pixel[0]]
+    if not (np.isfinite(p0).all() and np.isfinite(n0).all()) or abs(float(n0[2])) > 1.0 - perception.UP:
+        return None
+    out = np.array([n0[0], n0[1], 0.0]) / max(float(np.hypot(n0[0], n0[1])), 1e-9)  # towards the camera
+    cols = slice(max(pixel[0] - 3, 0), min(pixel[0] + 4, w))
+    column = pts[: pixel[1] + 1, cols]  # rows above the pixel (and its own)
+    with np.errstate(invalid="ignore"):
+        on_face = np.isfinite(column).all(-1) & (np.abs((column - p0) @ out) < FACE_DEPTH)
+    # from the pixel up, the rows whose points are on the face, until the first row with none
+    rows = on_face.any(1)[::-1]
+    run = int(np.argmin(rows)) if not rows.all() else len(rows)
+    face = column[::-1][:run][on_face[::-1][:run]]
+    if not len(face):
+        return None
+    top = face[np.argmax(face[:, 2])]
+    return np.array([top[0] - FACE_IN * out[0], top[1] - FACE_IN * out[1], top[2]])
 
 
 def top_above(pts: np.ndarray, up: np.ndarray, seg: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
@@ -165,9 +198,20 @@ class PerceptionPlacer:
             return SkillResult(False, f"selected image unreadable: {exc}", detail)
         expected = expected_surface_point(view, view.labels(self.segmenter), receptacle.pixel)
         if expected is None:
+            expected = front_top(view, receptacle.pixel)
+            detail["front_top"] = expected is not None
+        if expected is None:
             return SkillResult(False, "no horizontal surface in the selected image", detail)
         detail["expected"] = [round(float(v), 3) for v in expected]
         rec_id = furniture_under(world.spec, expected + np.array([0.0, 0.0, 0.05]))
+        if rec_id is None:
+            # what the image shows as a surface is not a top (a shelf's inner board, seen through its open
+            # front; the floor beside a cabinet's door): the top edge of the front the user pointed at
+            edge = front_top(view, receptacle.pixel)
+            rec_id = None if edge is None else furniture_under(world.spec, edge + np.array([0.0, 0.0, 0.05]))
+            if rec_id is not None:
+                expected = edge
+                detail.update(front_top=True, expected=[round(float(v), 3) for v in expected])
         if rec_id is None:
             return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
         robot.raise_torso()
@@ -325,13 +369,7 @@ class PerceptionPlacer:
         robot.release()
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
-        # straight up, well clear of the object's top: the moves that follow are joint-space ones, and from
-        # just above it one swept a banana off the counter
-        up = None
-        for rise in (ABOVE + held["height"], ABOVE):
-            up = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
-            if up is not None:
-                break
+        up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
         seen = self._seen_at(world, robot, planner, plane, spot, held)
@@ -362,6 +400,18 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):
+    """The straight move up from the release pose after letting go: well clear of the object's top if the arm
+    gets there (the moves that follow are joint-space ones, and from just above it one swept a banana off the
+    counter), else at least clear of its rim (LEAVE_RISES: a finger inside a large mug on a 1.1 m top, where
+    the arm did not get 10 cm higher, dragged it off when the base backed away). None when none is reached."""
+    for rise in (ABOVE + held["height"], ABOVE, *LEAVE_RISES):
+        up = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
+        if up is not None:
+            return up
+    return None
 
 
 def held_standoff(robot: Robot, held: dict, top_z: float) -> float:

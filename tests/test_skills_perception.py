@@ -641,3 +641,25 @@ def test_pointing_at_a_small_object_merged_into_its_support_gives_a_point_on_it_
     pixel = (int(np.median(us)), int(np.median(vs)))
     point, seg = perception.pointed_point(merged, pts, pixel, _objects(merged, pts, nrm))
     assert seg is None and abs(point[0] - 0.93) < 0.015 and abs(point[1]) < 0.015 and point[2] > 0.705, point
+
+
+def test_a_front_pointed_at_below_its_top_gives_the_top_edge():
+    """A cabinet 1.15 m high seen from a camera at 1.05 m, below its top: the image shows no part of the top,
+    and the user points at the middle of its front. The placer looks for the top at the front's upper edge,
+    just behind it (`front_top`), where the map has the cabinet; pointing at the floor gives nothing."""
+    from types import SimpleNamespace
+
+    from skills.perception_placing import FACE_IN, front_top
+
+    pose = _pitched_camera(0.1, at=(0.0, 0.0, 1.05))
+    depth, label = _render(pose, [(0.8, -0.4, 1.3, 0.4, 1.15, 0.0)], table_z=-0.5)
+    pts = perception.backproject(depth, K, pose)
+    view = SimpleNamespace(points=pts, normals=perception.normals(pts, np.asarray(pose[:3])))
+    vs, us = np.nonzero(label == 2)
+    pixel = (int(np.median(us)), int(np.median(vs)))
+    got = front_top(view, pixel)
+    assert got is not None
+    assert got[2] == pytest.approx(1.15, abs=0.02)
+    assert got[0] == pytest.approx(0.8 + FACE_IN, abs=0.01)
+    floor = np.nonzero((label == 0) & (pts[..., 2] < 0.01))
+    assert front_top(view, (int(floor[1][0]), int(floor[0][0]))) is None

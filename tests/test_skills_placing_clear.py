@@ -1,7 +1,8 @@
-"""Keeping a held object off the furniture's front on the way to a put-down (skills/perception_placing.py
-`held_standoff`, `lift_over`): a small kettle held by its knob hangs lower than a 1.17 m shelf's top in the
-carry pose; its spout hit the shelf as the base drove in and as the hand swept up over the edge, and it turned
-between the fingers and fell when let go."""
+"""Keeping a held object off the furniture on the way to a put-down and away from it after (skills/
+perception_placing.py `held_standoff`, `lift_over`, `way_up`): a small kettle held by its knob hangs lower
+than a 1.17 m shelf's top in the carry pose; its spout hit the shelf as the base drove in and as the hand
+swept up over the edge, and it turned between the fingers and fell when let go. A finger left inside a large
+mug dragged it off a 1.1 m top when the base backed away."""
 
 import math
 
@@ -11,7 +12,15 @@ import sapien
 
 from plugins.types import Pose2D
 from skills.approach import STANDOFF
-from skills.perception_placing import HELD_CLEAR, LIFT_SHARES, held_standoff, lift_over
+from skills.perception_placing import (
+    ABOVE,
+    HELD_CLEAR,
+    LEAVE_RISES,
+    LIFT_SHARES,
+    held_standoff,
+    lift_over,
+    way_up,
+)
 
 KETTLE = {"below_tcp": 0.19, "radius": 0.072, "height": 0.176, "in_hand": [0.09, 0.0, 0.0]}  # hand pointing down
 
@@ -83,3 +92,27 @@ def test_no_rise_when_it_already_clears_the_top_or_cannot_rise_at_all():
     assert lift_over(robot, _Planner(max_z=2.0), KETTLE, top_z=0.9) == 0.0
     assert lift_over(robot, _Planner(max_z=1.27), KETTLE, top_z=1.17) == 0.0
     assert robot.followed == []
+
+
+class _UpPlanner:
+    """Straight moves to poses up to `max_z` high; records the heights asked for."""
+
+    def __init__(self, max_z: float):
+        self.max_z, self.asked = max_z, []
+
+    def plan_pose(self, pose: sapien.Pose, rrt: bool = True, **_):
+        assert not rrt
+        self.asked.append(round(float(pose.p[2]), 3))
+        return None if pose.p[2] > self.max_z + 1e-9 else np.array([pose.p])
+
+
+def test_after_letting_go_the_hand_rises_clear_of_the_top_or_at_least_of_the_rim():
+    release = sapien.Pose([1.2, 0.3, 1.235])
+    mug = {"height": 0.122}
+    high = way_up(_UpPlanner(max_z=2.0), release, mug)
+    assert float(high[-1][2]) == pytest.approx(1.235 + ABOVE + 0.122)  # well clear of its top
+    low = _UpPlanner(max_z=1.235 + 0.06)  # a 1.1 m top at 0.6 m reach: 10 cm higher is out of reach
+    path = way_up(low, release, mug)
+    assert float(path[-1][2]) == pytest.approx(1.235 + LEAVE_RISES[0])
+    assert low.asked[:2] == [round(1.235 + ABOVE + 0.122, 3), round(1.235 + ABOVE, 3)]  # the high ones first
+    assert way_up(_UpPlanner(max_z=1.235 + 0.01), release, mug) is None
