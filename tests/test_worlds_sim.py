@@ -223,3 +223,19 @@ def test_a_roll_joint_driven_past_two_pi_follows_its_target(world_loader):
     goal[joint] -= 8.0
     robot.follow([start + (goal - start) * t for t in np.linspace(0.0, 1.0, 120)[1:]], settle=20)
     assert abs(robot.arm_qpos()[joint] - goal[joint]) < 0.1, robot.arm_qpos()[joint]
+
+
+def test_the_finger_pads_grip_objects_with_a_rubber_pads_friction(world_loader):
+    """PhysX averages the two materials' coefficients: ManiSkill's finger pads (2.0) held the objects (0.3)
+    with 1.15, and a jar pinched by its wall or a kettle by its knob pivoted between the fingers and fell on
+    the way (0 of 5 carried in replays; 3 of 3 with the env's pads)."""
+    import sapien
+
+    world = world_loader.load("w100")
+    fingers = [s.get_physical_material().static_friction for link in world.base.agent.robot.get_links()
+               if link.name.endswith("gripper_finger_link") for obj in link._objs for s in obj.get_collision_shapes()]
+    actor = world.actor(world.spec.objects[0].id)
+    body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    objects = [s.get_physical_material().static_friction for s in body.get_collision_shapes()]
+    assert len(fingers) == 2 and objects
+    assert min((f + o) / 2 for f in fingers for o in objects) >= 1.4

@@ -46,6 +46,7 @@ CEILING_HEIGHT = 2.4
 # Household objects are mostly hollow (a mug, a bottle, a cereal box): their solid collision hulls at water's
 # density would make a cereal box 3.6 kg. This puts them near their real weights (0.5 kg for that box).
 OBJECT_DENSITY = 200.0  # kg per cubic metre
+FINGER_FRICTION = 2.7
 AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
 # Fetch's standard "tucked" arm: folded beside the torso, out of the head camera's view.
@@ -60,6 +61,12 @@ class FetchHeadCam(Fetch):
     """ManiSkill's Fetch with only its head camera (CAMERA_SIZE square by default, FOV HEAD_FOV)."""
 
     uid = AGENT_UID
+    # The finger pads' friction: PhysX averages two materials' coefficients, so ManiSkill's 2.0 against the
+    # objects' 0.3 held with 1.15, and objects pinched by a rim pivoted between the fingers and fell on the way
+    # (a jar by its wall: carried 0 of 5 in replays, 3 of 3 with this; a plate by its rim 3 of 4, 4 of 4).
+    # FINGER_FRICTION against 0.3 holds with 1.5, about a rubber pad's on plastic or ceramic.
+    urdf_config = {**Fetch.urdf_config, "_materials": {"gripper": {
+        "static_friction": FINGER_FRICTION, "dynamic_friction": FINGER_FRICTION, "restitution": 0.0}}}
 
     @property
     def urdf_path(self):
