@@ -247,10 +247,11 @@ class BaseDriver:
         return used
 
     def back_out(self, free, max_distance: float = 0.6, speed: float = 0.3) -> float:
-        """Reverse in a straight line until `free(pose)` holds (plus a few centimetres) or `max_distance`."""
+        """Reverse in a straight line until `free(pose)` holds (plus a few centimetres) or `max_distance`
+        (a negative `speed` drives forward instead)."""
         start = self.robot.base_pose()
         extra = None
-        for _ in range(int(max_distance / speed * self.robot.control_freq) + 40):  # bounded if blocked
+        for _ in range(int(max_distance / abs(speed) * self.robot.control_freq) + 40):  # bounded if blocked
             pose = self.robot.base_pose()
             gone = math.hypot(pose.x - start.x, pose.y - start.y)
             if gone >= max_distance or (extra is not None and gone >= extra):
@@ -287,7 +288,8 @@ class BaseDriver:
 
 def back_straight(robot: Robot, distance: float, speed: float = 0.1) -> float:
     """Reverse the base `distance` metres straight back, slowly (the driver's ramps; bounded if blocked), away
-    from the furniture the arm is working at. Returns the metres backed."""
+    from the furniture the arm is working at (a negative `speed`: that far straight ahead, towards it).
+    Returns the metres moved."""
     return BaseDriver(robot, DriveParams()).back_out(lambda _: False, distance, speed)
 
 

@@ -235,7 +235,8 @@ class PerceptionPlacer:
             if fail is not None:
                 why.append(fail.reason)
                 continue  # the next stand-off (a base stopped short in a corner may get to another one)
-            result = self._at_standoff(world, robot, planner, point, held, detail, rec_id, view)
+            result = self._at_standoff(world, robot, planner, point, held, detail, rec_id, view,
+                                       standoff - STANDOFF)
             if result is not None and (result.success or "released" in detail):
                 ended = result
                 break
@@ -248,7 +249,7 @@ class PerceptionPlacer:
         return SkillResult(False, "; then: ".join(why), detail)
 
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected, held: dict, detail: dict,
-                     rec_id: str, selected=None):
+                     rec_id: str, selected=None, creep_in: float = 0.0):
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
         size = [2 * held["radius"], 2 * held["radius"], held["height"]]
@@ -327,6 +328,10 @@ class PerceptionPlacer:
             upright = release_poses(held, (x, y, z), yaw0, shoulder_xy(robot), yaw)
             tries += [((x, y), k, reach, r) for r in upright + leaned_high(upright, held, shoulder_xy(robot))]
         detail["lifted_first_m"] = lift_over(robot, planner, held, plane.z)
+        if creep_in > 0.0 and clears_top(robot, held, plane.z):
+            # the stand-off was further out for the object hanging below the top: in again, over the top now,
+            # so the reach is the usual one (the kettle's release over the 1.17 m shelf had no IK 5 cm further)
+            detail["crept_in_m"] = round(back_straight(robot, creep_in, -0.1), 3)
         plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
                               lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
                               self.slow_planning_time)
@@ -446,6 +451,11 @@ def lift_over(robot: Robot, planner: ArmPlanner, held: dict, top_z: float) -> fl
             robot.follow(up)
             return round(share * rise, 3)
     return 0.0
+
+
+def clears_top(robot: Robot, held: dict, top_z: float) -> bool:
+    """Whether the held object's bottom is over the top at `top_z` (within half a centimetre of HELD_CLEAR)."""
+    return float(robot.tcp_pose().p[2]) - held["below_tcp"] >= top_z + HELD_CLEAR - 0.005
 
 
 def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budget: float, slow_budget: float):

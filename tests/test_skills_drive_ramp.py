@@ -75,3 +75,18 @@ def test_after_a_short_lift_the_base_backs_straight_away_slowly(lift, backs):
     assert math.atan2(-base.y, -base.x) == pytest.approx(0.7, abs=1e-6)  # straight back along its heading
     assert base.yaw == 0.7 and all(w == 0.0 for _, w in base.commands)
     assert min(v for v, _ in base.commands) >= -BACK_SPEED - 1e-9
+
+
+@pytest.mark.parametrize("speed, way", [(0.1, -1.0), (-0.1, 1.0)], ids=["back", "in"])
+def test_a_straight_move_goes_its_distance_back_or_in_slowly(speed, way):
+    """`back_straight`: straight back from the furniture, or (a negative speed) straight in towards it, as the
+    placer creeps in once a held object clears the top, its distance and no further, without turning."""
+    from skills.navigation import back_straight
+
+    base = _Base()
+    base.yaw = -1.2
+    moved = back_straight(base, 0.3, speed)
+    assert moved == pytest.approx(0.3, abs=0.01)
+    along = base.x * math.cos(-1.2) + base.y * math.sin(-1.2)
+    assert along == pytest.approx(way * moved, abs=1e-6)  # along the heading, the right way
+    assert base.yaw == -1.2 and max(abs(v) for v, _ in base.commands) <= abs(speed) + 1e-9

@@ -17,6 +17,7 @@ from skills.perception_placing import (
     HELD_CLEAR,
     LEAVE_RISES,
     LIFT_SHARES,
+    clears_top,
     held_standoff,
     lift_over,
     way_up,
@@ -77,6 +78,7 @@ def test_the_hand_rises_until_the_object_clears_the_top():
     rise = lift_over(robot, _Planner(max_z=2.0), KETTLE, top_z=1.17)
     assert rise == pytest.approx(1.17 + HELD_CLEAR - (1.27 - KETTLE["below_tcp"]), abs=1e-3)
     assert robot.hand[2] - KETTLE["below_tcp"] == pytest.approx(1.17 + HELD_CLEAR, abs=1e-3)
+    assert clears_top(robot, KETTLE, 1.17)  # the placer may creep in over the top now
 
 
 def test_where_the_arm_cannot_get_that_high_it_rises_part_of_the_way():
@@ -84,6 +86,7 @@ def test_where_the_arm_cannot_get_that_high_it_rises_part_of_the_way():
     full = 1.17 + HELD_CLEAR - (1.27 - KETTLE["below_tcp"])
     rise = lift_over(robot, _Planner(max_z=1.27 + 0.6 * full), KETTLE, top_z=1.17)
     assert rise == pytest.approx(0.5 * full, abs=1e-3)  # the highest share in LIFT_SHARES that fits
+    assert not clears_top(robot, KETTLE, 1.17)  # ... still lower than the top: no creeping in
     assert 0.5 in LIFT_SHARES
 
 
