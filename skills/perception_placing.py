@@ -105,14 +105,16 @@ def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None
 
 FACE_DEPTH = 0.03  # metres off the pointed point's vertical plane that points still count as its face
 FACE_IN = 0.05  # metres behind a front's top edge that the top's point is put (over the footprint)
+FACE_NEAR = 0.5  # metres from the pointed point (horizontally) that the face's other points may be
+FACE_FACING = 0.9  # cosine between their normals and the pointed point's: the same face
 
 
 def front_top(view, pixel) -> np.ndarray | None:
     """Where a user pointed at the front of a piece of furniture whose top the image does not show (a shelf
     or cabinet as tall as the camera, seen from below its top: the pointed segment is its back panel, a door,
     or nothing): the top edge of the vertical face at the pixel, up the pixel's column and its neighbours as far
-    as the points stay on that face's plane, put FACE_IN behind the edge. None when the pixel is not on a
-    vertical face."""
+    as the points stay on that face's plane, or the highest points on that plane facing the same way within
+    FACE_NEAR, put FACE_IN behind the edge. None when the pixel is not on a vertical face."""
     pts, nrm = view.points, view.normals
     h, w = pts.shape[:2]
     if pixel is None or not (0 <= pixel[1] < h and 0 <= pixel[0] < w):
@@ -132,6 +134,16 @@ def front_top(view, pixel) -> np.ndarray | None:
     if not len(face):
         return None
     top = face[np.argmax(face[:, 2])]
+    # ... or elsewhere on that face, near the pixel: a shelf's side panel seen at a slant, pointed near its
+    # front edge, whose column above runs into the open front (the view inside went on from 0.9 m)
+    with np.errstate(invalid="ignore"):
+        same = (np.isfinite(pts).all(-1) & (np.abs((pts - p0) @ out) < FACE_DEPTH) & (nrm @ out > FACE_FACING)
+                & (np.linalg.norm(pts[..., :2] - p0[:2], axis=-1) < FACE_NEAR))
+    if same.sum() >= 20:
+        z = pts[same][:, 2]
+        high = pts[same][z >= np.percentile(z, 99)]
+        if float(np.median(high[:, 2])) > top[2]:
+            top = np.median(high, axis=0)
     return np.array([top[0] - FACE_IN * out[0], top[1] - FACE_IN * out[1], top[2]])
 
 

@@ -663,3 +663,25 @@ def test_a_front_pointed_at_below_its_top_gives_the_top_edge():
     assert got[0] == pytest.approx(0.8 + FACE_IN, abs=0.01)
     floor = np.nonzero((label == 0) & (pts[..., 2] < 0.01))
     assert front_top(view, (int(floor[1][0]), int(floor[0][0]))) is None
+
+
+def test_a_side_panel_pointed_at_near_its_edge_gives_its_top_beside_the_column():
+    """A shelf's side panel (the plane x = 1, facing -x) seen at a slant: above the pointed pixel the column runs
+    into the open front (points far inside), while the panel's top edge, 1.17 m, is in the columns beside it."""
+    from types import SimpleNamespace
+
+    from skills.perception_placing import front_top
+
+    h, w = 40, 40
+    pts = np.full((h, w, 3), np.nan)
+    nrm = np.zeros((h, w, 3))
+    for v in range(h):
+        for u in range(w):
+            z = 1.17 - 0.02 * v  # row 0 at the top
+            if u >= 20 or v >= 25:  # the panel: every row beside the pointed column, its lower rows below it
+                pts[v, u], nrm[v, u] = (1.0, 0.5 + 0.005 * u, z), (-1.0, 0.0, 0.0)
+            else:  # through the open front: the far side panel
+                pts[v, u], nrm[v, u] = (2.2, 0.5 + 0.005 * u, z), (-1.0, 0.0, 0.0)
+    got = front_top(SimpleNamespace(points=pts, normals=nrm), (15, 35))
+    assert got is not None and got[2] == pytest.approx(1.17, abs=0.02)
+    assert got[0] == pytest.approx(1.05, abs=1e-6)
