@@ -209,21 +209,19 @@ class PerceptionPlacer:
         except ViewError as exc:
             return SkillResult(False, f"selected image unreadable: {exc}", detail)
         expected = expected_surface_point(view, view.labels(self.segmenter), receptacle.pixel)
-        if expected is None:
-            expected = front_top(view, receptacle.pixel)
-            detail["front_top"] = expected is not None
+        up = np.array([0.0, 0.0, 0.05])
+        rec_id = None if expected is None else furniture_under(world.spec, expected + up)
+        if rec_id is None:
+            # no surface, or what the image shows as one is not a top (a shelf's inner board, seen through its
+            # open front; the floor beside a cabinet's door): the top edge of the front the user pointed at
+            edge = front_top(view, receptacle.pixel)
+            under = None if edge is None else furniture_under(world.spec, edge + up)
+            if edge is not None and (under is not None or expected is None):
+                expected, rec_id = edge, under
+                detail["front_top"] = True
         if expected is None:
             return SkillResult(False, "no horizontal surface in the selected image", detail)
         detail["expected"] = [round(float(v), 3) for v in expected]
-        rec_id = furniture_under(world.spec, expected + np.array([0.0, 0.0, 0.05]))
-        if rec_id is None:
-            # what the image shows as a surface is not a top (a shelf's inner board, seen through its open
-            # front; the floor beside a cabinet's door): the top edge of the front the user pointed at
-            edge = front_top(view, receptacle.pixel)
-            rec_id = None if edge is None else furniture_under(world.spec, edge + np.array([0.0, 0.0, 0.05]))
-            if rec_id is not None:
-                expected = edge
-                detail.update(front_top=True, expected=[round(float(v), 3) for v in expected])
         if rec_id is None:
             return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
         robot.raise_torso()
@@ -431,15 +429,20 @@ def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):
     return None
 
 
+def held_bottom(robot: Robot, held: dict) -> float:
+    """How high the held object's bottom is now (the hand's height less how far it hung below it at the grasp)."""
+    return float(robot.tcp_pose().p[2]) - held["below_tcp"]
+
+
 def held_standoff(robot: Robot, held: dict, top_z: float) -> float:
     """How far out from the furniture's edge the base stands to put down what the hand carries: STANDOFF, or
     further where the held object hangs lower than the top, so that its front stays HELD_CLEAR off the
     furniture as the base drives in. A kettle held by its knob hangs 0.99 to 1.16 m high in the carry pose:
     its spout hit the front of a 1.17 m shelf, and the kettle turned 50 to 85 degrees between the fingers and
     fell when let go (traced in replays)."""
-    tcp = robot.tcp_pose()
-    if float(tcp.p[2]) - held["below_tcp"] > top_z + HELD_CLEAR:
+    if held_bottom(robot, held) > top_z + HELD_CLEAR:
         return STANDOFF
+    tcp = robot.tcp_pose()
     centre = (tcp * sapien.Pose(held["in_hand"])).p if "in_hand" in held else tcp.p
     base = robot.base_pose()
     ahead = (centre[0] - base.x) * math.cos(base.yaw) + (centre[1] - base.y) * math.sin(base.yaw)
@@ -452,10 +455,10 @@ def lift_over(robot: Robot, planner: ArmPlanner, held: dict, top_z: float) -> fl
     the furniture's front edge (a kettle dragged over a shelf's edge turned 60 degrees between the fingers:
     the planner's box is the seen object's, and a view sees less than the whole of it); part of the way where
     the arm cannot get that high there (LIFT_SHARES). Returns the rise."""
-    tcp = robot.tcp_pose()
-    rise = top_z + HELD_CLEAR - (float(tcp.p[2]) - held["below_tcp"])
+    rise = top_z + HELD_CLEAR - held_bottom(robot, held)
     if rise <= 0:
         return 0.0
+    tcp = robot.tcp_pose()
     for share in LIFT_SHARES:  # as far up as the arm gets there: the hand-down carry pose is near the body
         up = planner.plan_pose(sapien.Pose(tcp.p + np.array([0.0, 0.0, share * rise]), tcp.q), rrt=False,
                                use_attach=True)
@@ -467,7 +470,7 @@ def lift_over(robot: Robot, planner: ArmPlanner, held: dict, top_z: float) -> fl
 
 def clears_top(robot: Robot, held: dict, top_z: float) -> bool:
     """Whether the held object's bottom is over the top at `top_z` (within half a centimetre of HELD_CLEAR)."""
-    return float(robot.tcp_pose().p[2]) - held["below_tcp"] >= top_z + HELD_CLEAR - 0.005
+    return held_bottom(robot, held) >= top_z + HELD_CLEAR - 0.005
 
 
 def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budget: float, slow_budget: float):
