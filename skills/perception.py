@@ -27,7 +27,8 @@ import numpy as np
 
 from skills.gripper import TIP_CLEAR
 
-OBJECT_MAX_EXTENT = 0.40  # metres: a segment wider than this is furniture, not a hand-sized object
+OBJECT_MAX_EXTENT = 0.52  # metres: a segment wider than this is furniture, not a hand-sized object (a large tray
+# is 0.51 across its corners)
 OBJECT_MAX_HEIGHT = 0.45
 OBJECT_MIN_PIXELS = 15
 FLOOR_Z = 0.08  # points below this are floor
@@ -83,11 +84,22 @@ class Segment:
 
     @property
     def extent(self) -> float:
-        return float(np.linalg.norm(self.points[:, :2].max(0) - self.points[:, :2].min(0)))
+        return xy_extent(self.points)
 
     @property
     def height(self) -> float:
         return float(np.ptp(self.points[:, 2]))
+
+
+_SPAN_DIRS = np.stack([np.cos(np.arange(16) * math.pi / 16), np.sin(np.arange(16) * math.pi / 16)], 1)
+
+
+def xy_extent(points: np.ndarray) -> float:
+    """The largest horizontal span across the points (their widest direction, within 0.5 %). Not the diagonal
+    of their box in world axes: that grows with an object's turn, and a 27 x 19 cm tray turned 46 degrees
+    measured 0.40 m so, which stopped its cloud from growing over its own rim."""
+    along = points[:, :2] @ _SPAN_DIRS.T
+    return float((along.max(0) - along.min(0)).max()) if len(points) else 0.0
 
 
 def segments(labels: np.ndarray, points: np.ndarray, min_pixels: int = 1) -> list[Segment]:
@@ -318,7 +330,9 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
     def floating(points: np.ndarray) -> bool:
         return float(np.percentile(points[:, 2], 5)) > base + FLOATING
 
-    pending = [s for s in others if s.label != seed.label and float(np.percentile(s.points[:, 2], 5)) > floor
+    # pieces standing over the support, allowing for a few pixels bled over the object's edge onto it (a
+    # tray's floor beside its open side: 7 % of them)
+    pending = [s for s in others if s.label != seed.label and float(np.mean(s.points[:, 2] > floor)) >= STANDING
                and s.extent <= max_extent]
     standing = [cKDTree(s.points) for s in pending if not floating(s.points)]
 
@@ -337,7 +351,7 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
             d, _ = tree.query(s.points, k=1, distance_upper_bound=reach)
             if np.isfinite(d).any():
                 merged = np.concatenate([cloud, s.points])
-                if np.linalg.norm(merged[:, :2].max(0) - merged[:, :2].min(0)) <= max_extent:
+                if xy_extent(merged) <= max_extent:
                     cloud = merged
                     grew = True
                 pending.remove(s)
@@ -349,13 +363,14 @@ def grow_cloud(seed: Segment, others: list[Segment], support_z: float | None, ga
             d, _ = cKDTree(cloud).query(rest, k=1, distance_upper_bound=gap)
             near = np.isfinite(d)
             merged = np.concatenate([cloud, rest[near]])
-            if not near.any() or np.linalg.norm(merged[:, :2].max(0) - merged[:, :2].min(0)) > max_extent:
+            if not near.any() or xy_extent(merged) > max_extent:
                 break
             cloud, rest = merged, rest[~near]
             grew = grew or bool(pending)
     return cloud
 
 
+STANDING = 0.85  # share of a piece's points over the support for it to be part of an object standing there
 LOOSE_STEPS = 30  # rounds of loose points joining (each reaches `gap` further along a run of them)
 FLOATING = 0.015  # metres over the support a piece's bottom stands when it rests on nothing but its object
 

@@ -612,6 +612,38 @@ def test_a_piece_resting_on_nothing_but_its_object_joins_it_from_farther():
     assert len(perception.grow_cloud(wall, [floor], 0.70, loose=rim_top)) == 606
 
 
+def test_a_turned_trays_cloud_grows_over_its_whole_rim_and_its_other_half():
+    """A 36 x 26 cm tray turned 45 degrees: its box in world axes is 0.62 m across the corners, its own extent
+    0.44 m. The rim's loose points all join (the growth stopped at the box's diagonal, halfway along the near
+    wall), and so does the floor's other half, cut off by the divider, although 7 % of its pixels bled
+    over the open edge onto the table."""
+    rng = np.random.default_rng(7)
+    turn = np.array([[math.cos(math.pi / 4), -math.sin(math.pi / 4)], [math.sin(math.pi / 4), math.cos(math.pi / 4)]])
+
+    def tray_frame(local_xy: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return np.column_stack([local_xy @ turn.T + np.array([1.0, 0.0]), z])
+
+    n = 400
+    near_floor = tray_frame(rng.uniform((-0.17, -0.12), (0.17, -0.01), (n, 2)), np.full(n, 0.712))
+    seed = perception.Segment(1, n, near_floor, near_floor.mean(0), (0.0, 0.0))
+    t = rng.uniform(-1.0, 1.0, 1200)
+    rim = np.concatenate([np.column_stack([0.18 * t[:600], np.full(600, -0.13)]),  # the near wall
+                          np.column_stack([np.full(300, 0.18), 0.065 * (t[600:900] - 1.0)]),  # the short ones
+                          np.column_stack([np.full(300, -0.18), 0.065 * (t[900:] - 1.0)])])  # near halves
+    loose = tray_frame(rim, rng.uniform(0.712, 0.74, len(rim)))
+    assert perception.xy_extent(loose) == pytest.approx(math.hypot(0.36, 0.13), abs=0.01)
+    cloud = perception.grow_cloud(seed, [], 0.70, loose=loose)
+    assert len(cloud) == n + len(loose)
+    far_xy = rng.uniform((-0.17, 0.0), (0.17, 0.13), (n, 2))
+    z = np.where(np.arange(n) < 28, 0.70, 0.712)  # 7 % on the table
+    far_floor = tray_frame(far_xy, z)
+    other = perception.Segment(2, n, far_floor, far_floor.mean(0), (0.0, 0.0))
+    far_walls = tray_frame(np.column_stack([np.repeat([0.18, -0.18], 150), rng.uniform(0.0, 0.13, 300)]),
+                           rng.uniform(0.712, 0.74, 300))
+    everything = np.concatenate([loose, far_walls])
+    assert len(perception.grow_cloud(seed, [other], 0.70, loose=everything)) == 2 * n + len(everything)
+
+
 def test_a_pointed_surface_point_picks_the_object_it_lies_on_not_the_nearest_centroid():
     """A plate pointed at on its rim in a far view: the point is 9 cm from the plate's centre and 7 cm from a
     cup's beside it. The plate's surface passes through the point; the cup's does not."""
