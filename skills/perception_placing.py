@@ -59,6 +59,10 @@ HIGH_TILT = 0.45  # radians of that lean
 # metres the base backs after a put-down before the arm folds in: a cereal box 27 cm tall, seen standing on a
 # washing machine, was flung off it by the move to the carry pose, whose hand is 0.28 m ahead at 1.2 m
 BACK_AFTER_PLACING = 0.2
+SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the surface at that it is looked for
+# ... where that height is a front's top edge (front_top): the top may lie higher (a 1.10 m shelf's, seen from
+# its side, 4.3 cm higher; the board under it was taken for the surface)
+FRONT_TOP_ABOVE = 0.10
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
@@ -71,6 +75,16 @@ def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndar
     with np.errstate(invalid="ignore"):
         return ((points[..., 0] > x0 + margin) & (points[..., 0] < x1 - margin)
                 & (points[..., 1] > y0 + margin) & (points[..., 1] < y1 - margin))
+
+
+def receptacle_plane(points: np.ndarray, normals: np.ndarray, footprint, expected, front: bool = False):
+    """The receptacle's surface in a fresh view (`perception.support_plane`, or None): over the map's
+    footprint of it, the large plane nearest the height the selected image shows (`expected`), at most
+    SURFACE_ABOVE higher, FRONT_TOP_ABOVE where that height is a front's top edge (`front`)."""
+    on_it = on_footprint(points, footprint)
+    return perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, expected[:2],
+                                    max_z=float(expected[2]) + (FRONT_TOP_ABOVE if front else SURFACE_ABOVE),
+                                    prefer_z=float(expected[2]))
 
 
 def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None:
@@ -288,9 +302,8 @@ class PerceptionPlacer:
         normals = np.concatenate([v.normals.reshape(-1, 1, 3) for v in stack])
         # the surface is looked for on the receptacle the map has there, at about the height the image shows:
         # the highest plane around may be a neighbour's top (a counter beside a washing machine)
-        on_it = on_footprint(points, world.spec.receptacle(rec_id).footprint)
-        plane = perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, xy,
-                                         max_z=float(expected[2]) + 0.04, prefer_z=float(expected[2]))
+        plane = receptacle_plane(points, normals, world.spec.receptacle(rec_id).footprint, expected,
+                                 bool(detail.get("front_top")))
         if plane is None:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)

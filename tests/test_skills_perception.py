@@ -717,3 +717,21 @@ def test_a_side_panel_pointed_at_near_its_edge_gives_its_top_beside_the_column()
     got = front_top(SimpleNamespace(points=pts, normals=nrm), (15, 35))
     assert got is not None and got[2] == pytest.approx(1.17, abs=0.02)
     assert got[0] == pytest.approx(1.05, abs=1e-6)
+
+
+def test_a_top_found_from_a_fronts_edge_may_lie_higher_than_that_edge():
+    """A 1.10 m shelf seen from its side: its front's top edge (front_top) was seen at 1.057 m. The fresh view
+    holds the top at 1.10 m and a board at 0.57 m; the top is the surface (the board was taken while the top
+    had to lie within 4 cm of the edge, as a surface the image shows does)."""
+    from skills.perception_placing import receptacle_plane
+
+    xs, ys = np.meshgrid(np.arange(0.82, 1.78, 0.01), np.arange(-0.18, 0.18, 0.01))
+    grid = np.column_stack([xs.ravel(), ys.ravel()])
+    pts = np.concatenate([np.column_stack([grid, np.full(len(grid), z)]) for z in (1.10, 0.574)])
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    footprint, expected = (0.8, -0.2, 1.8, 0.2), np.array([1.3, 0.0, 1.057])
+    top = receptacle_plane(pts, nrm, footprint, expected, front=True)
+    assert top is not None and abs(top.z - 1.10) < 0.005
+    board = receptacle_plane(pts, nrm, footprint, expected, front=False)
+    assert board is not None and abs(board.z - 0.574) < 0.005
+    assert receptacle_plane(pts, nrm, (3.0, 3.0, 4.0, 4.0), expected, front=True) is None  # not over its map
