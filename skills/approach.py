@@ -48,6 +48,7 @@ class StandOff:
     lead_free: bool = True  # the lead point LEAD further out is free on the navigation grid
 
 
+OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
 
 
@@ -79,8 +80,10 @@ def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: Floor
             out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point), lead_free))
             if lead_free:
                 break
-    # a free lead point first (turning there is safe), then the nearest reach
-    return sorted(out, key=lambda s: (not s.lead_free, s.reach))
+    # within reach first (a bowl in a dining table's middle: the free lead point at its end was 1.49 m from it,
+    # the side's stand-off 0.60 m with a wall behind it), a free lead point first (turning there is safe), then
+    # the nearest reach
+    return sorted(out, key=lambda s: (s.reach > OUT_OF_REACH, not s.lead_free, s.reach))
 
 
 def shoulder_xy(robot) -> tuple[float, float]:

@@ -25,6 +25,7 @@ from plugins.types import Pose2D, SkillResult
 from skills.approach import (
     FINGER_TIP,
     LEAD,
+    OUT_OF_REACH,
     STANDOFF,
     grasp_candidates,
     local_extents,
@@ -43,7 +44,6 @@ LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
 MAX_CANDIDATES = 6
 STANDOFF_TRIES = 2  # stand-offs tried when the target is out of the arm's reach from the first
-OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
 MAX_REACH = 0.95  # metres, shoulder to target: a second stand-off farther than this is not worth driving to
 CARRY_SPEED = 0.5  # rad/s of the arm's move to the carry pose with the object in the hand
 CARRY_LEANS = (math.pi / 2, 2.0, 1.0, 0.0)  # radians from the base's heading a leaning carried hand may point

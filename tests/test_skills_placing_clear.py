@@ -119,3 +119,21 @@ def test_after_letting_go_the_hand_rises_clear_of_the_top_or_at_least_of_the_rim
     assert float(path[-1][2]) == pytest.approx(1.235 + LEAVE_RISES[0])
     assert low.asked[:2] == [round(1.235 + ABOVE + 0.122, 3), round(1.235 + ABOVE, 3)]  # the high ones first
     assert way_up(_UpPlanner(max_z=1.235 + 0.01), release, mug) is None
+
+
+def test_a_stand_off_within_reach_comes_before_one_with_room_to_turn_out_of_reach():
+    """A bowl in a long dining table's middle, the wall and a neighbour along two sides: the side stand-off
+    0.6 m from it has a wall behind it (no lead point to turn at), the end one has room and is 1.5 m from it;
+    the side one is driven to (the end one failed as out of reach without a try)."""
+    from types import SimpleNamespace
+
+    from skills.approach import OUT_OF_REACH, stand_offs
+
+    table = SimpleNamespace(footprint=(0.07, 2.0, 1.07, 3.96))
+    spec = SimpleNamespace(receptacle=lambda rid: table)
+    plan = SimpleNamespace(is_free=lambda x, y: 0.07 <= x and y <= 3.96 and not (0.0 <= x <= 1.07 and 2.0 <= y))
+    lead_plan = SimpleNamespace(is_free=lambda x, y: x < 1.6)  # the wall 0.55 m out on the east
+    options = stand_offs(spec, "rec3", (0.8, 3.17), plan, lead_plan)
+    assert options[0].side == "east" and options[0].reach < 0.7 and not options[0].lead_free
+    far = [o for o in options if o.reach > OUT_OF_REACH]
+    assert far and far[0].lead_free and options.index(far[0]) > 0
