@@ -524,6 +524,25 @@ def cloud_grasp(cloud: np.ndarray, support_z: float | None = None) -> CloudGrasp
                       float(b_hi - b_lo) * 1.04, float(a_hi - a_lo) * 1.04, top, bottom)
 
 
+ROUND_CORNERS = 0.03  # share of a footprint's points in its rectangle's corners (see looks_round), at most
+ROUND_ASPECT = 1.15  # ... and its length over its width: round (a square's corners hold 21 % of its area)
+
+
+def looks_round(cloud: np.ndarray, g: CloudGrasp) -> bool:
+    """Whether the cloud's footprint (`g`: its cloud_grasp) is a disk, not a rectangle, seen from above: its
+    rectangle's corners are empty and its sides about equal. For flat objects too (a plate: round_fit needs
+    6 cm of side). A disk needs less room to be put down than its rectangle: a 27 cm plate fits a free disk
+    of 20 cm radius on a dresser, where its square, corners and margins included, found no spot."""
+    if g.length > ROUND_ASPECT * g.width or len(cloud) < 50:
+        return False
+    major = np.array([math.cos(g.major_yaw), math.sin(g.major_yaw)])
+    a, b = cloud[:, :2] @ major, cloud[:, :2] @ np.array([-major[1], major[0]])
+    (a0, a1), (b0, b1) = np.percentile(a, [0.5, 99.5]), np.percentile(b, [0.5, 99.5])
+    u, v = (a - (a0 + a1) / 2) / ((a1 - a0) / 2), (b - (b0 + b1) / 2) / ((b1 - b0) / 2)
+    # a disk's points stay within about 1.1 of the inscribed ellipse; a square's corners reach 2 (10 % past 1.25)
+    return float(np.mean(u ** 2 + v ** 2 > 1.25)) <= ROUND_CORNERS
+
+
 NECK_DEPTH = 0.02  # metres of a narrower top part the finger tips need (as worlds/catalog.py's rule)
 NECK_STEP = 0.005
 NECK_WIDENING = 0.012  # metres wider than the neck's top: the slice reached the shoulder

@@ -112,8 +112,9 @@ class SeenHold:
     """The perception grasper's hold check: the fingers' opening (proprioception) only. `whole` is the seen
     object's extent (the grasp may be of its neck only): what the planner carries and the placer puts down."""
 
-    def __init__(self, whole: perception.CloudGrasp):
+    def __init__(self, whole: perception.CloudGrasp, round_: bool = False):
         self.whole = whole
+        self.round = round_  # its footprint is a disk (`perception.looks_round`)
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
         self.opening = 0.0
@@ -154,6 +155,8 @@ class SeenHold:
         robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
                                         "height": g.top - g.bottom, "length": g.length, "width": g.width,
                                         **self.hand}
+        if self.round:
+            robot.cache["held_geometry"]["round_radius"] = 0.5 * max(g.width, g.length)
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         g = self.whole
@@ -376,4 +379,7 @@ class PerceptionGrasper:
                                MAX_OPENING * SEEN_MARGIN) if g is whole else []
         detail["candidates"] = {"top_down": len(cands), "side": len(side)}
         cands = merge_candidates(cands, side, z)
-        return attempt_grasps(robot, planner, cands, detail, SeenHold(whole), self.planning_time, squeeze)
+        round_ = perception.looks_round(cloud, whole)
+        if round_:
+            detail["seen"]["round"] = True
+        return attempt_grasps(robot, planner, cands, detail, SeenHold(whole, round_), self.planning_time, squeeze)

@@ -309,14 +309,16 @@ class PerceptionPlacer:
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
         # an object put down by a hand pointing down can be turned to fit (its footprint's rectangle); one held
         # by a leaning hand lies the way the lean goes (the rectangle turned with the reach's direction)
-        shaped = "length" in held and "yaw_in_hand" in held
+        shaped = "length" in held and "yaw_in_hand" in held and "round_radius" not in held
         shoulder = shoulder_xy(robot)
 
         def spots_within(max_reach: float) -> tuple[list, float]:
             # where no spot holds all of it, one where its edge may reach past the top's edge: a plate held by
             # its rim is wider than many a nightstand's free space
             for overhang in (0.0, OVERHANG):
-                found = perception.free_spots(plane, points, held["radius"], shoulder, max_reach,
+                # a round object's disk (its rectangle's corners need room it does not take)
+                found = perception.free_spots(plane, points, held.get("round_radius", held["radius"]),
+                                              shoulder, max_reach,
                                               footprint=(held["length"], held["width"]) if shaped else None,
                                               yaw_of=leaning_yaws(held, shoulder) if shaped else None,
                                               overhang=overhang)

@@ -735,3 +735,22 @@ def test_a_top_found_from_a_fronts_edge_may_lie_higher_than_that_edge():
     board = receptacle_plane(pts, nrm, footprint, expected, front=False)
     assert board is not None and abs(board.z - 0.574) < 0.005
     assert receptacle_plane(pts, nrm, (3.0, 3.0, 4.0, 4.0), expected, front=True) is None  # not over its map
+
+
+def test_a_plate_looks_round_from_above_a_book_or_a_tray_does_not():
+    """A plate's footprint leaves its rectangle's corners empty (it is put down as a disk, which needs less room
+    than its square); a book's or a tray's fills them, and a long oval is no disk either."""
+    rng = np.random.default_rng(3)
+
+    def cloud(xy: np.ndarray) -> np.ndarray:
+        return np.column_stack([xy + np.array([1.0, 0.3]), rng.uniform(0.70, 0.72, len(xy))])
+
+    ring = rng.uniform(0.0, 2 * math.pi, 1500)
+    r = 0.135 * np.sqrt(rng.uniform(0.0, 1.0, 1500))
+    plate = cloud(np.column_stack([r * np.cos(ring), r * np.sin(ring)]))
+    book = cloud(rng.uniform((-0.115, -0.08), (0.115, 0.08), (1500, 2)))
+    square = cloud(rng.uniform(-0.12, 0.12, (1500, 2)))
+    oval = cloud(np.column_stack([1.6 * r * np.cos(ring), r * np.sin(ring)]))
+    assert perception.looks_round(plate, perception.cloud_grasp(plate, 0.70))
+    for other in (book, square, oval):
+        assert not perception.looks_round(other, perception.cloud_grasp(other, 0.70))
