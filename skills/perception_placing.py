@@ -9,7 +9,8 @@ Steps:
    point and 0.3 m to either side of it (the hand hides the middle of a view); the large horizontal plane
    near it, over the map's footprint of that furniture, nearest the height the image shows it at, is the
    surface (a plate lying on it is a large plane too); a free spot on it (seen plane all around the held
-   object's footprint, no point above the plane there, within the arm's reach; skills/perception.py).
+   object's footprint, its rectangle or, for a round object, its disk; no point above the plane there; within
+   the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
    hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
