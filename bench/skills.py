@@ -14,7 +14,9 @@ Pipelines:
 Timings are per episode, the four skill calls and their scoring, on one core (torch/OpenMP threads = 1).
 Targets are objects the gripper can span (narrowest width <= its opening), as `fetchcarry run --dataset`
 picks them. Grasp success is over all attempts; place success is over the episodes whose grasp succeeded,
-the drive to the receptacle included (as the report counts it).
+the drive to the receptacle included (as the report counts it); it is also given over the episodes whose
+receptacle has room for the target (ground truth: a top already full is the task's fault, and the placer
+should then say "no free spot", which is counted).
 
     PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N] [--pipelines perception,oracle]
         [--categories plate,bowl] [--first-world SEED]
@@ -76,6 +78,7 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
 def measure(pipeline: str, episodes, loader, log=None) -> dict:
     from plugins import Registry
     from skills.episode import run_episode
+    from worlds.generator import has_room
 
     reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
     nav, grasper, placer = (reg.create(role, name) for role, name in zip(("navigator", "grasper", "placer"),
@@ -85,6 +88,7 @@ def measure(pipeline: str, episodes, loader, log=None) -> dict:
         world = loader.load(wid)
         ep = run_episode(world, nav, grasper, placer, st, sr, target, rec)
         rows.append({"world": wid, "target": target, "category": category, "receptacle": rec, "skill_s": ep.skill_s,
+                     "room": has_room(loader.spec(wid), target, rec),
                      "grasp_tried": "grasp" in ep.results, "grasped": ep.grasped,
                      "place_tried": ep.grasped, "reached_place": "place" in ep.results, "placed": ep.placed,
                      "reasons": {k: v.reason for k, v in ep.results.items() if not v.success}})
@@ -100,11 +104,16 @@ def summarise(rows: list[dict]) -> dict:
 
     tried = [r for r in rows if r["grasp_tried"]]
     placed_tried = [r for r in rows if r["place_tried"]]
+    roomy = [r for r in placed_tried if r["room"]]
+    full_tops = [r for r in placed_tried if not r["room"]]
     full = [r["skill_s"] for r in rows if r["reached_place"]]
     return {"episodes": len(rows), "worlds": len({r["world"] for r in rows}),
             "grasp_rate": rate([r["grasped"] for r in tried], tried), "grasp_attempts": len(tried),
             "place_rate": rate([r["placed"] for r in placed_tried], placed_tried),
             "place_attempts": len(placed_tried),
+            "place_rate_room": rate([r["placed"] for r in roomy], roomy), "place_attempts_room": len(roomy),
+            "no_room": len(full_tops),
+            "no_room_refused": sum(1 for r in full_tops if r["reasons"].get("place", "").startswith("no free spot")),
             "episode_s_median": statistics.median(full) if full else float("nan"),
             "episode_s_max": max(full) if full else float("nan"),
             "rows": rows}
@@ -120,6 +129,10 @@ def figures(pipeline: str, s: dict) -> list[Figure]:
                f"ground truth; {wrong} wrong object(s); {where}"),
         Figure(BENCH, f"{pipeline} place success", s["place_rate"], "ratio",
                f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
+        Figure(BENCH, f"{pipeline} place success (room on the top)", s["place_rate_room"], "ratio",
+               f"{label}: over the {s['place_attempts_room']} of them whose receptacle has room for the target "
+               f"(ground truth, worlds/generator.py has_room); of the {s['no_room']} without, the placer said "
+               f"'no free spot' {s['no_room_refused']}; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (median)", s["episode_s_median"], "s",
                f"{label}: navigate+grasp+navigate+place, episodes that reached place; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (max)", s["episode_s_max"], "s", f"{label}; {where}"),

@@ -240,6 +240,28 @@ def _reachable(rec: Receptacle, lx: float, ly: float, room: Room, receptacles: l
     return False
 
 
+ROOM_STEP = 0.01  # metres: the grid `has_room` searches a top on
+
+
+def has_room(spec: WorldSpec, obj_id: str, rec_id: str) -> bool:
+    """Whether object `obj_id` could be put down on receptacle `rec_id` by the rule the generator lays
+    objects out with: a spot of its footprint radius inside the top, clear of the objects already there (at
+    their starting places) and within reach of a free base spot. Ground truth, for judging a task after the
+    fact ("no room" is the task's fault, not the placer's); never for a skill."""
+    obj, rec = spec.object(obj_id), spec.receptacle(rec_id)
+    room = spec.room(rec.room)
+    x0, y0, x1, y1 = rec.surface
+    r = obj.radius
+    there = [o for o in spec.objects if o.on == rec.id and o.id != obj.id]
+    for lx in np.arange(x0 + r, x1 - r + 1e-9, ROOM_STEP):
+        for ly in np.arange(y0 + r, y1 - r + 1e-9, ROOM_STEP):
+            x, y = rec.to_world(float(lx), float(ly))
+            if (all(math.dist((x, y), o.position[:2]) >= r + o.radius for o in there)
+                    and _reachable(rec, float(lx), float(ly), room, list(spec.receptacles))):
+                return True
+    return False
+
+
 def _place_object(rng: np.random.Generator, rec: Receptacle, category_name: str, index: int,
                   on_this: list[WorldObject], room: Room, receptacles: list[Receptacle]) -> WorldObject | None:
     cat = catalog.OBJECT_CATEGORIES[category_name]
