@@ -19,7 +19,7 @@ receptacle has room for the target (ground truth: a top already full is the task
 should then say "no free spot", which is counted).
 
     PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N] [--pipelines perception,oracle]
-        [--categories plate,bowl] [--first-world SEED]
+        [--categories plate,bowl] [--first-world SEED] [--all-targets]
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ PIPELINES = {"perception": ("planar", "perception", "perception"),
 
 
 def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, log=None,
-              categories: frozenset[str] | None = None):
+              categories: frozenset[str] | None = None, all_targets: bool = False):
     """(world id, target id, receptacle id, target sighting, receptacle sighting) for every pipeline alike."""
     import numpy as np
 
@@ -56,7 +56,7 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
         world = loader.load(wid)
         exploration = WaypointExplorer({}).explore(world, str(explore_dir / wid))
         rng = np.random.default_rng(spec.seed)
-        carryable = [o for o in spec.objects if o.fits(MAX_OPENING)  # the episode source's rule
+        carryable = [o for o in spec.objects if (all_targets or o.fits(MAX_OPENING))  # the episode source's rule
                      and (categories is None or o.category in categories)]
         picked = 0
         for _ in range(per_world * 4):
@@ -151,7 +151,7 @@ def per_category(rows: list[dict]) -> dict[str, dict]:
 
 def run(quick: bool, worlds: int | None = None, episodes: int | None = None, log=None,
         pipelines: tuple[str, ...] = ("perception", "oracle"), categories: frozenset[str] | None = None,
-        first_world: int = 100) -> list[Figure]:
+        first_world: int = 100, all_targets: bool = False) -> list[Figure]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import tempfile
 
@@ -168,7 +168,7 @@ def run(quick: bool, worlds: int | None = None, episodes: int | None = None, log
     out = []
     try:
         t0 = time.perf_counter()
-        chosen = _episodes(world_ids, n, loader, cache / "bench-skills-explore", log, categories)
+        chosen = _episodes(world_ids, n, loader, cache / "bench-skills-explore", log, categories, all_targets)
         if log:
             log(f"{len(chosen)} episodes chosen, worlds explored in {time.perf_counter() - t0:.0f} s")
         for pipeline in pipelines:
@@ -192,6 +192,8 @@ def main() -> int:
     parser.add_argument("--pipelines", default="perception,oracle", help=f"of {', '.join(PIPELINES)}")
     parser.add_argument("--categories", help="comma-separated target categories (default: any carryable)")
     parser.add_argument("--first-world", type=int, default=100, help="generator seed of the first world")
+    parser.add_argument("--all-targets", action="store_true",
+                        help="also targets no grasp of the gripper fits by the catalog's geometry (WorldObject.fits)")
     args = parser.parse_args()
     from bench.figures import markdown
     from worlds.catalog import OBJECT_CATEGORIES
@@ -203,7 +205,7 @@ def main() -> int:
     figs = run(args.quick, args.worlds, args.episodes, log=lambda s: print(s, file=sys.stderr, flush=True),
                pipelines=tuple(p for p in args.pipelines.split(",") if p),
                categories=frozenset(c.strip() for c in args.categories.split(",")) if args.categories else None,
-               first_world=args.first_world)
+               first_world=args.first_world, all_targets=args.all_targets)
     print(markdown(figs))
     return 0
 

@@ -96,6 +96,11 @@ def test_a_narrow_top_part_is_what_the_fingers_span():
     assert cats["kettle"].grip_width < 0.03 < MAX_OPENING < cats["kettle"].footprint_width
     assert cats["tissue box"].grip_width == cats["tissue box"].footprint_width > MAX_OPENING
     assert cats["mug"].grip_width == cats["mug"].footprint_width  # its handle is no top part
+    # a mesh's top part: a bottle's neck, a teddy bear's head; a cardboard box's top is the whole box
+    large = catalog.SIZES["large"]
+    for name in ("bottle", "teddy bear"):
+        assert cats[name].footprint_width * large > MAX_OPENING > cats[name].grip_width * large, name
+    assert math.isclose(cats["box"].grip_width, cats["box"].footprint_width, rel_tol=1e-6)
 
 
 def test_vessels_too_wide_to_span_are_pinched_by_their_rim():

@@ -250,13 +250,18 @@ class ObjectCategory:
     def grip_width(self) -> float:
         """What a top-down parallel grasp must span at scale 1 (metres): the whole object's narrowest width, or
         that of its top part (a vase's neck, a kettle's knob) where that part stands at least NECK_DEPTH above
-        everything else, so that the finger tips close on it above the wider part.
+        everything else, so that the finger tips close on it above the wider part; for a mesh, its part within
+        NECK_DEPTH of the top (a bottle's neck, a teddy bear's head: a 1.22-scale bottle is 11.7 cm across its
+        body and was skipped as too wide; the perception grasper held 3 of 3 by the neck and 10 of 13 teddy
+        bears by the head on `python -m bench.skills --categories "teddy bear,bottle" --all-targets`).
 
         Known from the geometry alone, so whether a robot's gripper can hold an object is decided without a
         simulator (episode selection reads it from a world spec); the env builds exactly these shapes. The
         perception grasper finds the same neck in the cloud it sees (skills/perception.py `neck_grasp`)."""
         whole = self.footprint_width
-        if self.mesh is not None or len(self.shapes) < 2:
+        if self.mesh is not None:
+            return min(whole, mesh_top_width(self.mesh, NECK_DEPTH))
+        if len(self.shapes) < 2:
             return whole
         top = max(s.centre[2] + s.half_extents[2] for s in self.shapes)
         upper = [s for s in self.shapes if s.centre[2] + s.half_extents[2] > top - 0.001]
@@ -379,6 +384,21 @@ def mesh_path(asset: MeshAsset) -> Path:
     if not path.is_file():
         raise UnknownAsset(f"mesh {asset.path!r} not found in package {asset.package!r}")
     return path
+
+
+@cache
+def mesh_top_width(asset: MeshAsset, depth: float) -> float:
+    """Narrowest horizontal extent, at scale 1 (metres), of the mesh's part within `depth` of its top: what
+    finger tips closing `depth` under the top span (a bottle's neck, a teddy bear's head)."""
+    import numpy as np
+    import trimesh
+
+    loaded = trimesh.load(str(mesh_path(asset)), force="scene")
+    v = np.concatenate([g.vertices for g in loaded.dump()])
+    up = "xyz".index(asset.up)
+    s = asset.height / float(np.ptp(v[:, up]))
+    top = v[v[:, up] > v[:, up].max() - depth / s]
+    return min(float(np.ptp(top[:, a])) for a in range(3) if a != up) * s
 
 
 @cache
