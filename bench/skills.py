@@ -78,7 +78,7 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
 def measure(pipeline: str, episodes, loader, log=None) -> dict:
     from plugins import Registry
     from skills.episode import run_episode
-    from worlds.generator import has_room
+    from skills.scoring import has_room
 
     reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
     nav, grasper, placer = (reg.create(role, name) for role, name in zip(("navigator", "grasper", "placer"),
@@ -86,9 +86,10 @@ def measure(pipeline: str, episodes, loader, log=None) -> dict:
     rows = []
     for wid, target, rec, st, sr, category in episodes:
         world = loader.load(wid)
+        room = has_room(world, target, rec)  # before anything moves
         ep = run_episode(world, nav, grasper, placer, st, sr, target, rec)
         rows.append({"world": wid, "target": target, "category": category, "receptacle": rec, "skill_s": ep.skill_s,
-                     "room": has_room(loader.spec(wid), target, rec),
+                     "room": room,
                      "grasp_tried": "grasp" in ep.results, "grasped": ep.grasped,
                      "place_tried": ep.grasped, "reached_place": "place" in ep.results, "placed": ep.placed,
                      "reasons": {k: v.reason for k, v in ep.results.items() if not v.success}})
@@ -131,7 +132,7 @@ def figures(pipeline: str, s: dict) -> list[Figure]:
                f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
         Figure(BENCH, f"{pipeline} place success (room on the top)", s["place_rate_room"], "ratio",
                f"{label}: over the {s['place_attempts_room']} of them whose receptacle has room for the target "
-               f"(ground truth, worlds/generator.py has_room); of the {s['no_room']} without, the placer said "
+               f"(ground truth, skills/scoring.py has_room); of the {s['no_room']} without, the placer said "
                f"'no free spot' {s['no_room_refused']}; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (median)", s["episode_s_median"], "s",
                f"{label}: navigate+grasp+navigate+place, episodes that reached place; {where}"),

@@ -9,12 +9,20 @@ up is the failure "wrong object".
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+import sapien
+
 from plugins.types import SkillResult
 from skills.approach import lowest_point
 from skills.placing import rests_on
 
 TAKEN = 0.05  # metres: an object whose bottom is this far above its support was taken off it
 OFF_FOOTPRINT = 0.03  # metres beyond its support's footprint: held over the robot's base, not on the furniture
+ROOM_CELL = 0.01  # metres: the grid a receptacle's top is judged on for room
+_A = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+_RING = np.stack([np.zeros_like(_A), np.cos(_A), np.sin(_A)], axis=1)  # a unit circle around the x axis
 
 
 def taken(world) -> list[str]:
@@ -72,3 +80,72 @@ def rests_on_quick(world, entity_id: str, receptacle_id: str) -> bool:
     p = actor.pose.sp.p
     x0, y0, x1, y1 = rec.footprint
     return x0 <= p[0] <= x1 and y0 <= p[1] <= y1 and abs(lowest_point(actor) - rec.top_height) < 0.02
+
+
+def footprint_xy(actor) -> np.ndarray:
+    """World xy of the object's collision outline as it lies now: box corners, mesh vertices, and circles for
+    round shapes (their bounding square would take a quarter more of the top than they do)."""
+    body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    m = actor.pose.sp.to_transformation_matrix()
+    out = []
+    for shape in body.get_collision_shapes():
+        lm = m @ shape.get_local_pose().to_transformation_matrix()
+        if isinstance(shape, sapien.physx.PhysxCollisionShapeBox):
+            h = shape.get_half_size()
+            pts = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        elif isinstance(shape, sapien.physx.PhysxCollisionShapeConvexMesh):
+            pts = np.asarray(shape.get_vertices()) * np.asarray(shape.get_scale())
+        else:  # round shapes: rings of their radius (a sphere's in three planes; a cylinder's axis is x)
+            r, hl = shape.get_radius(), (shape.get_half_length() if hasattr(shape, "get_half_length") else 0.0)
+            ring = _RING * r
+            if isinstance(shape, sapien.physx.PhysxCollisionShapeCylinder):
+                pts = np.concatenate([ring + [hl, 0.0, 0.0], ring - [hl, 0.0, 0.0]])
+            else:  # a sphere, or a capsule's two round ends
+                balls = np.concatenate([ring, ring[:, [1, 0, 2]], ring[:, [1, 2, 0]]])
+                pts = np.concatenate([balls + [hl, 0.0, 0.0], balls - [hl, 0.0, 0.0]])
+        out.append(pts @ lm[:3, :3].T + lm[:3, 3])
+    return np.concatenate(out)[:, :2]
+
+
+def free_radius(world, target_id: str, receptacle_id: str) -> float:
+    """Radius (metres) of the largest disk on the receptacle's top that is clear of the other objects lying
+    there now, inside the top, and centred where the generator would put an object (within reach of a free
+    base spot, worlds/generator.py `reachable`). Ground truth: whether a task could be done at all."""
+    from matplotlib.path import Path as Outline
+    from scipy.ndimage import distance_transform_edt
+    from scipy.spatial import ConvexHull
+
+    from worlds.generator import reachable
+
+    spec = world.spec
+    rec = spec.receptacle(receptacle_id)
+    x0, y0, x1, y1 = rec.surface
+    lx, ly = np.meshgrid(np.arange(x0 + ROOM_CELL / 2, x1, ROOM_CELL), np.arange(y0 + ROOM_CELL / 2, y1, ROOM_CELL),
+                         indexing="ij")
+    c, s = math.cos(rec.yaw), math.sin(rec.yaw)
+    cells = np.stack([rec.position[0] + c * lx - s * ly, rec.position[1] + s * lx + c * ly], axis=-1)
+    free = np.ones(lx.shape, dtype=bool)
+    for obj in spec.objects:
+        if obj.id == target_id or not rests_on_quick(world, obj.id, receptacle_id):
+            continue
+        pts = footprint_xy(world.actor(obj.id))
+        hull = pts[ConvexHull(pts).vertices]
+        free &= ~Outline(hull).contains_points(cells.reshape(-1, 2), radius=1e-9).reshape(free.shape)
+    dist = distance_transform_edt(np.pad(free, 1, constant_values=False))[1:-1, 1:-1] * ROOM_CELL - ROOM_CELL / 2
+    room = spec.room(rec.room)
+    best = 0.0
+    for i, j in zip(*np.nonzero(dist > 0.0), strict=True):
+        if dist[i, j] > best and reachable(rec, float(lx[i, j]), float(ly[i, j]), room, list(spec.receptacles)):
+            best = float(dist[i, j])
+    return best
+
+
+def has_room(world, target_id: str, receptacle_id: str) -> bool:
+    """Whether the target's footprint could lie on the receptacle's top: a free disk of half its narrowest
+    width (`free_radius`; what even the best turn of it needs). A task without is the task's fault (a
+    washing machine's top holding a kettle has no room for a 27 cm plate), and the placer should say so."""
+    from worlds import catalog
+
+    obj = world.spec.object(target_id)
+    need = catalog.OBJECT_CATEGORIES[obj.category].footprint_width * obj.scale / 2
+    return free_radius(world, target_id, receptacle_id) >= need

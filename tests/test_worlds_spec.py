@@ -6,7 +6,6 @@ import dataclasses
 import json
 import math
 
-import numpy as np
 import pytest
 
 from plugins.roles.worlds import WorldError
@@ -62,26 +61,6 @@ def test_every_object_is_within_reach_of_a_free_stand_off():
             if reach > MAX_REACH:
                 far.append((seed, o.id, round(reach, 2)))
     assert not far
-
-
-def test_has_room_says_when_a_top_is_full():
-    """Every object has room where it started (the generator put it there); a top crowded with copies of
-    an object has none left for one more of that size."""
-    from worlds.generator import has_room
-
-    spec = generate(3)
-    for o in spec.objects:
-        assert has_room(spec, o.id, o.on), o.id
-    obj = max(spec.objects, key=lambda o: o.radius)
-    rec = max((r for r in spec.receptacles if r.id != obj.on),
-              key=lambda r: (r.surface[2] - r.surface[0]) * (r.surface[3] - r.surface[1]))
-    bare = _with(spec, objects=tuple(o for o in spec.objects if o.on != rec.id))
-    assert has_room(bare, obj.id, rec.id)
-    x0, y0, x1, y1 = rec.surface
-    grid = [(x, y) for x in np.linspace(x0, x1, 7) for y in np.linspace(y0, y1, 7)]
-    crowd = tuple(dataclasses.replace(obj, id=f"crowd{i}", on=rec.id, position=(*rec.to_world(x, y), rec.top_height))
-                  for i, (x, y) in enumerate(grid))
-    assert not has_room(_with(bare, objects=bare.objects + crowd), obj.id, rec.id)
 
 
 def _with(spec: WorldSpec, **changes) -> WorldSpec:

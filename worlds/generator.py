@@ -226,7 +226,7 @@ def _decorate(rng: np.random.Generator, params: GeneratorParams, rooms: list[Roo
     return objects
 
 
-def _reachable(rec: Receptacle, lx: float, ly: float, room: Room, receptacles: list[Receptacle]) -> bool:
+def reachable(rec: Receptacle, lx: float, ly: float, room: Room, receptacles: list[Receptacle]) -> bool:
     """Whether an object at `rec`'s local (lx, ly) is within ARM_REACH of a free base spot by an open edge:
     level with it along the front, or at either end (the back is against the wall)."""
     w, d = rec.dims[0], rec.dims[1]
@@ -237,28 +237,6 @@ def _reachable(rec: Receptacle, lx: float, ly: float, room: Room, receptacles: l
         x, y = rec.to_world(bx, by)
         if room.contains(x, y, BASE_CLEARANCE) and not any(_near_rect((x, y), fp, BASE_CLEARANCE) for fp in others):
             return True
-    return False
-
-
-ROOM_STEP = 0.01  # metres: the grid `has_room` searches a top on
-
-
-def has_room(spec: WorldSpec, obj_id: str, rec_id: str) -> bool:
-    """Whether object `obj_id` could be put down on receptacle `rec_id` by the rule the generator lays
-    objects out with: a spot of its footprint radius inside the top, clear of the objects already there (at
-    their starting places) and within reach of a free base spot. Ground truth, for judging a task after the
-    fact ("no room" is the task's fault, not the placer's); never for a skill."""
-    obj, rec = spec.object(obj_id), spec.receptacle(rec_id)
-    room = spec.room(rec.room)
-    x0, y0, x1, y1 = rec.surface
-    r = obj.radius
-    there = [o for o in spec.objects if o.on == rec.id and o.id != obj.id]
-    for lx in np.arange(x0 + r, x1 - r + 1e-9, ROOM_STEP):
-        for ly in np.arange(y0 + r, y1 - r + 1e-9, ROOM_STEP):
-            x, y = rec.to_world(float(lx), float(ly))
-            if (all(math.dist((x, y), o.position[:2]) >= r + o.radius for o in there)
-                    and _reachable(rec, float(lx), float(ly), room, list(spec.receptacles))):
-                return True
     return False
 
 
@@ -275,7 +253,7 @@ def _place_object(rng: np.random.Generator, rec: Receptacle, category_name: str,
         return None
     for _ in range(30):
         lx, ly = float(rng.uniform(x0 + r, x1 - r)), float(rng.uniform(y0 + r, y1 - r))
-        if not _reachable(rec, lx, ly, room, receptacles):
+        if not reachable(rec, lx, ly, room, receptacles):
             continue
         x, y = rec.to_world(lx, ly)
         if all(math.dist((x, y), o.position[:2]) >= r + o.radius + 0.02 for o in on_this):
