@@ -321,6 +321,16 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPla
     end = robot.base_pose()
     err = math.hypot(end.x - goal.x, end.y - goal.y)
     yaw_err = abs(wrap(end.yaw - goal.yaw))
+    if err > 3 * params.pos_tol or yaw_err > 3 * params.yaw_tol:
+        # stopped short (caught on a corner, the path's step budget spent): once more from where it stands
+        # (3 carries in 73 on the rim benchmark ended so, 0.10-0.13 m off; replayed, they reached the goal)
+        again = GridPlanner(plan, params.clearance_weight).plan_path((end.x, end.y), (goal.x, goal.y))
+        if again is not None:
+            detail["stopped_short"] = [round(err, 3), round(yaw_err, 3)]
+            driver.follow(again, goal.yaw)
+            end = robot.base_pose()
+            err = math.hypot(end.x - goal.x, end.y - goal.y)
+            yaw_err = abs(wrap(end.yaw - goal.yaw))
     detail.update(path=[[round(x, 3), round(y, 3)] for x, y in path],
                   path_length=round(sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False)), 3),
                   env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 4),

@@ -54,6 +54,25 @@ def test_planar_navigator_drives_to_the_goal(fresh_world):
     assert res.detail["navigator"] == "planar" and res.detail["env_steps"] > 0
 
 
+@pytest.mark.slow
+def test_a_drive_that_stopped_short_goes_on_from_where_it_stands(fresh_world):
+    """A step budget too small for the path stops the base short of the goal; the drive plans again from there
+    and gets closer (on the rim benchmark, carries ended 0.10-0.13 m short and failed)."""
+    from skills.navigation import DriveParams, drive
+    from worlds.floorplan import FloorPlan
+
+    world = fresh_world("w3")
+    start = world.base_pose()
+    wp = max(FloorPlan(world.spec).waypoints(3), key=lambda w: math.hypot(w.x - start.x, w.y - start.y))
+    goal = Pose2D(wp.x, wp.y, 0.0)
+    res = drive(world, goal, DriveParams(max_steps=STEPS_SHORT))
+    first, _ = res.detail["stopped_short"]
+    assert first > 0.1 and res.detail["final_error_m"] < first - 0.05
+
+
+STEPS_SHORT = 120  # control steps: about half of what the drive across w3 takes
+
+
 def test_teleport_navigator_sets_the_pose(fresh_world):
     from skills.navigation import TeleportNavigator
 
