@@ -126,8 +126,14 @@ def lowest_point(actor) -> float:
     return float((local_points(actor) @ m[:3, :3].T + m[:3, 3])[:, 2].min())
 
 
-def local_points(actor) -> np.ndarray:
-    """Corner points of the object's collision shapes (box corners, mesh vertices) in its own frame."""
+_A = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+_RING = np.stack([np.zeros_like(_A), np.cos(_A), np.sin(_A)], axis=1)  # a unit circle around the x axis
+
+
+def local_points(actor, rings: bool = False) -> np.ndarray:
+    """Corner points of the object's collision shapes (box corners, mesh vertices) in its own frame; round
+    shapes by their bounding boxes, or with `rings` by circles of their radius (a sphere's in three planes; a
+    cylinder's and a capsule's axis is x), where a box would take a quarter more room than they do."""
     body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
     pts = []
     for shape in body.get_collision_shapes():
@@ -137,13 +143,19 @@ def local_points(actor) -> np.ndarray:
             h = shape.get_half_size()
             corners = np.array([[sx * h[0], sy * h[1], sz * h[2]]
                                 for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        elif isinstance(shape, sapien.physx.PhysxCollisionShapeSphere):
+        elif isinstance(shape, sapien.physx.PhysxCollisionShapeSphere | sapien.physx.PhysxCollisionShapeCylinder
+                        | sapien.physx.PhysxCollisionShapeCapsule):
             r = shape.get_radius()
-            corners = np.array([[sx * r, sy * r, sz * r] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        elif isinstance(shape, sapien.physx.PhysxCollisionShapeCylinder | sapien.physx.PhysxCollisionShapeCapsule):
-            r, hl = shape.get_radius(), shape.get_half_length()
-            ext = hl + (r if isinstance(shape, sapien.physx.PhysxCollisionShapeCapsule) else 0.0)
-            corners = np.array([[sx * ext, sy * r, sz * r] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            hl = 0.0 if isinstance(shape, sapien.physx.PhysxCollisionShapeSphere) else shape.get_half_length()
+            cap = 0.0 if isinstance(shape, sapien.physx.PhysxCollisionShapeCylinder) else r  # round ends
+            if not rings:
+                corners = np.array([[sx * (hl + cap), sy * r, sz * r]
+                                    for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            else:
+                ring = _RING * r
+                if cap:  # a sphere at each end of the axis (one, for a sphere)
+                    ring = np.concatenate([ring, ring[:, [1, 0, 2]], ring[:, [1, 2, 0]]])
+                corners = np.concatenate([ring + [hl, 0.0, 0.0], ring - [hl, 0.0, 0.0]])
         else:  # convex mesh
             corners = np.asarray(shape.get_vertices()) * np.asarray(shape.get_scale())
         pts.append(corners @ m[:3, :3].T + m[:3, 3])

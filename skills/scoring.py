@@ -12,17 +12,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import sapien
 
 from plugins.types import SkillResult
-from skills.approach import lowest_point
+from skills.approach import local_points, lowest_point
 from skills.placing import rests_on
 
 TAKEN = 0.05  # metres: an object whose bottom is this far above its support was taken off it
 OFF_FOOTPRINT = 0.03  # metres beyond its support's footprint: held over the robot's base, not on the furniture
 ROOM_CELL = 0.01  # metres: the grid a receptacle's top is judged on for room
-_A = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
-_RING = np.stack([np.zeros_like(_A), np.cos(_A), np.sin(_A)], axis=1)  # a unit circle around the x axis
 
 
 def taken(world) -> list[str]:
@@ -83,28 +80,9 @@ def rests_on_quick(world, entity_id: str, receptacle_id: str) -> bool:
 
 
 def footprint_xy(actor) -> np.ndarray:
-    """World xy of the object's collision outline as it lies now: box corners, mesh vertices, and circles for
-    round shapes (their bounding square would take a quarter more of the top than they do)."""
-    body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    """World xy of the object's collision outline as it lies now (round shapes as circles)."""
     m = actor.pose.sp.to_transformation_matrix()
-    out = []
-    for shape in body.get_collision_shapes():
-        lm = m @ shape.get_local_pose().to_transformation_matrix()
-        if isinstance(shape, sapien.physx.PhysxCollisionShapeBox):
-            h = shape.get_half_size()
-            pts = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        elif isinstance(shape, sapien.physx.PhysxCollisionShapeConvexMesh):
-            pts = np.asarray(shape.get_vertices()) * np.asarray(shape.get_scale())
-        else:  # round shapes: rings of their radius (a sphere's in three planes; a cylinder's axis is x)
-            r, hl = shape.get_radius(), (shape.get_half_length() if hasattr(shape, "get_half_length") else 0.0)
-            ring = _RING * r
-            if isinstance(shape, sapien.physx.PhysxCollisionShapeCylinder):
-                pts = np.concatenate([ring + [hl, 0.0, 0.0], ring - [hl, 0.0, 0.0]])
-            else:  # a sphere, or a capsule's two round ends
-                balls = np.concatenate([ring, ring[:, [1, 0, 2]], ring[:, [1, 2, 0]]])
-                pts = np.concatenate([balls + [hl, 0.0, 0.0], balls - [hl, 0.0, 0.0]])
-        out.append(pts @ lm[:3, :3].T + lm[:3, 3])
-    return np.concatenate(out)[:, :2]
+    return (local_points(actor, rings=True) @ m[:3, :3].T + m[:3, 3])[:, :2]
 
 
 def free_radius(world, target_id: str, receptacle_id: str) -> float:
@@ -132,12 +110,14 @@ def free_radius(world, target_id: str, receptacle_id: str) -> float:
         hull = pts[ConvexHull(pts).vertices]
         free &= ~Outline(hull).contains_points(cells.reshape(-1, 2), radius=1e-9).reshape(free.shape)
     dist = distance_transform_edt(np.pad(free, 1, constant_values=False))[1:-1, 1:-1] * ROOM_CELL - ROOM_CELL / 2
-    room = spec.room(rec.room)
-    best = 0.0
-    for i, j in zip(*np.nonzero(dist > 0.0), strict=True):
-        if dist[i, j] > best and reachable(rec, float(lx[i, j]), float(ly[i, j]), room, list(spec.receptacles)):
-            best = float(dist[i, j])
-    return best
+    room, others = spec.room(rec.room), list(spec.receptacles)
+    for k in np.argsort(-dist, axis=None):  # the widest free cell first
+        i, j = np.unravel_index(k, dist.shape)
+        if dist[i, j] <= 0.0:
+            break
+        if reachable(rec, float(lx[i, j]), float(ly[i, j]), room, others):
+            return float(dist[i, j])
+    return 0.0
 
 
 def has_room(world, target_id: str, receptacle_id: str) -> bool:
