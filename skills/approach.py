@@ -25,7 +25,7 @@ import numpy as np
 import sapien
 
 from plugins.types import Pose2D
-from skills.gripper import MAX_OPENING, TIP_CLEAR
+from skills.gripper import FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from worlds.floorplan import FloorPlan
 
 STANDOFF = 0.36  # metres from the furniture edge to the base centre (base radius about 0.3)
@@ -35,6 +35,14 @@ FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
 PALM = 0.030  # palm above gripper_link origin
 ELONGATED = 1.5  # a footprint this many times longer than wide is grasped across its short side first
 TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps
+# radians the fingers lean forward when they close along the reach (`top_down`'s roll), after the straight
+# grasps: a hand pointing down reaches no further than 0.7 m at a 0.98 m counter (a toy duck lying along
+# the reach at its back: no IK for 5 of 5), and only this lean keeps a narrow side between the fingers there.
+# Not past 45 degrees: the carry keeps a hand within that of pointing down (grasping.hand_stays_down).
+ROLLS = (0.45, 0.7)
+# metres an object must stand higher than the rise of a rolled hand's closing line across it: lower, the far
+# finger closes over its top (a 4 cm sponge), and the near one, lower by the rise, meets the support
+ROLL_HEADROOM = 0.03
 SIDE_Z = 0.05  # metres from the support up to gripper_link for a level (side) grasp
 SIDE_MIN_HEIGHT = 0.08  # objects lower than this are grasped from above only
 SIDE_ANGLE = 1.7  # radians off the direction from the shoulder: past a right angle (from beside)
@@ -102,13 +110,19 @@ def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
     return mat2quat(m)
 
 
-def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0) -> sapien.Pose:
+def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0, roll: float = 0.0) -> sapien.Pose:
     """gripper_link pose pointing down at (x, y, z), fingers closing along `closing_yaw`; `tilt` leans the
     fingers away from the vertical, towards the horizontal direction at closing_yaw - pi/2 (for a natural
-    grasp that is away from the robot: reaching further over a deep surface)."""
-    gy = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0])
+    grasp that is away from the robot: reaching further over a deep surface); `roll` (instead) leans them
+    towards closing_yaw itself, the closing direction rising as much from the horizontal: the lean of a hand
+    whose fingers close along the reach (`top_down_candidates`)."""
+    down, up = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])
+    along = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0])
     out = np.array([math.sin(closing_yaw), -math.cos(closing_yaw), 0.0])
-    gx = np.array([0.0, 0.0, -1.0]) * math.cos(tilt) + out * math.sin(tilt)
+    gx = down * math.cos(tilt) + out * math.sin(tilt)
+    gy = along
+    if roll:
+        gx, gy = down * math.cos(roll) + along * math.sin(roll), along * math.cos(roll) + up * math.sin(roll)
     gz = np.cross(gx, gy)
     return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, gz], axis=1)))
 
@@ -227,7 +241,7 @@ def grasp_candidates(actor, reach_yaw: float, surface_top: float,
     bottom = max(float(pose.p[2] + lo[2]), surface_top)
     widths = (float(hi[0] - lo[0]), float(hi[1] - lo[1]))
     return top_down_candidates(float(centre[0]), float(centre[1]), grasp_height(top, bottom), yaw, widths,
-                               reach_yaw, max_width), min(widths)
+                               reach_yaw, max_width, span=(bottom, top)), min(widths)
 
 
 def grasp_height(top: float, bottom: float) -> float:
@@ -237,12 +251,15 @@ def grasp_height(top: float, bottom: float) -> float:
 
 
 def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[float, float], reach_yaw: float,
-                        max_width: float = MAX_OPENING) -> list[GraspCandidate]:
+                        max_width: float = MAX_OPENING, rolls: tuple[float, ...] = ROLLS,
+                        span: tuple[float, float] | None = None) -> list[GraspCandidate]:
     """Top-down grasps at (x, y, z) of an object whose extent along the horizontal axis at `yaw` is
     `widths[0]` and across it `widths[1]`: fingers closing along an axis the gripper spans, most natural
-    first for an arm reaching along `reach_yaw` (closing across the reach), then leaning variants; across the
-    long side of an elongated footprint after the natural ones across its short side (a kettle's knob, 2 x 8
-    cm, held at its small ends slipped out)."""
+    first for an arm reaching along `reach_yaw` (closing across the reach), then leaning variants (for
+    fingers closing along the reach, `rolls`: leaning forward about the other axis, the wrist turned, for
+    an object whose `span` (bottom, top) is tall enough; raised so that the lower finger's tip clears the
+    bottom); across the long side of an elongated footprint after the natural ones across its short side (a
+    kettle's knob, 2 x 8 cm, held at its small ends slipped out)."""
     out = []
     for axis, width in enumerate(widths):
         if width > max_width:
@@ -257,6 +274,14 @@ def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[
             if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
                 for k, tilt in enumerate(TILTS):
                     out.append((lengthwise + badness + 1.0 + k, GraspCandidate(top_down(x, y, z, cy, tilt), width, cy)))
+            elif span is not None and math.cos(cy - reach_yaw) > math.cos(math.pi / 4):  # along the reach, away
+                bottom, top = span
+                for k, roll in enumerate(rolls):
+                    if top - bottom < width * math.sin(roll) + ROLL_HEADROOM:
+                        continue
+                    zr = max(z, bottom + FINGER_TIP * math.cos(roll) + FULLY_OPEN / 2 * math.sin(roll) + TIP_CLEAR)
+                    out.append((lengthwise + badness + 0.5 + k, GraspCandidate(top_down(x, y, zr, cy, roll=roll), width,
+                                                                              cy)))
     out.sort(key=lambda t: t[0])
     return [c for _, c in out]
 

@@ -215,8 +215,10 @@ def hand_hold(tcp: sapien.Pose, centre) -> dict:
     (radians of the fingers from pointing straight down, signed as `approach.top_down`'s: a side grasp is
     +-pi/2; the fingers always close horizontally), `ahead` (metres from gripper_link to the object's centre,
     horizontally, the way the fingers lean), `yaw_in_hand` (the object's x axis from the closing direction,
-    about the vertical), and `in_hand` / `in_hand_q`: the object's frame (`centre`, a pose: its box centre,
-    its axes; or a point) in gripper_link's frame, where the planner carries its box."""
+    about the vertical), `roll` (radians the closing direction rises from the horizontal: a hand leaning
+    along the way it closes, `approach.top_down`'s roll; 0 for all others), and `in_hand` / `in_hand_q`: the
+    object's frame (`centre`, a pose: its box centre, its axes; or a point) in gripper_link's frame, where
+    the planner carries its box."""
     centre = centre if isinstance(centre, sapien.Pose) else sapien.Pose(np.asarray(centre, dtype=np.float64))
     rel = tcp.inv() * centre
     m = tcp.to_transformation_matrix()
@@ -227,7 +229,8 @@ def hand_hold(tcp: sapien.Pose, centre) -> dict:
     lean = gx[:2] / max(float(np.linalg.norm(gx[:2])), 1e-9)
     c = np.asarray(centre.p, dtype=np.float64)
     ox = centre.to_transformation_matrix()[:3, 0]
-    return {"tilt": tilt, "yaw_in_hand": math.remainder(math.atan2(ox[1], ox[0]) - cy, 2 * math.pi),
+    return {"tilt": tilt, "roll": math.asin(max(-1.0, min(1.0, float(gy[2])))),
+            "yaw_in_hand": math.remainder(math.atan2(ox[1], ox[0]) - cy, 2 * math.pi),
             "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
             "in_hand": [float(v) for v in rel.p], "in_hand_q": [float(v) for v in rel.q]}
 
@@ -333,6 +336,7 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
         b = robot.base_pose()
         c, s = math.cos(b.yaw), math.sin(b.yaw)
         closing = closing_yaw(robot)
+        roll = float(held.get("roll", 0.0))  # kept: turning a rolled hand down would tip the object over
         lifted = float(robot.tcp_pose().p[2])
         closings = [closing]
         beside = held.get("in_hand")
@@ -344,9 +348,11 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
                 return float(p[0] * c + p[1] * s)
 
             closings = sorted((closing + k * math.pi / 2 for k in range(4)), key=lambda cy: -ahead(cy))
+        elif abs(roll) > 0.1:  # leaning as it closed, the hand may lean any way round: the object stays upright
+            closings = [closing + k * math.pi / 2 for k in (0, 1, -1, 2)]
         for fwd, left, z in down_carry_spots(lifted):
             for cy in closings:
-                pose = top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy)
+                pose = top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy, roll=roll)
                 for q in [q for q in planner.iks(pose) if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]:
                     path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
                     if path is not None and hand_stays_down(planner, path):

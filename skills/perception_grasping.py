@@ -370,7 +370,7 @@ class PerceptionGrasper:
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
         z = grasp_height(g.top, g.bottom)
         cands = top_down_candidates(g.x, g.y, z, g.major_yaw, (g.length, g.width), reach_yaw(robot, (g.x, g.y)),
-                                    MAX_OPENING * SEEN_MARGIN)
+                                    MAX_OPENING * SEEN_MARGIN, span=(g.bottom, g.top))
         if squeeze == GRIPPER_FIRM:  # a rim: the natural grasps at each pinch first, then the leaning ones
             each = [top_down_candidates(r.x, r.y, grasp_height(r.top, r.bottom), r.major_yaw, (r.length, r.width),
                                         reach_yaw(robot, (r.x, r.y)), MAX_OPENING * SEEN_MARGIN) for r in rims]

@@ -557,6 +557,9 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     x, y, z = spot
     tilt = float(held.get("tilt", 0.0))
     turn = lean_turn(tilt)
+    roll = float(held.get("roll", 0.0))
+    if turn is None and abs(roll) > ROLLED:
+        return rolled_releases(held, spot, yaw0, shoulder, object_yaw)
     if turn is None:
         if object_yaw is not None and "yaw_in_hand" in held:
             cy = object_yaw - float(held["yaw_in_hand"])
@@ -579,6 +582,29 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in leans]
 
 
+ROLLED = 0.1  # radians of `hand_hold`'s roll: a hand leaning along its closing direction
+
+
+def rolled_releases(held: dict, spot: tuple[float, float, float], yaw0: float, shoulder: tuple[float, float],
+                    object_yaw: float | None = None) -> list[sapien.Pose]:
+    """`release_poses` for a hand that closed leaning along its closing direction (`hand_hold`'s roll: an
+    object at the back of a deep counter, held along the reach): leaning the same way again, so the object
+    comes down upright, and away from the shoulder, where that lean reaches (leaning back towards the
+    shoulder it is turned over). The closing direction lies along `object_yaw` less the object's yaw in the
+    hand, either way round (a footprint's rectangle is the same turned half round), else about along the
+    reach and LEAN_ASIDE to either side; the lean goes along it, or against it for a negative roll."""
+    x, y, z = spot
+    roll = float(held["roll"])
+    a0 = math.atan2(y - shoulder[1], x - shoulder[0])
+    back = 0.0 if roll > 0 else math.pi  # the closing yaw whose lean points along a0
+    if object_yaw is not None and "yaw_in_hand" in held:
+        cy = object_yaw - float(held["yaw_in_hand"])
+        yaws = [cy + math.pi * round((a0 + back - cy) / math.pi)]
+    else:
+        yaws = [a0 + back, a0 + back + LEAN_ASIDE, a0 + back - LEAN_ASIDE]
+    return [centred(top_down(x, y, z, cy, roll=roll), held, (x, y)) for cy in yaws]
+
+
 def leaned_high(poses: list[sapien.Pose], held: dict, shoulder: tuple[float, float]) -> list[sapien.Pose]:
     """For release poses of a hand pointing down that is above HIGH_HAND, the same poses leaned HIGH_TILT away
     from the shoulder about the hand's own point, raised by what that lean lowers the object's rim. A small kettle
@@ -586,8 +612,8 @@ def leaned_high(poses: list[sapien.Pose], held: dict, shoulder: tuple[float, flo
     pointing down 5 to 35 cm into the top, and several leaning 0.5 rad (0 of 4 placed in run T, 2 of 5 in run
     V with this). The object then lands on its rim and settles on its base: tipping it over would take a
     lean past its base's half-width over its centre's height."""
-    if abs(float(held.get("tilt", 0.0))) > 0.1:  # a leaning hold leaned further: the kettle fell off, 2 of 2
-        return []
+    if abs(float(held.get("tilt", 0.0))) > 0.1 or abs(float(held.get("roll", 0.0))) > ROLLED:
+        return []  # a leaning hold leaned further: the kettle fell off, 2 of 2
     out = []
     for pose in poses:
         if pose.p[2] < HIGH_HAND:
@@ -624,6 +650,8 @@ def leaning_yaws(held: dict, shoulder) -> Callable[[np.ndarray], np.ndarray] | N
     spot (leaning from the shoulder towards it, or LEAN_ASIDE to either side); None for a hand pointing down
     (it turns the object freely)."""
     turn = lean_turn(float(held.get("tilt", 0.0)))
+    if turn is None and abs(float(held.get("roll", 0.0))) > ROLLED:
+        turn = 0.0  # a rolled hand closes along its lean (the object's yaw is the same half a turn round)
     if turn is None:
         return None
     offsets = np.array([0.0, LEAN_ASIDE, -LEAN_ASIDE]) + turn + float(held["yaw_in_hand"])

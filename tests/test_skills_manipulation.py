@@ -178,6 +178,39 @@ def test_grasp_at_the_edge_of_reach(skills_loader):
     assert res.detail["standoff"]["reach"] > 0.8 and res.detail["tcp_error_m"] < 0.02
 
 
+def test_an_object_lying_across_the_reach_at_the_back_is_grasped_leaning_forward(skills_loader):
+    """A large toy duck (11 x 5 cm, 11 cm high) at the back of a 0.96 m cabinet, lying across the reach: only
+    its 5 cm side fits between the fingers, which then close along the reach, and no hand pointing down gets
+    there (the natural leaning grasps would close across its 11 cm). The fingers lean forward about the
+    closing direction (`approach.ROLLS`), from the first stand-off, and the duck is carried with the hand
+    leaning as it closed, upright (the protocol's duck at the back of a 0.98 m counter: no IK, 5 of 5)."""
+    import dataclasses
+    import math
+
+    from skills.episode import image_pose_for
+    from skills.grasping import MplibGrasper
+    from skills.navigation import PlanarNavigator
+    from skills.robot import robot_for
+
+    spec = skills_loader.spec("w100")
+    rec = spec.receptacle("rec5")
+    assert rec.kind == "cabinet" and rec.top_height > 0.95
+    back = (*rec.to_world(0.0, rec.surface[1] + 0.07), rec.top_height)
+    # a sponge of the spec made a duck, lying along the cabinet (across the reach from its front)
+    duck = dataclasses.replace(spec.object("obj19"), category="toy duck", size="large", scale=1.22, position=back,
+                               on=rec.id, room=rec.room, yaw=math.pi)
+    spec = dataclasses.replace(spec, objects=tuple(duck if o.id == duck.id else o for o in spec.objects
+                                                   if o.on != rec.id))
+    world = skills_loader.load_spec(spec)
+    assert PlanarNavigator().navigate(world, image_pose_for(world.spec, back[:2], duck.room)).success
+    res = MplibGrasper().grasp_entity(world, duck.id)
+    assert res.success, res.reason
+    held = robot_for(world).cache["held_geometry"]
+    assert res.detail["standoff"]["reach"] > 0.7 and held["roll"] > 0.3, (res.detail["standoff"], held)
+    assert res.detail["carry"] == "hand down"
+    assert world.actor(duck.id).pose.sp.to_transformation_matrix()[2, 2] > 0.95, "carried upright"
+
+
 @pytest.fixture(scope="module")
 def explored_w5(skills_loader, tmp_path_factory):
     """World w5's exploration (few room views, the default close views), made once for this module."""

@@ -340,6 +340,62 @@ def test_a_side_held_object_is_put_down_level_as_it_was_held():
     assert all(not hand_is_level(p) and np.allclose(p.p, (2.0, 1.0, 0.8)) for p in down)
 
 
+def test_fingers_closing_along_the_reach_lean_forward_and_put_the_object_down_as_they_held_it():
+    """A toy duck 11 cm long lying across the reach at the back of a counter: only its 5 cm side fits
+    between the fingers, which then close along the reach, and a hand pointing down does not get that far.
+    The rolled candidates lean the fingers forward (away from the robot) about the closing direction; the
+    hold remembers the roll, and the release poses lean the same way again, away from the shoulder, so the
+    object comes down upright. A wall's pinch gets none; neither do the natural grasps."""
+    from skills.approach import ROLLS, top_down, top_down_candidates
+    from skills.grasping import hand_hold
+    from skills.perception_placing import leaning_yaws, release_poses
+
+    reach = math.pi / 2  # the robot reaches along +y
+    cands = top_down_candidates(0.0, 1.0, 1.06, 0.0, (0.109, 0.051), reach, 0.101, span=(0.98, 1.09))
+    rolled = [c for c in cands if c.pose.to_transformation_matrix()[2, 1] > 0.1]
+    assert len(rolled) == len(ROLLS) and len(cands) == 2 + len(ROLLS) and cands[-len(ROLLS):] == rolled
+    for c, roll in zip(rolled, ROLLS, strict=True):
+        m = c.pose.to_transformation_matrix()
+        assert np.allclose(m[:3, :3].T @ m[:3, :3], np.eye(3), atol=1e-5) and np.linalg.det(m[:3, :3]) > 0
+        assert m[1, 0] == pytest.approx(math.sin(roll), abs=1e-5), "fingers lean forward, along the reach"
+        assert m[2, 0] == pytest.approx(-math.cos(roll), abs=1e-5)
+        assert m[1, 1] == pytest.approx(math.cos(roll), abs=1e-5)
+        assert c.width == pytest.approx(0.051)
+    for level in (top_down_candidates(0.0, 1.0, 1.06, 0.0, (0.109, 0.051), reach, 0.101, rolls=()),
+                  top_down_candidates(0.0, 1.0, 1.06, 0.0, (0.109, 0.051), reach, 0.101)):  # a rim's pinch
+        assert [c.closing_yaw for c in level] == [c.closing_yaw for c in cands[:2]] and len(level) == 2
+    # a flat object (a 4 cm sponge): the closing line's rise would take the far finger over its top
+    assert len(top_down_candidates(0.0, 1.0, 1.0, 0.0, (0.12, 0.085), reach, 0.101, span=(0.96, 1.0))) == 2
+    low = top_down_candidates(0.0, 1.0, 1.0, 0.0, (0.12, 0.06), reach, 0.101, span=(0.96, 1.02))
+    assert len(low) == 3 and low[-1].pose.p[2] > 1.0, "raised so that the lower tip clears the support"
+    natural = top_down_candidates(0.0, 1.0, 1.06, 0.0, (0.051, 0.109), reach, 0.101, span=(0.98, 1.09))
+    assert all(abs(c.pose.to_transformation_matrix()[2, 1]) < 1e-5 for c in natural)
+
+    duck = sapien.Pose([0.0, 1.0, 1.03])
+    held = hand_hold(rolled[0].pose, duck)
+    assert held["roll"] == pytest.approx(ROLLS[0], abs=1e-5) and held["tilt"] == pytest.approx(0.0, abs=1e-5)
+    assert hand_hold(top_down(0.0, 1.0, 1.06, 0.3, 0.45), duck)["roll"] == pytest.approx(0.0, abs=1e-5)
+    shoulder = (2.0, 0.0)  # the spot lies along -x from this shoulder: the hand must lean along -x
+    # the footprint's yaws the lean allows at the spot (free_spots asks for one of them)
+    allowed = leaning_yaws(held, shoulder)(np.array([[1.0, 0.0]]))[0]
+    assert math.cos(2 * (allowed[0] - math.pi / 2)) == pytest.approx(1.0), "the duck's length across the reach"
+    for yaw in (None, *allowed, allowed[0] + math.pi):
+        poses = release_poses(held, (1.0, 0.0, 0.9), 0.0, shoulder, yaw)
+        assert poses
+        for p in poses:
+            m = p.to_transformation_matrix()
+            assert m[:2, 0] @ np.array([-1.0, 0.0]) / np.linalg.norm(m[:2, 0]) > 0.9, "leaning away from the shoulder"
+            assert math.asin(m[2, 1]) == pytest.approx(ROLLS[0], abs=1e-5) or \
+                math.asin(-m[2, 1]) == pytest.approx(ROLLS[0], abs=1e-5)
+            # the object's frame comes back upright, over the spot
+            obj = p * sapien.Pose(held["in_hand"], held["in_hand_q"])
+            assert obj.to_transformation_matrix()[2, 2] == pytest.approx(1.0, abs=1e-5)
+            assert np.allclose(obj.p[:2], (1.0, 0.0), atol=1e-5)
+            if yaw is not None:  # the footprint lies as the spot asked (either way round)
+                ox = obj.to_transformation_matrix()[:2, 0]
+                assert abs(ox @ np.array([math.cos(yaw), math.sin(yaw)])) == pytest.approx(1.0, abs=1e-5)
+
+
 def test_an_object_held_beside_the_hand_is_put_down_centred_on_the_spot():
     """A plate held by its rim hangs 10 cm beside the pointing-down hand: the release poses put its centre,
     not the hand, over the spot, the hand nearer the shoulder first."""
