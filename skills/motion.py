@@ -142,6 +142,13 @@ class ArmPlanner:
         self._posed()
         return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
 
+    def touches_scene(self) -> list[str]:
+        """The scene's obstacles (the map's furniture and walls, seen boxes) the arm touches where it is now;
+        the robot touching itself is not counted."""
+        self._posed()
+        return sorted({n for c in self.planner.planning_world.collide_full()
+                       for n in (c.object_name1, c.object_name2) if n in self.names_in_scene})
+
     def forget_touching(self, among) -> list[str]:
         """Remove those of the scene's obstacles named `among` that the arm, or what it holds, touches where it
         is now; their names.

@@ -15,6 +15,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -291,6 +292,12 @@ def back_straight(robot: Robot, distance: float, speed: float = 0.1) -> float:
     from the furniture the arm is working at (a negative `speed`: that far straight ahead, towards it).
     Returns the metres moved."""
     return BaseDriver(robot, DriveParams()).back_out(lambda _: False, distance, speed)
+
+
+def back_while(robot: Robot, blocked: Callable[[], bool], most: float, speed: float = 0.1) -> float:
+    """Reverse the base straight back, slowly, while `blocked()` holds (and a few centimetres more), at most
+    `most` metres. Returns the metres moved."""
+    return BaseDriver(robot, DriveParams()).back_out(lambda _: not blocked(), most, speed)
 
 
 def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPlan | None = None,

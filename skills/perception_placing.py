@@ -34,7 +34,7 @@ from skills.approach import STANDOFF, furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import BESIDE_HAND, approach_entity, beside_hand, carry_goal, closing_yaw, move_arm_to
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams, back_straight
+from skills.navigation import DriveParams, back_straight, back_while
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
 
@@ -60,6 +60,7 @@ HIGH_TILT = 0.45  # radians of that lean
 # metres the base backs after a put-down before the arm folds in: a cereal box 27 cm tall, seen standing on a
 # washing machine, was flung off it by the move to the carry pose, whose hand is 0.28 m ahead at 1.2 m
 BACK_AFTER_PLACING = 0.2
+ARM_CLEAR_BACK = 0.2  # metres the base may back to take the carrying arm off the furniture before planning
 SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the surface at that it is looked for
 # ... where that height is a front's top edge (front_top): the top may lie higher (a 1.10 m shelf's, seen from
 # its side, 4.3 cm higher; the board under it was taken for the surface)
@@ -284,6 +285,13 @@ class PerceptionPlacer:
             tcp = robot.tcp_pose()
             box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
         planner.attach_box(size, box_offset)
+        touched = planner.touches_scene()
+        if touched:
+            # the carrying arm reaches over the furniture's edge as the base stands (a leaning hand's upper arm
+            # at a 1.17 m shelf): every plan from there fails at its start, so the base backs off until clear
+            detail["arm_touched"] = touched
+            backed = back_while(robot, lambda: bool(planner.touches_scene()), ARM_CLEAR_BACK)
+            detail["backed_clear_m"] = round(backed, 3)
         # The arm stays in the carry pose: every move aside that was tried (the grasper's look pose, slowly;
         # a level shift of the hand) dropped objects. The hand hides the middle of the view, so the head looks
         # at the expected point and beside it, and the views' points are taken together (the hand and what it

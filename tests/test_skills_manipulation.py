@@ -329,6 +329,44 @@ def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
         assert np.linalg.norm(world.actor(i).pose.sp.p - before[i]) < 0.01, f"{i} moved"
 
 
+def test_a_carrying_arm_over_the_furniture_edge_backs_the_base_until_the_planner_sees_it_clear(fresh_world):
+    """The base drove in to a stand-off with the arm reaching over the furniture (a leaning hand's upper arm
+    at a 1.17 m shelf): every plan from a start in collision fails. `touches_scene` names the furniture (not
+    the robot touching itself), and `back_while` reverses the base until it does not any more."""
+    import math
+
+    from skills.approach import stand_offs, standoff_plan, top_down
+    from skills.motion import ArmPlanner
+    from skills.navigation import TeleportNavigator, back_while, floor_plan
+    from skills.robot import robot_for
+
+    world = fresh_world(WORLD)
+    robot = robot_for(world)
+    obj = world.spec.object(TARGET)
+    top = world.spec.receptacle(obj.on).top_height
+    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.spec), floor_plan(world))[0]
+    back = Pose2D(best.pose.x - 0.15 * math.cos(best.pose.yaw), best.pose.y - 0.15 * math.sin(best.pose.yaw),
+                  best.pose.yaw)
+    TeleportNavigator().navigate(world, back)
+    robot.teleport_torso()
+    robot.unfold()
+    planner = ArmPlanner(robot)
+    planner.set_scene(world, obj.position[:2], objects=False)
+    assert planner.touches_scene() == [], "unfolded in the open, touching only itself if anything"
+    # the finger tips 6 cm short of the edge here, 2 cm into the top 9 cm inside it once the base stands at
+    # the stand-off, 0.15 m further in
+    b = robot.base_pose()
+    q = planner.ik(top_down(b.x + 0.45 * math.cos(b.yaw), b.y + 0.45 * math.sin(b.yaw), top + 0.011,
+                            b.yaw + math.pi / 2))
+    assert q is not None
+    robot.teleport_arm(q)
+    TeleportNavigator().navigate(world, best.pose)
+    touched = planner.touches_scene()
+    assert touched and all(n.startswith(obj.on) for n in touched), touched
+    backed = back_while(robot, lambda: bool(planner.touches_scene()), 0.5)
+    assert 0.02 < backed < 0.45 and planner.touches_scene() == [], backed
+
+
 def _unfolded_at_start(fresh_world):
     """A fresh world WORLD with the robot at its start, torso up, arm unfolded; and an arm planner."""
     from skills.motion import ArmPlanner
