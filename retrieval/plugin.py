@@ -6,7 +6,9 @@ Configs (JSON, merged over the defaults below by the registry):
                          image_root, cache_dir, threads
 - retriever relaxformer: checkpoint (directory; default: the checkpoint shipped in
                          `retrieval/checkpoints/default/`, trained as its provenance.json says), image_root,
-                         cache_dir, threads
+                         cache_dir, threads, segmenter (a segmenter name or {"name", "config"} the region and
+                         overlay streams use when serving; default `rgbd`, which reads no ground truth;
+                         null: the one the checkpoint was trained with — the shipped one's is `oracle-masks`)
 - segmenter oracle-masks: min_pixels, root (see `retrieval.segmenters.OracleMasks`)
 - segmenter rgbd:         fov_y, floor_height, jump, concave, colour, wall_height, wall_width, min_pixels,
                           grow (see `retrieval.segmenters.RGBDSegmenter`)
@@ -37,7 +39,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default"
 CLIP_DEFAULTS: dict[str, Any] = {"arch": "ViT-B-32", "model_cfg": None, "pretrained": None, "seed": 0,
                                  "image_root": "", "cache_dir": None, "threads": None, "phraser": "rules"}
 RELAXFORMER_DEFAULTS: dict[str, Any] = {"checkpoint": None, "image_root": "", "cache_dir": None,
-                                        "threads": None, "phraser": "rules"}
+                                        "threads": None, "phraser": "rules", "segmenter": "rgbd"}
 
 
 def _build(cls, name: str, config: dict[str, Any], role: str = "retriever"):

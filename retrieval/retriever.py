@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from plugins import PluginError
 from plugins.roles.retrieval import RetrievalError
 from plugins.types import MODES, ImageRecord, Query, Ranked, Ranking
 from retrieval.cache import FeatureCache, cached_features
@@ -36,6 +37,7 @@ from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
 from retrieval.model import CheckpointError, Gallery, GalleryIndex, RelaXFormer
 from retrieval.phrasers import make_phraser
+from retrieval.segmenters import SegmentationError
 
 
 def _check_queries(queries: Sequence[Query], k: int) -> None:
@@ -159,10 +161,17 @@ class ClipRetriever(GalleryRetriever):
         return torch.from_numpy(self.encoder.encode_texts(phrases))
 
 
+SERVING_SEGMENTER = "rgbd"
+
+
 class RelaXFormerRetriever(GalleryRetriever):
+    """`segmenter`: the segmenter whose segments the region and overlay streams pool at serving time — by
+    default `rgbd` (RGB-D only), whatever the checkpoint was trained with: a robot has no instance masks, and
+    the shipped checkpoint's `oracle-masks` read the simulator's. None serves the checkpoint's own."""
+
     def __init__(self, checkpoint: str, image_root: str = "", cache_dir: str | None = None,
                  threads: int | None = None, encoders: dict[str, Any] | None = None, batch_size: int = 256,
-                 phraser: Any = "rules"):
+                 phraser: Any = "rules", segmenter: Any = SERVING_SEGMENTER):
         super().__init__(image_root, threads=threads)
         try:
             self.model, extra = RelaXFormer.load(checkpoint)
@@ -173,7 +182,12 @@ class RelaXFormerRetriever(GalleryRetriever):
         spec = FeatureSpec.from_dict(extra["features"])
         if threads:
             spec.threads = threads
-        self.featurizer = Featurizer(spec, cache=cache_dir, encoders=encoders, phraser=_phraser(phraser))
+        if segmenter is not None:
+            spec.segmenter = {"name": segmenter, "config": {}} if isinstance(segmenter, str) else segmenter
+        try:
+            self.featurizer = Featurizer(spec, cache=cache_dir, encoders=encoders, phraser=_phraser(phraser))
+        except (PluginError, SegmentationError) as exc:
+            raise RetrievalError(f"relaxformer retriever: segmenter: {exc}") from None
         self.batch_size = batch_size
         self.version = f"relaxformer/{Path(checkpoint).name}"
 

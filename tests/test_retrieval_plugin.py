@@ -94,6 +94,32 @@ def test_relaxformer_retriever(registry, world, tmp_path):
     assert [a.image_ids() for a in again] == [b.image_ids() for b in rankings]
 
 
+def test_relaxformer_serves_segments_that_read_no_ground_truth_unless_asked(registry, world, tmp_path):
+    """A checkpoint trained on the simulator's masks (`oracle-masks`, as the shipped one) is served with the
+    RGB-D-only `rgbd` segmenter by default; `segmenter: null` serves the checkpoint's own; an unknown name is
+    a clear error when the retriever is made, not at the first ranking."""
+    from retrieval.segmenters import OracleMasks, RGBDSegmenter
+
+    ck = _checkpoint(world, tmp_path / "ck")
+    assert SPEC.segmenter["name"] == "oracle-masks"
+
+    def segmenter_of(retriever):
+        seg = retriever.featurizer.sog.segmenter
+        return getattr(seg, "segmenter", seg)  # the overlay's path-memoising wrapper, if any
+
+    default = registry.create("retriever", "relaxformer", {"checkpoint": str(ck), "image_root": str(world.root),
+                                                           "threads": 1})
+    assert isinstance(segmenter_of(default), RGBDSegmenter)
+    queries = [Query(i.instruction, "target") for i in world.instructions]
+    _check_contract(default.rank(queries, world.images, k=3), queries, world.images, 3)
+    own = registry.create("retriever", "relaxformer", {"checkpoint": str(ck), "segmenter": None, "threads": 1})
+    assert isinstance(segmenter_of(own), OracleMasks)
+    with pytest.raises(RetrievalError, match="segmenter"):
+        registry.create("retriever", "relaxformer", {"checkpoint": str(ck), "segmenter": "nope"})
+    with pytest.raises(RetrievalError, match="segmenter"):
+        registry.create("retriever", "relaxformer", {"checkpoint": str(ck), "segmenter": {"config": {}}})
+
+
 def test_errors(registry, world, tmp_path):
     r = registry.create("retriever", "relaxformer", {"checkpoint": str(_checkpoint(world, tmp_path / "ck")),
                                                      "image_root": str(world.root), "threads": 1})
