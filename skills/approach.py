@@ -244,10 +244,10 @@ def grasp_candidates(actor, reach_yaw: float, surface_top: float,
                                reach_yaw, max_width, span=(bottom, top)), min(widths)
 
 
-def grasp_height(top: float, bottom: float) -> float:
+def grasp_height(top: float, bottom: float, tip_clear: float = TIP_CLEAR) -> float:
     """gripper_link height for a top-down grasp of an object from `bottom` to `top`: the palm at its top,
-    the finger tips clear of the surface below."""
-    return max(bottom + FINGER_TIP + TIP_CLEAR, top - PALM)
+    the finger tips `tip_clear` over the surface below."""
+    return max(bottom + FINGER_TIP + tip_clear, top - PALM)
 
 
 def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[float, float], reach_yaw: float,

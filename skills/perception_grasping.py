@@ -57,7 +57,7 @@ from skills.grasping import (
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import FULLY_OPEN, MAX_OPENING
+from skills.gripper import FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, LOOK_ARM, Attachment, Robot, robot_for
@@ -70,6 +70,8 @@ SEEN_MARGIN = 1.04  # a seen width up to this much over the opening is tried (th
 TURNED_FLAT = 0.012  # metres under the seen narrowest width: fingers closed on the object's flat sides
 STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not close at all
 RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object is looked for
+THIN = 0.02  # metres high: an object this thin (a phone lying flat) is grasped with the tips THIN_TIP_CLEAR
+THIN_TIP_CLEAR = 0.003  # metres over its support (gripper.TIP_CLEAR for the others)
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
@@ -81,6 +83,14 @@ def looks_alike(size: tuple[float, ...], first) -> bool:
     never the other way round."""
     return all(a - b <= max(0.03, 0.35 * b)
                for a, b in zip(sorted(size, reverse=True), sorted(first, reverse=True), strict=True))
+
+
+def tip_clearance(height: float, whole: bool) -> float:
+    """How far over the support the finger tips stop in a top-down grasp of a `whole` object `height` high
+    (not a neck's, not a rim's: their bottoms are what the tips must stay above): THIN_TIP_CLEAR for a thin
+    one, whose sides are short (a phone 1 cm thick, closed on with 4 mm of it between the tips, was missed
+    whenever the hand stopped a few millimetres short: 2 of 5 in each protocol run), else TIP_CLEAR."""
+    return THIN_TIP_CLEAR if whole and height < THIN else TIP_CLEAR
 
 
 HIGH_HAND = 1.3  # metres: a hand pointing down at a grasp this high is at the edge of Fetch's workspace
@@ -368,7 +378,7 @@ class PerceptionGrasper:
         seen = seen_boxes(near, found.label)
         planner.set_scene(world, xy, objects=False, seen=seen)
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
-        z = grasp_height(g.top, g.bottom)
+        z = grasp_height(g.top, g.bottom, tip_clearance(g.top - g.bottom, g is whole and squeeze == GRIPPER_CLOSED))
         cands = top_down_candidates(g.x, g.y, z, g.major_yaw, (g.length, g.width), reach_yaw(robot, (g.x, g.y)),
                                     MAX_OPENING * SEEN_MARGIN, span=(g.bottom, g.top))
         if squeeze == GRIPPER_FIRM:  # a rim: the natural grasps at each pinch first, then the leaning ones

@@ -340,6 +340,20 @@ def test_a_side_held_object_is_put_down_level_as_it_was_held():
     assert all(not hand_is_level(p) and np.allclose(p.p, (2.0, 1.0, 0.8)) for p in down)
 
 
+def test_a_thin_object_is_grasped_with_the_tips_nearer_its_support():
+    """A phone 1 cm thick lying on a table: the finger tips stop 3 mm over the table, so 7 mm of its sides lie
+    between them (4 mm with the usual clearance: missed whenever the hand stopped a few millimetres short); a
+    kettle's 2 cm knob (a neck: the body below) and anything taller keep the usual clearance."""
+    from skills.approach import FINGER_TIP, grasp_height
+    from skills.gripper import TIP_CLEAR
+    from skills.perception_grasping import tip_clearance
+
+    bottom, top = 0.80, 0.81
+    tips = grasp_height(top, bottom, tip_clearance(top - bottom, True)) - FINGER_TIP
+    assert 0.002 <= tips - bottom <= 0.004 and top - tips >= 0.006
+    assert tip_clearance(0.01, False) == TIP_CLEAR and tip_clearance(0.035, True) == TIP_CLEAR
+
+
 def test_fingers_closing_along_the_reach_lean_forward_and_put_the_object_down_as_they_held_it():
     """A toy duck 11 cm long lying across the reach at the back of a counter: only its 5 cm side fits
     between the fingers, which then close along the reach, and a hand pointing down does not get that far.
