@@ -53,7 +53,10 @@ LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to ei
 OBSTACLE_MARGIN = 0.05  # metres beyond the furniture's footprint where seen points still count as obstacles
 OVERHANG = 0.3  # share of the held object's footprint that may reach past the surface, where nothing else fits
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
-SPOTS = 4  # spots tried, nearest the shoulder first, at least 6 cm apart
+# spots tried, nearest the shoulder first, at least 6 cm apart: a large cereal box hanging 30 cm under a hand
+# pointing down at 1.22 m had no IK over the first 4 of a washing machine's free spots, and over the 9th and
+# 10th it had (3 of 4 replays placed, 1 of 4 with 4 spots); a spot with no IK costs a few milliseconds
+SPOTS = 10
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaned releases (leaned_high)
 HIGH_TILT = 0.45  # radians of that lean
