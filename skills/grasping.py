@@ -210,6 +210,9 @@ def held_geometry(robot: Robot, actor) -> dict:
             **hand_hold(robot.tcp_pose(), actor.pose.sp * sapien.Pose((lo + hi) / 2))}
 
 
+ROLLED = 0.1  # radians of `hand_hold`'s roll: a hand leaning along its closing direction
+
+
 def hand_hold(tcp: sapien.Pose, centre) -> dict:
     """How the hand held the object when it closed, for the placer to put it down the same way up: `tilt`
     (radians of the fingers from pointing straight down, signed as `approach.top_down`'s: a side grasp is
@@ -348,7 +351,7 @@ def to_carry_pose(robot: Robot, planner: ArmPlanner, planning_time: float) -> st
                 return float(p[0] * c + p[1] * s)
 
             closings = sorted((closing + k * math.pi / 2 for k in range(4)), key=lambda cy: -ahead(cy))
-        elif abs(roll) > 0.1:  # leaning as it closed, the hand may lean any way round: the object stays upright
+        elif abs(roll) > ROLLED:  # leaning as it closed, the hand may lean any way round: the object stays upright
             closings = [closing + k * math.pi / 2 for k in (0, 1, -1, 2)]
         for fwd, left, z in down_carry_spots(lifted):
             for cy in closings:

@@ -32,7 +32,15 @@ from plugins.types import SkillResult
 from skills import perception
 from skills.approach import STANDOFF, furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
-from skills.grasping import BESIDE_HAND, approach_entity, beside_hand, carry_goal, closing_yaw, move_arm_to
+from skills.grasping import (
+    BESIDE_HAND,
+    ROLLED,
+    approach_entity,
+    beside_hand,
+    carry_goal,
+    closing_yaw,
+    move_arm_to,
+)
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, back_straight, back_while
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
@@ -570,7 +578,7 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     turn = lean_turn(tilt)
     roll = float(held.get("roll", 0.0))
     if turn is None and abs(roll) > ROLLED:
-        return rolled_releases(held, spot, yaw0, shoulder, object_yaw)
+        return rolled_releases(held, spot, shoulder, object_yaw)
     if turn is None:
         if object_yaw is not None and "yaw_in_hand" in held:
             cy = object_yaw - float(held["yaw_in_hand"])
@@ -593,10 +601,7 @@ def release_poses(held: dict, spot: tuple[float, float, float], yaw0: float, sho
     return [top_down(x - d * math.cos(a), y - d * math.sin(a), z, a + turn, tilt) for a in leans]
 
 
-ROLLED = 0.1  # radians of `hand_hold`'s roll: a hand leaning along its closing direction
-
-
-def rolled_releases(held: dict, spot: tuple[float, float, float], yaw0: float, shoulder: tuple[float, float],
+def rolled_releases(held: dict, spot: tuple[float, float, float], shoulder: tuple[float, float],
                     object_yaw: float | None = None) -> list[sapien.Pose]:
     """`release_poses` for a hand that closed leaning along its closing direction (`hand_hold`'s roll: an
     object at the back of a deep counter, held along the reach): leaning the same way again, so the object
