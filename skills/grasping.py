@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import sapien
@@ -378,12 +379,13 @@ def pull_clear(robot: Robot, lift: float) -> float:
 
 
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float,
-                   squeeze: float = GRIPPER_CLOSED):
+                   squeeze: float = GRIPPER_CLOSED, carry: Callable = to_carry_pose):
     """Try the candidates in order: plan to a pre-grasp above, descend straight, close, lift straight up (at
     the edge of the reach: up and back), check the hold, carry. A SkillResult once the fingers closed on
     something and it held through the carry; None (and `detail["reason"]`) when no candidate got that far or
     the hold failed (then the gripper is open again). `squeeze`: the closing command (a vessel's wall is
-    pinched harder than the default, which flicks nothing thin out)."""
+    pinched harder than the default, which flicks nothing thin out); `carry`: how the held object is brought to
+    where it is carried (`to_carry_pose`'s signature)."""
     if not cands:
         detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
         return None
@@ -435,7 +437,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         backed = pull_clear(robot, dz)
         if backed:
             detail["backed_m"] = round(backed, 3)
-        detail["carry"] = to_carry_pose(robot, planner, planning_time)
+        detail["carry"] = carry(robot, planner, planning_time)
         still = hold.still(robot)
         detail["held_after_carry"] = still
         if not still:

@@ -10,3 +10,6 @@ TIP_CLEAR = 0.006  # metres a top-down grasp keeps the finger tips over what it 
 # Metres each finger may be aimed at, closed to open (the env's gripper controller: -1..+1 maps onto it).
 # Aimed past closed, a finger stopped by the object pushes with the drive's stiffness times the overshoot.
 FINGER_TARGETS = (-0.04, 0.05)
+# A flat object too wide for the fingers (a book lying on a table) is pinched across its thickness once slid out
+# over its support's edge (skills/edge_pinch.py): up to this thin, so that the open fingers pass it with room.
+FLAT_MAX = 0.06

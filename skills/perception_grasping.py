@@ -30,14 +30,16 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 import sapien
 
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
-from skills import perception
+from skills import edge_pinch, perception
 from skills.approach import (
+    FINGER_TIP,
     GraspCandidate,
     furniture_under,
     grasp_height,
@@ -48,19 +50,25 @@ from skills.approach import (
 )
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
+    CARRY_IKS,
+    CARRY_REACH,
+    CARRY_SPEED,
+    MAX_CANDIDATES,
+    PRE_GRASP,
     STANDOFF_TRIES,
     approach_entity,
     attempt_grasps,
     back_to_carry,
+    down_carry_spots,
     hand_hold,
     move_arm_to,
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import FULLY_OPEN, MAX_OPENING, TIP_CLEAR
+from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams
-from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, LOOK_ARM, Attachment, Robot, robot_for
+from skills.navigation import DriveParams, back_straight
+from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, GRIPPER_OPEN, LOOK_ARM, Attachment, Robot, robot_for
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
@@ -173,6 +181,18 @@ class SeenHold:
         """The seen object's box in the hand: along its principal axis, across it, up (in the object's frame,
         `offset` from gripper_link; not in the hand's axes, which point down or sideways)."""
         return [max(g.length, 0.03), max(g.width, 0.03), max(g.top - g.bottom, 0.03)], self.offset
+
+
+class Observed(NamedTuple):
+    """The object found in a fresh head-camera view, and what else that view showed."""
+
+    found: perception.Segment
+    objects: list[perception.Segment]
+    pieces: list[perception.Segment]
+    labels: np.ndarray
+    cloud: np.ndarray  # its points (the segment grown by the pieces and loose points of the same object)
+    support_z: float | None
+    g: perception.CloudGrasp  # its box
 
 
 LOOK_SPOTS = ((0.0, 0.5, 1.0), (-0.1, 0.45, 1.2), (0.1, -0.45, 1.1), (-0.15, 0.0, 1.35))  # base frame, metres
@@ -295,8 +315,22 @@ class PerceptionGrasper:
             return SkillResult(False, detail.get("reason", "no grasp"), detail)
         return SkillResult(result.success, result.reason, detail)
 
-    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
-                     match_distance: float | None = None):
+    def _scene_around(self, world, planner: ArmPlanner, seen: Observed, at, detail: dict) -> None:
+        """The planner's obstacles for a grasp at `at`: the map, and boxes around the other objects seen, not
+        around the pieces of this one (a kettle's body under its lid, kept as an obstacle, left the fingers no
+        way down to the lid)."""
+        centre = np.asarray(at[:2], dtype=np.float64)
+        near = [o for o in seen.objects if 0.03 < float(np.linalg.norm(o.centroid[:2] - centre)) < 0.4
+                and (seen.support_z is None or float(o.points[:, 2].min()) > seen.support_z - 0.02)
+                and not perception.part_of(o, seen.cloud)]
+        boxes = seen_boxes(near, seen.found.label)
+        planner.set_scene(world, (float(centre[0]), float(centre[1])), objects=False, seen=boxes)
+        detail["seen_self"] = planner.forget_touching([name for name, _, _ in boxes])
+
+    def _observe(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
+                 match_distance: float | None = None) -> Observed | SkillResult:
+        """Look at `expected` with the head camera and find the object there (steps 3-4 of the module
+        docstring): its cloud, support and box; a failed SkillResult when none is seen."""
         match = match_distance or self.match_distance
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
@@ -339,6 +373,14 @@ class PerceptionGrasper:
             detail["reason"] = (f"what is seen there now ({size[0]:.2f} m high, {size[1]:.2f} x {size[2]:.2f} m) is "
                                 f"not what slipped ({first[0]:.2f}, {first[1]:.2f} x {first[2]:.2f})")
             return SkillResult(False, detail["reason"], detail)
+        return Observed(found, objects, pieces, labels, cloud, support_z, g)
+
+    def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
+                     match_distance: float | None = None):
+        seen = self._observe(world, robot, planner, expected, detail, match_distance)
+        if isinstance(seen, SkillResult):
+            return seen
+        found, objects, pieces, labels, cloud, support_z, g = seen
         whole = g
         # a round object's hidden half is as deep as the seen one is wide: too wide, if only a neck is not
         circle = perception.round_fit(cloud, support_z)
@@ -360,6 +402,8 @@ class PerceptionGrasper:
                                                                       FULLY_OPEN)
             rim = rims[0] if rims else None
             if neck is None and rim is None and too_wide:
+                if g.top - g.bottom <= FLAT_MAX:  # a book lying flat: by its edge, slid out over the top's edge
+                    return self._edge_pinch(world, robot, planner, seen, detail)
                 detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m, as seen)"
                 return SkillResult(False, detail["reason"], detail)
             if neck is not None:
@@ -369,15 +413,7 @@ class PerceptionGrasper:
                 g, squeeze = rim, GRIPPER_FIRM
                 detail["rim"] = {"wall": round(g.width, 4), "pad": round(g.top - g.bottom, 3),
                                  "at": [round(g.x, 3), round(g.y, 3)]}
-        # the obstacles around: the other objects, not the pieces of this one (a kettle's body under its lid,
-        # kept as an obstacle, left the fingers no way down to the lid)
-        near = [o for o in objects if float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) < 0.4
-                and (support_z is None or float(o.points[:, 2].min()) > support_z - 0.02)
-                and float(np.linalg.norm(o.centroid[:2] - np.array([g.x, g.y]))) > 0.03
-                and not perception.part_of(o, cloud)]
-        seen = seen_boxes(near, found.label)
-        planner.set_scene(world, xy, objects=False, seen=seen)
-        detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
+        self._scene_around(world, planner, seen, (g.x, g.y), detail)
         z = grasp_height(g.top, g.bottom, tip_clearance(g.top - g.bottom, g is whole and squeeze == GRIPPER_CLOSED))
         cands = top_down_candidates(g.x, g.y, z, g.major_yaw, (g.length, g.width), reach_yaw(robot, (g.x, g.y)),
                                     MAX_OPENING * SEEN_MARGIN, span=(g.bottom, g.top))
@@ -393,3 +429,110 @@ class PerceptionGrasper:
         if round_:
             detail["seen"]["round"] = True
         return attempt_grasps(robot, planner, cands, detail, SeenHold(whole, round_), self.planning_time, squeeze)
+
+    def _edge_pinch(self, world, robot: Robot, planner: ArmPlanner, seen: Observed, detail: dict):
+        """A flat object too wide for the fingers (skills/edge_pinch.py): dragged out over the edge of its
+        support facing the robot (the map's footprint), seen again, pinched by the overhang, carried level."""
+        g = seen.g
+        n, e = edge_pinch.facing_edge(world.spec.receptacle(detail["support"]).footprint, shoulder_xy(robot))
+        slide = edge_pinch.plan_slide(seen.cloud, g.top, n, e)
+        if isinstance(slide, str):
+            detail["reason"] = slide
+            return SkillResult(False, slide, detail)
+        info = detail["edge_pinch"] = {"slide_m": round(slide.distance, 3), "overhang_m": round(slide.overhang, 3)}
+        self._scene_around(world, planner, seen, (g.x, g.y), detail)
+        if slide.distance > 0.005:
+            why = drag(robot, planner, slide, self.planning_time)
+            if why:
+                info["drag"] = why
+                detail["reason"] = f"could not drag it out over the edge ({why})"
+                return SkillResult(False, detail["reason"], detail)
+            moved = np.array([g.x + n[0] * slide.distance, g.y + n[1] * slide.distance, (g.top + g.bottom) / 2])
+            seen = self._observe(world, robot, planner, moved, detail, RETRY_DISTANCE)
+            if isinstance(seen, SkillResult):
+                return seen
+            g = seen.g
+            far, near = edge_pinch.extent_along(seen.cloud, n)
+            info["overhang_seen_m"] = round(near - e, 3)
+            self._scene_around(world, planner, seen, (g.x, g.y), detail)
+        cands = edge_pinch.pinch_candidates(seen.cloud, g.top, g.bottom, n, e)
+        detail["candidates"] = {"edge": len(cands)}
+        if not cands:
+            detail["reason"] = "the object does not overhang the edge far enough to be pinched"
+            return SkillResult(False, detail["reason"], detail)
+        info["backed_m"] = round(back_into_reach(robot, planner, cands), 3)
+        hold = EdgeHold(g, seen.cloud)
+        return attempt_grasps(robot, planner, cands, detail, hold, self.planning_time, GRIPPER_FIRM, hold.carry)
+
+
+def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_time: float) -> str:
+    """Close the fingers, bring their tips down on the object's top at `slide.press`, drag it along the
+    straight line, lift the hand. Returns "" or why the hand did not get through."""
+    robot.set_gripper(GRIPPER_CLOSED, steps=10)
+    d = np.array([slide.direction[0], slide.direction[1], 0.0])
+    closing = math.atan2(d[1], d[0]) + math.pi / 2  # across the drag: the fingers' flat sides lead
+    press = top_down(*(slide.press + np.array([0.0, 0.0, FINGER_TIP])), closing)
+    above = sapien.Pose(press.p + np.array([0.0, 0.0, edge_pinch.SLIDE_ABOVE]), press.q)
+    traj = planner.plan_pose(above, planning_time=planning_time)
+    if traj is None:
+        return f"no path above it: {planner.last_status}"
+    robot.follow(traj, settle=15, tol=0.01)
+    for goal in (press, sapien.Pose(press.p + slide.distance * d, press.q)):
+        traj = planner.plan_screw(goal)
+        if traj is None:
+            return f"no straight move: {planner.last_status}"
+        robot.follow(traj, settle=10, tol=0.01)
+    here = robot.tcp_pose()
+    up = planner.plan_pose(sapien.Pose(here.p + np.array([0.0, 0.0, edge_pinch.SLIDE_ABOVE]), here.q), rrt=False)
+    if up is not None:
+        robot.follow(up)
+    robot.set_gripper(GRIPPER_OPEN, steps=5)
+    return ""
+
+
+def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> float:
+    """Back the base off, a step at a time (edge_pinch.BACK_STEPS), until the arm reaches some pinch and its
+    pre-grasp: a level hand just in front of the stand-off is too close to the shoulder. Returns metres backed."""
+    backed = 0.0
+    for step in edge_pinch.BACK_STEPS:
+        if step:
+            backed += back_straight(robot, step)
+        for c in cands[:MAX_CANDIDATES]:
+            pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
+            if planner.ik(c.pose) is not None and planner.ik(pre) is not None:
+                return backed
+    return backed
+
+
+class EdgeHold(SeenHold):
+    """The hold of a flat object pinched by its edge: the fingers' opening as `SeenHold`'s; the geometry the
+    placer needs (`edge_pinch.held_edge`); carried hanging from the hand."""
+
+    def __init__(self, whole: perception.CloudGrasp, cloud: np.ndarray):
+        super().__init__(whole)
+        self.cloud = cloud
+
+    def closed(self, robot: Robot) -> None:
+        super().closed(robot)
+        w = self.whole
+        self.hand = {**edge_pinch.held_edge(robot.tcp_pose(), self.cloud, w.top, w.bottom),
+                     "in_hand": self.hand["in_hand"], "in_hand_q": self.hand["in_hand_q"]}
+
+    def carry(self, robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
+        """Turned to hang from the hand pointing down (`edge_pinch.hang_yaws`), at one of the hand-down carry
+        spots: a level hand near the body is out of Fetch's reach, and one held far out would sweep the
+        furniture on the way; hanging, the fingers hold its weight by friction alone, with no lever."""
+        b = robot.base_pose()
+        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        held = robot.cache["held_geometry"]
+        yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
+        goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
+                 for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
+                           if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
+        # straight joint-space moves first: a planned path's detours swing the object round on its pinch
+        for rrt in (False, True):
+            for q in goals:
+                if move_arm_to(robot, planner, q, planning_time, use_attach=True, rrt=rrt, speed=CARRY_SPEED):
+                    held["carry_arm"] = [float(v) for v in robot.arm_target]
+                    return "hanging" if not rrt else "hanging, planned"
+        return "held where it was lifted"

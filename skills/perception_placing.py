@@ -29,11 +29,12 @@ import sapien
 
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
-from skills import perception
-from skills.approach import STANDOFF, furniture_under, shoulder_xy, top_down
+from skills import edge_pinch, perception
+from skills.approach import FINGER_TIP, STANDOFF, furniture_under, shoulder_xy, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
     BESIDE_HAND,
+    CARRY_SPEED,
     ROLLED,
     approach_entity,
     beside_hand,
@@ -327,6 +328,8 @@ class PerceptionPlacer:
         if plane is None:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)
+        if held.get("edge"):  # pinched by its edge (a book): put down with that edge over the surface's edge
+            return self._edge_put_down(world, robot, planner, plane, points, held, detail, rec_id, size, box_offset)
         # an object put down by a hand pointing down can be turned to fit (its footprint's rectangle); one held
         # by a leaning hand lies the way the lean goes (the rectangle turned with the reach's direction)
         shaped = "length" in held and "yaw_in_hand" in held and "round_radius" not in held
@@ -393,6 +396,41 @@ class PerceptionPlacer:
         move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
         return None
 
+    def _edge_put_down(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
+                       detail: dict, rec_id: str, size, box_offset):
+        """Put down an object held by its edge (skills/edge_pinch.py): level, square to the surface's edge
+        facing the robot (the map's footprint), that edge of the object just past it, on a free stretch."""
+        footprint = world.spec.receptacle(rec_id).footprint
+        shoulder = shoulder_xy(robot)
+        n, e = edge_pinch.facing_edge(footprint, shoulder)
+
+        def free(centre, depth: float, span: float, yaw: float) -> bool:
+            return edge_pinch.footprint_free(points, plane.z, centre, depth, span, yaw)
+
+        poses = edge_pinch.put_down_poses(held, n, e, np.asarray(shoulder), plane.z, free)
+        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "edge_spots": len(poses)}
+        if poses:
+            xy = tuple(float(v) for v in poses[0][1])
+            seen = above_plane_boxes(points, plane, xy, footprint=footprint)
+            planner.set_scene(world, xy, objects=False, seen=seen)
+            planner.attach_box(size, box_offset)
+            detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
+            detail["lifted_first_m"] = lift_over(robot, planner, held, plane.z)
+        for k, (release, centre) in enumerate(poses[:SPOTS]):
+            traj = level_above(planner, release)
+            if traj is None:
+                detail["reason"] = f"no straight move above a free stretch of the edge ({planner.last_status})"
+                continue
+            result = self._put_down(world, robot, planner, plane, held, (float(centre[0]), float(centre[1])),
+                                    release, traj, detail)
+            if result is not None:
+                detail.update(spot=[round(float(centre[0]), 3), round(float(centre[1]), 3), k])
+                return result
+        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
+        if not poses:
+            return SkillResult(False, "no free stretch of the surface's edge seen to put it down on", detail)
+        return None
+
     def _path_above(self, planner: ArmPlanner, release: sapien.Pose, planning_time: float):
         """A path to ABOVE the release pose; where the hand cannot get that high (a kettle held by its knob over
         a shelf top at 1.17 m), to just above it. None when neither was found."""
@@ -419,6 +457,10 @@ class PerceptionPlacer:
         robot.release()
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
+        if held.get("edge"):
+            out = withdraw_level(robot, planner, release, held)
+            detail["withdrawn"] = out is not None
+            release = out if out is not None else release
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
@@ -462,6 +504,32 @@ def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):
         if up is not None:
             return up
     return None
+
+
+def level_above(planner: ArmPlanner, release: sapien.Pose) -> np.ndarray | None:
+    """A straight, slow joint-space move from the hanging carry to the level hand above `release`
+    (edge_pinch.LEVEL_RISES over it, the highest first): the object turns from hanging to level on the way,
+    its weight levering on the pinch more and more, and a planned path's detours swung a book out of the
+    fingers. None when no such move is free."""
+    for rise in edge_pinch.LEVEL_RISES:
+        for q in planner.iks(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q))[:4]:
+            path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
+            if path is not None:
+                return path
+    return None
+
+
+def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose, held: dict) -> sapien.Pose | None:
+    """After letting go of an object held by its edge the lower finger is under it: the hand withdraws level,
+    backwards along the way it points, until the tips are past the object's edge. Returns where it got to (to
+    rise from), None when it could not."""
+    gx = release.to_transformation_matrix()[:3, 0]
+    back = sapien.Pose(release.p - gx * (FINGER_TIP - held.get("edge_in", 0.0) + edge_pinch.WITHDRAW), release.q)
+    out = planner.plan_pose(back, rrt=False)
+    if out is None:
+        return None
+    robot.follow(out)
+    return back
 
 
 def held_bottom(robot: Robot, held: dict) -> float:

@@ -1,0 +1,180 @@
+"""A flat object too wide for the fingers (a book lying on a table): slid out over its support's edge, pinched
+across its thickness, carried level, put down with the held edge over the receptacle's edge.
+
+Why: Fetch's fingers open 10 cm; a book is 13-20 cm across its narrowest side but 3-4 cm thick, and its
+thickness is only within the fingers' reach where nothing is under it: past the edge of what it lies on. So
+the closed fingers press on its top and drag it towards the robot until its near part overhangs the edge
+(its centre stays well on the top), and the hand, level and turned so that the fingers close vertically,
+comes in from the robot's side and pinches the overhang. For the put-down the lower finger is again under it:
+the object is lowered with that part over the receptacle's edge, let go, and the hand withdraws level.
+
+All geometry here is from what the robot sees (the object's cloud) and the map (the furniture's footprint).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix
+
+PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
+OVERHANG = 0.06  # metres of the object slid out past the edge, at most
+COM_MARGIN = 0.035  # metres its centre stays inside the edge
+PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge
+EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
+BACK_STEPS = (0.0, 0.1, 0.1, 0.1)  # metres the base backs off, in turn, until the arm reaches a pinch
+SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and goes back up to
+APPROACH_TURNS = (0.0, 0.35, -0.35, 0.7, -0.7)  # radians from square to the edge that the hand may come in at
+EDGE_BAND = 0.012  # metres in from the object's near edge whose points say where that edge runs
+LEVEL_RISES = (0.15, 0.1, 0.06)  # metres above the release pose the hand is brought level at (the highest found)
+PUT_OVER = 0.05  # metres of the held object's near edge left past the receptacle's edge when it is put down
+PUT_ALONG = (0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in front of the shoulder
+WITHDRAW = 0.03  # metres past the object's edge the finger tips withdraw to before the hand rises
+PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
+
+
+def facing_edge(footprint, toward) -> tuple[np.ndarray, float]:
+    """The side of a furniture's footprint (x0, y0, x1, y1; the map's) that faces the point `toward` (the
+    robot): its outward normal (a horizontal unit vector) and the edge's offset along it."""
+    x0, y0, x1, y1 = footprint
+    sides = ((np.array([-1.0, 0.0]), -x0), (np.array([1.0, 0.0]), x1),
+             (np.array([0.0, -1.0]), -y0), (np.array([0.0, 1.0]), y1))
+    t = np.asarray(toward[:2], dtype=np.float64)
+    n, e = max(sides, key=lambda s: float(s[0] @ t) - s[1])
+    return n, float(e)
+
+
+@dataclass(frozen=True)
+class Slide:
+    press: np.ndarray  # where the finger tips press on the object's top (xyz)
+    direction: np.ndarray  # horizontal unit vector: the way it is dragged (out over the edge)
+    distance: float  # metres it is dragged
+    overhang: float  # metres of it past the edge afterwards
+
+
+def extent_along(cloud: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    along = cloud[:, :2] @ d
+    return float(along.min()), float(along.max())
+
+
+def plan_slide(cloud: np.ndarray, top: float, direction: np.ndarray, edge: float) -> Slide | str:
+    """How far to drag the object seen as `cloud` along `direction` for its near part to overhang the edge at
+    `edge` (offset along `direction`) as far as a pinch needs; a reason (str) when it is too short that way
+    for its centre to stay on the top."""
+    far, near = extent_along(cloud, direction)
+    most = (near - far) / 2 - COM_MARGIN
+    need = PINCH_DEPTH + EDGE_CLEAR
+    if most < need:
+        return (f"too short across the edge to overhang it ({near - far:.3f} m): its centre would not stay on "
+                "the top")
+    over = min(OVERHANG, most)
+    across = np.array([-direction[1], direction[0]])
+    a = cloud[:, :2] @ across
+    centre = direction * (near + far) / 2 + across * (float(a.min()) + float(a.max())) / 2
+    return Slide(np.array([centre[0], centre[1], top - PRESS]), direction, max(0.0, over - (near - edge)), over)
+
+
+def level_pinch(x: float, y: float, z: float, approach_yaw: float, up: bool = True) -> sapien.Pose:
+    """gripper_link at (x, y, z) pointing level along `approach_yaw`, the fingers closing vertically (`up`:
+    gripper y up; False: the hand turned half a turn)."""
+    gx = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
+    gy = np.array([0.0, 0.0, 1.0 if up else -1.0])
+    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, np.cross(gx, gy)], axis=1)))
+
+
+def pinch_candidates(cloud: np.ndarray, top: float, bottom: float, direction: np.ndarray,
+                     edge: float) -> list[GraspCandidate]:
+    """Level pinches of the overhanging part of an object seen as `cloud` (its near edge along `direction`,
+    past the support's edge at `edge`): the finger tips PINCH_DEPTH in from its near edge, in the middle of
+    that edge, at mid-thickness; square to the edge first, then turned (APPROACH_TURNS), each both ways up.
+    Only those whose lower finger tip stays EDGE_CLEAR off the support's edge."""
+    far, near = extent_along(cloud, direction)
+    across = np.array([-direction[1], direction[0]])
+    band = cloud[cloud[:, :2] @ direction > near - EDGE_BAND]
+    a = band[:, :2] @ across
+    mid = direction * near + across * (float(a.min()) + float(a.max())) / 2
+    z = (top + bottom) / 2
+    thickness = top - bottom
+    out = []
+    for turn in APPROACH_TURNS:
+        yaw = math.atan2(-direction[1], -direction[0]) + turn
+        gx = np.array([math.cos(yaw), math.sin(yaw)])
+        # along the approach the tips go PINCH_DEPTH past the edge's middle; sideways they cover less of it
+        tip = mid + gx * PINCH_DEPTH / max(math.cos(turn), 0.5)
+        if float(tip @ direction) < edge + EDGE_CLEAR:
+            continue
+        o = tip - gx * FINGER_TIP
+        for up in (True, False):
+            out.append(GraspCandidate(level_pinch(float(o[0]), float(o[1]), z, yaw, up), thickness, yaw,
+                                      (float(gx[0]), float(gx[1]), 0.0)))
+    return out
+
+
+def held_edge(tcp: sapien.Pose, cloud: np.ndarray, top: float, bottom: float) -> dict:
+    """What the placer needs of an object pinched by its edge: how far its near edge is from gripper_link
+    along the hand's pointing direction (`edge_in`, metres, positive: past the origin), its extent that way
+    (`depth`) and across it (`span`), and its bottom below the hand (`below_tcp`)."""
+    m = tcp.to_transformation_matrix()
+    gx = m[:2, 0] / max(float(np.linalg.norm(m[:2, 0])), 1e-9)
+    rel = cloud[:, :2] - tcp.p[:2]
+    along = rel @ gx
+    across = rel @ np.array([-gx[1], gx[0]])
+    return {"edge": True, "edge_in": float(np.percentile(along, 2)), "depth": float(np.percentile(along, 98)
+                                                                                      - np.percentile(along, 2)),
+            "span": float(np.percentile(across, 98) - np.percentile(across, 2)),
+            "across_mid": float((np.percentile(across, 98) + np.percentile(across, 2)) / 2),
+            "below_tcp": float(tcp.p[2]) - bottom, "height": top - bottom, "up": bool(m[2, 1] > 0.0)}
+
+
+def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:
+    """Closing directions (`approach.top_down`'s) for carrying an object pinched by the level hand at `tcp`
+    hanging from the hand pointing down: the hand pitched down about its own side axis first (the object
+    turns in the plane it was lifted in, away from the robot's body), then turned about the vertical in
+    quarter turns, those facing along the base's heading first."""
+    m = tcp.to_transformation_matrix()
+    gx, gy = m[:3, 0], m[:3, 1]
+    pitched = gx if gy[2] > 0.0 else -gx  # gripper y after the hand's x turns to point down
+    first = math.atan2(pitched[1], pitched[0])
+    turns = sorted((first + k * math.pi / 2 for k in range(4)),
+                   key=lambda a: abs(math.remainder(a - first, 2 * math.pi)) + 0.1 * abs(math.sin(a - base_yaw)))
+    return turns
+
+
+def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: np.ndarray, surface_z: float,
+                   free) -> list[tuple[sapien.Pose, np.ndarray]]:
+    """Release poses for an object held by its edge (`held_edge`'s geometry) on a surface at `surface_z` whose
+    edge facing the robot lies at `edge` along `direction`: the hand square to that edge, the object's near
+    edge PUT_OVER past it, at PUT_ALONG offsets along it from `along_from` (the shoulder); only those where
+    `free(centre_xy, depth, span, yaw)` says the object's footprint is free. Each with the object's centre."""
+    yaw = math.atan2(-direction[1], -direction[0])
+    gx = -direction
+    across = np.array([-gx[1], gx[0]])
+    z = surface_z + held["below_tcp"] + 0.01
+    a0 = float(np.asarray(along_from[:2]) @ across)
+    out = []
+    for off in PUT_ALONG:
+        near_edge = direction * (edge + PUT_OVER) + across * (a0 + off)
+        origin = near_edge - gx * held["edge_in"] - across * held["across_mid"]
+        centre = near_edge + gx * held["depth"] / 2
+        if not free(centre, held["depth"], held["span"], yaw):
+            continue
+        out.append((level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True)), centre))
+    return out
+
+
+def footprint_free(points: np.ndarray, plane_z: float, centre, depth: float, span: float, yaw: float,
+                   max_height: float = 0.4) -> bool:
+    """Whether no seen point stands on the surface (plane_z) inside the rectangle `depth` along `yaw` by
+    `span` across it around `centre`, grown by PUT_CLEAR."""
+    p = points.reshape(-1, 3)
+    p = p[np.isfinite(p).all(1)]
+    p = p[(p[:, 2] > plane_z + 0.012) & (p[:, 2] < plane_z + max_height)]
+    d = p[:, :2] - np.asarray(centre[:2])
+    u = d @ np.array([math.cos(yaw), math.sin(yaw)])
+    v = d @ np.array([-math.sin(yaw), math.cos(yaw)])
+    inside = (np.abs(u) < depth / 2 + PUT_CLEAR) & (np.abs(v) < span / 2 + PUT_CLEAR)
+    return int(inside.sum()) < 5
