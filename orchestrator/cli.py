@@ -36,7 +36,7 @@ from orchestrator.runner import DEFAULT_TIMEOUTS, RunConfig
 from orchestrator.session import RunDirError, open_store, run_dir
 from orchestrator.store import Store, StoreError
 from plugins import PluginError, Registry
-from skills.gripper import MAX_OPENING
+from skills.gripper import FLAT_MAX, MAX_OPENING
 
 app = typer.Typer(help="Open-vocabulary fetch-and-carry: batch runs, reports, plugins.", no_args_is_help=True,
                   pretty_exceptions_enable=False)
@@ -166,7 +166,8 @@ def run(
     limit: Annotated[int | None, typer.Option("--limit", help="At most this many episodes.")] = None,
     all_targets: Annotated[bool, typer.Option(
         "--all-targets", help="With --dataset: also run instructions whose target no grasp of Fetch's "
-                              "gripper fits (wider than it opens, no rim to pinch; skipped by default).")] = False,
+                              "gripper fits (wider than it opens, no rim to pinch, too thick to pinch by "
+                              "its edge; skipped by default, and counted).")] = False,
     workers: Workers = 1,
     k: Annotated[int | None, typer.Option("--k", help="Top-K shown to the selector.")] = None,
     world: Annotated[str | None, typer.Option("--world")] = None,
@@ -199,7 +200,8 @@ def run(
         data = read_dataset_episodes(dataset, split, limit, None if all_targets else MAX_OPENING)
         if data["skipped"] and not as_json:
             err_console.print(f"skipped {data['skipped']} instructions whose target no grasp fits (wider than the "
-                              f"gripper's {MAX_OPENING * 100:.1f} cm opening, no rim; --all-targets runs them)")
+                              f"gripper's {MAX_OPENING * 100:.1f} cm opening, no rim, thicker than "
+                              f"{FLAT_MAX * 100:.0f} cm; --all-targets runs them)")
     roles = {"world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
              "navigator": navigator, "grasper": grasper, "placer": placer}
     _, batch_id, counts = _run_batch(data, dataset, spec_file, roles, plugin_config, k, record, workers, timeouts,

@@ -506,3 +506,48 @@ def test_an_rrt_path_around_an_obstacle_is_free_at_every_control_step(fresh_worl
         if world_.collide():
             blocked.append(k)
     assert not blocked, (len(path), blocked[:5])
+
+
+@pytest.mark.slow
+def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skills_loader, tmp_path):
+    """A medium book (16 x 23.6 x 3.5 cm: wider than the 9.7 cm opening every way, no rim) 24 cm in from a
+    0.8 m table's edge: the default skills drag it out over the edge, pinch the overhang with the hand level
+    (`skills/edge_pinch.py`), carry it hanging and put it down flat on another table with the held edge over
+    that table's edge. Judged from ground truth afterwards."""
+    import dataclasses
+
+    from skills.approach import lowest_point
+    from skills.episode import run_episode, sighting_of
+    from skills.navigation import PlanarNavigator
+    from skills.perception_grasping import PerceptionGrasper
+    from skills.perception_placing import PerceptionPlacer
+    from worlds.explore import WaypointExplorer
+
+    spec = skills_loader.spec("w100")
+    rec, dest = spec.receptacle("rec12"), spec.receptacle("rec13")
+    assert rec.kind == dest.kind == "table"
+    victim = next(o for o in spec.objects if o.on != rec.id)
+    book = dataclasses.replace(victim, category="book", size="medium", scale=1.0, on=rec.id, room=rec.room,
+                               position=(*rec.to_world(0.0, 0.2), rec.top_height), yaw=0.3, colour="red")
+    assert book.fits(0.097) and book.grip_width > 0.097 and book.rim == 0.0
+    spec = dataclasses.replace(spec, objects=tuple(book if o.id == book.id else o for o in spec.objects
+                                                   if o.on != rec.id))
+    world = skills_loader.load_spec(spec)
+    explored = WaypointExplorer({"waypoints_per_room": 1, "headings": 3, "tilts": [0.3]}).explore(
+        world, str(tmp_path / "explore"))
+    target, receptacle = sighting_of(explored, world, book.id), sighting_of(explored, world, dest.id)
+    assert target is not None and receptacle is not None
+    world = skills_loader.load_spec(spec)
+    ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
+                     book.id, dest.id)
+    grasp = ep.results["grasp"]
+    assert grasp.success, (grasp.reason, grasp.detail)
+    assert grasp.detail["scored"]["taken"] == [book.id]
+    pinch = grasp.detail["edge_pinch"]
+    assert pinch["slide_m"] > 0.1 and pinch["overhang_seen_m"] > 0.04, pinch
+    assert grasp.detail["carry"].startswith("hanging")
+    assert ep.placed, (ep.results["place"].reason, ep.results["place"].detail)
+    assert ep.results["place"].detail["withdrawn"]
+    actor = world.actor(book.id)
+    assert abs(lowest_point(actor) - dest.top_height) < 0.01
+    assert actor.pose.sp.to_transformation_matrix()[2, 2] > 0.99, "lying flat"

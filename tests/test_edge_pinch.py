@@ -1,0 +1,105 @@
+"""The edge pinch's geometry (skills/edge_pinch.py) on synthetic clouds, without the simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skills import edge_pinch
+from skills.approach import FINGER_TIP
+
+
+def _book(cx: float, cy: float, length: float, width: float, bottom: float = 0.8, thick: float = 0.035,
+          yaw: float = 0.0) -> np.ndarray:
+    """Top-face points of a box `length` along `yaw` by `width`, like a camera above it sees."""
+    u, v = np.meshgrid(np.linspace(-length / 2, length / 2, 40), np.linspace(-width / 2, width / 2, 30))
+    c, s = math.cos(yaw), math.sin(yaw)
+    x, y = cx + u * c - v * s, cy + u * s + v * c
+    return np.stack([x.ravel(), y.ravel(), np.full(x.size, bottom + thick)], axis=1)
+
+
+FOOTPRINT = (0.0, 0.0, 1.2, 0.8)  # a table from x 0 to 1.2, y 0 to 0.8
+
+
+def test_the_edge_facing_the_robot():
+    n, e = edge_pinch.facing_edge(FOOTPRINT, (0.6, -0.4))  # the robot south of the table
+    assert np.allclose(n, [0.0, -1.0]) and e == pytest.approx(0.0)
+    n, e = edge_pinch.facing_edge(FOOTPRINT, (1.6, 0.3))  # east of it
+    assert np.allclose(n, [1.0, 0.0]) and e == pytest.approx(1.2)
+
+
+def test_a_book_is_dragged_until_its_near_part_overhangs_and_its_centre_stays_on():
+    cloud = _book(0.6, 0.3, 0.23, 0.16, yaw=math.pi / 2)  # 23 cm across the edge, its near side 18.5 cm in
+    n, e = edge_pinch.facing_edge(FOOTPRINT, (0.6, -0.4))
+    slide = edge_pinch.plan_slide(cloud, 0.835, n, e)
+    assert not isinstance(slide, str)
+    assert slide.overhang == pytest.approx(edge_pinch.OVERHANG)
+    assert slide.distance == pytest.approx(0.185 + edge_pinch.OVERHANG, abs=0.002)
+    assert slide.press[:2] == pytest.approx([0.6, 0.3], abs=0.002) and slide.press[2] < 0.835
+    # its centre after the drag is still over the top by more than COM_MARGIN
+    assert 0.3 - slide.distance > e + edge_pinch.COM_MARGIN - 0.001
+    # a book already overhanging is not dragged
+    over = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)
+    assert edge_pinch.plan_slide(over, 0.835, n, e).distance == pytest.approx(0.0, abs=0.002)
+
+
+def test_an_object_too_short_across_the_edge_is_not_dragged():
+    # 8 cm across the edge: its centre would leave the top before the pinch had room under it
+    assert isinstance(edge_pinch.plan_slide(_book(0.6, 0.3, 0.3, 0.08), 0.835, np.array([0.0, -1.0]), 0.0), str)
+
+
+def test_pinches_close_vertically_on_the_overhang_clear_of_the_edge():
+    n, e = np.array([0.0, -1.0]), 0.0
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)  # near edge 6 cm past the edge
+    cands = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, n, e)
+    assert cands and len(cands) % 2 == 0
+    first = cands[0].pose.to_transformation_matrix()
+    assert np.allclose(first[:3, 0], [0.0, 1.0, 0.0], atol=1e-6)  # pointing in, square to the edge
+    assert abs(first[2, 1]) == pytest.approx(1.0)  # closing vertically
+    assert cands[0].pose.p[2] == pytest.approx(0.8175)  # at mid-thickness
+    tip = cands[0].pose.p[:2] + first[:2, 0] * FINGER_TIP
+    assert tip[1] == pytest.approx(-0.06 + edge_pinch.PINCH_DEPTH, abs=0.002)  # PINCH_DEPTH in from its edge
+    for c in cands:
+        m = c.pose.to_transformation_matrix()
+        assert float((c.pose.p[:2] + m[:2, 0] * FINGER_TIP) @ n) >= e + edge_pinch.EDGE_CLEAR - 1e-9
+    # not overhanging: no pinch would keep the lower finger off the edge
+    assert edge_pinch.pinch_candidates(_book(0.6, 0.2, 0.23, 0.16, yaw=math.pi / 2), 0.835, 0.8, n, e) == []
+
+
+def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
+    n, e = np.array([0.0, -1.0]), 0.0
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)
+    cand = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, n, e)[0]
+    held = edge_pinch.held_edge(cand.pose, cloud, 0.835, 0.8)
+    assert held["edge"] and held["up"] in (True, False)
+    assert held["depth"] == pytest.approx(0.23, abs=0.02) and held["span"] == pytest.approx(0.16, abs=0.02)
+    assert held["below_tcp"] == pytest.approx(0.0175)
+    assert held["edge_in"] == pytest.approx(FINGER_TIP - edge_pinch.PINCH_DEPTH, abs=0.003)
+    # on another table (y from 2 to 3, the robot south of it)
+    n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.5))
+    poses = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True)
+    assert len(poses) == len(edge_pinch.PUT_ALONG)
+    release, centre = poses[0]
+    assert release.p[2] == pytest.approx(0.7 + held["below_tcp"] + 0.01)
+    # the object's near edge PUT_OVER past the table's edge, its centre over the top
+    near = release.p[1] + held["edge_in"]
+    assert near == pytest.approx(2.0 - edge_pinch.PUT_OVER, abs=1e-6)
+    assert centre[1] == pytest.approx(near + held["depth"] / 2, abs=1e-6) and centre[1] > 2.0 + 0.03
+    assert release.p[0] == pytest.approx(0.5 - held["across_mid"], abs=1e-6)
+    # where something stands on the top, that stretch is left out
+    busy = np.array([[0.5, 2.1, 0.75]] * 10)
+    free = [c for _, c in edge_pinch.put_down_poses(
+        held, n2, e2, np.array([0.5, 1.6]), 0.7,
+        lambda c, d, s, y: edge_pinch.footprint_free(busy, 0.7, c, d, s, y))]
+    assert free and all(abs(c[0] - 0.5) > held["span"] / 2 for c in free)
+
+
+def test_the_hanging_carry_turns_the_hand_in_the_plane_it_lifted_in():
+    pose = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=True)  # pointing +y, fingers closing vertically
+    yaws = edge_pinch.hang_yaws(pose, 0.0)
+    assert yaws[0] == pytest.approx(math.pi / 2)  # gripper y along where the hand pointed: pitched straight down
+    assert len(yaws) == 4
+    down = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=False)
+    assert math.cos(edge_pinch.hang_yaws(down, 0.0)[0] + math.pi / 2) == pytest.approx(1.0)
