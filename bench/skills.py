@@ -12,11 +12,11 @@ Pipelines:
 - `oracle`: planar + oracle-mplib + oracle-surface (simulator ground truth);
 - `fast`: teleport + kinematic-attach + oracle-surface (fast evaluation).
 Timings are per episode, the four skill calls and their scoring, on one core (torch/OpenMP threads = 1).
-Targets are objects the gripper can span (narrowest width <= its opening), as `fetchcarry run --dataset`
-picks them. Grasp success is over all attempts; place success is over the episodes whose grasp succeeded,
-the drive to the receptacle included (as the report counts it); it is also given over the episodes whose
-receptacle has room for the target (ground truth: a top already full is the task's fault, and the placer
-should then say "no free spot", which is counted).
+Targets are objects some grasp of the gripper holds (`WorldObject.fits`: across them, their top part, a
+vessel's wall, a flat object's edge), as `fetchcarry run --dataset` picks them. Grasp success is over all
+attempts; place success is over the episodes whose grasp succeeded, the drive to the receptacle included (as
+the report counts it); it is also given over the episodes whose receptacle has room for the target (ground
+truth: a top already full is the task's fault, and the placer should then say "no free spot", which is counted).
 
     PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N] [--pipelines perception,oracle]
         [--categories plate,bowl] [--first-world SEED] [--all-targets]

@@ -26,6 +26,11 @@ OVERHANG = 0.06  # metres of the object slid out past the edge, at most
 COM_MARGIN = 0.035  # metres its centre stays inside the edge
 PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
+DRAGS = 2  # drags at most: where the object lagged behind the fingers, the rest of the way once more
+DRAG_MIN = 0.015  # metres: a drag this short is not worth it
+DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through
+DRAG_SPEED = 0.3  # rad/s of the joint that moves most while dragging
+CHAIN_JUMP = 0.3  # radians a joint may turn between two of them (more: another branch of the arm)
 BACK_STEPS = (0.0, 0.1, 0.1, 0.1)  # metres the base backs off, in turn, until the arm reaches a pinch
 SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and goes back up to
 APPROACH_TURNS = (0.0, 0.35, -0.35, 0.7, -0.7)  # radians from square to the edge that the hand may come in at
@@ -33,6 +38,7 @@ EDGE_BAND = 0.012  # metres in from the object's near edge whose points say wher
 LEVEL_RISES = (0.15, 0.1, 0.06)  # metres above the release pose the hand is brought level at (the highest found)
 PUT_OVER = 0.05  # metres of the held object's near edge left past the receptacle's edge when it is put down
 PUT_ALONG = (0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in front of the shoulder
+ON_TOP = 0.02  # metres inside the furniture's footprint the put-down object's sides stay
 WITHDRAW = 0.03  # metres past the object's edge the finger tips withdraw to before the hand rises
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
 
@@ -46,6 +52,35 @@ def facing_edge(footprint, toward) -> tuple[np.ndarray, float]:
     t = np.asarray(toward[:2], dtype=np.float64)
     n, e = max(sides, key=lambda s: float(s[0] @ t) - s[1])
     return n, float(e)
+
+
+WALL_PROBE = 0.08  # metres in from an edge where a part of the furniture rising over its top walls it off
+
+
+def open_edges(spec, rec_id: str, top: float, near_xy, reach: float = 0.15) -> list[tuple[np.ndarray, float]]:
+    """The sides of the furniture's footprint (as `facing_edge`'s) with nothing of it rising over its top
+    inside them across from `near_xy` (`reach` either way along the side; the map's boxes of it: a sofa's
+    back and arms, a bed's headboard wall a side off), the one nearest `near_xy` first: an object dragged to
+    a walled side has nowhere to overhang."""
+    from skills.motion import receptacle_boxes
+
+    x0, y0, x1, y1 = spec.receptacle(rec_id).footprint
+    risers = []
+    for name, size, pose in receptacle_boxes(spec):
+        if name.startswith(f"{rec_id}_"):
+            half = np.abs(pose.to_transformation_matrix()[:3, :3]) @ (np.asarray(size) / 2)
+            if float(pose.p[2] + half[2]) > top + 0.01:
+                risers.append((pose.p[:2] - half[:2], pose.p[:2] + half[:2]))
+    p = np.asarray(near_xy[:2], dtype=np.float64)
+    out = []
+    for n, e in ((np.array([-1.0, 0.0]), -x0), (np.array([1.0, 0.0]), x1),
+                 (np.array([0.0, -1.0]), -y0), (np.array([0.0, 1.0]), y1)):
+        axis = int(np.argmax(np.abs(n)))
+        lo, hi = p - reach, p + reach  # the strip WALL_PROBE deep inside this edge, across from the object
+        lo[axis], hi[axis] = (e - WALL_PROBE, e) if n[axis] > 0 else (-e, -e + WALL_PROBE)
+        if not any(bool(np.all(a < hi) and np.all(b > lo)) for a, b in risers):
+            out.append((n, float(e)))
+    return sorted(out, key=lambda s: s[1] - float(s[0] @ p))
 
 
 @dataclass(frozen=True)
@@ -76,6 +111,25 @@ def plan_slide(cloud: np.ndarray, top: float, direction: np.ndarray, edge: float
     a = cloud[:, :2] @ across
     centre = direction * (near + far) / 2 + across * (float(a.min()) + float(a.max())) / 2
     return Slide(np.array([centre[0], centre[1], top - PRESS]), direction, max(0.0, over - (near - edge)), over)
+
+
+SWEEP_CLEAR = 0.02  # metres beside the dragged object's path where another object is in its way
+
+
+def in_the_way(cloud: np.ndarray, slide: Slide, others: list[np.ndarray]) -> int:
+    """How many of the `others` (seen objects' clouds) stand where the object seen as `cloud` would be pushed
+    into on its way out: the drag would shove them off the edge too."""
+    d = slide.direction
+    across = np.array([-d[1], d[0]])
+    far, near = extent_along(cloud, d)
+    a = cloud[:, :2] @ across
+    lo, hi = float(a.min()) - SWEEP_CLEAR, float(a.max()) + SWEEP_CLEAR
+    count = 0
+    for pts in others:
+        u, v = pts[:, :2] @ d, pts[:, :2] @ across
+        if np.any((u > near) & (u < near + slide.distance + SWEEP_CLEAR) & (v > lo) & (v < hi)):
+            count += 1
+    return count
 
 
 def level_pinch(x: float, y: float, z: float, approach_yaw: float, up: bool = True) -> sapien.Pose:
@@ -145,21 +199,31 @@ def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:
 
 
 def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: np.ndarray, surface_z: float,
-                   free) -> list[tuple[sapien.Pose, np.ndarray]]:
+                   free, footprint) -> list[tuple[sapien.Pose, np.ndarray]]:
     """Release poses for an object held by its edge (`held_edge`'s geometry) on a surface at `surface_z` whose
     edge facing the robot lies at `edge` along `direction`: the hand square to that edge, the object's near
     edge PUT_OVER past it, at PUT_ALONG offsets along it from `along_from` (the shoulder); only those where
-    `free(centre_xy, depth, span, yaw)` says the object's footprint is free. Each with the object's centre."""
+    the object's footprint lies within the furniture's (`footprint`, the map's, ON_TOP inside) but for
+    that edge, and `free(centre_xy, depth, span, yaw)` says nothing stands there. Each with the object's
+    centre."""
     yaw = math.atan2(-direction[1], -direction[0])
     gx = -direction
     across = np.array([-gx[1], gx[0]])
     z = surface_z + held["below_tcp"] + 0.01
     a0 = float(np.asarray(along_from[:2]) @ across)
+    x0, y0, x1, y1 = footprint
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    a_lo, a_hi = float((corners @ across).min()), float((corners @ across).max())
+    back = float((corners @ gx).max())  # the far side, along the way the hand points
     out = []
     for off in PUT_ALONG:
         near_edge = direction * (edge + PUT_OVER) + across * (a0 + off)
         origin = near_edge - gx * held["edge_in"] - across * held["across_mid"]
         centre = near_edge + gx * held["depth"] / 2
+        a = float(centre @ across)
+        if a - held["span"] / 2 < a_lo + ON_TOP or a + held["span"] / 2 > a_hi - ON_TOP \
+                or float(centre @ gx) + held["depth"] / 2 > back - ON_TOP:
+            continue
         if not free(centre, held["depth"], held["span"], yaw):
             continue
         out.append((level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True)), centre))

@@ -379,13 +379,15 @@ def pull_clear(robot: Robot, lift: float) -> float:
 
 
 def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold, planning_time: float,
-                   squeeze: float = GRIPPER_CLOSED, carry: Callable = to_carry_pose):
+                   squeeze: float = GRIPPER_CLOSED, carry: Callable = to_carry_pose, guard=None):
     """Try the candidates in order: plan to a pre-grasp above, descend straight, close, lift straight up (at
     the edge of the reach: up and back), check the hold, carry. A SkillResult once the fingers closed on
     something and it held through the carry; None (and `detail["reason"]`) when no candidate got that far or
     the hold failed (then the gripper is open again). `squeeze`: the closing command (a vessel's wall is
     pinched harder than the default, which flicks nothing thin out); `carry`: how the held object is brought to
-    where it is carried (`to_carry_pose`'s signature)."""
+    where it is carried (`to_carry_pose`'s signature); `guard`: a box (name, size, pose) around the object that
+    the path to a pre-grasp must miss (a hand coming in level from the side swept a book off a sofa on its
+    way), left out for the straight move in."""
     if not cands:
         detail["reason"] = f"object too wide for the gripper ({detail['width']:.3f} m)"
         return None
@@ -394,7 +396,11 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
     for k, cand in enumerate(cands[:MAX_CANDIDATES]):
         detail["tried"] = k + 1
         pre = sapien.Pose(cand.pose.p - PRE_GRASP * np.asarray(cand.approach), cand.pose.q)
+        if guard is not None:
+            planner.add_box(*guard)
         traj = planner.plan_pose(pre, planning_time=planning_time)
+        if guard is not None:
+            planner.remove_box(guard[0])
         if traj is None:
             detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
             continue

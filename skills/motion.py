@@ -125,6 +125,16 @@ class ArmPlanner:
             self.planner.set_normal_object(name, fcl_box(size, pose))
             self.names_in_scene.append(name)
 
+    def add_box(self, name: str, size, pose: sapien.Pose) -> None:
+        """One more obstacle box (world frame), until `remove_box` or the next `set_scene`."""
+        self.planner.set_normal_object(name, fcl_box(size, pose))
+        self.names_in_scene.append(name)
+
+    def remove_box(self, name: str) -> None:
+        if name in self.names_in_scene:
+            self.planner.remove_normal_object(name)
+            self.names_in_scene.remove(name)
+
     def attach_box(self, size, offset: sapien.Pose) -> None:
         """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link."""
         link = self.planner.link_name_2_idx["gripper_link"]
@@ -226,11 +236,13 @@ class ArmPlanner:
         found = self.iks(pose, n_init)
         return found[0] if found else None
 
-    def iks(self, pose: sapien.Pose, n_init: int = 12) -> list[np.ndarray]:
-        """The distinct collision-free arm configurations found for `pose` (the current one and `n_init` - 1
-        random starts), nearest to the current one first: the nearest is not always the one whose way there
-        is free (`last_status` says why when none was found)."""
+    def iks(self, pose: sapien.Pose, n_init: int = 12, seed: np.ndarray | None = None) -> list[np.ndarray]:
+        """The distinct collision-free arm configurations found for `pose` (the current one, or the arm
+        configuration `seed`, and `n_init` - 1 random starts), nearest to that one first: the nearest is not
+        always the one whose way there is free (`last_status` says why when none was found)."""
         full = self._sync()
+        if seed is not None:
+            full[self.planner.move_group_joint_indices] = seed
         goal = self.planner.transform_goal_to_wrt_base(np.concatenate([pose.p, pose.q]))
         status, results = self._timed(self.planner.IK, goal, full, n_init_qpos=n_init)
         if status != "Success" or not results:

@@ -40,6 +40,7 @@ from plugins.types import SkillResult
 from skills import edge_pinch, perception
 from skills.approach import (
     FINGER_TIP,
+    TILTS,
     GraspCandidate,
     furniture_under,
     grasp_height,
@@ -432,29 +433,40 @@ class PerceptionGrasper:
 
     def _edge_pinch(self, world, robot: Robot, planner: ArmPlanner, seen: Observed, detail: dict):
         """A flat object too wide for the fingers (skills/edge_pinch.py): dragged out over the edge of its
-        support facing the robot (the map's footprint), seen again, pinched by the overhang, carried level."""
-        g = seen.g
+        support facing the robot (the map's footprint) and seen again, once more where it lagged behind the
+        fingers, pinched by the overhang, carried hanging."""
         n, e = edge_pinch.facing_edge(world.spec.receptacle(detail["support"]).footprint, shoulder_xy(robot))
-        slide = edge_pinch.plan_slide(seen.cloud, g.top, n, e)
-        if isinstance(slide, str):
-            detail["reason"] = slide
-            return SkillResult(False, slide, detail)
-        info = detail["edge_pinch"] = {"slide_m": round(slide.distance, 3), "overhang_m": round(slide.overhang, 3)}
-        self._scene_around(world, planner, seen, (g.x, g.y), detail)
-        if slide.distance > 0.005:
-            why = drag(robot, planner, slide, self.planning_time)
+        info = detail["edge_pinch"] = {"drags_m": []}
+        for k in range(edge_pinch.DRAGS + 1):
+            g = seen.g
+            slide = edge_pinch.plan_slide(seen.cloud, g.top, n, e)
+            if isinstance(slide, str):
+                detail["reason"] = slide
+                return SkillResult(False, slide, detail)
+            if k == 0:
+                others = [o.points for o in seen.objects
+                          if o.label != seen.found.label and not perception.part_of(o, seen.cloud)]
+                blocking = edge_pinch.in_the_way(seen.cloud, slide, others)
+                if blocking:
+                    detail["reason"] = f"{blocking} other object(s) in the way of dragging it out over the edge"
+                    return SkillResult(False, detail["reason"], detail)
+            self._scene_around(world, planner, seen, (g.x, g.y), detail)
+            if slide.distance < edge_pinch.DRAG_MIN or k == edge_pinch.DRAGS:
+                break
+            why = drag(robot, planner, slide, self.planning_time, edge_pinch.PRESS * (k + 1))
             if why:
                 info["drag"] = why
                 detail["reason"] = f"could not drag it out over the edge ({why})"
                 return SkillResult(False, detail["reason"], detail)
-            moved = np.array([g.x + n[0] * slide.distance, g.y + n[1] * slide.distance, (g.top + g.bottom) / 2])
-            seen = self._observe(world, robot, planner, moved, detail, RETRY_DISTANCE)
+            info["drags_m"].append(round(slide.distance, 3))
+            # looked for between where it was and where it was dragged to: it may have lagged behind the fingers
+            half = slide.distance / 2
+            moved = np.array([g.x + n[0] * half, g.y + n[1] * half, (g.top + g.bottom) / 2])
+            seen = self._observe(world, robot, planner, moved, detail, half + self.match_distance)
             if isinstance(seen, SkillResult):
                 return seen
-            g = seen.g
-            far, near = edge_pinch.extent_along(seen.cloud, n)
-            info["overhang_seen_m"] = round(near - e, 3)
-            self._scene_around(world, planner, seen, (g.x, g.y), detail)
+            info["overhang_seen_m"] = round(edge_pinch.extent_along(seen.cloud, n)[1] - e, 3)
+        g = seen.g
         cands = edge_pinch.pinch_candidates(seen.cloud, g.top, g.bottom, n, e)
         detail["candidates"] = {"edge": len(cands)}
         if not cands:
@@ -462,32 +474,65 @@ class PerceptionGrasper:
             return SkillResult(False, detail["reason"], detail)
         info["backed_m"] = round(back_into_reach(robot, planner, cands), 3)
         hold = EdgeHold(g, seen.cloud)
-        return attempt_grasps(robot, planner, cands, detail, hold, self.planning_time, GRIPPER_FIRM, hold.carry)
+        lo, hi = seen.cloud.min(0), seen.cloud.max(0)
+        lo[2] = g.bottom
+        guard = ("pinched", list(hi - lo + 0.02), sapien.Pose((lo + hi) / 2))
+        return attempt_grasps(robot, planner, cands, detail, hold, self.planning_time, GRIPPER_FIRM, hold.carry,
+                              guard)
 
 
-def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_time: float) -> str:
-    """Close the fingers, bring their tips down on the object's top at `slide.press`, drag it along the
-    straight line, lift the hand. Returns "" or why the hand did not get through."""
-    robot.set_gripper(GRIPPER_CLOSED, steps=10)
+def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_time: float,
+         press_by: float = edge_pinch.PRESS) -> str:
+    """Close the fingers, bring their tips down `press_by` into the object's top at `slide.press`, drag it
+    along the straight line, lift the hand. The hand points down, or leans away from the robot
+    (approach.TILTS) where it does not get along the whole line so (a coffee table's top is low, a deep
+    table's middle far). The line is followed through arm configurations every edge_pinch.DRAG_STEP, each
+    found from the one before (a screw motion over the whole drag, or straight moves to the nearest IK
+    solutions, often left the line). Returns "" or why the hand did not get through."""
     d = np.array([slide.direction[0], slide.direction[1], 0.0])
-    closing = math.atan2(d[1], d[0]) + math.pi / 2  # across the drag: the fingers' flat sides lead
-    press = top_down(*(slide.press + np.array([0.0, 0.0, FINGER_TIP])), closing)
-    above = sapien.Pose(press.p + np.array([0.0, 0.0, edge_pinch.SLIDE_ABOVE]), press.q)
-    traj = planner.plan_pose(above, planning_time=planning_time)
+    closing = math.atan2(d[1], d[0]) - math.pi / 2  # across the drag: the fingers' flat sides lead
+    tip = slide.press + np.array([0.0, 0.0, edge_pinch.PRESS - press_by])
+    steps = max(1, math.ceil(slide.distance / edge_pinch.DRAG_STEP))
+    # straight down onto it from SLIDE_ABOVE, then along: a joint-space move down slid it 6 cm on the way
+    downs = np.linspace(edge_pinch.SLIDE_ABOVE, 0.0, 4)[:-1]
+    chain = None
+    for tilt in (0.0, *TILTS):
+        hand = top_down(0.0, 0.0, 0.0, closing, tilt)
+        origin = tip - hand.to_transformation_matrix()[:3, 0] * FINGER_TIP
+        chain = drag_chain(planner, [sapien.Pose(origin + np.array([0.0, 0.0, dz]), hand.q) for dz in downs]
+                           + [sapien.Pose(origin + slide.distance * k / steps * d, hand.q) for k in range(steps + 1)])
+        if chain is not None:
+            break
+    if chain is None:
+        return f"no arm configurations along the whole drag ({planner.last_status})"
+    robot.set_gripper(GRIPPER_CLOSED, steps=10)
+    traj = planner.plan_qpos(chain[0], planning_time=planning_time)
     if traj is None:
         return f"no path above it: {planner.last_status}"
     robot.follow(traj, settle=15, tol=0.01)
-    for goal in (press, sapien.Pose(press.p + slide.distance * d, press.q)):
-        traj = planner.plan_screw(goal)
-        if traj is None:
-            return f"no straight move: {planner.last_status}"
-        robot.follow(traj, settle=10, tol=0.01)
+    robot.follow(np.concatenate([planner.segment(a, b, edge_pinch.DRAG_SPEED)
+                                 for a, b in zip(chain, chain[1:], strict=False)]), settle=10, tol=0.01)
     here = robot.tcp_pose()
     up = planner.plan_pose(sapien.Pose(here.p + np.array([0.0, 0.0, edge_pinch.SLIDE_ABOVE]), here.q), rrt=False)
     if up is not None:
         robot.follow(up)
     robot.set_gripper(GRIPPER_OPEN, steps=5)
     return ""
+
+
+def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> list[np.ndarray] | None:
+    """Arm configurations for `poses` in turn, each the IK solution nearest the one before, no joint more than
+    edge_pinch.CHAIN_JUMP from it; None where one is missing."""
+    first = planner.ik(poses[0])
+    if first is None:
+        return None
+    chain = [first]
+    for pose in poses[1:]:
+        found = planner.iks(pose, n_init=4, seed=chain[-1])
+        if not found or float(np.abs(found[0] - chain[-1]).max()) > edge_pinch.CHAIN_JUMP:
+            return None
+        chain.append(found[0])
+    return chain
 
 
 def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> float:

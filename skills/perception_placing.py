@@ -407,7 +407,7 @@ class PerceptionPlacer:
         def free(centre, depth: float, span: float, yaw: float) -> bool:
             return edge_pinch.footprint_free(points, plane.z, centre, depth, span, yaw)
 
-        poses = edge_pinch.put_down_poses(held, n, e, np.asarray(shoulder), plane.z, free)
+        poses = edge_pinch.put_down_poses(held, n, e, np.asarray(shoulder), plane.z, free, footprint)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "edge_spots": len(poses)}
         if poses:
             xy = tuple(float(v) for v in poses[0][1])
@@ -416,6 +416,15 @@ class PerceptionPlacer:
             planner.attach_box(size, box_offset)
             detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
             detail["lifted_first_m"] = lift_over(robot, planner, held, plane.z)
+            # a level hand just in front of the stand-off is too close to the shoulder (as for the pinch)
+            backed = 0.0
+            for step in edge_pinch.BACK_STEPS:
+                if step:
+                    backed += back_straight(robot, step)
+                if any(planner.ik(sapien.Pose(r.p + np.array([0.0, 0.0, edge_pinch.LEVEL_RISES[-1]]), r.q))
+                       is not None for r, _ in poses[:3]):
+                    break
+            detail["backed_clear_m"] = round(backed, 3)
         for k, (release, centre) in enumerate(poses[:SPOTS]):
             traj = level_above(planner, release)
             if traj is None:
@@ -533,7 +542,13 @@ def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose, held
 
 
 def held_bottom(robot: Robot, held: dict) -> float:
-    """How high the held object's bottom is now (the hand's height less how far it hung below it at the grasp)."""
+    """How high the held object's bottom is now (the hand's height less how far it hung below it at the grasp;
+    for one pinched by its edge and carried hanging, the lowest corner of its box in the hand)."""
+    if held.get("edge"):
+        box = robot.tcp_pose() * sapien.Pose(held["in_hand"], held["in_hand_q"])
+        half = np.array([held["length"], held["width"], held["height"]]) / 2
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        return float((corners @ box.to_transformation_matrix()[:3, :3].T + box.p)[:, 2].min())
     return float(robot.tcp_pose().p[2]) - held["below_tcp"]
 
 

@@ -79,8 +79,10 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     assert held["edge_in"] == pytest.approx(FINGER_TIP - edge_pinch.PINCH_DEPTH, abs=0.003)
     # on another table (y from 2 to 3, the robot south of it)
     n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.5))
-    poses = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True)
-    assert len(poses) == len(edge_pinch.PUT_ALONG)
+    table = (0.0, 2.0, 0.85, 3.0)
+    poses = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True, table)
+    # 0.3 m to the east the book's 16 cm would reach past the table's end
+    assert sorted(round(float(c[0]), 2) for _, c in poses) == [0.2, 0.3, 0.4, 0.5, 0.6, 0.7]
     release, centre = poses[0]
     assert release.p[2] == pytest.approx(0.7 + held["below_tcp"] + 0.01)
     # the object's near edge PUT_OVER past the table's edge, its centre over the top
@@ -92,8 +94,12 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     busy = np.array([[0.5, 2.1, 0.75]] * 10)
     free = [c for _, c in edge_pinch.put_down_poses(
         held, n2, e2, np.array([0.5, 1.6]), 0.7,
-        lambda c, d, s, y: edge_pinch.footprint_free(busy, 0.7, c, d, s, y))]
+        lambda c, d, s, y: edge_pinch.footprint_free(busy, 0.7, c, d, s, y), table)]
     assert free and all(abs(c[0] - 0.5) > held["span"] / 2 for c in free)
+    # a narrow top: only where the whole book is on it
+    narrow = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True,
+                                       (0.35, 2.0, 0.65, 3.0))
+    assert [round(float(c[0]), 3) for _, c in narrow] == [0.5]
 
 
 def test_the_hanging_carry_turns_the_hand_in_the_plane_it_lifted_in():
@@ -103,3 +109,44 @@ def test_the_hanging_carry_turns_the_hand_in_the_plane_it_lifted_in():
     assert len(yaws) == 4
     down = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=False)
     assert math.cos(edge_pinch.hang_yaws(down, 0.0)[0] + math.pi / 2) == pytest.approx(1.0)
+
+
+def test_another_object_in_the_drags_way_is_noticed():
+    n = np.array([0.0, -1.0])
+    cloud = _book(0.6, 0.3, 0.23, 0.16, yaw=math.pi / 2)
+    slide = edge_pinch.plan_slide(cloud, 0.835, n, 0.0)
+    mug_in_the_way = _book(0.62, 0.1, 0.08, 0.08)  # between the book and the edge
+    mug_aside = _book(0.9, 0.1, 0.08, 0.08)
+    mug_behind = _book(0.6, 0.55, 0.08, 0.08)
+    assert edge_pinch.in_the_way(cloud, slide, [mug_in_the_way, mug_aside, mug_behind]) == 1
+    assert edge_pinch.in_the_way(cloud, slide, [mug_aside, mug_behind]) == 0
+
+
+def test_a_book_carried_hanging_has_its_bottom_a_book_length_below_the_hand():
+    """The placer's `held_bottom` for an object pinched by its edge: the lowest corner of its box in the hand
+    as the hand is now (the grasp's `below_tcp` is for the level hand), so the stand-off and the rise over
+    a high top are those of the hanging book."""
+    import sapien
+
+    from skills.perception_placing import held_bottom
+
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)
+    cand = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)[0]
+    centre = sapien.Pose([0.6, 0.055, 0.8175], [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
+    rel = cand.pose.inv() * centre
+    held = {**edge_pinch.held_edge(cand.pose, cloud, 0.835, 0.8), "in_hand": list(rel.p), "in_hand_q": list(rel.q),
+            "length": 0.23, "width": 0.16, "height": 0.035}
+
+    class Hand:
+        def __init__(self, pose):
+            self.pose = pose
+
+        def tcp_pose(self):
+            return self.pose
+
+    assert held_bottom(Hand(cand.pose), held) == pytest.approx(0.8, abs=1e-6)  # level, as it was pinched
+    from skills.approach import top_down
+
+    hanging = top_down(0.3, 0.0, 1.2, edge_pinch.hang_yaws(cand.pose, 0.0)[0])
+    bottom = held_bottom(Hand(hanging), held)
+    assert bottom == pytest.approx(1.2 - (0.23 + 0.006), abs=0.01)  # the book's length (and the tip's 6 mm)

@@ -544,7 +544,7 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
     assert grasp.success, (grasp.reason, grasp.detail)
     assert grasp.detail["scored"]["taken"] == [book.id]
     pinch = grasp.detail["edge_pinch"]
-    assert pinch["slide_m"] > 0.1 and pinch["overhang_seen_m"] > 0.04, pinch
+    assert sum(pinch["drags_m"]) > 0.1 and pinch["overhang_seen_m"] > 0.04, pinch
     assert grasp.detail["carry"].startswith("hanging")
     assert ep.placed, (ep.results["place"].reason, ep.results["place"].detail)
     assert ep.results["place"].detail["withdrawn"]
