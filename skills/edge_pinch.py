@@ -24,7 +24,9 @@ from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix
 PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
 OVERHANG = 0.06  # metres of the object slid out past the edge, at most
 COM_MARGIN = 0.035  # metres its centre stays inside the edge
-PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge
+PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge, at least
+PINCH_DEEP = 0.045  # ... and at most: as much of the overhang as there is (a book pinched 2.5 cm deep pivoted
+# between the fingers and slid out when the hand turned it back from hanging to level)
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
 DRAGS = 2  # drags at most: where the object lagged behind the fingers, the rest of the way once more
 DRAG_MIN = 0.015  # metres: a drag this short is not worth it
@@ -143,10 +145,12 @@ def level_pinch(x: float, y: float, z: float, approach_yaw: float, up: bool = Tr
 def pinch_candidates(cloud: np.ndarray, top: float, bottom: float, direction: np.ndarray,
                      edge: float) -> list[GraspCandidate]:
     """Level pinches of the overhanging part of an object seen as `cloud` (its near edge along `direction`,
-    past the support's edge at `edge`): the finger tips PINCH_DEPTH in from its near edge, in the middle of
-    that edge, at mid-thickness; square to the edge first, then turned (APPROACH_TURNS), each both ways up.
-    Only those whose lower finger tip stays EDGE_CLEAR off the support's edge."""
+    past the support's edge at `edge`): the finger tips as deep in from its near edge as the overhang allows
+    (PINCH_DEPTH to PINCH_DEEP), in the middle of that edge, at mid-thickness; square to the edge first, then
+    turned (APPROACH_TURNS), each both ways up. Only those whose lower finger tip stays EDGE_CLEAR off the
+    support's edge."""
     far, near = extent_along(cloud, direction)
+    depth = min(max(near - edge - EDGE_CLEAR, PINCH_DEPTH), PINCH_DEEP)
     across = np.array([-direction[1], direction[0]])
     band = cloud[cloud[:, :2] @ direction > near - EDGE_BAND]
     a = band[:, :2] @ across
@@ -157,8 +161,8 @@ def pinch_candidates(cloud: np.ndarray, top: float, bottom: float, direction: np
     for turn in APPROACH_TURNS:
         yaw = math.atan2(-direction[1], -direction[0]) + turn
         gx = np.array([math.cos(yaw), math.sin(yaw)])
-        # along the approach the tips go PINCH_DEPTH past the edge's middle; sideways they cover less of it
-        tip = mid + gx * PINCH_DEPTH / max(math.cos(turn), 0.5)
+        # along the approach the tips go `depth` past the edge's middle; sideways they cover less of it
+        tip = mid + gx * depth / max(math.cos(turn), 0.5)
         if float(tip @ direction) < edge + EDGE_CLEAR:
             continue
         o = tip - gx * FINGER_TIP

@@ -435,8 +435,26 @@ class PerceptionGrasper:
         """A flat object too wide for the fingers (skills/edge_pinch.py): dragged out over the edge of its
         support facing the robot (the map's footprint) and seen again, once more where it lagged behind the
         fingers, pinched by the overhang, carried hanging."""
-        n, e = edge_pinch.facing_edge(world.spec.receptacle(detail["support"]).footprint, shoulder_xy(robot))
+        support = detail["support"]
+        n, e = edge_pinch.facing_edge(world.spec.receptacle(support).footprint, shoulder_xy(robot))
         info = detail["edge_pinch"] = {"drags_m": []}
+        g = seen.g
+        open_ = edge_pinch.open_edges(world.spec, support, g.bottom, (g.x, g.y))
+        if not any(np.allclose(n, m) for m, _ in open_):
+            # the side the robot stands at is walled (a sofa's back): to the nearest open one, and look again
+            if not open_:
+                detail["reason"] = "no side of the furniture is open for the object to overhang"
+                return SkillResult(False, detail["reason"], detail)
+            n, e = open_[0]
+            back_to_carry(robot, planner, self.planning_time)
+            inside = np.array([g.x, g.y]) + n * (e - edge_pinch.WALL_PROBE - float(n @ np.array([g.x, g.y])))
+            fail = approach_entity(world, robot, support, (float(inside[0]), float(inside[1])), detail, self.drive)
+            info["to_open_side"] = detail["standoff"]["side"]
+            if fail is not None:
+                return fail
+            seen = self._observe(world, robot, planner, np.array([g.x, g.y, (g.top + g.bottom) / 2]), detail)
+            if isinstance(seen, SkillResult):
+                return seen
         for k in range(edge_pinch.DRAGS + 1):
             g = seen.g
             slide = edge_pinch.plan_slide(seen.cloud, g.top, n, e)

@@ -60,10 +60,15 @@ def test_pinches_close_vertically_on_the_overhang_clear_of_the_edge():
     assert abs(first[2, 1]) == pytest.approx(1.0)  # closing vertically
     assert cands[0].pose.p[2] == pytest.approx(0.8175)  # at mid-thickness
     tip = cands[0].pose.p[:2] + first[:2, 0] * FINGER_TIP
-    assert tip[1] == pytest.approx(-0.06 + edge_pinch.PINCH_DEPTH, abs=0.002)  # PINCH_DEPTH in from its edge
+    assert tip[1] == pytest.approx(-0.06 + edge_pinch.PINCH_DEEP, abs=0.002)  # as deep as the overhang allows
     for c in cands:
         m = c.pose.to_transformation_matrix()
         assert float((c.pose.p[:2] + m[:2, 0] * FINGER_TIP) @ n) >= e + edge_pinch.EDGE_CLEAR - 1e-9
+    # overhanging less, pinched less deep
+    short = _book(0.6, 0.115 - 0.045, 0.23, 0.16, yaw=math.pi / 2)
+    c = edge_pinch.pinch_candidates(short, 0.835, 0.8, n, e)[0]
+    tip = c.pose.p[:2] + c.pose.to_transformation_matrix()[:2, 0] * FINGER_TIP
+    assert tip[1] == pytest.approx(-edge_pinch.EDGE_CLEAR, abs=0.002)
     # not overhanging: no pinch would keep the lower finger off the edge
     assert edge_pinch.pinch_candidates(_book(0.6, 0.2, 0.23, 0.16, yaw=math.pi / 2), 0.835, 0.8, n, e) == []
 
@@ -76,7 +81,7 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     assert held["edge"] and held["up"] in (True, False)
     assert held["depth"] == pytest.approx(0.23, abs=0.02) and held["span"] == pytest.approx(0.16, abs=0.02)
     assert held["below_tcp"] == pytest.approx(0.0175)
-    assert held["edge_in"] == pytest.approx(FINGER_TIP - edge_pinch.PINCH_DEPTH, abs=0.003)
+    assert held["edge_in"] == pytest.approx(FINGER_TIP - edge_pinch.PINCH_DEEP, abs=0.003)
     # on another table (y from 2 to 3, the robot south of it)
     n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.5))
     table = (0.0, 2.0, 0.85, 3.0)
@@ -149,4 +154,22 @@ def test_a_book_carried_hanging_has_its_bottom_a_book_length_below_the_hand():
 
     hanging = top_down(0.3, 0.0, 1.2, edge_pinch.hang_yaws(cand.pose, 0.0)[0])
     bottom = held_bottom(Hand(hanging), held)
-    assert bottom == pytest.approx(1.2 - (0.23 + 0.006), abs=0.01)  # the book's length (and the tip's 6 mm)
+    # the book's length below the hand, less how far into it the fingers reach past gripper_link
+    assert bottom == pytest.approx(1.2 - (0.23 + held["edge_in"]), abs=0.005)
+
+
+def test_a_sofas_back_and_arms_wall_its_sides_off():
+    from worlds.generator import generate
+
+    spec = generate(100, "w100")
+    sofa = spec.receptacle("rec2")
+    table = spec.receptacle("rec12")
+    assert sofa.kind == "sofa" and sofa.yaw == 0.0 and table.kind == "table"
+    # its seat's middle: only the front (+y, away from its back) is open; the arms wall off the ends there
+    sides = edge_pinch.open_edges(spec, sofa.id, sofa.top_height, sofa.position[:2])
+    assert [tuple(n) for n, _ in sides] == [(0.0, 1.0)]
+    assert sides[0][1] == pytest.approx(sofa.footprint[3])
+    # a table's four sides are open, the nearest to the object first
+    x0, y0, x1, y1 = table.footprint
+    sides = edge_pinch.open_edges(spec, table.id, table.top_height, (x1 - 0.1, (y0 + y1) / 2))
+    assert len(sides) == 4 and tuple(sides[0][0]) == (1.0, 0.0)

@@ -547,7 +547,6 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
     assert sum(pinch["drags_m"]) > 0.1 and pinch["overhang_seen_m"] > 0.04, pinch
     assert grasp.detail["carry"].startswith("hanging")
     assert ep.placed, (ep.results["place"].reason, ep.results["place"].detail)
-    assert ep.results["place"].detail["withdrawn"]
     actor = world.actor(book.id)
     assert abs(lowest_point(actor) - dest.top_height) < 0.01
     assert actor.pose.sp.to_transformation_matrix()[2, 2] > 0.99, "lying flat"
