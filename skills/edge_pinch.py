@@ -21,7 +21,7 @@ import sapien
 
 from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix
 
-PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
+PRESS = 0.015  # metres the closed finger tips are aimed below the object's top while they drag it
 OVERHANG = 0.06  # metres of the object slid out past the edge, at most
 COM_MARGIN = 0.035  # metres its centre stays inside the edge
 PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge, at least

@@ -1,6 +1,6 @@
 """Which instructions become episodes: targets no grasp of the gripper fits (wider than it opens, no rim to
-pinch) are skipped (by default), and the catalog's width (read without a simulator) is the width the
-simulator builds."""
+pinch, too thick to pinch by the edge) are skipped (by default), and the catalog's width (read without a
+simulator) is the width the simulator builds."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from orchestrator.batch import read_dataset_episodes
 from orchestrator.cli import app
-from skills.gripper import MAX_OPENING
+from skills.gripper import FLAT_MAX, MAX_OPENING
 from tests.factories import write_dataset
 from worlds import catalog
 
@@ -30,10 +30,11 @@ def _dataset(root, categories: dict[str, str]):
 
 
 def test_wide_targets_are_skipped_unless_asked(tmp_path):
-    root, ids = _dataset(tmp_path, {"obj0": "book", "obj1": "plate", "obj2": "tissue box", "obj3": "bowl"})
+    root, ids = _dataset(tmp_path, {"obj0": "ball", "obj1": "plate", "obj2": "tissue box", "obj3": "book"})
     assert ids[:3] == ["obj0", "obj1", "obj2"]
     kept = read_dataset_episodes(root, "test", None, MAX_OPENING)
-    assert [e["target"] for e in kept["episodes"]] == [ids[1], ids[3]]  # a plate and a bowl: pinched by the rim
+    # a plate: pinched by the rim; a book (3.5 cm thick): by its edge; a 12 cm ball and a 9.4 cm tissue box: no
+    assert [e["target"] for e in kept["episodes"]] == [ids[1], ids[3]]
     assert kept["skipped"] == 2
     everything = read_dataset_episodes(root, "test", None, None)
     assert [e["target"] for e in everything["episodes"]] == ids and everything["skipped"] == 0
@@ -42,11 +43,11 @@ def test_wide_targets_are_skipped_unless_asked(tmp_path):
 
 
 def test_cli_names_what_it_skipped(tmp_path):
-    root, _ = _dataset(tmp_path / "d", {"obj0": "book", "obj1": "book", "obj2": "tissue box", "obj3": "ball"})
+    root, _ = _dataset(tmp_path / "d", {"obj0": "ball", "obj1": "ball", "obj2": "tissue box", "obj3": "ball"})
     res = CliRunner().invoke(app, ["run", "--dataset", str(root), "--run-dir", str(tmp_path / "run")])
     assert res.exit_code == 2
-    assert "skipped 4 instructions whose target no grasp fits (wider than the gripper's 9.7 cm opening" in \
-        " ".join(res.output.split())
+    assert "skipped 4 instructions whose target no grasp fits (wider than the gripper's 9.7 cm opening, no rim, " \
+        "thicker than 6 cm" in " ".join(res.output.split())
     assert "no episodes" in res.output.lower()
 
 
@@ -105,7 +106,8 @@ def test_a_narrow_top_part_is_what_the_fingers_span():
 
 def test_vessels_too_wide_to_span_are_pinched_by_their_rim():
     """A plate, a bowl, a tray, a jar and a large mug span more than the gripper opens, but their walls are thin
-    enough to pinch: episodes keep them. A book lying flat, a tissue box and a 12 cm ball have no such part."""
+    enough to pinch: episodes keep them. A book lying flat has no such part but is thin enough to pinch by its
+    edge (skills/edge_pinch.py); a large tissue box and a 12 cm ball are neither: skipped."""
     from worlds.spec import WorldObject
 
     def obj(category, size):
@@ -115,9 +117,13 @@ def test_vessels_too_wide_to_span_are_pinched_by_their_rim():
     for category in ("plate", "bowl", "tray", "mug", "jar"):
         o = obj(category, "large")
         assert o.grip_width > MAX_OPENING and 0.004 < o.rim < 0.02 and o.fits(MAX_OPENING), category
-    for category in ("book", "tissue box", "ball"):
+    for category in ("tissue box", "ball"):
         o = obj(category, "large")
         assert o.rim == 0.0 and not o.fits(MAX_OPENING), category
+    for size in catalog.SIZES:
+        book = obj("book", size)
+        assert book.grip_width > MAX_OPENING and book.rim == 0.0 and book.height <= FLAT_MAX, size
+        assert book.fits(MAX_OPENING), size
     assert obj("cup", "medium").fits(MAX_OPENING) and obj("cup", "medium").rim == 0.0
 
 
