@@ -28,7 +28,7 @@ PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its
 PINCH_DEEP = 0.045  # ... and at most: as much of the overhang as there is (a book pinched 2.5 cm deep pivoted
 # between the fingers and slid out when the hand turned it back from hanging to level)
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
-DRAGS = 2  # drags at most: where the object lagged behind the fingers, the rest of the way once more
+DRAGS = 3  # drags at most: where the object lagged behind the fingers, the rest of the way once more
 DRAG_MIN = 0.015  # metres: a drag this short is not worth it
 DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through
 DRAG_SPEED = 0.3  # rad/s of the joint that moves most while dragging
