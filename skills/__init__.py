@@ -16,7 +16,8 @@ Modules:
 - `perception`: pure-numpy geometry: depth -> points, object segments, a cloud -> a grasp, the support plane
   and free spots on it.
 - `camera`: the selected image and the live head camera as one `View` (RGB, depth, intrinsics, pose).
-- `perception_grasping`: grasper `perception`; `perception_placing`: placer `perception`.
+- `perception_grasping`: grasper `perception`; `perception_placing`: placer `perception`; `edge_pinch`: the
+  geometry of taking a flat object too wide for the fingers (a book) by its edge, and of putting it down so.
 - `grasping`: oracle graspers `oracle-mplib` and `kinematic-attach`, and the grasp motion all graspers share;
   `placing`: placer `oracle-surface`; `oracle`: which entity a sighting shows, from the ground-truth mask.
 - `scoring`: grasp and place judged from ground truth after the fact ("wrong object").

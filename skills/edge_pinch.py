@@ -1,14 +1,18 @@
 """A flat object too wide for the fingers (a book lying on a table): slid out over its support's edge, pinched
-across its thickness, carried level, put down with the held edge over the receptacle's edge.
+across its thickness, carried hanging from the hand, put down with the held edge over the receptacle's edge.
 
 Why: Fetch's fingers open 10 cm; a book is 13-20 cm across its narrowest side but 3-4 cm thick, and its
 thickness is only within the fingers' reach where nothing is under it: past the edge of what it lies on. So
 the closed fingers press on its top and drag it towards the robot until its near part overhangs the edge
 (its centre stays well on the top), and the hand, level and turned so that the fingers close vertically,
-comes in from the robot's side and pinches the overhang. For the put-down the lower finger is again under it:
-the object is lowered with that part over the receptacle's edge, let go, and the hand withdraws level.
+comes in from the robot's side and pinches the overhang. It is carried hanging from the hand pointing down
+(held level, its weight levers on the pinch). For the put-down the lower finger is again under it: the hand
+turns it level above the receptacle, lowers it with the held part over the receptacle's edge, lets go, and
+withdraws level.
 
-All geometry here is from what the robot sees (the object's cloud) and the map (the furniture's footprint).
+All geometry here is from what the robot sees (the object's cloud) and the map (the furniture's footprint and
+its parts). The motions are in skills/perception_grasping.py (`drag`, `EdgeHold`) and
+skills/perception_placing.py (`_edge_put_down`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,8 @@ Steps:
    (a neck, a knob), the finger tips stopping above the wider part; without one, a vessel's wall (a plate's
    rim, a bowl's, a tray's edge, a large mug's side: `perception.rim_grasp`), pinched on the near side with
    one finger inside, the tips above its inside, after its inside (cut off by the segmenter at the rim) was
-   taken in from within the circle its side lies on. The other seen objects become planner
+   taken in from within the circle its side lies on; a flat one without a rim (a book lying flat) by its
+   edge, dragged out over its support's edge first (skills/edge_pinch.py). The other seen objects become planner
    obstacles (the planner gets the furniture map and these boxes, never the objects' true poses). The motion
    is the oracle grasper's (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),

@@ -12,7 +12,9 @@ Steps:
    object's footprint, its rectangle or, for a round object, its disk; no point above the plane there; within
    the arm's reach; skills/perception.py).
 4. Lower the object straight down above the spot until its bottom (known from the grasp: how far below the
-   hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose.
+   hand the object's bottom hung) is just above the plane, open, lift the hand, back to the carry pose. An
+   object pinched by its edge (a book, skills/edge_pinch.py) is turned level above the receptacle's edge
+   facing the robot and put down with the held part over that edge; the hand withdraws level before it rises.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
 
 Whether the right object rests on the right receptacle is scored afterwards (skills/scoring.py).
