@@ -25,14 +25,14 @@ import sapien
 
 from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix
 
-PRESS = 0.015  # metres the closed finger tips are aimed below the object's top while they drag it
+PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
 OVERHANG = 0.06  # metres of the object slid out past the edge, at most
 COM_MARGIN = 0.035  # metres its centre stays inside the edge
 PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its near edge, at least
 PINCH_DEEP = 0.045  # ... and at most: as much of the overhang as there is (a book pinched 2.5 cm deep pivoted
 # between the fingers and slid out when the hand turned it back from hanging to level)
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
-DRAGS = 3  # drags at most: where the object lagged behind the fingers, the rest of the way once more
+DRAGS = 2  # drags at most: where the object lagged behind the fingers, the rest of the way once more
 DRAG_MIN = 0.015  # metres: a drag this short is not worth it
 DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through
 DRAG_SPEED = 0.3  # rad/s of the joint that moves most while dragging

@@ -287,12 +287,6 @@ class PerceptionGrasper:
         xy = (float(expected[0]), float(expected[1]))
         result = None
         for choice in range(STANDOFF_TRIES):
-            if choice and "edge_pinch" in detail and "seen" in detail:
-                # dragged from the first stand-off: the next one is for where it was seen last
-                cx, cy = detail["seen"]["centre"]
-                expected = np.array([cx, cy, float(expected[2])])
-                xy = (cx, cy)
-                detail.pop("first_seen", None)
             fail = approach_entity(world, robot, support, xy, detail, self.drive, choice)
             if fail is not None:
                 result = fail if choice == 0 else None
@@ -520,21 +514,18 @@ def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_ti
     steps = max(1, math.ceil(slide.distance / edge_pinch.DRAG_STEP))
     # straight down onto it from SLIDE_ABOVE, then along: a joint-space move down slid it 6 cm on the way
     downs = np.linspace(edge_pinch.SLIDE_ABOVE, 0.0, 4)[:-1]
-    chains = []
+    chain = None
     for tilt in (0.0, *TILTS):
         hand = top_down(0.0, 0.0, 0.0, closing, tilt)
         origin = tip - hand.to_transformation_matrix()[:3, 0] * FINGER_TIP
-        chains = drag_chains(planner, [sapien.Pose(origin + np.array([0.0, 0.0, dz]), hand.q) for dz in downs]
-                             + [sapien.Pose(origin + slide.distance * k / steps * d, hand.q) for k in range(steps + 1)])
-        if chains:
+        chain = drag_chain(planner, [sapien.Pose(origin + np.array([0.0, 0.0, dz]), hand.q) for dz in downs]
+                           + [sapien.Pose(origin + slide.distance * k / steps * d, hand.q) for k in range(steps + 1)])
+        if chain is not None:
             break
-    if not chains:
+    if chain is None:
         return f"no arm configurations along the whole drag ({planner.last_status})"
     robot.set_gripper(GRIPPER_CLOSED, steps=10)
-    for chain in chains:
-        traj = planner.plan_qpos(chain[0], planning_time=planning_time)
-        if traj is not None:
-            break
+    traj = planner.plan_qpos(chain[0], planning_time=planning_time)
     if traj is None:
         return f"no path above it: {planner.last_status}"
     robot.follow(traj, settle=15, tol=0.01)
@@ -548,21 +539,19 @@ def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_ti
     return ""
 
 
-def drag_chains(planner: ArmPlanner, poses: list[sapien.Pose], most: int = 3) -> list[list[np.ndarray]]:
+def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> list[np.ndarray] | None:
     """Arm configurations for `poses` in turn, each the IK solution nearest the one before, no joint more than
-    edge_pinch.CHAIN_JUMP from it; from up to `most` of the IK solutions for the first pose (another elbow may
-    have a way there where the nearest has none). Those complete."""
-    out = []
-    for first in planner.iks(poses[0])[:most]:
-        chain = [first]
-        for pose in poses[1:]:
-            found = planner.iks(pose, n_init=4, seed=chain[-1])
-            if not found or float(np.abs(found[0] - chain[-1]).max()) > edge_pinch.CHAIN_JUMP:
-                break
-            chain.append(found[0])
-        else:
-            out.append(chain)
-    return out
+    edge_pinch.CHAIN_JUMP from it; None where one is missing."""
+    first = planner.ik(poses[0])
+    if first is None:
+        return None
+    chain = [first]
+    for pose in poses[1:]:
+        found = planner.iks(pose, n_init=4, seed=chain[-1])
+        if not found or float(np.abs(found[0] - chain[-1]).max()) > edge_pinch.CHAIN_JUMP:
+            return None
+        chain.append(found[0])
+    return chain
 
 
 def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> float:
