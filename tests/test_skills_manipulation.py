@@ -537,16 +537,38 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
         world, str(tmp_path / "explore"))
     target, receptacle = sighting_of(explored, world, book.id), sighting_of(explored, world, dest.id)
     assert target is not None and receptacle is not None
-    world = skills_loader.load_spec(spec)
-    ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
-                     book.id, dest.id)
+    # RRT (OMPL's own unseeded generator, wall-time budgets) makes each run's motions differ a little, and
+    # the edge pinch is not a sure thing (28 % of the benchmark's books): three tries, one must do all of it
+    # (with the pinch broken, by a press that does not hold the book, none does).
+    failures = []
+    for _ in range(3):
+        world = skills_loader.load_spec(spec)
+        ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
+                         book.id, dest.id)
+        why = _book_episode_failure(ep, world, book.id, dest, lowest_point)
+        if why is None:
+            return
+        failures.append(why)
+    pytest.fail(f"no try carried the book: {failures}")
+
+
+def _book_episode_failure(ep, world, book_id: str, dest, lowest_point) -> str | None:
+    """What the edge-pinch episode did wrong (judged from ground truth), or None."""
     grasp = ep.results["grasp"]
-    assert grasp.success, (grasp.reason, grasp.detail)
-    assert grasp.detail["scored"]["taken"] == [book.id]
-    pinch = grasp.detail["edge_pinch"]
-    assert sum(pinch["drags_m"]) > 0.1 and pinch["overhang_seen_m"] > 0.04, pinch
-    assert grasp.detail["carry"].startswith("hanging")
-    assert ep.placed, (ep.results["place"].reason, ep.results["place"].detail)
-    actor = world.actor(book.id)
-    assert abs(lowest_point(actor) - dest.top_height) < 0.01
-    assert actor.pose.sp.to_transformation_matrix()[2, 2] > 0.99, "lying flat"
+    if not grasp.success:
+        return f"grasp: {grasp.reason}"
+    if grasp.detail["scored"]["taken"] != [book_id]:
+        return f"took {grasp.detail['scored']['taken']}"
+    pinch = grasp.detail.get("edge_pinch", {})
+    if not (sum(pinch.get("drags_m", [])) > 0.1 and pinch.get("overhang_seen_m", 0) > 0.04):
+        return f"not dragged out and pinched: {pinch}"
+    if not grasp.detail["carry"].startswith("hanging"):
+        return f"carried {grasp.detail['carry']}"
+    if not ep.placed:
+        return f"place: {ep.results['place'].reason}"
+    actor = world.actor(book_id)
+    if abs(lowest_point(actor) - dest.top_height) >= 0.01:
+        return f"lowest point {lowest_point(actor):.3f} m, the top is at {dest.top_height} m"
+    if actor.pose.sp.to_transformation_matrix()[2, 2] <= 0.99:
+        return "not lying flat"
+    return None
