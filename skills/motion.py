@@ -11,7 +11,6 @@ every world, its obstacle set replaced per call of `set_scene`.
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
 from functools import cache
@@ -37,20 +36,11 @@ SCREW_TOL = 0.01
 # objects 0.6 m above the surface).
 SHORT_STRAY = 0.03
 RRT_RETRY = 2.0  # a failed RRTConnect is tried once more with this many times its time budget
-IK_SEED = 1  # the C library's own first seed: what a fresh process draws
 RRT_RANGE = 0.1  # RRTConnect's step (rad), mplib's default
 ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
 
 
 @cache
-def seed_ik(seed: int) -> None:
-    """Restart the random IK starts' sequence (pinocchio draws them from the C library's `rand`, one stream
-    for the whole process): each ArmPlanner, so each skill, then tries the same starts whatever ran before it
-    in the process (another episode, another test), and a run can be replayed. OMPL's RRT keeps its own,
-    unseeded, generator."""
-    ctypes.CDLL(None).srand(seed)
-
-
 def _planner(urdf: str):
     import mplib
 
@@ -95,7 +85,6 @@ class ArmPlanner:
         self.urdf = str(prepared_urdf(cache_dir))
         t0 = time.perf_counter()
         self.planner = _planner(self.urdf)
-        seed_ik(IK_SEED)
         self.build_s = time.perf_counter() - t0
         names = list(self.planner.user_joint_names)
         self.full_names = names

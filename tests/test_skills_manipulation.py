@@ -537,7 +537,8 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
         world, str(tmp_path / "explore"))
     target, receptacle = sighting_of(explored, world, book.id), sighting_of(explored, world, dest.id)
     assert target is not None and receptacle is not None
-    # RRT (OMPL's own unseeded generator, wall-time budgets) makes each run's motions differ a little, and
+    # The random IK starts (one stream for the process: what ran before changes them) and RRT (unseeded,
+    # wall-time budgets) make each run's motions differ a little (in CI after the other tests: a slip), and
     # the edge pinch is not a sure thing (28 % of the benchmark's books): three tries, one must do all of it
     # (with the pinch broken, by a press that does not hold the book, none does).
     failures = []
