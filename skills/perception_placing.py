@@ -77,8 +77,9 @@ BACK_AFTER_PLACING = 0.2
 ARM_CLEAR_BACK = 0.2  # metres the base may back to take the carrying arm off the furniture before planning
 SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the surface at that it is looked for
 # ... where that height is a front's top edge (front_top): the top may lie higher (a 1.10 m shelf's, seen from
-# its side, 4.3 cm higher; the board under it was taken for the surface)
-FRONT_TOP_ABOVE = 0.10
+# its side, 4.3 cm higher; the board under it was taken for the surface; a counter's slab seen end-on from 3 m,
+# 10 cm over the edge of its front)
+FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
@@ -123,6 +124,10 @@ def expected_surface_point(view, labels: np.ndarray, pixel) -> np.ndarray | None
             return top
         if mask.sum() >= 20:
             return np.median(pts[mask], axis=0)
+        # what is around the pixel counts only near the pointed segment: a counter seen end-on from 3 m, its
+        # top hidden, took a box on a washing machine 1.2 m beyond it (in the same part of the image) for it
+        with np.errstate(invalid="ignore"):
+            up &= np.linalg.norm(pts[..., :2] - np.median(pts[seg], axis=0)[:2], axis=-1) < TOP_NEAR
     cu, cv = (pixel if pixel is not None else ((w - 1) / 2, (h - 1) / 2))
     for frac in (0.1, 0.2, 0.35):
         mask = up & (np.abs(uu - cu) < frac * w) & (np.abs(vv - cv) < frac * h)
@@ -245,7 +250,8 @@ class PerceptionPlacer:
             # no surface, or what the image shows as one is not a top (a shelf's inner board, seen through its
             # open front; the floor beside a cabinet's door): the top edge of the front the user pointed at
             edge = front_top(view, receptacle.pixel)
-            under = None if edge is None else furniture_under(world.spec, edge + up)
+            # its top may lie up to FRONT_TOP_ABOVE over the front's edge (a counter's slab over its doors)
+            under = None if edge is None else furniture_under(world.spec, edge + (0.0, 0.0, FRONT_TOP_ABOVE))
             if edge is not None and (under is not None or expected is None):
                 expected, rec_id = edge, under
                 detail["front_top"] = True

@@ -789,6 +789,34 @@ def test_a_side_panel_pointed_at_near_its_edge_gives_its_top_beside_the_column()
     assert got[0] == pytest.approx(1.05, abs=1e-6)
 
 
+def test_a_front_with_no_top_seen_is_not_given_another_furnitures_top_beside_it():
+    """A counter seen end-on from 3 m, its top hidden: the user points at its front (a vertical face). Beside
+    it in the image lies the top of something 1.3 m beyond it (a box on a washing machine), which the
+    fallback for an unreadable segment took for the counter's surface; it counts only near the pointed
+    segment (TOP_NEAR), and with nothing there the placer goes to the front's top edge (`front_top`)."""
+    from types import SimpleNamespace
+
+    from skills.perception_placing import expected_surface_point
+
+    def view(beyond: float):
+        h, w = 40, 40
+        pts, nrm = np.full((h, w, 3), np.nan), np.zeros((h, w, 3))
+        labels = np.zeros((h, w), dtype=np.int32)
+        for v in range(h):
+            for u in range(w):
+                if u < 20:  # the front: the plane x = 1 facing -x, 0.39 to 1.17 m high
+                    pts[v, u], nrm[v, u], labels[v, u] = (1.0, 0.5 + 0.005 * u, 1.17 - 0.02 * v), (-1, 0, 0), 7
+                else:  # an upward-facing top at 0.9 m, `beyond` metres behind the front
+                    pts[v, u], nrm[v, u], labels[v, u] = (1.0 + beyond, 0.5 + 0.005 * u, 0.9), (0, 0, 1), 8
+        return SimpleNamespace(points=pts, normals=nrm), labels
+
+    far, labels = view(1.3)
+    assert expected_surface_point(far, labels, (15, 20)) is None
+    near, labels = view(0.3)  # what lies close behind the front may be its top
+    got = expected_surface_point(near, labels, (15, 20))
+    assert got is not None and got[2] == pytest.approx(0.9) and got[0] == pytest.approx(1.3)
+
+
 def test_a_top_found_from_a_fronts_edge_may_lie_higher_than_that_edge():
     """A 1.10 m shelf seen from its side: its front's top edge (front_top) was seen at 1.057 m. The fresh view
     holds the top at 1.10 m and a board at 0.57 m; the top is the surface (the board was taken while the top
