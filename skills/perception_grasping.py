@@ -287,6 +287,12 @@ class PerceptionGrasper:
         xy = (float(expected[0]), float(expected[1]))
         result = None
         for choice in range(STANDOFF_TRIES):
+            if choice and detail.get("edge_pinch", {}).get("drags_m") and "seen" in detail:
+                # the first stand-off dragged it (a book): it is looked for where it was seen last, not where
+                # the image shows it (4 of 25 books on the benchmark were not seen there again)
+                cx, cy = detail["seen"]["centre"]
+                xy, expected = (cx, cy), np.array([cx, cy, float(expected[2])])
+                detail["looked_where_dragged"] = [cx, cy]
             fail = approach_entity(world, robot, support, xy, detail, self.drive, choice)
             if fail is not None:
                 result = fail if choice == 0 else None
