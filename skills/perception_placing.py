@@ -475,8 +475,7 @@ class PerceptionPlacer:
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
         if held.get("edge"):
-            release = withdraw_level(robot, planner, release, held)
-            detail["withdrawn"] = held["withdrawn"]
+            release, detail["withdrawn"] = withdraw_level(robot, planner, release, held)
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
@@ -535,20 +534,20 @@ def level_above(planner: ArmPlanner, release: sapien.Pose) -> np.ndarray | None:
     return None
 
 
-def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose, held: dict) -> sapien.Pose:
+def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
+                   held: dict) -> tuple[sapien.Pose, str]:
     """After letting go of an object held by its edge the lower finger is under it: the hand withdraws level,
     backwards along the way it points, until the tips are past the object's edge (the arm's straight move, or
-    the base backing off). Returns where it got to (to rise from)."""
+    the base backing off). Returns where it got to (to rise from) and which of the two moved it."""
     gx = release.to_transformation_matrix()[:3, 0]
     distance = FINGER_TIP - held.get("edge_in", 0.0) + edge_pinch.WITHDRAW
     out = planner.plan_pose(sapien.Pose(release.p - gx * distance, release.q), rrt=False)
     if out is not None:
         robot.follow(out)
-        held["withdrawn"] = "arm"
-    else:  # the base backs away instead, the arm as it is: the hand goes back level with it
-        back_straight(robot, distance + 0.02)
-        held["withdrawn"] = "base"
-    return robot.tcp_pose()
+        return robot.tcp_pose(), "arm"
+    # the base backs away instead, the arm as it is: the hand goes back level with it
+    back_straight(robot, distance + 0.02)
+    return robot.tcp_pose(), "base"
 
 
 def held_bottom(robot: Robot, held: dict) -> float:

@@ -516,7 +516,6 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
     that table's edge. Judged from ground truth afterwards."""
     import dataclasses
 
-    from skills.approach import lowest_point
     from skills.episode import run_episode, sighting_of
     from skills.navigation import PlanarNavigator
     from skills.perception_grasping import PerceptionGrasper
@@ -546,15 +545,17 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
         world = skills_loader.load_spec(spec)
         ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
                          book.id, dest.id)
-        why = _book_episode_failure(ep, world, book.id, dest, lowest_point)
+        why = _book_episode_failure(ep, world, book.id, dest)
         if why is None:
             return
         failures.append(why)
     pytest.fail(f"no try carried the book: {failures}")
 
 
-def _book_episode_failure(ep, world, book_id: str, dest, lowest_point) -> str | None:
+def _book_episode_failure(ep, world, book_id: str, dest) -> str | None:
     """What the edge-pinch episode did wrong (judged from ground truth), or None."""
+    from skills.approach import lowest_point
+
     grasp = ep.results["grasp"]
     if not grasp.success:
         return f"grasp: {grasp.reason}"
