@@ -53,11 +53,13 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
     out = []
     for wid in world_ids:
         spec = loader.spec(wid)
+        carryable = [o for o in spec.objects if (all_targets or o.fits(MAX_OPENING))  # the episode source's rule
+                     and (categories is None or o.category in categories)]
+        if not carryable:  # not explored: a world without the asked categories costs nothing
+            continue
         world = loader.load(wid)
         exploration = WaypointExplorer({}).explore(world, str(explore_dir / wid))
         rng = np.random.default_rng(spec.seed)
-        carryable = [o for o in spec.objects if (all_targets or o.fits(MAX_OPENING))  # the episode source's rule
-                     and (categories is None or o.category in categories)]
         picked = 0
         for _ in range(per_world * 4):
             if picked == per_world or not carryable:

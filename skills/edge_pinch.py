@@ -46,6 +46,7 @@ PUT_OVER = 0.05  # metres of the held object's near edge left past the receptacl
 PUT_ALONG = (0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in front of the shoulder
 ON_TOP = 0.02  # metres inside the furniture's footprint the put-down object's sides stay
 WITHDRAW = 0.03  # metres past the object's edge the finger tips withdraw to before the hand rises
+SLIDE_CLEAR = 0.03  # metres past its support's edge a pinched object is slid off where it was not lifted
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
 
 
@@ -190,6 +191,20 @@ def held_edge(tcp: sapien.Pose, cloud: np.ndarray, top: float, bottom: float) ->
             "span": float(np.percentile(across, 98) - np.percentile(across, 2)),
             "across_mid": float((np.percentile(across, 98) + np.percentile(across, 2)) / 2),
             "below_tcp": float(tcp.p[2]) - bottom, "height": top - bottom, "up": bool(m[2, 1] > 0.0)}
+
+
+def pivot_load(hand: sapien.Pose, centre_in_hand: np.ndarray) -> float:
+    """How much of the held object's weight turns it about the pinch's normal (the hand's y axis, the way
+    the fingers close) with the hand at `hand`, as the sine of the angle between the vertical and the plane
+    the normal and the object's centre span (0: it hangs in line, or its weight presses across the pads; 1:
+    its whole weight levers it round between the pads). Why: the pads hold that turn by friction alone, and
+    a book carried from the level pinch to hanging on a path whose hand twisted on the way pivoted out."""
+    r = hand.to_transformation_matrix()[:3, :3]
+    c = r @ np.asarray(centre_in_hand, dtype=np.float64)
+    n = float(np.linalg.norm(c))
+    if n < 1e-6:
+        return 0.0
+    return abs(float(np.cross(c / n, [0.0, 0.0, -1.0]) @ r[:, 1]))
 
 
 def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:

@@ -193,6 +193,10 @@ class OracleHold:
     def still(self, robot: Robot) -> bool:
         return bool(robot.agent.is_grasping(self.actor)[0])
 
+    def slide_off(self, robot: Robot) -> float:
+        """Where no straight lift was found: nothing (see `attempt_grasps`)."""
+        return 0.0
+
     def attach(self, robot: Robot) -> None:
         robot.attach(self.target_id, self.actor, kinematic=False)
         robot.cache["held_geometry"] = held_geometry(robot, self.actor)
@@ -428,9 +432,12 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
                 detail["lift_m"] = dz
                 break
         if up is None:  # carried off from here, the object would be dragged across its support
-            detail["reason"] = f"no straight lift after closing ({planner.last_status})"
-            robot.set_gripper(GRIPPER_OPEN, steps=10)
-            return None
+            slid = hold.slide_off(robot)  # unless that is how it is carried off (a book pinched by its edge)
+            if not slid:
+                detail["reason"] = f"no straight lift after closing ({planner.last_status})"
+                robot.set_gripper(GRIPPER_OPEN, steps=10)
+                return None
+            detail["slid_off_m"], dz = round(slid, 3), LIFT
         held, info = hold.check(robot)
         detail.update(info)
         if not held:

@@ -52,6 +52,7 @@ from skills.approach import (
 )
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
+    BACK_SPEED,
     CARRY_IKS,
     CARRY_REACH,
     CARRY_SPEED,
@@ -70,7 +71,7 @@ from skills.grasping import (
 from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, back_straight
-from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, GRIPPER_OPEN, LOOK_ARM, Attachment, Robot, robot_for
+from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, GRIPPER_OPEN, LOOK_ARM, Attachment, Robot, robot_for, unwrap_like
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
@@ -166,6 +167,10 @@ class SeenHold:
         opening = robot.gripper_opening()
         flat = min(self.whole.width, self.whole.length) - TURNED_FLAT
         return HELD_OPENING < opening < FULLY_OPEN - STUCK_OPEN and (opening > self.opening - SLID or opening > flat)
+
+    def slide_off(self, robot: Robot) -> float:
+        """Where no straight lift was found after closing: nothing (see `attempt_grasps`)."""
+        return 0.0
 
     def attach(self, robot: Robot) -> None:
         eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
@@ -588,6 +593,18 @@ class EdgeHold(SeenHold):
         self.hand = {**edge_pinch.held_edge(robot.tcp_pose(), self.cloud, w.top, w.bottom),
                      "in_hand": self.hand["in_hand"], "in_hand_q": self.hand["in_hand_q"]}
 
+    def slide_off(self, robot: Robot) -> float:
+        """No straight lift after the pinch (a level hand lifted off a top has its elbow near its limit): the
+        base backs straight away until the object is off its support, held level as a lift would have held it
+        (sliding a book over its top is how it got to the edge). Returns metres backed."""
+        return back_straight(robot, self.hand["depth"] + edge_pinch.SLIDE_CLEAR, BACK_SPEED)
+
+    def worst_load(self, planner: ArmPlanner, start: np.ndarray, goal: np.ndarray, samples: int = 12) -> float:
+        """The largest `edge_pinch.pivot_load` along the straight joint-space move from `start` to `goal`."""
+        goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
+        return max(edge_pinch.pivot_load(planner.fk(start + (goal - start) * t), self.offset.p)
+                   for t in np.linspace(0.0, 1.0, samples))
+
     def carry(self, robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
         """Turned to hang from the hand pointing down (`edge_pinch.hang_yaws`), at one of the hand-down carry
         spots: a level hand near the body is out of Fetch's reach, and one held far out would sweep the
@@ -599,9 +616,14 @@ class EdgeHold(SeenHold):
         goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
                  for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
                            if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
-        # straight joint-space moves first: a planned path's detours swing the object round on its pinch
+        # straight joint-space moves first: a planned path's detours swing the object round on its pinch; of
+        # those, the ones on which the hand's twist levers it least about the pinch first
+        here = robot.arm_qpos()
+        loads = [self.worst_load(planner, here, q) for q in goals]
+        held["pivot_load"] = round(min(loads), 2) if loads else None
+        ranked = [q for _, q in sorted(zip(loads, range(len(goals)), strict=True))]
         for rrt in (False, True):
-            for q in goals:
+            for q in (goals[k] for k in ranked):
                 if move_arm_to(robot, planner, q, planning_time, use_attach=True, rrt=rrt, speed=CARRY_SPEED):
                     held["carry_arm"] = [float(v) for v in robot.arm_target]
                     return "hanging" if not rrt else "hanging, planned"

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+import sapien
 
 from skills import edge_pinch
-from skills.approach import FINGER_TIP
+from skills.approach import FINGER_TIP, _quat_from_matrix, top_down
 
 
 def _book(cx: float, cy: float, length: float, width: float, bottom: float = 0.8, thick: float = 0.035,
@@ -114,6 +115,23 @@ def test_the_hanging_carry_turns_the_hand_in_the_plane_it_lifted_in():
     assert len(yaws) == 4
     down = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=False)
     assert math.cos(edge_pinch.hang_yaws(down, 0.0)[0] + math.pi / 2) == pytest.approx(1.0)
+
+
+def test_a_pinched_book_is_levered_round_between_the_pads_only_when_the_hand_twists():
+    level = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=True)  # pointing +y, fingers closing vertically
+    centre = np.array([0.15, 0.0, 0.0])  # the book's centre 15 cm ahead of the hand, along it
+    assert edge_pinch.pivot_load(level, centre) == pytest.approx(0.0, abs=1e-6)  # its weight presses across
+    hanging = top_down(0.0, 0.0, 1.0, edge_pinch.hang_yaws(level, 0.0)[0])
+    assert edge_pinch.pivot_load(hanging, centre) == pytest.approx(0.0, abs=1e-6)  # it hangs in line
+    # the level hand rolled a quarter turn about itself: the fingers close sideways, the book sticks out level
+    # in a vertical plane and its whole weight turns it about the pinch
+    m = level.to_transformation_matrix()[:3, :3]
+    rolled = m @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    twisted = sapien.Pose(level.p, _quat_from_matrix(rolled))
+    assert edge_pinch.pivot_load(twisted, centre) == pytest.approx(1.0, abs=1e-6)
+    half = sapien.Pose(level.p, _quat_from_matrix(m @ np.array([[1.0, 0.0, 0.0], [0.0, 0.7071, -0.7071],
+                                                                [0.0, 0.7071, 0.7071]])))
+    assert 0.6 < edge_pinch.pivot_load(half, centre) < 0.8
 
 
 def test_another_object_in_the_drags_way_is_noticed():
