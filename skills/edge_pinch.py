@@ -46,6 +46,8 @@ PUT_OVER = 0.05  # metres of the held object's near edge left past the receptacl
 PUT_ALONG = (0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in front of the shoulder
 ON_TOP = 0.02  # metres inside the furniture's footprint the put-down object's sides stay
 WITHDRAW = 0.03  # metres past the object's edge the finger tips withdraw to before the hand rises
+LOW_TOP = 0.55  # metres: an object lying lower whose edge the level hand does not reach is pinched with ...
+TORSO_LOW = 0.1  # ... the torso this high (robot.TORSO_UP: 0.37)
 SLIDE_CLEAR = 0.03  # metres past its support's edge a pinched object is slid off where it was not lifted
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
 

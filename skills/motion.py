@@ -20,7 +20,7 @@ import sapien
 
 from skills.approach import local_extents
 from skills.planning_urdf import prepared_urdf
-from skills.robot import ARM_JOINTS, Robot, unwrap_like
+from skills.robot import ARM_JOINTS, TORSO_UP, Robot, unwrap_like
 from worlds import catalog
 
 _SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
@@ -80,9 +80,11 @@ def receptacle_boxes(spec) -> list[tuple[str, list[float], sapien.Pose]]:
 class ArmPlanner:
     """mplib planning for one World: obstacles from the spec plus the objects' current poses."""
 
-    def __init__(self, robot: Robot, cache_dir: str | None = None):
+    def __init__(self, robot: Robot, cache_dir: str | None = None, torso: float = TORSO_UP):
+        """`torso`: the torso height its plans are for (`Robot.raise_torso` must have brought it there)."""
         self.robot = robot
-        self.urdf = str(prepared_urdf(cache_dir))
+        self.torso = torso
+        self.urdf = str(prepared_urdf(cache_dir, torso=torso))
         t0 = time.perf_counter()
         self.planner = _planner(self.urdf)
         self.build_s = time.perf_counter() - t0

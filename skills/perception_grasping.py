@@ -71,7 +71,17 @@ from skills.grasping import (
 from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, back_straight
-from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, GRIPPER_OPEN, LOOK_ARM, Attachment, Robot, robot_for, unwrap_like
+from skills.robot import (
+    GRIPPER_CLOSED,
+    GRIPPER_FIRM,
+    GRIPPER_OPEN,
+    LOOK_ARM,
+    TORSO_UP,
+    Attachment,
+    Robot,
+    robot_for,
+    unwrap_like,
+)
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
@@ -502,13 +512,29 @@ class PerceptionGrasper:
         if not cands:
             detail["reason"] = "the object does not overhang the edge far enough to be pinched"
             return SkillResult(False, detail["reason"], detail)
-        info["backed_m"] = round(back_into_reach(robot, planner, cands), 3)
+        backed, reached = back_into_reach(robot, planner, cands)
+        info["backed_m"] = round(backed, 3)
         hold = EdgeHold(g, seen.cloud)
         lo, hi = seen.cloud.min(0), seen.cloud.max(0)
         lo[2] = g.bottom
         guard = ("pinched", list(hi - lo + 0.02), sapien.Pose((lo + hi) / 2))
-        return attempt_grasps(robot, planner, cands, detail, hold, self.planning_time, GRIPPER_FIRM, hold.carry,
-                              guard)
+        if reached or g.bottom > edge_pinch.LOW_TOP:
+            return attempt_grasps(robot, planner, cands, detail, hold, self.planning_time, GRIPPER_FIRM,
+                                  hold.carry, guard)
+        # a low top's edge (a 0.45 m coffee table) is out of the level hand's reach with the torso up
+        back_to_carry(robot, planner, self.planning_time)
+        robot.raise_torso(edge_pinch.TORSO_LOW)
+        low = ArmPlanner(robot, self.cache_dir, torso=edge_pinch.TORSO_LOW)
+        self._scene_around(world, low, seen, (g.x, g.y), detail)
+        backed, _ = back_into_reach(robot, low, cands)
+        info["torso_low"] = {"backed_m": round(backed, 3)}
+        got = attempt_grasps(robot, low, cands, detail, hold, self.planning_time, GRIPPER_FIRM,
+                             raised_first(hold.carry, planner, hold), guard)
+        if got is None or not got.success:
+            if abs(robot.qpos()[robot.torso_idx] - TORSO_UP) > 0.01:
+                back_to_carry(robot, low, self.planning_time)
+                robot.raise_torso()
+        return got
 
 
 def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_time: float,
@@ -565,9 +591,10 @@ def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> list[np.ndarray
     return chain
 
 
-def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> float:
+def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> tuple[float, bool]:
     """Back the base off, a step at a time (edge_pinch.BACK_STEPS), until the arm reaches some pinch and its
-    pre-grasp: a level hand just in front of the stand-off is too close to the shoulder. Returns metres backed."""
+    pre-grasp: a level hand just in front of the stand-off is too close to the shoulder. Returns metres backed,
+    and whether one was reached."""
     backed = 0.0
     for step in edge_pinch.BACK_STEPS:
         if step:
@@ -575,8 +602,19 @@ def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidat
         for c in cands[:MAX_CANDIDATES]:
             pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
             if planner.ik(c.pose) is not None and planner.ik(pre) is not None:
-                return backed
-    return backed
+                return backed, True
+    return backed, False
+
+
+def raised_first(carry, up: ArmPlanner, hold):
+    """`carry` (attempt_grasps's) for an object pinched with the torso down: the torso up first, the object
+    lifted off its support rising with the hand, then `carry` with the torso-up planner `up`, which carries
+    the held box too."""
+    def run(robot: Robot, _low: ArmPlanner, planning_time: float) -> str:
+        robot.raise_torso()
+        up.attach_box(*hold.carry_box(robot))
+        return carry(robot, up, planning_time)
+    return run
 
 
 class EdgeHold(SeenHold):

@@ -4,8 +4,9 @@ Why a prepared copy (measured pitfalls, /work/shared/NOTES.md): mplib 0.1.1 plan
 the URDF and loads collision meshes as given. ManiSkill's fetch.urdf has the base as three virtual joints
 (x, y, yaw) and a prismatic torso, which must not be planned; continuous joints, which mplib's sampler
 mishandles; and concave collision STLs. So the copy:
-- freezes the base joints, the torso (at `robot.TORSO_UP`) and the head joints as `fixed`; the planner's
-  base pose is set from `base_link` before each plan instead;
+- freezes the base joints, the torso (at `robot.TORSO_UP`, or another height asked for: a low table's edge is
+  pinched with the torso down) and the head joints as `fixed`; the planner's base pose is set from
+  `base_link` before each plan instead;
 - turns continuous joints into revolute ones with limits of +-pi (callers unwrap angles, see
   `robot.unwrap_like`);
 - replaces each collision mesh with its convex hull (trimesh), written next to the URDF (relative paths,
@@ -36,13 +37,18 @@ FROZEN = {"root_x_axis_joint": 0.0, "root_y_axis_joint": 0.0, "root_z_rotation_j
 URDF_NAME = "fetch_planning.urdf"
 
 
+def frozen(torso: float = TORSO_UP) -> dict[str, float]:
+    """The joints the planning URDF fixes, with the torso at `torso` metres."""
+    return {**FROZEN, "torso_lift_joint": float(torso)}
+
+
 def default_cache_dir() -> Path:
     return Path(os.environ.get("FETCHCARRY_CACHE", Path.home() / ".cache" / "fetchcarry")) / "mplib"
 
 
-def cache_key(urdf: Path) -> str:
+def cache_key(urdf: Path, torso: float = TORSO_UP) -> str:
     h = hashlib.sha256()
-    h.update(f"v{PREPARATION_VERSION} {sorted(FROZEN.items())}".encode())
+    h.update(f"v{PREPARATION_VERSION} {sorted(frozen(torso).items())}".encode())
     h.update(urdf.read_bytes())
     srdf = urdf.with_suffix(".srdf")
     if srdf.is_file():
@@ -50,17 +56,18 @@ def cache_key(urdf: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def prepared_urdf(cache_dir: str | Path | None = None, urdf: Path | None = None) -> Path:
-    """Path of the prepared URDF (its SRDF lies beside it), building it if the cache lacks it."""
+def prepared_urdf(cache_dir: str | Path | None = None, urdf: Path | None = None, torso: float = TORSO_UP) -> Path:
+    """Path of the prepared URDF (its SRDF lies beside it) with the torso frozen at `torso`, building it if
+    the cache lacks it."""
     urdf = urdf or source_urdf()
     root = Path(cache_dir) if cache_dir else default_cache_dir()
-    final = root / f"fetch-{cache_key(urdf)}"
+    final = root / f"fetch-{cache_key(urdf, torso)}"
     if (final / URDF_NAME).is_file():
         return final / URDF_NAME
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".fetch-", dir=root))
     try:
-        _prepare(urdf, tmp)
+        _prepare(urdf, tmp, frozen(torso))
         try:
             os.rename(tmp, final)
         except OSError:  # another process won the race: its folder is as good as ours
@@ -71,7 +78,7 @@ def prepared_urdf(cache_dir: str | Path | None = None, urdf: Path | None = None)
     return final / URDF_NAME
 
 
-def _prepare(urdf: Path, out: Path) -> None:
+def _prepare(urdf: Path, out: Path, fixed: dict[str, float]) -> None:
     import trimesh
 
     tree = ET.parse(urdf)
@@ -98,8 +105,8 @@ def _prepare(urdf: Path, out: Path) -> None:
             mesh.set("filename", f"meshes/{dst.name}")
     for joint in robot.findall("joint"):
         name, kind = joint.get("name"), joint.get("type")
-        if name in FROZEN:
-            value = FROZEN[name]
+        if name in fixed:
+            value = fixed[name]
             if kind == "prismatic" and value:
                 origin = joint.find("origin")
                 axis = [float(v) for v in joint.find("axis").get("xyz").split()]

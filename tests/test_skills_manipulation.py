@@ -40,6 +40,15 @@ def test_planning_urdf_is_prepared_once(tmp_path):
     assert "continuous" not in kinds.values()
     assert first.with_suffix(".srdf").is_file()
     assert [p.name for p in tmp_path.iterdir()] == [first.parent.name]  # no temporary folders left
+    # a planner for the torso down (a low table's edge pinched) has its own copy, the shoulder 0.27 m lower
+    low = prepared_urdf(tmp_path, torso=0.1)
+    assert low != first and low.is_file()
+
+    def torso_z(urdf) -> float:
+        joint = next(j for j in ET.parse(urdf).getroot().findall("joint") if j.get("name") == "torso_lift_joint")
+        return float(joint.find("origin").get("xyz").split()[2])
+
+    assert torso_z(first) - torso_z(low) == pytest.approx(0.37 - 0.1, abs=1e-4)
 
 
 def _oracle_episode(world, navigator, grasper, placer) -> dict:
