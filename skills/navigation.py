@@ -16,7 +16,7 @@ import heapq
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -50,6 +50,8 @@ class DriveParams:
         return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
 
 
+HANGING_TURN = 0.8  # rad/s at most while an object hangs from a pinch on its edge (DriveParams.max_turn: 1.6)
+HANGING_TURN_ACCEL = 2.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0)
 STUCK_STEPS = 25  # control steps a turn may make no progress before it goes the other way round
 TIGHT_RADIUS = 0.30  # metres the grid is grown by where the default one has no path (Fetch's base: 0.28)
 
@@ -184,6 +186,11 @@ class BaseDriver:
 
     def __init__(self, robot: Robot, params: DriveParams):
         self.robot = robot
+        if robot.cache.get("held_geometry", {}).get("edge"):
+            # an object hanging from a pinch on its edge (a book) is kept from turning in its own plane by
+            # the pads' friction alone: its swing as the base turns levered it out (2 of 17 lost on the way)
+            params = replace(params, max_turn=min(params.max_turn, HANGING_TURN),
+                                         turn_accel=min(params.turn_accel, HANGING_TURN_ACCEL))
         self.p = params
         self.v = 0.0
         self.w = 0.0

@@ -417,6 +417,29 @@ class PerceptionPlacer:
 
         poses = edge_pinch.put_down_poses(held, n, e, np.asarray(shoulder), plane.z, free, footprint)
         detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "edge_spots": len(poses)}
+        result = self._edge_spots(world, robot, planner, plane, points, held, detail, poses, size, box_offset,
+                                  footprint)
+        if result is None and poses and plane.z < edge_pinch.LOW_TOP:
+            # a low top (a 0.45 m coffee table): the level hand gets over its edge with the torso down
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
+            robot.raise_torso(edge_pinch.TORSO_LOW)
+            planner = ArmPlanner(robot, self.cache_dir, torso=edge_pinch.TORSO_LOW)
+            detail["torso_low"] = True
+            result = self._edge_spots(world, robot, planner, plane, points, held, detail, poses, size,
+                                      box_offset, footprint)
+        if result is None:
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
+        robot.raise_torso()  # a no-op but after a low top's put-down; the arm is folded in by then
+        if result is not None:
+            return result
+        if not poses:
+            return SkillResult(False, "no free stretch of the surface's edge seen to put it down on", detail)
+        return None
+
+    def _edge_spots(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
+                    detail: dict, poses, size, box_offset, footprint) -> SkillResult | None:
+        """`_edge_put_down` at `poses` (edge_pinch.put_down_poses's) in turn: a SkillResult once the object was
+        let go, None while it is still held (the arm where the last try left it)."""
         if poses:
             xy = tuple(float(v) for v in poses[0][1])
             seen = above_plane_boxes(points, plane, xy, footprint=footprint)
@@ -443,9 +466,6 @@ class PerceptionPlacer:
             if result is not None:
                 detail.update(spot=[round(float(centre[0]), 3), round(float(centre[1]), 3), k])
                 return result
-        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
-        if not poses:
-            return SkillResult(False, "no free stretch of the surface's edge seen to put it down on", detail)
         return None
 
     def _path_above(self, planner: ArmPlanner, release: sapien.Pose, planning_time: float):
