@@ -351,9 +351,10 @@ class PerceptionGrasper:
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in boxes])
 
     def _observe(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
-                 match_distance: float | None = None) -> Observed | SkillResult:
+                 match_distance: float | None = None, moved: str = "the object that slipped") -> Observed | SkillResult:
         """Look at `expected` with the head camera and find the object there (steps 3-4 of the module
-        docstring): its cloud, support and box; a failed SkillResult when none is seen."""
+        docstring): its cloud, support and box; a failed SkillResult when none is seen (`moved` names it in
+        the reason where it is looked for within `match_distance` of where it was)."""
         match = match_distance or self.match_distance
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
@@ -373,7 +374,7 @@ class PerceptionGrasper:
             detail["seen_by_height"] = found is not None
         if found is None:
             detail["reason"] = f"no object seen within {match} m of where the image shows it" if match_distance \
-                is None else f"the object that slipped is not seen within {match} m of where it was"
+                is None else f"{moved} is not seen within {match:.2f} m of where it was"
             return SkillResult(False, detail["reason"], detail)
         pieces = perception.segments(labels, view.points, 3)
         merged, labels = perception.with_its_body(found, view.points, view.normals, labels, pieces)
@@ -453,6 +454,29 @@ class PerceptionGrasper:
             detail["seen"]["round"] = True
         return attempt_grasps(robot, planner, cands, detail, SeenHold(whole, round_), self.planning_time, squeeze)
 
+    def _clear_side(self, world, seen: Observed, support: str, facing: np.ndarray):
+        """The side of the support's footprint (`edge_pinch.facing_edge`'s normal and offset) to drag the seen
+        object out over: the one the robot faces (`facing`) where it is open (`edge_pinch.open_edges`) and
+        nothing seen lies in the drag's way, else the nearest other such side; why none is, as a string."""
+        g = seen.g
+        open_ = edge_pinch.open_edges(world.spec, support, g.bottom, (g.x, g.y))
+        if not open_:
+            return "no side of the furniture is open for the object to overhang"
+        others = [o.points for o in seen.objects
+                  if o.label != seen.found.label and not perception.part_of(o, seen.cloud)]
+        why = ""
+        for n, e in sorted(open_, key=lambda side: not np.allclose(side[0], facing)):
+            slide = edge_pinch.plan_slide(seen.cloud, g.top, n, e)
+            if isinstance(slide, str):
+                why = why or slide
+                continue
+            blocking = edge_pinch.in_the_way(seen.cloud, slide, others)
+            if blocking:
+                why = why or f"{blocking} other object(s) in the way of dragging it out over the edge"
+                continue
+            return n, e
+        return why
+
     def _edge_pinch(self, world, robot: Robot, planner: ArmPlanner, seen: Observed, detail: dict):
         """A flat object too wide for the fingers (skills/edge_pinch.py): dragged out over the edge of its
         support facing the robot (the map's footprint) and seen again, once more where it lagged behind the
@@ -461,13 +485,14 @@ class PerceptionGrasper:
         n, e = edge_pinch.facing_edge(world.spec.receptacle(support).footprint, shoulder_xy(robot))
         info = detail["edge_pinch"] = {"drags_m": []}
         g = seen.g
-        open_ = edge_pinch.open_edges(world.spec, support, g.bottom, (g.x, g.y))
-        if not any(np.allclose(n, m) for m, _ in open_):
-            # the side the robot stands at is walled (a sofa's back): to the nearest open one, and look again
-            if not open_:
-                detail["reason"] = "no side of the furniture is open for the object to overhang"
-                return SkillResult(False, detail["reason"], detail)
-            n, e = open_[0]
+        side = self._clear_side(world, seen, support, n)
+        if isinstance(side, str):
+            detail["reason"] = side
+            return SkillResult(False, side, detail)
+        if not np.allclose(side[0], n):
+            # the side the robot stands at is walled (a sofa's back), or something lies in the way there: to
+            # the nearest side with neither, and look again
+            n, e = side
             back_to_carry(robot, planner, self.planning_time)
             inside = np.array([g.x, g.y]) + n * (e - edge_pinch.WALL_PROBE - float(n @ np.array([g.x, g.y])))
             fail = approach_entity(world, robot, support, (float(inside[0]), float(inside[1])), detail, self.drive)
@@ -502,7 +527,8 @@ class PerceptionGrasper:
             # looked for between where it was and where it was dragged to: it may have lagged behind the fingers
             half = slide.distance / 2
             moved = np.array([g.x + n[0] * half, g.y + n[1] * half, (g.top + g.bottom) / 2])
-            seen = self._observe(world, robot, planner, moved, detail, half + self.match_distance)
+            seen = self._observe(world, robot, planner, moved, detail, half + self.match_distance,
+                                 "the object dragged")
             if isinstance(seen, SkillResult):
                 return seen
             info["overhang_seen_m"] = round(edge_pinch.extent_along(seen.cloud, n)[1] - e, 3)
