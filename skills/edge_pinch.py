@@ -32,11 +32,14 @@ PINCH_DEPTH = 0.025  # metres of the object between the finger pads, in from its
 PINCH_DEEP = 0.045  # ... and at most: as much of the overhang as there is (a book pinched 2.5 cm deep pivoted
 # between the fingers and slid out when the hand turned it back from hanging to level)
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
-DRAGS = 2  # drags at most: where the object lagged behind the fingers, the rest of the way once more
+DRAGS = 3  # drags at most: where the arm got only part of the way, or the object lagged behind the fingers,
+# the rest of the way once more
+DRAG_PART = 0.06  # metres a drag that does not get all the way gets at least (else it is not made)
 DRAG_MIN = 0.015  # metres: a drag this short is not worth it
 DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through
 DRAG_SPEED = 0.3  # rad/s of the joint that moves most while dragging
 CHAIN_JUMP = 0.3  # radians a joint may turn between two of them (more: another branch of the arm)
+CHAIN_HALVINGS = 2  # times a step is halved where the next configuration is further than that
 BACK_STEPS = (0.0, 0.1, 0.1, 0.1)  # metres the base backs off, in turn, until the arm reaches a pinch
 SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and goes back up to
 APPROACH_TURNS = (0.0, 0.35, -0.35, 0.7, -0.7)  # radians from square to the edge that the hand may come in at

@@ -518,14 +518,19 @@ class PerceptionGrasper:
             self._scene_around(world, planner, seen, (g.x, g.y), detail)
             if slide.distance < edge_pinch.DRAG_MIN or k == edge_pinch.DRAGS:
                 break
-            why = drag(robot, planner, slide, self.planning_time, edge_pinch.PRESS * (k + 1))
+            why, dragged = drag(robot, planner, slide, self.planning_time, edge_pinch.PRESS * min(k + 1, 2))
             if why:
                 info["drag"] = why
                 detail["reason"] = f"could not drag it out over the edge ({why})"
                 return SkillResult(False, detail["reason"], detail)
-            info["drags_m"].append(round(slide.distance, 3))
+            info["drags_m"].append(round(dragged, 3))
+            if dragged < slide.distance - 1e-3:
+                # the arm got part of the way: the base backs off by the rest, so the next drag ends as far
+                # from it as this one did
+                info.setdefault("backed_for_rest_m", []).append(round(back_straight(robot, slide.distance
+                                                                                    - dragged), 3))
             # looked for between where it was and where it was dragged to: it may have lagged behind the fingers
-            half = slide.distance / 2
+            half = dragged / 2
             moved = np.array([g.x + n[0] * half, g.y + n[1] * half, (g.top + g.bottom) / 2])
             seen = self._observe(world, robot, planner, moved, detail, half + self.match_distance,
                                  "the object dragged")
@@ -570,27 +575,35 @@ def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_ti
     (approach.TILTS) where it does not get along the whole line so (a coffee table's top is low, a deep
     table's middle far). The line is followed through arm configurations every edge_pinch.DRAG_STEP, each
     found from the one before (a screw motion over the whole drag, or straight moves to the nearest IK
-    solutions, often left the line). Returns "" or why the hand did not get through."""
+    solutions, often left the line); where no tilt gets along the whole line, as far along it as one gets,
+    if that is edge_pinch.DRAG_PART at least (near the body the arm must change its elbow's branch to keep
+    the hand pointing down: the caller backs off and drags the rest). Returns ("" or why the hand did not
+    get through, metres dragged)."""
     d = np.array([slide.direction[0], slide.direction[1], 0.0])
     closing = math.atan2(d[1], d[0]) - math.pi / 2  # across the drag: the fingers' flat sides lead
     tip = slide.press + np.array([0.0, 0.0, edge_pinch.PRESS - press_by])
     steps = max(1, math.ceil(slide.distance / edge_pinch.DRAG_STEP))
     # straight down onto it from SLIDE_ABOVE, then along: a joint-space move down slid it 6 cm on the way
     downs = np.linspace(edge_pinch.SLIDE_ABOVE, 0.0, 4)[:-1]
-    chain = None
+    chain, reached = [], 0
     for tilt in (0.0, *TILTS):
         hand = top_down(0.0, 0.0, 0.0, closing, tilt)
         origin = tip - hand.to_transformation_matrix()[:3, 0] * FINGER_TIP
-        chain = drag_chain(planner, [sapien.Pose(origin + np.array([0.0, 0.0, dz]), hand.q) for dz in downs]
-                           + [sapien.Pose(origin + slide.distance * k / steps * d, hand.q) for k in range(steps + 1)])
-        if chain is not None:
+        poses = [sapien.Pose(origin + np.array([0.0, 0.0, dz]), hand.q) for dz in downs] \
+            + [sapien.Pose(origin + slide.distance * k / steps * d, hand.q) for k in range(steps + 1)]
+        got, n = drag_chain(planner, poses)
+        if n > reached:
+            chain, reached = got, n
+        if n == len(poses):
             break
-    if chain is None:
-        return f"no arm configurations along the whole drag ({planner.last_status})"
+    along = max(0, reached - len(downs) - 1)  # steps along the line the chain got
+    dragged = slide.distance * along / steps
+    if dragged < min(slide.distance, edge_pinch.DRAG_PART) - 1e-6:
+        return f"no arm configurations along the whole drag ({planner.last_status})", 0.0
     robot.set_gripper(GRIPPER_CLOSED, steps=10)
     traj = planner.plan_qpos(chain[0], planning_time=planning_time)
     if traj is None:
-        return f"no path above it: {planner.last_status}"
+        return f"no path above it: {planner.last_status}", 0.0
     robot.follow(traj, settle=15, tol=0.01)
     robot.follow(np.concatenate([planner.segment(a, b, edge_pinch.DRAG_SPEED)
                                  for a, b in zip(chain, chain[1:], strict=False)]), settle=10, tol=0.01)
@@ -599,22 +612,39 @@ def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_ti
     if up is not None:
         robot.follow(up)
     robot.set_gripper(GRIPPER_OPEN, steps=5)
-    return ""
+    return "", dragged
 
 
-def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> list[np.ndarray] | None:
-    """Arm configurations for `poses` in turn, each the IK solution nearest the one before, no joint more than
-    edge_pinch.CHAIN_JUMP from it; None where one is missing."""
+def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> tuple[list[np.ndarray], int]:
+    """Arm configurations for `poses` in turn, each the IK solution nearest the one before (roll joints
+    unwrapped next to it: the planner's solver gives them within +-pi, and a roll near pi came back a full
+    turn away), no joint more than edge_pinch.CHAIN_JUMP from it; where none is that near, the step is halved
+    (up to CHAIN_HALVINGS times: near a singularity the joints move fast for a short way). Returns the
+    configurations and how many of `poses` they reach (all of them, or up to the first one missing)."""
     first = planner.ik(poses[0])
     if first is None:
-        return None
+        return [], 0
     chain = [first]
-    for pose in poses[1:]:
-        found = planner.iks(pose, n_init=4, seed=chain[-1])
-        if not found or float(np.abs(found[0] - chain[-1]).max()) > edge_pinch.CHAIN_JUMP:
-            return None
-        chain.append(found[0])
-    return chain
+    for k, (before, pose) in enumerate(zip(poses, poses[1:], strict=False)):
+        if not _chain_to(planner, chain, before, pose, edge_pinch.CHAIN_HALVINGS):
+            return chain, k + 1
+    return chain, len(poses)
+
+
+def _chain_to(planner: ArmPlanner, chain: list[np.ndarray], before: sapien.Pose, pose: sapien.Pose,
+              halvings: int) -> bool:
+    """Append to `chain` (its last configuration at `before`) configurations reaching `pose`; False if none."""
+    found = [unwrap_like(q, chain[-1]) for q in planner.iks(pose, n_init=4, seed=chain[-1])]
+    best = min(found, key=lambda q: float(np.abs(q - chain[-1]).max()), default=None)
+    if best is not None and float(np.abs(best - chain[-1]).max()) <= edge_pinch.CHAIN_JUMP:
+        chain.append(best)
+        return True
+    if not halvings:
+        return False
+    q = np.asarray(before.q) + np.asarray(pose.q) * (1.0 if float(np.dot(before.q, pose.q)) >= 0 else -1.0)
+    mid = sapien.Pose((np.asarray(before.p) + np.asarray(pose.p)) / 2, q / np.linalg.norm(q))
+    return _chain_to(planner, chain, before, mid, halvings - 1) and _chain_to(planner, chain, mid, pose,
+                                                                              halvings - 1)
 
 
 def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> tuple[float, bool]:

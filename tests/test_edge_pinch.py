@@ -191,3 +191,43 @@ def test_a_sofas_back_and_arms_wall_its_sides_off():
     x0, y0, x1, y1 = table.footprint
     sides = edge_pinch.open_edges(spec, table.id, table.top_height, (x1 - 0.1, (y0 + y1) / 2))
     assert len(sides) == 4 and tuple(sides[0][0]) == (1.0, 0.0)
+
+
+class _ArmAlongX:
+    """A stand-in for the planner's IK (test double): a 7-joint arm whose upperarm roll (joint 2) turns
+    `rate` radians per metre of the hand's x, given back within +-pi as mplib's solver does, and whose
+    shoulder (joint 0) sweeps `sweep` radians at once between x = 0.10 and 0.11, as near a singularity."""
+
+    def __init__(self, rate: float = 8.0, sweep: float = 0.0):
+        self.rate, self.sweep = rate, sweep
+
+    def _q(self, pose) -> np.ndarray:
+        x = float(pose.p[0])
+        q = np.zeros(7)
+        q[2] = math.remainder(self.rate * x + 3.0, 2 * math.pi)
+        q[0] = self.sweep * min(1.0, max(0.0, (x - 0.10) / 0.01))
+        return q
+
+    def ik(self, pose):
+        return self._q(pose)
+
+    def iks(self, pose, n_init=4, seed=None):
+        return [self._q(pose)]
+
+
+def _line(n: int, step: float = 0.03) -> list:
+    return [sapien.Pose([k * step, 0.0, 0.9]) for k in range(n)]
+
+
+def test_the_drags_arm_chain_follows_a_roll_joint_past_a_half_turn_and_halves_steps_near_a_singularity():
+    from skills.perception_grasping import drag_chain
+
+    chain, reached = drag_chain(_ArmAlongX(), _line(8))  # the roll passes pi at x = 0.018
+    assert reached == 8
+    assert np.diff([q[2] for q in chain]) == pytest.approx(0.24)  # no full turn between two configurations
+    # the shoulder swings 0.5 rad over a centimetre: a 3 cm step jumps too far, a quarter step does not
+    chain, reached = drag_chain(_ArmAlongX(rate=1.0, sweep=0.5), _line(8))
+    assert reached == 8 and len(chain) > 8
+    # ... but a swing of 1.5 rad over a centimetre is another branch of the arm: the chain stops before it
+    chain, reached = drag_chain(_ArmAlongX(rate=1.0, sweep=1.5), _line(8))
+    assert reached == 4 and float(chain[-1][0]) == pytest.approx(0.0)
