@@ -34,6 +34,7 @@ PINCH_DEEP = 0.045  # ... and at most: as much of the overhang as there is (a bo
 EDGE_CLEAR = 0.012  # metres between the lower finger's tip and the support's edge
 DRAGS = 3  # drags at most: where the arm got only part of the way, or the object lagged behind the fingers,
 # the rest of the way once more
+DRAGGED_ASIDE = 0.3  # metres beyond the drag's length a dragged object is looked for, if it looks alike
 DRAG_PART = 0.06  # metres a drag that does not get all the way gets at least (else it is not made)
 DRAG_MIN = 0.015  # metres: a drag this short is not worth it
 DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through

@@ -106,6 +106,14 @@ def looks_alike(size: tuple[float, ...], first) -> bool:
                for a, b in zip(sorted(size, reverse=True), sorted(first, reverse=True), strict=True))
 
 
+def flat_like(seg: perception.Segment, first) -> bool:
+    """Whether a seen segment could be the flat object first seen as `first` (height, length, width) after
+    it was dragged: no higher than it was plus a margin, its widest span (a rectangle's diagonal) within
+    a quarter of the first one's."""
+    diagonal = math.hypot(first[1], first[2])
+    return seg.height <= first[0] + 0.015 and abs(seg.extent - diagonal) <= diagonal / 4
+
+
 def tip_clearance(height: float, whole: bool) -> float:
     """How far over the support the finger tips stop in a top-down grasp of a `whole` object `height` high
     (not a neck's, not a rim's: their bottoms are what the tips must stay above): THIN_TIP_CLEAR for a thin
@@ -302,7 +310,8 @@ class PerceptionGrasper:
         xy = (float(expected[0]), float(expected[1]))
         result = None
         for choice in range(STANDOFF_TRIES):
-            if choice and detail.get("edge_pinch", {}).get("drags_m") and "seen" in detail:
+            dragged = bool(choice and detail.get("edge_pinch", {}).get("drags_m"))
+            if dragged and "seen" in detail:
                 # the first stand-off dragged it (a book): it is looked for where it was seen last, not where
                 # the image shows it (4 of 25 books on the benchmark were not seen there again)
                 cx, cy = detail["seen"]["centre"]
@@ -312,7 +321,8 @@ class PerceptionGrasper:
             if fail is not None:
                 result = fail if choice == 0 else None
                 break
-            result = self._at_standoff(world, robot, planner, expected, detail)
+            # a book the first stand-off dragged: only what looks just like it (a remote control lay beside one)
+            result = self._at_standoff(world, robot, planner, expected, detail, flat_alike=dragged)
             for _ in range(RETRIES):
                 if result is not None or "candidate" not in detail:
                     break
@@ -351,10 +361,12 @@ class PerceptionGrasper:
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in boxes])
 
     def _observe(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
-                 match_distance: float | None = None, moved: str = "the object that slipped") -> Observed | SkillResult:
+                 match_distance: float | None = None, moved: str = "the object that slipped",
+                 flat_alike: bool = False) -> Observed | SkillResult:
         """Look at `expected` with the head camera and find the object there (steps 3-4 of the module
         docstring): its cloud, support and box; a failed SkillResult when none is seen (`moved` names it in
-        the reason where it is looked for within `match_distance` of where it was)."""
+        the reason where it is looked for within `match_distance` of where it was; `flat_alike`: only objects
+        as flat and about as long across as it was first seen are taken, `flat_like`)."""
         match = match_distance or self.match_distance
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
@@ -364,6 +376,8 @@ class PerceptionGrasper:
         view = look_at(robot, expected)
         labels = view.labels(self.segmenter)
         objects = view.object_segments(labels)
+        if flat_alike:
+            objects = [o for o in objects if flat_like(o, detail["first_seen"])]
         if match_distance is None and detail.get("expected_on") == "surface":
             found = perception.touched_segment(objects, expected, match)
         else:
@@ -392,6 +406,11 @@ class PerceptionGrasper:
         detail["width"] = round(min(g.width, g.length), 3)
         size = (g.top - g.bottom, g.length, g.width)
         first = detail.setdefault("first_seen", [round(v, 3) for v in size])
+        if flat_alike and not all(abs(a - b) <= max(0.02, 0.25 * b) for a, b in zip(size, first, strict=True)):
+            # taken farther out only if it is the same size every way (a 14 cm remote control beside it is not)
+            detail["reason"] = (f"what is seen there ({size[1]:.2f} x {size[2]:.2f} m) is not the object dragged "
+                                f"({first[1]:.2f} x {first[2]:.2f})")
+            return SkillResult(False, detail["reason"], detail)
         if not looks_alike(size, first):
             # a retry after a slip: the object fell off (to the floor), and what is there now is another one
             detail["reason"] = (f"what is seen there now ({size[0]:.2f} m high, {size[1]:.2f} x {size[2]:.2f} m) is "
@@ -400,8 +419,8 @@ class PerceptionGrasper:
         return Observed(found, objects, pieces, labels, cloud, support_z, g)
 
     def _at_standoff(self, world, robot: Robot, planner: ArmPlanner, expected: np.ndarray, detail: dict,
-                     match_distance: float | None = None):
-        seen = self._observe(world, robot, planner, expected, detail, match_distance)
+                     match_distance: float | None = None, flat_alike: bool = False):
+        seen = self._observe(world, robot, planner, expected, detail, match_distance, flat_alike=flat_alike)
         if isinstance(seen, SkillResult):
             return seen
         found, objects, pieces, labels, cloud, support_z, g = seen
@@ -529,11 +548,21 @@ class PerceptionGrasper:
                 # from it as this one did
                 info.setdefault("backed_for_rest_m", []).append(round(back_straight(robot, slide.distance
                                                                                     - dragged), 3))
-            # looked for between where it was and where it was dragged to: it may have lagged behind the fingers
-            half = dragged / 2
-            moved = np.array([g.x + n[0] * half, g.y + n[1] * half, (g.top + g.bottom) / 2])
-            seen = self._observe(world, robot, planner, moved, detail, half + self.match_distance,
-                                 "the object dragged")
+            # looked for where it was dragged to (the robot stands close: a look between there and where it
+            # was had a book dragged 17 cm half out of the view), then between the two: it may have lagged
+            # behind the fingers
+            for part in (1.0, 0.5):
+                moved = np.array([g.x + n[0] * dragged * part, g.y + n[1] * dragged * part, (g.top + g.bottom) / 2])
+                seen = self._observe(world, robot, planner, moved, detail, dragged * (1 - part) + self.match_distance,
+                                     "the object dragged")
+                if not isinstance(seen, SkillResult):
+                    break
+            if isinstance(seen, SkillResult):
+                # pushed sideways too (a book dragged 24 cm came to rest 25 cm aside): anything that looks like
+                # it, farther out
+                seen = self._observe(world, robot, planner, moved, detail, dragged + edge_pinch.DRAGGED_ASIDE,
+                                     "the object dragged", flat_alike=True)
+                info["looked_aside"] = not isinstance(seen, SkillResult)
             if isinstance(seen, SkillResult):
                 return seen
             info["overhang_seen_m"] = round(edge_pinch.extent_along(seen.cloud, n)[1] - e, 3)

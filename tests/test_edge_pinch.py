@@ -231,3 +231,18 @@ def test_the_drags_arm_chain_follows_a_roll_joint_past_a_half_turn_and_halves_st
     # ... but a swing of 1.5 rad over a centimetre is another branch of the arm: the chain stops before it
     chain, reached = drag_chain(_ArmAlongX(rate=1.0, sweep=1.5), _line(8))
     assert reached == 4 and float(chain[-1][0]) == pytest.approx(0.0)
+
+
+def test_a_dragged_book_looked_for_farther_out_is_told_from_a_remote_control_beside_it():
+    from skills.perception import Segment
+    from skills.perception_grasping import flat_like
+
+    def seg(length: float, width: float, thick: float) -> Segment:
+        top = _book(0.0, 0.0, length, width, bottom=0.8, thick=thick)
+        pts = np.vstack([top, top - [0.0, 0.0, thick]])
+        return Segment(1, len(pts), pts, pts.mean(0), (0.0, 0.0))
+
+    first = (0.035, 0.231, 0.163)  # height, length, width as first seen
+    assert flat_like(seg(0.23, 0.16, 0.035), first)
+    assert not flat_like(seg(0.14, 0.05, 0.022), first)  # a remote control: too short across
+    assert not flat_like(seg(0.23, 0.16, 0.09), first)  # a box that size but standing higher
