@@ -15,9 +15,10 @@ class _Base:
 
     control_freq = 20.0
 
-    def __init__(self):
+    def __init__(self, held: dict | None = None):
         self.x = self.y = self.yaw = 0.0
         self.commands: list[tuple[float, float]] = []
+        self.cache = {"held_geometry": held} if held is not None else {}
 
     def base_pose(self) -> Pose2D:
         return Pose2D(self.x, self.y, self.yaw)
@@ -45,6 +46,22 @@ def test_a_turn_ramps_its_rate_up_and_down_and_ends_on_target(turn):
     assert max(abs(b - a) for a, b in zip(rates, rates[1:], strict=False)) <= step + 1e-9
     assert max(abs(w) for w in rates) > 0.5 * params.max_turn  # it does turn at speed in between
     assert abs(math.remainder(base.yaw - turn, 2 * math.pi)) < 3 * params.yaw_tol
+
+
+def test_a_book_hanging_from_its_edge_is_turned_at_half_rate():
+    from skills.navigation import HANGING_TURN, HANGING_TURN_ACCEL
+
+    base = _Base(held={"edge": True})
+    driver = BaseDriver(base, DriveParams())
+    driver.turn_to(math.pi / 2, budget=400)
+    driver.stop()
+    rates = [0.0] + [w for _, w in base.commands] + [0.0]
+    assert max(abs(w) for w in rates) == pytest.approx(HANGING_TURN, abs=1e-9)
+    assert max(abs(b - a) for a, b in zip(rates, rates[1:], strict=False)) <= HANGING_TURN_ACCEL / 20.0 + 1e-9
+    assert abs(base.yaw - math.pi / 2) < 0.1
+    held_otherwise = _Base(held={"edge": False})
+    BaseDriver(held_otherwise, DriveParams()).turn_to(math.pi / 2, budget=400)
+    assert max(abs(w) for _, w in held_otherwise.commands) > HANGING_TURN + 0.1
 
 
 def test_a_drive_ramps_speed_and_turn_rate_along_a_path():
