@@ -213,6 +213,15 @@ def pivot_load(hand: sapien.Pose, centre_in_hand: np.ndarray) -> float:
     return abs(float(np.cross(c / n, [0.0, 0.0, -1.0]) @ r[:, 1]))
 
 
+def worst_pivot_load(fk, start: np.ndarray, goal: np.ndarray, centre_in_hand, samples: int = 12) -> float:
+    """The largest `pivot_load` along the straight joint-space move from arm configuration `start` to `goal`
+    (`fk`: configuration -> gripper_link pose; `goal` unwrapped next to `start` as the move goes)."""
+    from skills.robot import unwrap_like
+
+    goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
+    return max(pivot_load(fk(start + (goal - start) * t), centre_in_hand) for t in np.linspace(0.0, 1.0, samples))
+
+
 def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:
     """Closing directions (`approach.top_down`'s) for carrying an object pinched by the level hand at `tcp`
     hanging from the hand pointing down: the hand pitched down about its own side axis first (the object

@@ -722,12 +722,6 @@ class EdgeHold(SeenHold):
         (sliding a book over its top is how it got to the edge). Returns metres backed."""
         return back_straight(robot, self.hand["depth"] + edge_pinch.SLIDE_CLEAR, BACK_SPEED)
 
-    def worst_load(self, planner: ArmPlanner, start: np.ndarray, goal: np.ndarray, samples: int = 12) -> float:
-        """The largest `edge_pinch.pivot_load` along the straight joint-space move from `start` to `goal`."""
-        goal = unwrap_like(np.asarray(goal, dtype=np.float64), start)
-        return max(edge_pinch.pivot_load(planner.fk(start + (goal - start) * t), self.offset.p)
-                   for t in np.linspace(0.0, 1.0, samples))
-
     def carry(self, robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
         """Turned to hang from the hand pointing down (`edge_pinch.hang_yaws`), at one of the hand-down carry
         spots: a level hand near the body is out of Fetch's reach, and one held far out would sweep the
@@ -742,7 +736,7 @@ class EdgeHold(SeenHold):
         # straight joint-space moves first: a planned path's detours swing the object round on its pinch; of
         # those, the ones on which the hand's twist levers it least about the pinch first
         here = robot.arm_qpos()
-        loads = [self.worst_load(planner, here, q) for q in goals]
+        loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]
         held["pivot_load"] = round(min(loads), 2) if loads else None
         ranked = [q for _, q in sorted(zip(loads, range(len(goals)), strict=True))]
         for rrt in (False, True):

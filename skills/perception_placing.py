@@ -457,7 +457,7 @@ class PerceptionPlacer:
                     break
             detail["backed_clear_m"] = round(backed, 3)
         for k, (release, centre) in enumerate(poses[:SPOTS]):
-            traj = level_above(planner, release)
+            traj = level_above(planner, release, held)
             if traj is None:
                 detail["reason"] = f"no straight move above a free stretch of the edge ({planner.last_status})"
                 continue
@@ -541,16 +541,22 @@ def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):
     return None
 
 
-def level_above(planner: ArmPlanner, release: sapien.Pose) -> np.ndarray | None:
+def level_above(planner: ArmPlanner, release: sapien.Pose, held: dict) -> np.ndarray | None:
     """A straight, slow joint-space move from the hanging carry to the level hand above `release`
     (edge_pinch.LEVEL_RISES over it, the highest first): the object turns from hanging to level on the way,
     its weight levering on the pinch more and more, and a planned path's detours swung a book out of the
-    fingers. None when no such move is free."""
+    fingers; of a rise's free moves, the one whose hand twists least about the pinch
+    (`edge_pinch.worst_pivot_load`, as for the carry: a book fell to the floor on the way). None when no such
+    move is free."""
+    here = planner.robot.arm_qpos()
+    centre = held.get("in_hand")
     for rise in edge_pinch.LEVEL_RISES:
-        for q in planner.iks(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q))[:4]:
-            path = planner.straight(q, use_attach=True, speed=CARRY_SPEED)
-            if path is not None:
-                return path
+        free = [(q, path) for q in planner.iks(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q))[:4]
+                if (path := planner.straight(q, use_attach=True, speed=CARRY_SPEED)) is not None]
+        if free:
+            if centre is None:
+                return free[0][1]
+            return min(free, key=lambda f: edge_pinch.worst_pivot_load(planner.fk, here, f[0], centre))[1]
     return None
 
 

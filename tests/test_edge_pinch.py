@@ -134,6 +134,25 @@ def test_a_pinched_book_is_levered_round_between_the_pads_only_when_the_hand_twi
     assert 0.6 < edge_pinch.pivot_load(half, centre) < 0.8
 
 
+def test_the_worst_twist_along_a_move_is_found_between_its_ends():
+    level = edge_pinch.level_pinch(0.0, 0.0, 1.0, math.pi / 2, up=True)
+    m = level.to_transformation_matrix()[:3, :3]
+
+    def fk(q):  # the hand rolled about its own pointing axis by q[0] and back by q[1]
+        a = float(q[0] - q[1])
+        roll = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
+        return sapien.Pose(level.p, _quat_from_matrix(m @ roll))
+
+    centre = np.array([0.15, 0.0, 0.0])
+    start, cancelling = np.zeros(7), np.zeros(7)
+    cancelling[0] = cancelling[1] = math.pi / 2  # two joints that turn together and cancel: no roll
+    assert edge_pinch.worst_pivot_load(fk, start, start, centre) == pytest.approx(0.0, abs=1e-6)
+    goal = np.zeros(7)
+    goal[0] = math.pi / 2
+    assert edge_pinch.worst_pivot_load(fk, start, goal, centre) == pytest.approx(1.0, abs=1e-6)
+    assert edge_pinch.worst_pivot_load(fk, start, cancelling, centre) == pytest.approx(0.0, abs=1e-6)
+
+
 def test_another_object_in_the_drags_way_is_noticed():
     n = np.array([0.0, -1.0])
     cloud = _book(0.6, 0.3, 0.23, 0.16, yaw=math.pi / 2)
