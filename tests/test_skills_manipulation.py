@@ -547,10 +547,12 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
     assert target is not None and receptacle is not None
     # The random IK starts (one stream for the process: what ran before changes them) and RRT (unseeded,
     # wall-time budgets) make each run's motions differ a little (in CI after the other tests: a slip), and
-    # the edge pinch is not a sure thing (28 % of the benchmark's books): three tries, one must do all of it
-    # (with the pinch broken, by a press that does not hold the book, none does).
+    # the edge pinch is not a sure thing (about 0.6 of the benchmark's books are grasped, and about that share
+    # put down: in CI one try in three fell off the edge where it was put down, one found no straight move over
+    # the top): five tries, one must do all of it (with the pinch broken, by a press that does not hold the
+    # book, none does).
     failures = []
-    for _ in range(3):
+    for _ in range(5):
         world = skills_loader.load_spec(spec)
         ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
                          book.id, dest.id)
