@@ -83,7 +83,6 @@ class ArmPlanner:
     def __init__(self, robot: Robot, cache_dir: str | None = None, torso: float = TORSO_UP):
         """`torso`: the torso height its plans are for (`Robot.raise_torso` must have brought it there)."""
         self.robot = robot
-        self.torso = torso
         self.urdf = str(prepared_urdf(cache_dir, torso=torso))
         t0 = time.perf_counter()
         self.planner = _planner(self.urdf)

@@ -190,7 +190,7 @@ class BaseDriver:
             # an object hanging from a pinch on its edge (a book) is kept from turning in its own plane by
             # the pads' friction alone: its swing as the base turns levered it out (2 of 17 lost on the way)
             params = replace(params, max_turn=min(params.max_turn, HANGING_TURN),
-                                         turn_accel=min(params.turn_accel, HANGING_TURN_ACCEL))
+                             turn_accel=min(params.turn_accel, HANGING_TURN_ACCEL))
         self.p = params
         self.v = 0.0
         self.w = 0.0
