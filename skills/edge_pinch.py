@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix
+from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix, top_down
 
 PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
 OVERHANG = 0.06  # metres of the object slid out past the edge, at most
@@ -46,14 +46,20 @@ SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and 
 APPROACH_TURNS = (0.0, 0.35, -0.35, 0.7, -0.7)  # radians from square to the edge that the hand may come in at
 EDGE_BAND = 0.012  # metres in from the object's near edge whose points say where that edge runs
 LEVEL_RISES = (0.15, 0.1, 0.06)  # metres above the release pose the hand is brought level at (the highest found)
+LEVEL_CLEAR = 0.03  # metres the hanging object's bottom stays over the top where the hand turns it level
 PUT_OVER = 0.05  # metres of the held object's near edge left past the receptacle's edge when it is put down
-PUT_ALONG = (0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in front of the shoulder
+PUT_OVER_MORE = 0.075  # ... or this much, where nothing is free with less
+PUT_ALONG = (0.0, 0.05, -0.05, 0.1, -0.1, 0.15, -0.15, 0.2, -0.2, 0.3, -0.3)  # metres along the edge from in
+# front of the shoulder
 ON_TOP = 0.02  # metres inside the furniture's footprint the put-down object's sides stay
 WITHDRAW = 0.03  # metres past the object's edge the finger tips withdraw to before the hand rises
 LOW_TOP = 0.55  # metres: an object lying lower whose edge the level hand does not reach is pinched with ...
 TORSO_LOW = 0.1  # ... the torso this high (robot.TORSO_UP: 0.37)
 SLIDE_CLEAR = 0.03  # metres past its support's edge a pinched object is slid off where it was not lifted
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
+HANG_DROP = 0.01  # metres the hanging object's lowest point is over the surface at the hanging release pose
+HANG_LEAN = 0.35  # radians the hand leans there, so that the object let go falls the chosen way (a 23 cm book
+# standing on a 3.5 cm edge tips past 9 degrees)
 
 
 def facing_edge(footprint, toward) -> tuple[np.ndarray, float]:
@@ -236,14 +242,23 @@ def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:
     return turns
 
 
+def level_rises(held: dict) -> tuple[float, ...]:
+    """How high above the release pose the hand turning the object from hanging to level may end, in the
+    order tried: first so high that the hanging object clears the top all the way (its depth hangs below
+    the hand: turned level lower down, it swept the top it was to go on), then the lower LEVEL_RISES where
+    the arm gets no higher (a swing that meets nothing on the way there is still free)."""
+    return (round(held["depth"] + LEVEL_CLEAR, 3), *LEVEL_RISES)
+
+
 def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: np.ndarray, surface_z: float,
                    free, footprint) -> list[tuple[sapien.Pose, np.ndarray]]:
     """Release poses for an object held by its edge (`held_edge`'s geometry) on a surface at `surface_z` whose
     edge facing the robot lies at `edge` along `direction`: the hand square to that edge, the object's near
-    edge PUT_OVER past it, at PUT_ALONG offsets along it from `along_from` (the shoulder); only those where
-    the object's footprint lies within the furniture's (`footprint`, the map's, ON_TOP inside) but for
-    that edge, and `free(centre_xy, depth, span, yaw)` says nothing stands there. Each with the object's
-    centre."""
+    edge PUT_OVER past it (or PUT_OVER_MORE, its centre still COM_MARGIN inside: a thin object near the edge
+    then keeps clear), at PUT_ALONG offsets along it from `along_from` (the shoulder), each brought within the
+    furniture's footprint (`footprint`, the map's, ON_TOP inside; one that was already tried is not repeated:
+    a small nightstand's side holds only one or two); only those where `free(centre_xy, depth, span, yaw)`
+    says nothing stands there. Each with the object's centre."""
     yaw = math.atan2(-direction[1], -direction[0])
     gx = -direction
     across = np.array([-gx[1], gx[0]])
@@ -251,21 +266,44 @@ def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: n
     a0 = float(np.asarray(along_from[:2]) @ across)
     x0, y0, x1, y1 = footprint
     corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    a_lo, a_hi = float((corners @ across).min()), float((corners @ across).max())
+    lo = float((corners @ across).min()) + ON_TOP + held["span"] / 2
+    hi = float((corners @ across).max()) - ON_TOP - held["span"] / 2
     back = float((corners @ gx).max())  # the far side, along the way the hand points
-    out = []
-    for off in PUT_ALONG:
-        near_edge = direction * (edge + PUT_OVER) + across * (a0 + off)
-        origin = near_edge - gx * held["edge_in"] - across * held["across_mid"]
-        centre = near_edge + gx * held["depth"] / 2
-        a = float(centre @ across)
-        if a - held["span"] / 2 < a_lo + ON_TOP or a + held["span"] / 2 > a_hi - ON_TOP \
-                or float(centre @ gx) + held["depth"] / 2 > back - ON_TOP:
+    overs = [PUT_OVER] + ([PUT_OVER_MORE] if held["depth"] / 2 - PUT_OVER_MORE >= COM_MARGIN else [])
+    out: list[tuple[sapien.Pose, np.ndarray]] = []
+    tried: list[float] = []
+    for a in (min(max(a0 + off, lo), hi) for off in PUT_ALONG):
+        if lo > hi or any(abs(a - b) < 0.02 for b in tried):
             continue
-        if not free(centre, held["depth"], held["span"], yaw):
-            continue
-        out.append((level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True)), centre))
+        tried.append(a)
+        for over in overs:
+            near_edge = direction * (edge + over) + across * a
+            centre = near_edge + gx * held["depth"] / 2
+            if float(centre @ gx) + held["depth"] / 2 > back - ON_TOP or not free(centre, held["depth"],
+                                                                                  held["span"], yaw):
+                continue
+            origin = near_edge - gx * held["edge_in"] - across * held["across_mid"]
+            out.append((level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True)), centre))
+            break
     return out
+
+
+def hanging_release(size, box_offset: sapien.Pose, spot_xy, surface_z: float, closing_yaw: float,
+                    roll: float = 0.0) -> sapien.Pose:
+    """gripper_link pointing down, the fingers closing along `closing_yaw` (and leaning `roll` towards it:
+    `approach.top_down`'s), that puts the middle of the lower edge of the object hanging from it (the box of
+    `size` at `box_offset` from the hand) over `spot_xy`, HANG_DROP above `surface_z`: where no level put-down
+    over the surface's edge is found, the hanging object is set down on its lower edge and let go. Leaning so,
+    its top is on the far side of that edge from `closing_yaw`, and it falls flat that way (its faces' normal
+    is the way the fingers close)."""
+    box = top_down(0.0, 0.0, 0.0, closing_yaw, roll=roll) * box_offset
+    m = box.to_transformation_matrix()
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    corners = (signs * np.asarray(size) / 2) @ m[:3, :3].T + m[:3, 3]
+    low = float(corners[:, 2].min())
+    edge = corners[corners[:, 2] < low + 0.01, :2].mean(0)
+    return top_down(float(spot_xy[0] - edge[0]), float(spot_xy[1] - edge[1]), surface_z - low + HANG_DROP,
+                    closing_yaw, roll=roll)
 
 
 def footprint_free(points: np.ndarray, plane_z: float, centre, depth: float, span: float, yaw: float,

@@ -38,6 +38,10 @@ SHORT_STRAY = 0.03
 RRT_RETRY = 2.0  # a failed RRTConnect is tried once more with this many times its time budget
 RRT_RANGE = 0.1  # RRTConnect's step (rad), mplib's default
 ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
+# The links that hold the held box, or touch it where the hand closed on it: left out of its collision checks
+HAND_LINKS = frozenset({"gripper_link", "l_gripper_finger_link", "r_gripper_finger_link", "wrist_roll_link"})
+HELD_SHRINK = 0.005  # metres off each side of the held box in its own collision checks (the seen box's error)
+HELD_SCREW_CHECKS = 16  # control steps of a screw motion the held box is checked at (the end and middles first)
 
 
 @cache
@@ -141,6 +145,35 @@ class ArmPlanner:
         link = self.planner.link_name_2_idx["gripper_link"]
         self.held_box = (np.asarray(size, dtype=np.float64), offset)
         self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
+
+    def held_hits(self, arm_q: np.ndarray) -> set[str]:
+        """What the held box (`attach_box`) touches with the arm at configuration `arm_q`: the scene's
+        obstacles and the robot's links but the hand's (HAND_LINKS), by name; the planning world left there.
+        Why: mplib's attached box takes part in none of its collision checks (`collide`, `collide_full`, the
+        RRT's), so a carried book was swung into the table it came off and into the robot's shoulder."""
+        if self.held_box is None:
+            return set()
+        from mplib.pymp.collision_detection import fcl
+
+        size, offset = self.held_box
+        box = fcl_box(np.maximum(size - 2 * HELD_SHRINK, 0.005), self.fk(arm_q) * offset)
+        request = fcl.CollisionRequest()
+        world = self.planner.planning_world
+        world.set_qpos_all(np.asarray(arm_q, dtype=np.float64))  # the links' collision shapes posed there
+        model = self.planner.robot.get_fcl_model()
+        pairs = [*zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True),
+                 *((n, o) for n, o in zip(model.get_collision_link_names(), model.get_collision_objects(),
+                                          strict=True) if n not in HAND_LINKS)]
+        return {n for n, o in pairs if fcl.collide(box, o, request).is_collision()}
+
+    def held_check(self, start: np.ndarray):
+        """For a move from arm configuration `start` with the held box: configuration -> what the box touches
+        there that it did not touch at `start` (it rests on, or stands in, what it was just taken off: the box is
+        the seen one). None when nothing is held."""
+        if self.held_box is None:
+            return None
+        already = self.held_hits(start)
+        return lambda q: self.held_hits(q) - already
 
     def _posed(self) -> np.ndarray:
         """Put the planner's robot where the real one is (base and joints); its full configuration."""
@@ -314,6 +347,12 @@ class ArmPlanner:
         if miss > SCREW_TOL:
             self.last_status = f"screw plan ends {miss:.3f} m off"
             return None
+        held = self.held_check(full[self.planner.move_group_joint_indices]) if use_attach else None
+        if held is not None:
+            for k in bisection_order(len(path))[:HELD_SCREW_CHECKS]:
+                if touched := held(path[k]):
+                    self.last_status = f"screw plan: the held object touches {sorted(touched)[:3]}"
+                    return None
         return path
 
     def strays(self, path: np.ndarray, pose: sapien.Pose, samples: int = 8) -> float:
@@ -370,11 +409,16 @@ class ArmPlanner:
         world = self.planner.planning_world
         world.set_use_attach(use_attach)
         t0 = time.perf_counter()
+        held = self.held_check(start) if use_attach else None
         try:
             for t in np.linspace(0.0, 1.0, max(2, int(span / check_every) + 1))[1:]:
-                world.set_qpos_all(start + (goal - start) * t)
+                q = start + (goal - start) * t
+                world.set_qpos_all(q)
                 if world.collide_full():
                     self.last_status = "straight path collides"
+                    return None
+                if held is not None and (touched := held(q)):
+                    self.last_status = f"straight path: the held object touches {sorted(touched)[:3]}"
                     return None
         finally:
             world.set_use_attach(False)
@@ -408,6 +452,10 @@ class ArmPlanner:
         idx = self.planner.move_group_joint_indices
         goal = np.asarray(goal, dtype=np.float64)
         world = self.planner.planning_world
+        held = self.held_check(full[idx]) if use_attach else None
+        if held is not None and (touched := held(goal)):
+            self.last_status = f"the held object touches {sorted(touched)[:3]} at the goal"
+            return None
         world.set_use_point_cloud(False)
         world.set_use_attach(use_attach)
         self.planner.robot.set_qpos(full, True)
@@ -420,7 +468,7 @@ class ArmPlanner:
                 self.last_status = "Success" if status == "Exact solution" else f"RRT Failed. {status}"
                 if status == "Exact solution":
                     t0 = time.perf_counter()
-                    path = self.shortcut(np.asarray(path))
+                    path = self.shortcut(np.asarray(path), held)
                     self.plan_s += time.perf_counter() - t0
                     if path is not None:
                         return path
@@ -430,13 +478,14 @@ class ArmPlanner:
             world.set_use_attach(False)
             self._sync()
 
-    def shortcut(self, waypoints: np.ndarray) -> np.ndarray | None:
+    def shortcut(self, waypoints: np.ndarray, held=None) -> np.ndarray | None:
         """The control steps of straight segments (`segment`) through `waypoints` (first the start), where
         every run of waypoints that one segment can skip is skipped: from each kept waypoint, to the farthest
         one whose segment is collision-free at each of its control steps. The steps are what was checked (a
         spline through the kept points, as a time parametrisation fits one, bulges off the segments: mplib's
         own paths touched an obstacle at up to 7 control steps in such a test). None when an edge of the
-        RRT's own path collides at a control step (OMPL checks its edges more coarsely). The planning world
+        RRT's own path collides at a control step (OMPL checks its edges more coarsely), or the held box
+        touches something there (`held`: `held_check`'s; OMPL does not check it at all). The planning world
         must hold what the path was planned in."""
         world = self.planner.planning_world
 
@@ -444,7 +493,7 @@ class ArmPlanner:
             steps = self.segment(a, b)
             for k in bisection_order(len(steps)):  # every step, the middle ones first: a blocked segment
                 world.set_qpos_all(steps[k])      # is mostly blocked in its middle, found in a few checks
-                if world.collide():
+                if world.collide() or (held is not None and held(steps[k])):
                     return None
             return steps
 

@@ -82,6 +82,7 @@ SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the sur
 FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
+EDGE_SPARE_RISES = (0.02,)  # metres above the release pose an object held by its edge may be let go from
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 
@@ -411,6 +412,7 @@ class PerceptionPlacer:
         footprint = world.spec.receptacle(rec_id).footprint
         shoulder = shoulder_xy(robot)
         n, e = edge_pinch.facing_edge(footprint, shoulder)
+        up = planner
 
         def free(centre, depth: float, span: float, yaw: float) -> bool:
             return edge_pinch.footprint_free(points, plane.z, centre, depth, span, yaw)
@@ -432,8 +434,54 @@ class PerceptionPlacer:
         robot.raise_torso()  # a no-op but after a low top's put-down; the arm is folded in by then
         if result is not None:
             return result
-        if not poses:
-            return SkillResult(False, "no free stretch of the surface's edge seen to put it down on", detail)
+        level_why = detail.get("reason", "no free stretch of the surface's edge seen to put it down on")
+        detail["level_put_down"] = level_why
+        result = self._hanging_put_down(world, robot, up, plane, points, held, detail, footprint, size, box_offset)
+        if result is not None:
+            return result
+        detail["reason"] = f"{level_why}; hanging: {detail.get('reason', 'no free spot for it to fall on')}"
+        return None
+
+    def _hanging_put_down(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
+                          detail: dict, footprint, size, box_offset) -> SkillResult | None:
+        """Where no level put-down over the surface's edge is found (the edge is taken up, or the level hand
+        does not get over it): the object hanging from the hand, leaning, is set down on its lower edge at one
+        end of a free spot as large as it is and let go, to fall flat over the spot (edge_pinch.hanging_release).
+        A SkillResult once let go, None while it is still held."""
+        depth, span = held["depth"], held["span"]
+        lying = (depth + 2 * edge_pinch.PUT_CLEAR, span + 2 * edge_pinch.PUT_CLEAR)
+        spots = perception.free_spots(plane, points, 0.5 * math.hypot(*lying), shoulder_xy(robot), MAX_REACH,
+                                      footprint=lying)
+        detail["hanging_spots"] = len(spots)
+        detail.pop("reason", None)
+        if not spots:
+            return None
+        xy = (float(spots[0][0]), float(spots[0][1]))
+        seen = above_plane_boxes(points, plane, xy, footprint=footprint)
+        planner.set_scene(world, xy, objects=False, seen=seen)
+        planner.attach_box(size, box_offset)
+        planner.forget_touching([name for name, _, _ in seen])
+        tries = []
+        for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
+            for fall in (yaw, yaw + math.pi):  # it lies from its lower edge at one end of the spot to the other
+                f = np.array([math.cos(fall), math.sin(fall)])
+                edge = np.array([x, y]) - f * depth / 2
+                tries.append(((x, y), k, reach, edge_pinch.hanging_release(size, box_offset, edge, plane.z,
+                                                                           fall + math.pi, edge_pinch.HANG_LEAN)))
+        # as it may stand a while before it falls: its height is its depth
+        lying_down = {**held, "edge": False, "height": depth, "radius": 0.5 * max(depth, span)}
+        plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
+                              lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
+                              self.slow_planning_time)
+        for (spot, k, reach, release), traj, _slow in plans:
+            if traj is None:
+                detail["reason"] = f"no path above a free spot ({planner.last_status})"
+                continue
+            result = self._put_down(world, robot, planner, plane, lying_down, spot, release, traj, detail)
+            if result is not None:
+                detail.update(spot=[round(spot[0], 3), round(spot[1], 3), k], reach=round(reach, 3), hanging=True)
+                return result
+        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
         return None
 
     def _edge_spots(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
@@ -484,7 +532,7 @@ class PerceptionPlacer:
         meets the surface, let go, lift the hand and look. None (still holding it) when there is no straight
         way down from there."""
         robot.follow(traj)
-        lowered = lower_until_contact(robot, planner, release)
+        lowered = lower_until_contact(robot, planner, release, EDGE_SPARE_RISES if held.get("edge") else ())
         if lowered is None:  # no straight way down from here: opening here would drop it from on high
             detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
             return None
@@ -543,14 +591,14 @@ def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):
 
 def level_above(planner: ArmPlanner, release: sapien.Pose, held: dict) -> np.ndarray | None:
     """A straight, slow joint-space move from the hanging carry to the level hand above `release`
-    (edge_pinch.LEVEL_RISES over it, the highest first): the object turns from hanging to level on the way,
+    (`edge_pinch.level_rises` over it, the highest first): the object turns from hanging to level on the way,
     its weight levering on the pinch more and more, and a planned path's detours swung a book out of the
     fingers; of a rise's free moves, the one whose hand twists least about the pinch
     (`edge_pinch.worst_pivot_load`, as for the carry: a book fell to the floor on the way). None when no such
     move is free."""
     here = planner.robot.arm_qpos()
     centre = held.get("in_hand")
-    for rise in edge_pinch.LEVEL_RISES:
+    for rise in edge_pinch.level_rises(held):
         free = [(q, path) for q in planner.iks(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q))[:4]
                 if (path := planner.straight(q, use_attach=True, speed=CARRY_SPEED)) is not None]
         if free:
@@ -642,19 +690,23 @@ def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budge
         yield slow, plan(slow, slow_budget), True
 
 
-def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float | None:
+def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
+                        spare: tuple[float, ...] = ()) -> float | None:
     """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
     resistance: from CONTACT_ABOVE over the release pose on, the hand lags LAG behind the height its joints
     were commanded to and has stopped going down (the object, or the finger tips, on the surface), as a robot
     feels contact through its joint efforts. How far the held object's bottom hangs below the hand is only
     known from the grasp, so the release pose alone leaves it dropped or pressed in by a few centimetres: a
-    tall bottle dropped 3 cm topples. Returns how far below the release pose the hand stopped (negative:
+    tall bottle dropped 3 cm topples. Where there is no straight way down to the release pose either, to
+    `spare` metres above it, in turn (for what lies flat and is not hurt by the drop: a book's lower finger
+    touched the top at the release pose). Returns how far below the release pose the hand stopped (negative:
     above it); None when there is no straight way down."""
-    path = planner.plan_pose(sapien.Pose(release.p - np.array([0.0, 0.0, GUARD]), release.q), rrt=False)
-    if path is None:
-        path = planner.plan_pose(release, rrt=False)
-        if path is None:
-            return None
+    for rise in (-GUARD, 0.0, *spare):
+        path = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
+        if path is not None:
+            break
+    else:
+        return None
     # slowly (STEP_DOWN per control step): at the planner's pace the hand trails its command by 4 cm anyway
     start = robot.arm_qpos()
     goal = unwrap_like(np.asarray(path[-1], dtype=np.float64), start)  # a roll joint a turn away must not spin

@@ -87,8 +87,12 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.5))
     table = (0.0, 2.0, 0.85, 3.0)
     poses = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True, table)
-    # 0.3 m to the east the book's 16 cm would reach past the table's end
-    assert sorted(round(float(c[0]), 2) for _, c in poses) == [0.2, 0.3, 0.4, 0.5, 0.6, 0.7]
+    # along the edge from in front of the shoulder both ways, brought onto the table where one would reach past
+    # its end (0.3 m east the book's 16 cm would): the last one as far east as the book stays ON_TOP inside
+    xs = [float(c[0]) for _, c in poses]
+    assert xs[:3] == pytest.approx([0.5, 0.45, 0.55], abs=1e-6) and len(xs) == len(edge_pinch.PUT_ALONG)
+    assert max(xs) == pytest.approx(0.85 - edge_pinch.ON_TOP - held["span"] / 2, abs=1e-6)
+    assert min(abs(a - b) for i, a in enumerate(xs) for b in xs[i + 1:]) >= 0.02
     release, centre = poses[0]
     assert release.p[2] == pytest.approx(0.7 + held["below_tcp"] + 0.01)
     # the object's near edge PUT_OVER past the table's edge, its centre over the top
@@ -105,7 +109,50 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     # a narrow top: only where the whole book is on it
     narrow = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True,
                                        (0.35, 2.0, 0.65, 3.0))
-    assert [round(float(c[0]), 3) for _, c in narrow] == [0.5]
+    xs = [float(c[0]) for _, c in narrow]
+    assert xs[0] == pytest.approx(0.5) and len(xs) == 3
+    assert all(0.35 + edge_pinch.ON_TOP - 1e-9 <= x - held["span"] / 2 and x + held["span"] / 2
+               <= 0.65 - edge_pinch.ON_TOP + 1e-9 for x in xs)
+    # something thin just inside the far part of the stretch in front: the book goes further out over the edge
+    thin = np.array([[0.5, 2.0 - edge_pinch.PUT_OVER + held["depth"] + 0.01, 0.72]] * 10)
+    out = edge_pinch.put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7,
+                                    lambda c, d, s, y: edge_pinch.footprint_free(thin, 0.7, c, d, s, y), table)
+    release, centre = out[0]
+    assert centre[0] == pytest.approx(0.5, abs=1e-6)
+    assert release.p[1] + held["edge_in"] == pytest.approx(2.0 - edge_pinch.PUT_OVER_MORE, abs=1e-6)
+
+
+def test_the_hand_turns_a_hanging_object_level_high_enough_for_it_to_clear_the_top_first():
+    rises = edge_pinch.level_rises({"depth": 0.23})
+    assert rises[0] >= 0.23 + 0.02 and rises[1:] == edge_pinch.LEVEL_RISES
+
+
+def test_the_hanging_release_sets_the_lower_edge_down_on_the_spot():
+    """A book 23 cm deep hanging from the hand, pinched 2 cm off its middle: the release pose puts the middle
+    of its lower edge over the spot, HANG_DROP above the surface, whichever way the fingers close."""
+    size = (0.23, 0.16, 0.035)
+    # in the hand's frame: its depth along the way the hand points (hanging 12 cm down from gripper_link), its
+    # thickness across the fingers (their closing direction), its span beside them, 2 cm off the middle
+    rot = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], axis=1)
+    offset = sapien.Pose([0.12, 0.0, 0.02], _quat_from_matrix(rot))
+    for yaw in (0.3, 0.3 + math.pi):
+        release = edge_pinch.hanging_release(size, offset, (1.0, 2.0), 0.7, yaw)
+        box = (release * offset).to_transformation_matrix()
+        signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], dtype=np.float64)
+        corners = (signs * np.asarray(size) / 2) @ box[:3, :3].T + box[:3, 3]
+        low = corners[:, 2].min()
+        assert low == pytest.approx(0.7 + edge_pinch.HANG_DROP, abs=1e-6)
+        assert corners[corners[:, 2] < low + 1e-3, :2].mean(0) == pytest.approx([1.0, 2.0], abs=1e-6)
+        closing = release.to_transformation_matrix()[:3, 1]
+        assert closing[:2] == pytest.approx([math.cos(yaw), math.sin(yaw)], abs=1e-6)
+        # leaning, its lower edge is still on the spot, and its top leans away from the closing direction
+        leaned = edge_pinch.hanging_release(size, offset, (1.0, 2.0), 0.7, yaw, edge_pinch.HANG_LEAN)
+        box = (leaned * offset).to_transformation_matrix()
+        corners = (signs * np.asarray(size) / 2) @ box[:3, :3].T + box[:3, 3]
+        low = corners[:, 2].min()
+        assert low == pytest.approx(0.7 + edge_pinch.HANG_DROP, abs=1e-6)
+        assert corners[corners[:, 2] < low + 1e-3, :2].mean(0) == pytest.approx([1.0, 2.0], abs=1e-6)
+        assert float((box[:2, 3] - [1.0, 2.0]) @ [math.cos(yaw), math.sin(yaw)]) < -0.01  # past the edge it stands on
 
 
 def test_the_hanging_carry_turns_the_hand_in_the_plane_it_lifted_in():

@@ -455,6 +455,34 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
                                                             use_attach=True) is not None
 
 
+def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
+    """mplib's attached box takes part in none of its own collision checks, so the planner checks it itself:
+    a straight move that brings the held box into an obstacle (the arm itself clear of it) is refused, the
+    same move is free without it, a box hanging into the robot's base is seen there, and what the box touches
+    where the move starts (what it was just taken off) does not block the move."""
+    import numpy as np
+    import sapien
+
+    world, robot, planner = _unfolded_at_start(fresh_world)
+    tcp = robot.tcp_pose()
+    b = robot.base_pose()
+    planner.set_scene(world, (b.x, b.y), objects=False)
+    offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, 0.15]))  # a 10 cm box 15 cm below the hand
+    planner.attach_box([0.1, 0.1, 0.1], offset)
+    goal = _top_down_ahead(robot, planner, (0.6, 0.55, 0.65), float(tcp.p[2]) - 0.2)
+    assert planner.straight(goal, use_attach=True) is not None  # the premise: the move is free
+    planner.add_box("in_the_way", [0.1, 0.1, 0.1], planner.fk(goal) * offset)
+    assert "in_the_way" in planner.held_hits(goal)
+    assert planner.straight(goal) is not None, planner.last_status  # the arm itself is clear of it
+    assert planner.straight(goal, use_attach=True) is None and "in_the_way" in planner.last_status
+    planner.remove_box("in_the_way")
+    planner.add_box("under_it_now", [0.1, 0.1, 0.1], planner.fk(robot.arm_qpos()) * offset)
+    assert planner.straight(goal, use_attach=True) is not None, planner.last_status
+    bl = robot.base_link_pose()
+    planner.attach_box([0.1, 0.1, 0.1], tcp.inv() * sapien.Pose(bl.p + np.array([0.0, 0.0, 0.3])))
+    assert "base_link" in planner.held_hits(robot.arm_qpos())
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("lift_z", [1.05], ids=["table"])
 def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world, lift_z):
