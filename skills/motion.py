@@ -42,6 +42,7 @@ ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_r
 HAND_LINKS = frozenset({"gripper_link", "l_gripper_finger_link", "r_gripper_finger_link", "wrist_roll_link"})
 HELD_SHRINK = 0.005  # metres off each side of the held box in its own collision checks (the seen box's error)
 HELD_SCREW_CHECKS = 16  # control steps of a screw motion the held box is checked at (the end and middles first)
+HELD_RETRIES = 2  # more RRT tries where the held box touched the map's furniture on the path found
 
 
 @cache
@@ -96,6 +97,7 @@ class ArmPlanner:
         self.group = [names[i] for i in self.planner.move_group_joint_indices]
         assert self.group == list(ARM_JOINTS), f"unexpected move group {self.group}"
         self.names_in_scene: list[str] = []
+        self.furniture: set[str] = set()  # the map's boxes (furniture, walls) among them
         self.held_box: tuple[np.ndarray, sapien.Pose] | None = None  # (size, offset from gripper_link)
         self.plan_s = 0.0
         self.plans = 0
@@ -115,6 +117,7 @@ class ArmPlanner:
         self.names_in_scene = []
         _SCENE_NAMES[id(self.planner)] = self.names_in_scene
         boxes = [b for b in receptacle_boxes(world.spec) if math.dist(b[2].p[:2], near) < radius + max(b[1][:2])]
+        self.furniture = {name for name, _, _ in boxes}
         boxes += list(seen)
         for obj in world.spec.objects if objects else ():
             if obj.id in exclude:
@@ -130,15 +133,19 @@ class ArmPlanner:
             self.planner.set_normal_object(name, fcl_box(size, pose))
             self.names_in_scene.append(name)
 
-    def add_box(self, name: str, size, pose: sapien.Pose) -> None:
-        """One more obstacle box (world frame), until `remove_box` or the next `set_scene`."""
+    def add_box(self, name: str, size, pose: sapien.Pose, furniture: bool = False) -> None:
+        """One more obstacle box (world frame), until `remove_box` or the next `set_scene`; `furniture`: one of
+        the map's, which the held box is kept clear of too (`held_hits`)."""
         self.planner.set_normal_object(name, fcl_box(size, pose))
         self.names_in_scene.append(name)
+        if furniture:
+            self.furniture.add(name)
 
     def remove_box(self, name: str) -> None:
         if name in self.names_in_scene:
             self.planner.remove_normal_object(name)
             self.names_in_scene.remove(name)
+            self.furniture.discard(name)
 
     def attach_box(self, size, offset: sapien.Pose) -> None:
         """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link."""
@@ -147,10 +154,12 @@ class ArmPlanner:
         self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
 
     def held_hits(self, arm_q: np.ndarray) -> set[str]:
-        """What the held box (`attach_box`) touches with the arm at configuration `arm_q`: the scene's
-        obstacles and the robot's links but the hand's (HAND_LINKS), by name; the planning world left there.
+        """What the held box (`attach_box`) touches with the arm at configuration `arm_q`: the map's furniture
+        and walls and the robot's links but the hand's (HAND_LINKS), by name; the planning world left there.
         Why: mplib's attached box takes part in none of its collision checks (`collide`, `collide_full`, the
-        RRT's), so a carried book was swung into the table it came off and into the robot's shoulder."""
+        RRT's), so a carried book was swung into the table it came off and into the robot's shoulder. Boxes
+        over what the camera saw are left out: on a 5 cm grid, those of a neighbour beside a free spot reach
+        over it, and the held box above the spot touched them (3 placements of the protocol's lost so)."""
         if self.held_box is None:
             return set()
         from mplib.pymp.collision_detection import fcl
@@ -161,7 +170,8 @@ class ArmPlanner:
         world = self.planner.planning_world
         world.set_qpos_all(np.asarray(arm_q, dtype=np.float64))  # the links' collision shapes posed there
         model = self.planner.robot.get_fcl_model()
-        pairs = [*zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True),
+        pairs = [*((n, o) for n, o in zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True)
+                   if n in self.furniture),
                  *((n, o) for n, o in zip(model.get_collision_link_names(), model.get_collision_objects(),
                                           strict=True) if n not in HAND_LINKS)]
         return {n for n, o in pairs if fcl.collide(box, o, request).is_collision()}
@@ -462,7 +472,8 @@ class ArmPlanner:
         try:
             # RRTConnect's budget is wall time: on a loaded machine (parallel workers, CI) one second holds
             # fewer samples, and a path found in 0.7 s when idle is missed. A second try gets twice the time.
-            for budget in (planning_time, RRT_RETRY * planning_time)[:2 if retry else 1]:
+            budgets = [planning_time, RRT_RETRY * planning_time][:2 if retry else 1]
+            for budget in budgets:
                 status, path = self._timed(self.planner.planner.plan, full[idx], [goal], time=budget,
                                            range=RRT_RANGE, no_simplification=True)
                 self.last_status = "Success" if status == "Exact solution" else f"RRT Failed. {status}"
@@ -473,6 +484,9 @@ class ArmPlanner:
                     if path is not None:
                         return path
                     self.last_status = "RRT path touches an obstacle between OMPL's checks"
+                    if held is not None and len(budgets) < 2 + HELD_RETRIES:
+                        # OMPL plans blind to the held box: another random path may keep it clear
+                        budgets.append(planning_time)
             return None
         finally:
             world.set_use_attach(False)

@@ -408,11 +408,12 @@ class PerceptionPlacer:
     def _edge_put_down(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
                        detail: dict, rec_id: str, size, box_offset):
         """Put down an object held by its edge (skills/edge_pinch.py): level, square to the surface's edge
-        facing the robot (the map's footprint), that edge of the object just past it, on a free stretch."""
+        facing the robot (the map's footprint), that edge of the object just past it, on a free stretch; where
+        none is found or reached, hanging (`_hanging_put_down`)."""
         footprint = world.spec.receptacle(rec_id).footprint
         shoulder = shoulder_xy(robot)
         n, e = edge_pinch.facing_edge(footprint, shoulder)
-        up = planner
+        torso_up = planner
 
         def free(centre, depth: float, span: float, yaw: float) -> bool:
             return edge_pinch.footprint_free(points, plane.z, centre, depth, span, yaw)
@@ -436,7 +437,8 @@ class PerceptionPlacer:
             return result
         level_why = detail.get("reason", "no free stretch of the surface's edge seen to put it down on")
         detail["level_put_down"] = level_why
-        result = self._hanging_put_down(world, robot, up, plane, points, held, detail, footprint, size, box_offset)
+        result = self._hanging_put_down(world, robot, torso_up, plane, points, held, detail, footprint, size,
+                                        box_offset)
         if result is not None:
             return result
         detail["reason"] = f"{level_why}; hanging: {detail.get('reason', 'no free spot for it to fall on')}"

@@ -457,9 +457,10 @@ def test_seen_boxes_the_arm_is_inside_are_forgotten_the_rest_stay(fresh_world):
 
 def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     """mplib's attached box takes part in none of its own collision checks, so the planner checks it itself:
-    a straight move that brings the held box into an obstacle (the arm itself clear of it) is refused, the
-    same move is free without it, a box hanging into the robot's base is seen there, and what the box touches
-    where the move starts (what it was just taken off) does not block the move."""
+    a straight move that brings the held box into a piece of furniture (the arm itself clear of it) is
+    refused, the same move is free without it, a box hanging into the robot's base is seen there, and what the
+    box touches where the move starts (what it was just taken off) does not block the move. A box over seen
+    points there is not checked (on its coarse grid a neighbour's reaches over a free spot)."""
     import numpy as np
     import sapien
 
@@ -471,12 +472,15 @@ def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     planner.attach_box([0.1, 0.1, 0.1], offset)
     goal = _top_down_ahead(robot, planner, (0.6, 0.55, 0.65), float(tcp.p[2]) - 0.2)
     assert planner.straight(goal, use_attach=True) is not None  # the premise: the move is free
-    planner.add_box("in_the_way", [0.1, 0.1, 0.1], planner.fk(goal) * offset)
+    planner.add_box("seen_there", [0.1, 0.1, 0.1], planner.fk(goal) * offset)
+    assert planner.straight(goal, use_attach=True) is not None, planner.last_status
+    planner.remove_box("seen_there")
+    planner.add_box("in_the_way", [0.1, 0.1, 0.1], planner.fk(goal) * offset, furniture=True)
     assert "in_the_way" in planner.held_hits(goal)
     assert planner.straight(goal) is not None, planner.last_status  # the arm itself is clear of it
     assert planner.straight(goal, use_attach=True) is None and "in_the_way" in planner.last_status
     planner.remove_box("in_the_way")
-    planner.add_box("under_it_now", [0.1, 0.1, 0.1], planner.fk(robot.arm_qpos()) * offset)
+    planner.add_box("under_it_now", [0.1, 0.1, 0.1], planner.fk(robot.arm_qpos()) * offset, furniture=True)
     assert planner.straight(goal, use_attach=True) is not None, planner.last_status
     bl = robot.base_link_pose()
     planner.attach_box([0.1, 0.1, 0.1], tcp.inv() * sapien.Pose(bl.p + np.array([0.0, 0.0, 0.3])))
