@@ -179,6 +179,8 @@ class OracleHold:
     """How the oracle grasper knows it holds the object: ManiSkill's `is_grasping` on the true actor and the
     object's true height above its surface."""
 
+    swings = False  # held from above, not hanging (ArmPlanner.attach_box)
+
     def __init__(self, target_id: str, actor, top: float):
         self.target_id, self.actor, self.top = target_id, actor, top
 
@@ -446,7 +448,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
             return None
         hold.attach(robot)
         size, offset = hold.carry_box(robot)
-        planner.attach_box(size, offset)
+        planner.attach_box(size, offset, checked=hold.swings)
         backed = pull_clear(robot, dz)
         if backed:
             detail["backed_m"] = round(backed, 3)

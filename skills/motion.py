@@ -99,6 +99,7 @@ class ArmPlanner:
         self.names_in_scene: list[str] = []
         self.furniture: set[str] = set()  # the map's boxes (furniture, walls) among them
         self.held_box: tuple[np.ndarray, sapien.Pose] | None = None  # (size, offset from gripper_link)
+        self.held_checked = False  # whether moves with it keep it clear (`attach_box`)
         self.plan_s = 0.0
         self.plans = 0
         self.last_status = ""
@@ -147,9 +148,15 @@ class ArmPlanner:
             self.names_in_scene.remove(name)
             self.furniture.discard(name)
 
-    def attach_box(self, size, offset: sapien.Pose) -> None:
-        """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link."""
+    def attach_box(self, size, offset: sapien.Pose, checked: bool = False) -> None:
+        """Let the planner know the gripper carries a box of `size` at `offset` from gripper_link; `checked`:
+        keep it clear of the furniture and the robot itself in every move that carries it (`held_check`).
+        Only an object that hangs far below the hand is checked so (a book carried by its edge swung into
+        the table it came off and into the robot's shoulder): the seen box of one held from above stands in
+        for it only roughly (a kettle's whole seen box under its knob), and checked it cost the protocol 3
+        placements of 5 on a shelving unit that the unchecked moves made."""
         link = self.planner.link_name_2_idx["gripper_link"]
+        self.held_checked = checked
         self.held_box = (np.asarray(size, dtype=np.float64), offset)
         self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
 
@@ -179,8 +186,8 @@ class ArmPlanner:
     def held_check(self, start: np.ndarray):
         """For a move from arm configuration `start` with the held box: configuration -> what the box touches
         there that it did not touch at `start` (it rests on, or stands in, what it was just taken off: the box is
-        the seen one). None when nothing is held."""
-        if self.held_box is None:
+        the seen one). None when nothing is held, or what is held is not checked (`attach_box`)."""
+        if self.held_box is None or not self.held_checked:
             return None
         already = self.held_hits(start)
         return lambda q: self.held_hits(q) - already

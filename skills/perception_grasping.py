@@ -151,6 +151,8 @@ class SeenHold:
     """The perception grasper's hold check: the fingers' opening (proprioception) only. `whole` is the seen
     object's extent (the grasp may be of its neck only): what the planner carries and the placer puts down."""
 
+    swings = False  # carried hanging far below the hand: the planner keeps it clear (ArmPlanner.attach_box)
+
     def __init__(self, whole: perception.CloudGrasp, round_: bool = False):
         self.whole = whole
         self.round = round_  # its footprint is a disk (`perception.looks_round`)
@@ -572,7 +574,7 @@ class PerceptionGrasper:
         if not cands:
             detail["reason"] = "the object does not overhang the edge far enough to be pinched"
             return SkillResult(False, detail["reason"], detail)
-        backed, reached = back_into_reach(robot, planner, cands)
+        backed, reached, cands = back_into_reach(robot, planner, cands)
         info["backed_m"] = round(backed, 3)
         hold = EdgeHold(g, seen.cloud)
         lo, hi = seen.cloud.min(0), seen.cloud.max(0)
@@ -586,7 +588,7 @@ class PerceptionGrasper:
         robot.raise_torso(edge_pinch.TORSO_LOW)
         low = ArmPlanner(robot, self.cache_dir, torso=edge_pinch.TORSO_LOW)
         self._scene_around(world, low, seen, (g.x, g.y), detail)
-        backed, _ = back_into_reach(robot, low, cands)
+        backed, _, cands = back_into_reach(robot, low, cands)
         info["torso_low"] = {"backed_m": round(backed, 3)}
         got = attempt_grasps(robot, low, cands, detail, hold, self.planning_time, GRIPPER_FIRM,
                              raised_first(hold.carry, planner, hold), guard)
@@ -676,19 +678,22 @@ def _chain_to(planner: ArmPlanner, chain: list[np.ndarray], before: sapien.Pose,
                                                                               halvings - 1)
 
 
-def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate]) -> tuple[float, bool]:
+def back_into_reach(robot: Robot, planner: ArmPlanner,
+                    cands: list[GraspCandidate]) -> tuple[float, bool, list[GraspCandidate]]:
     """Back the base off, a step at a time (edge_pinch.BACK_STEPS), until the arm reaches some pinch and its
     pre-grasp: a level hand just in front of the stand-off is too close to the shoulder. Returns metres backed,
-    and whether one was reached."""
+    whether one was reached, and the candidates with that one first (near the edge of the reach IK from random
+    starts finds a pose one time and not the next: the first candidate tried after it was not the one reached,
+    and every one failed)."""
     backed = 0.0
     for step in edge_pinch.BACK_STEPS:
         if step:
             backed += back_straight(robot, step)
-        for c in cands[:MAX_CANDIDATES]:
+        for k, c in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
             if planner.ik(c.pose) is not None and planner.ik(pre) is not None:
-                return backed, True
-    return backed, False
+                return backed, True, [c, *cands[:k], *cands[k + 1:]]
+    return backed, False, cands
 
 
 def raised_first(carry, up: ArmPlanner, hold):
@@ -697,7 +702,7 @@ def raised_first(carry, up: ArmPlanner, hold):
     the held box too."""
     def run(robot: Robot, _low: ArmPlanner, planning_time: float) -> str:
         robot.raise_torso()
-        up.attach_box(*hold.carry_box(robot))
+        up.attach_box(*hold.carry_box(robot), checked=hold.swings)
         return carry(robot, up, planning_time)
     return run
 
@@ -705,6 +710,8 @@ def raised_first(carry, up: ArmPlanner, hold):
 class EdgeHold(SeenHold):
     """The hold of a flat object pinched by its edge: the fingers' opening as `SeenHold`'s; the geometry the
     placer needs (`edge_pinch.held_edge`); carried hanging from the hand."""
+
+    swings = True
 
     def __init__(self, whole: perception.CloudGrasp, cloud: np.ndarray):
         super().__init__(whole)

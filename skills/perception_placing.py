@@ -305,7 +305,7 @@ class PerceptionPlacer:
         else:
             tcp = robot.tcp_pose()
             box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
-        planner.attach_box(size, box_offset)
+        planner.attach_box(size, box_offset, checked=bool(held.get("edge")))
         touched = planner.touches_scene()
         if touched:
             # the carrying arm reaches over the furniture's edge as the base stands (a leaning hand's upper arm
@@ -461,7 +461,7 @@ class PerceptionPlacer:
         xy = (float(spots[0][0]), float(spots[0][1]))
         seen = above_plane_boxes(points, plane, xy, footprint=footprint)
         planner.set_scene(world, xy, objects=False, seen=seen)
-        planner.attach_box(size, box_offset)
+        planner.attach_box(size, box_offset, checked=True)
         planner.forget_touching([name for name, _, _ in seen])
         tries = []
         for k, (x, y, reach, yaw) in enumerate(perception.spread(spots, SPOTS)):
@@ -494,7 +494,7 @@ class PerceptionPlacer:
             xy = tuple(float(v) for v in poses[0][1])
             seen = above_plane_boxes(points, plane, xy, footprint=footprint)
             planner.set_scene(world, xy, objects=False, seen=seen)
-            planner.attach_box(size, box_offset)
+            planner.attach_box(size, box_offset, checked=True)
             detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
             detail["lifted_first_m"] = lift_over(robot, planner, held, plane.z)
             # a level hand just in front of the stand-off is too close to the shoulder (as for the pinch)

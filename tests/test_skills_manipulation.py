@@ -460,7 +460,8 @@ def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     a straight move that brings the held box into a piece of furniture (the arm itself clear of it) is
     refused, the same move is free without it, a box hanging into the robot's base is seen there, and what the
     box touches where the move starts (what it was just taken off) does not block the move. A box over seen
-    points there is not checked (on its coarse grid a neighbour's reaches over a free spot)."""
+    points there is not checked (on its coarse grid a neighbour's reaches over a free spot), nor a held box
+    attached unchecked (an object held from above, not hanging)."""
     import numpy as np
     import sapien
 
@@ -469,7 +470,7 @@ def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     b = robot.base_pose()
     planner.set_scene(world, (b.x, b.y), objects=False)
     offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, 0.15]))  # a 10 cm box 15 cm below the hand
-    planner.attach_box([0.1, 0.1, 0.1], offset)
+    planner.attach_box([0.1, 0.1, 0.1], offset, checked=True)
     goal = _top_down_ahead(robot, planner, (0.6, 0.55, 0.65), float(tcp.p[2]) - 0.2)
     assert planner.straight(goal, use_attach=True) is not None  # the premise: the move is free
     planner.add_box("seen_there", [0.1, 0.1, 0.1], planner.fk(goal) * offset)
@@ -479,6 +480,9 @@ def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     assert "in_the_way" in planner.held_hits(goal)
     assert planner.straight(goal) is not None, planner.last_status  # the arm itself is clear of it
     assert planner.straight(goal, use_attach=True) is None and "in_the_way" in planner.last_status
+    planner.attach_box([0.1, 0.1, 0.1], offset)  # a box not to be checked (held from above, not hanging)
+    assert planner.straight(goal, use_attach=True) is not None
+    planner.attach_box([0.1, 0.1, 0.1], offset, checked=True)
     planner.remove_box("in_the_way")
     planner.add_box("under_it_now", [0.1, 0.1, 0.1], planner.fk(robot.arm_qpos()) * offset, furniture=True)
     assert planner.straight(goal, use_attach=True) is not None, planner.last_status
