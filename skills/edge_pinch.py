@@ -271,9 +271,11 @@ def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: n
     back = float((corners @ gx).max())  # the far side, along the way the hand points
     overs = [PUT_OVER] + ([PUT_OVER_MORE] if held["depth"] / 2 - PUT_OVER_MORE >= COM_MARGIN else [])
     out: list[tuple[sapien.Pose, np.ndarray]] = []
+    if lo > hi:  # the top is narrower than the object's span
+        return out
     tried: list[float] = []
     for a in (min(max(a0 + off, lo), hi) for off in PUT_ALONG):
-        if lo > hi or any(abs(a - b) < 0.02 for b in tried):
+        if any(abs(a - b) < 0.02 for b in tried):
             continue
         tried.append(a)
         for over in overs:

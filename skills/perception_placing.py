@@ -389,6 +389,15 @@ class PerceptionPlacer:
             # the stand-off was further out for the object hanging below the top: in again, over the top now,
             # so the reach is the usual one (the kettle's release over the 1.17 m shelf had no IK 5 cm further)
             detail["crept_in_m"] = round(back_straight(robot, creep_in, -0.1), 3)
+        result = self._put_down_first(world, robot, planner, plane, held, tries, detail)
+        if result is None:
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
+        return result
+
+    def _put_down_first(self, world, robot: Robot, planner: ArmPlanner, plane, held: dict, tries: list,
+                        detail: dict) -> SkillResult | None:
+        """`_put_down` at the first of `tries` ((spot, its index, reach, release pose)) with a path above it
+        (`plans_in_turn`); None while the object is still held (the arm where the last try left it)."""
         plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
                               lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
                               self.slow_planning_time)
@@ -402,7 +411,6 @@ class PerceptionPlacer:
             if result is not None:
                 detail.update(spot=[round(spot[0], 3), round(spot[1], 3), k], reach=round(reach, 3))
                 return result
-        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
         return None
 
     def _edge_put_down(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
@@ -472,19 +480,12 @@ class PerceptionPlacer:
                                                                            fall + math.pi, edge_pinch.HANG_LEAN)))
         # as it may stand a while before it falls: its height is its depth
         lying_down = {**held, "edge": False, "height": depth, "radius": 0.5 * max(depth, span)}
-        plans = plans_in_turn(tries, lambda t, budget: self._path_above(planner, t[3], budget),
-                              lambda: planner.last_status.startswith("RRT Failed"), self.planning_time,
-                              self.slow_planning_time)
-        for (spot, k, reach, release), traj, _slow in plans:
-            if traj is None:
-                detail["reason"] = f"no path above a free spot ({planner.last_status})"
-                continue
-            result = self._put_down(world, robot, planner, plane, lying_down, spot, release, traj, detail)
-            if result is not None:
-                detail.update(spot=[round(spot[0], 3), round(spot[1], 3), k], reach=round(reach, 3), hanging=True)
-                return result
-        move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
-        return None
+        result = self._put_down_first(world, robot, planner, plane, lying_down, tries, detail)
+        if result is None:
+            move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
+        else:
+            detail["hanging"] = True
+        return result
 
     def _edge_spots(self, world, robot: Robot, planner: ArmPlanner, plane, points: np.ndarray, held: dict,
                     detail: dict, poses, size, box_offset, footprint) -> SkillResult | None:
