@@ -182,6 +182,9 @@ class GraspCandidate:
     width: float
     closing_yaw: float
     approach: tuple[float, float, float] = (0.0, 0.0, -1.0)  # the hand's last straight move: down, or level
+    # an arm configuration already found for the pre-grasp: near the edge of the reach IK from random starts
+    # finds a pose one time and not the next (edge pinches whose pre-grasp a reach check had just solved failed)
+    pre_q: tuple[float, ...] | None = None
 
 
 def level(x: float, y: float, z: float, approach_yaw: float, up: bool = True) -> sapien.Pose:

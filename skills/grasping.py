@@ -405,10 +405,15 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         if guard is not None:
             planner.add_box(*guard)
         traj = planner.plan_pose(pre, planning_time=planning_time)
+        if traj is None and cand.pre_q is not None:
+            why = planner.last_status
+            traj = planner.plan_qpos(np.asarray(cand.pre_q), planning_time=planning_time)
+            planner.last_status = f"{why}; to the configuration found before: {planner.last_status}"
         if guard is not None:
             planner.remove_box(guard[0])
         if traj is None:
             detail["reason"] = f"no collision-free path to a pre-grasp ({planner.last_status})"
+            detail.setdefault("failed_pre", []).append(planner.last_status[:120])
             continue
         robot.follow(traj, settle=15, tol=0.01)
         detail["pre_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - pre.p)), 4)

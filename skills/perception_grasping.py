@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -691,8 +692,8 @@ def back_into_reach(robot: Robot, planner: ArmPlanner,
             backed += back_straight(robot, step)
         for k, c in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
-            if planner.ik(c.pose) is not None and planner.ik(pre) is not None:
-                return backed, True, [c, *cands[:k], *cands[k + 1:]]
+            if planner.ik(c.pose) is not None and (q := planner.ik(pre)) is not None:
+                return backed, True, [replace(c, pre_q=tuple(float(v) for v in q)), *cands[:k], *cands[k + 1:]]
     return backed, False, cands
 
 
