@@ -43,6 +43,7 @@ HAND_LINKS = frozenset({"gripper_link", "l_gripper_finger_link", "r_gripper_fing
 HELD_SHRINK = 0.005  # metres off each side of the held box in its own collision checks (the seen box's error)
 HELD_SCREW_CHECKS = 16  # control steps of a screw motion the held box is checked at (the end and middles first)
 HELD_RETRIES = 2  # more RRT tries where the held box touched the map's furniture on the path found
+IK_MORE_STARTS = 40  # random IK starts tried where the first ones found no solution (ArmPlanner.ik)
 
 
 @cache
@@ -283,8 +284,12 @@ class ArmPlanner:
 
     def ik(self, pose: sapien.Pose, n_init: int = 12) -> np.ndarray | None:
         """A collision-free arm configuration putting gripper_link at `pose` (world frame), nearest to the
-        current one; None if none was found."""
+        current one; None if none was found. Where `n_init` starts find none, IK_MORE_STARTS more are tried:
+        near the edge of the reach (a level hand close to the shoulder, an edge pinch's pre-grasp) 12 random
+        starts found one in 4 to 9 calls of 10, 40 in every call."""
         found = self.iks(pose, n_init)
+        if not found and n_init < IK_MORE_STARTS:
+            found = self.iks(pose, IK_MORE_STARTS)
         return found[0] if found else None
 
     def iks(self, pose: sapien.Pose, n_init: int = 12, seed: np.ndarray | None = None) -> list[np.ndarray]:
