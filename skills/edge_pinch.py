@@ -43,6 +43,9 @@ CHAIN_JUMP = 0.3  # radians a joint may turn between two of them (more: another 
 CHAIN_HALVINGS = 2  # times a step is halved where the next configuration is further than that
 BACK_STEPS = (0.0, 0.1, 0.1, 0.1)  # metres the base backs off, in turn, until the arm reaches a pinch
 SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and goes back up to
+# (metres up, metres on along the drag) the hand is lifted by after a drag, the first that is reachable
+DRAG_LIFTS = ((SLIDE_ABOVE, 0.0), (0.03, 0.0), (SLIDE_ABOVE, 0.03), (0.03, 0.03))
+SHOULDER_RAISE = 0.12  # radians the shoulder is raised by where no straight lift is found
 APPROACH_TURNS = (0.0, 0.35, -0.35, 0.7, -0.7)  # radians from square to the edge that the hand may come in at
 EDGE_BAND = 0.012  # metres in from the object's near edge whose points say where that edge runs
 LEVEL_RISES = (0.15, 0.1, 0.06)  # metres above the release pose the hand is brought level at (the highest found)

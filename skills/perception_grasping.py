@@ -639,12 +639,31 @@ def drag(robot: Robot, planner: ArmPlanner, slide: edge_pinch.Slide, planning_ti
     robot.follow(traj, settle=15, tol=0.01)
     robot.follow(np.concatenate([planner.segment(a, b, edge_pinch.DRAG_SPEED)
                                  for a, b in zip(chain, chain[1:], strict=False)]), settle=10, tol=0.01)
-    here = robot.tcp_pose()
-    up = planner.plan_pose(sapien.Pose(here.p + np.array([0.0, 0.0, edge_pinch.SLIDE_ABOVE]), here.q), rrt=False)
-    if up is not None:
-        robot.follow(up)
+    lifted = lift_off(robot, planner, d)
     robot.set_gripper(GRIPPER_OPEN, steps=5)
+    if not lifted:
+        return f"the hand did not rise off it after the drag ({planner.last_status})", dragged
     return "", dragged
+
+
+def lift_off(robot: Robot, planner: ArmPlanner, d: np.ndarray) -> bool:
+    """Raise the hand off the object it dragged along `d`: straight up, less high, up and on along the drag
+    (edge_pinch.DRAG_LIFTS), else the shoulder raised (edge_pinch.SHOULDER_RAISE). At the end of a drag near the
+    reach's edge the straight lift's screw motion failed: the hand stayed pressed on the book and the base,
+    backing off for the rest of the drag, shoved it 6 cm on and 4 cm aside, out of the next look."""
+    here = robot.tcp_pose()
+    for dz, along in edge_pinch.DRAG_LIFTS:
+        up = planner.plan_pose(sapien.Pose(here.p + np.array([0.0, 0.0, dz]) + along * d, here.q), rrt=False)
+        if up is not None:
+            robot.follow(up)
+            return True
+    q = robot.arm_qpos()
+    q[1] -= edge_pinch.SHOULDER_RAISE  # shoulder_lift_joint: negative raises the arm
+    up = planner.straight(q)
+    if up is None:
+        return False
+    robot.follow(up)
+    return True
 
 
 def drag_chain(planner: ArmPlanner, poses: list[sapien.Pose]) -> tuple[list[np.ndarray], int]:
