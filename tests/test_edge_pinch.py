@@ -312,3 +312,100 @@ def test_a_dragged_book_looked_for_farther_out_is_told_from_a_remote_control_bes
     assert flat_like(seg(0.23, 0.16, 0.035), first)
     assert not flat_like(seg(0.14, 0.05, 0.022), first)  # a remote control: too short across
     assert not flat_like(seg(0.23, 0.16, 0.09), first)  # a box that size but standing higher
+
+
+class _ReachEdge:
+    """Stand-ins (test doubles) for the planner and robot at the edge of the arm's reach: IK finds the
+    pre-grasp once (`solves` calls succeed, then none), no pose is reached by a planned pose move, and an
+    RRT to a configuration records its goal."""
+
+    def __init__(self, solves: int = 2):
+        self.solves, self.goals, self.last_status = solves, [], ""
+
+    def ik(self, pose, n_init=12):
+        self.solves -= 1
+        return np.full(7, 0.5) if self.solves >= 0 else None
+
+    def unstick(self, toward):
+        pass
+
+    def plan_pose(self, pose, **kwargs):
+        self.last_status = "IK Failed!"
+        return None
+
+    def plan_qpos(self, goal, **kwargs):
+        self.goals.append(np.asarray(goal))
+        self.last_status = "RRT failed"
+        return None
+
+    def set_gripper(self, *args, **kwargs):
+        pass
+
+
+def test_a_pinchs_pre_grasp_found_by_the_reach_check_is_planned_to_when_ik_misses_it_again():
+    from skills.grasping import attempt_grasps
+    from skills.perception_grasping import back_into_reach
+
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)  # near edge 6 cm past the edge
+    cands = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)
+    edge = _ReachEdge(solves=2)  # the grasp pose and its pre-grasp, once
+    backed, reached, ordered = back_into_reach(edge, edge, cands)
+    assert reached and backed == 0.0 and ordered[0].pre_q == pytest.approx([0.5] * 7)
+    detail = {}
+    assert attempt_grasps(edge, edge, ordered[:2], detail, hold=None, planning_time=0.1) is None
+    assert len(edge.goals) == 1 and edge.goals[0] == pytest.approx(np.full(7, 0.5))  # only the one solved
+    assert "configuration found before" in detail["failed_pre"][0]
+
+
+def test_the_ik_tries_more_random_starts_where_the_first_find_nothing():
+    from skills.motion import IK_MORE_STARTS, ArmPlanner
+
+    planner, starts = ArmPlanner.__new__(ArmPlanner), []
+
+    def iks(pose, n_init=12, seed=None):
+        starts.append(n_init)
+        return [np.zeros(7)] if n_init >= IK_MORE_STARTS else []
+
+    planner.iks = iks
+    assert planner.ik(sapien.Pose()) is not None and starts == [12, IK_MORE_STARTS]
+    starts.clear()
+    planner.iks = lambda pose, n_init=12, seed=None: starts.append(n_init) or []
+    assert planner.ik(sapien.Pose()) is None and starts == [12, IK_MORE_STARTS]
+
+
+class _PressedHand:
+    """Stand-ins (test doubles) for a hand pressed on a dragged book: no lift in `lifts` is reachable by a
+    pose move; a straight joint-space move is, if `straight_ok`."""
+
+    def __init__(self, straight_ok: bool):
+        self.straight_ok, self.asked, self.followed, self.last_status = straight_ok, [], [], ""
+
+    def tcp_pose(self):
+        return sapien.Pose([0.7, 0.0, 1.0])
+
+    def arm_qpos(self):
+        return np.full(7, 0.2)
+
+    def plan_pose(self, pose, **kwargs):
+        self.asked.append(np.asarray(pose.p))
+        self.last_status = "screw plan failed"
+        return None
+
+    def straight(self, goal):
+        self.goal = np.asarray(goal)
+        return np.stack([goal]) if self.straight_ok else None
+
+    def follow(self, traj, **kwargs):
+        self.followed.append(traj)
+
+
+def test_the_hand_is_lifted_off_a_dragged_book_by_the_shoulder_where_no_lift_pose_is_reached():
+    from skills.perception_grasping import lift_off
+
+    hand = _PressedHand(straight_ok=True)
+    assert lift_off(hand, hand, np.array([-1.0, 0.0, 0.0]))
+    rises = [p[2] - 1.0 for p in hand.asked]
+    assert rises == pytest.approx([dz for dz, _ in edge_pinch.DRAG_LIFTS])
+    assert hand.asked[2][0] == pytest.approx(0.7 - 0.03)  # on along the drag, towards the robot
+    assert hand.goal[1] == pytest.approx(0.2 - edge_pinch.SHOULDER_RAISE) and len(hand.followed) == 1
+    assert not lift_off(_PressedHand(straight_ok=False), _PressedHand(straight_ok=False), np.array([-1.0, 0, 0]))
