@@ -36,7 +36,7 @@ from skills.approach import (
     top_down,
 )
 from skills.gripper import MAX_OPENING
-from skills.motion import ArmPlanner
+from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight, drive, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
@@ -404,7 +404,7 @@ def attempt_grasps(robot: Robot, planner: ArmPlanner, cands, detail: dict, hold,
         pre = sapien.Pose(cand.pose.p - PRE_GRASP * np.asarray(cand.approach), cand.pose.q)
         if guard is not None:
             planner.add_box(*guard)
-        traj = planner.plan_pose(pre, planning_time=planning_time)
+        traj = planner.plan_pose(pre, planning_time=planning_time, ik_more=IK_MORE_STARTS)
         if traj is None and cand.pre_q is not None:
             why = planner.last_status
             traj = planner.plan_qpos(np.asarray(cand.pre_q), planning_time=planning_time)

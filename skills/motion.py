@@ -43,7 +43,7 @@ HAND_LINKS = frozenset({"gripper_link", "l_gripper_finger_link", "r_gripper_fing
 HELD_SHRINK = 0.005  # metres off each side of the held box in its own collision checks (the seen box's error)
 HELD_SCREW_CHECKS = 16  # control steps of a screw motion the held box is checked at (the end and middles first)
 HELD_RETRIES = 2  # more RRT tries where the held box touched the map's furniture on the path found
-IK_MORE_STARTS = 40  # random IK starts tried where the first ones found no solution (ArmPlanner.ik)
+IK_MORE_STARTS = 40  # random IK starts a pre-grasp is tried with where the first ones found none (ArmPlanner.ik)
 
 
 @cache
@@ -282,14 +282,14 @@ class ArmPlanner:
             self.plan_s += time.perf_counter() - t0
             self.plans += 1
 
-    def ik(self, pose: sapien.Pose, n_init: int = 12) -> np.ndarray | None:
+    def ik(self, pose: sapien.Pose, n_init: int = 12, more: int = 0) -> np.ndarray | None:
         """A collision-free arm configuration putting gripper_link at `pose` (world frame), nearest to the
-        current one; None if none was found. Where `n_init` starts find none, IK_MORE_STARTS more are tried:
-        near the edge of the reach (a level hand close to the shoulder, an edge pinch's pre-grasp) 12 random
-        starts found one in 4 to 9 calls of 10, 40 in every call."""
+        current one; None if none was found. Where `n_init` starts find none, `more` are tried (IK_MORE_STARTS
+        for a pre-grasp: near the edge of the reach, a level hand close to the shoulder, 12 random starts found
+        one in 4 to 9 calls of 10, 40 in every call; for every IK call they made the episode 40 % slower)."""
         found = self.iks(pose, n_init)
-        if not found and n_init < IK_MORE_STARTS:
-            found = self.iks(pose, IK_MORE_STARTS)
+        if not found and more:
+            found = self.iks(pose, more)
         return found[0] if found else None
 
     def iks(self, pose: sapien.Pose, n_init: int = 12, seed: np.ndarray | None = None) -> list[np.ndarray]:
@@ -328,13 +328,14 @@ class ArmPlanner:
         return f"(reached {reached}/{tries}; collisions: {sorted(seen, key=seen.get, reverse=True)[:3]})"
 
     def plan_pose(self, pose: sapien.Pose, screw: bool = True, rrt: bool = True, use_attach: bool = False,
-                  planning_time: float = 1.0) -> np.ndarray | None:
+                  planning_time: float = 1.0, ik_more: int = 0) -> np.ndarray | None:
         """Arm positions (one per control step) that take gripper_link to `pose`: an IK solution near the
         current configuration reached by a straight joint-space path when that path is collision-free (the
         common case for short moves: descend, lift, retreat), else a screw motion, else RRTConnect
         (`rrt=False` for moves that must stay short and straight: then a joint-space path whose hand strays
-        more than SHORT_STRAY from the straight line is left for the screw motion). None when nothing was found."""
-        goal = self.ik(pose)
+        more than SHORT_STRAY from the straight line is left for the screw motion; `ik_more`: `ik`'s `more`).
+        None when nothing was found."""
+        goal = self.ik(pose, more=ik_more)
         if goal is not None:
             path = self.straight(goal, use_attach)
             stray = self.strays(path, pose) if path is not None and not rrt else 0.0

@@ -70,7 +70,7 @@ from skills.grasping import (
     unfold_clear,
 )
 from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
-from skills.motion import ArmPlanner
+from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight
 from skills.robot import (
     GRIPPER_CLOSED,
@@ -711,7 +711,7 @@ def back_into_reach(robot: Robot, planner: ArmPlanner,
             backed += back_straight(robot, step)
         for k, c in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
-            if planner.ik(c.pose) is not None and (q := planner.ik(pre)) is not None:
+            if planner.ik(c.pose) is not None and (q := planner.ik(pre, more=IK_MORE_STARTS)) is not None:
                 return backed, True, [replace(c, pre_q=tuple(float(v) for v in q)), *cands[:k], *cands[k + 1:]]
     return backed, False, cands
 

@@ -322,7 +322,7 @@ class _ReachEdge:
     def __init__(self, solves: int = 2):
         self.solves, self.goals, self.last_status = solves, [], ""
 
-    def ik(self, pose, n_init=12):
+    def ik(self, pose, n_init=12, more=0):
         self.solves -= 1
         return np.full(7, 0.5) if self.solves >= 0 else None
 
@@ -357,7 +357,7 @@ def test_a_pinchs_pre_grasp_found_by_the_reach_check_is_planned_to_when_ik_misse
     assert "configuration found before" in detail["failed_pre"][0]
 
 
-def test_the_ik_tries_more_random_starts_where_the_first_find_nothing():
+def test_the_ik_tries_more_random_starts_where_asked_and_the_first_find_nothing():
     from skills.motion import IK_MORE_STARTS, ArmPlanner
 
     planner, starts = ArmPlanner.__new__(ArmPlanner), []
@@ -367,10 +367,9 @@ def test_the_ik_tries_more_random_starts_where_the_first_find_nothing():
         return [np.zeros(7)] if n_init >= IK_MORE_STARTS else []
 
     planner.iks = iks
-    assert planner.ik(sapien.Pose()) is not None and starts == [12, IK_MORE_STARTS]
+    assert planner.ik(sapien.Pose()) is None and starts == [12]  # more only where asked for: they cost time
     starts.clear()
-    planner.iks = lambda pose, n_init=12, seed=None: starts.append(n_init) or []
-    assert planner.ik(sapien.Pose()) is None and starts == [12, IK_MORE_STARTS]
+    assert planner.ik(sapien.Pose(), more=IK_MORE_STARTS) is not None and starts == [12, IK_MORE_STARTS]
 
 
 class _PressedHand:
