@@ -204,6 +204,12 @@ class ArmPlanner:
         self._posed()
         return [(c.link_name1, c.link_name2) for c in self.planner.planning_world.collide_full()]
 
+    def base_touches(self) -> list[str]:
+        """The scene's obstacles the base touches where it stands: every arm configuration collides then, so
+        every IK and plan fails whatever the arm does."""
+        return sorted({n for pair in self.in_collision() if "base_link" in pair for n in pair
+                       if n in self.names_in_scene})
+
     def touches_scene(self) -> list[str]:
         """The scene's obstacles (the map's furniture and walls, seen boxes) the arm touches where it is now;
         the robot touching itself is not counted."""

@@ -707,13 +707,33 @@ def back_into_reach(robot: Robot, planner: ArmPlanner,
     and every one failed)."""
     backed = 0.0
     for step in edge_pinch.BACK_STEPS:
+        blocked = False
         if step:
             backed += back_straight(robot, step)
+            blocked = bool(planner.base_touches())
+            if blocked:  # backed into the furniture behind: no further
+                backed -= ahead_until_clear(robot, planner)
         for k, c in enumerate(cands[:MAX_CANDIDATES]):
             pre = sapien.Pose(c.pose.p - PRE_GRASP * np.asarray(c.approach), c.pose.q)
             if planner.ik(c.pose) is not None and (q := planner.ik(pre, more=IK_MORE_STARTS)) is not None:
                 return backed, True, [replace(c, pre_q=tuple(float(v) for v in q)), *cands[:k], *cands[k + 1:]]
+        if blocked:
+            break
     return backed, False, cands
+
+
+def ahead_until_clear(robot: Robot, planner: ArmPlanner) -> float:
+    """Drive the base straight ahead, edge_pinch.CLEAR_STEP at a time, while the planner sees it touching the
+    scene (edge_pinch.CLEAR_MOST at most): backed into a cabinet behind it, every arm configuration collides
+    there (a book pinched found no way to its carry, and was held out over the table's edge all episode).
+    Returns metres driven."""
+    moved = 0.0
+    while moved < edge_pinch.CLEAR_MOST and planner.base_touches():
+        step = back_straight(robot, edge_pinch.CLEAR_STEP, -BACK_SPEED)
+        if step < 1e-3:
+            break
+        moved += step
+    return moved
 
 
 def raised_first(carry, up: ArmPlanner, hold):
@@ -752,23 +772,31 @@ class EdgeHold(SeenHold):
     def carry(self, robot: Robot, planner: ArmPlanner, planning_time: float) -> str:
         """Turned to hang from the hand pointing down (`edge_pinch.hang_yaws`), at one of the hand-down carry
         spots: a level hand near the body is out of Fetch's reach, and one held far out would sweep the
-        furniture on the way; hanging, the fingers hold its weight by friction alone, with no lever."""
-        b = robot.base_pose()
-        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        furniture on the way; hanging, the fingers hold its weight by friction alone, with no lever. Where no
+        way there is found, the base backs off (edge_pinch.CARRY_BACK) and it is tried once more: a 29 cm book
+        pinched at a table's edge, checked hanging against the table, found none, and was held out over the
+        edge for the whole episode."""
         held = robot.cache["held_geometry"]
-        yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
-        goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
-                 for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
-                           if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
-        # straight joint-space moves first: a planned path's detours swing the object round on its pinch; of
-        # those, the ones on which the hand's twist levers it least about the pinch first
-        here = robot.arm_qpos()
-        loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]
-        held["pivot_load"] = round(min(loads), 2) if loads else None
-        ranked = [q for _, q in sorted(zip(loads, range(len(goals)), strict=True))]
-        for rrt in (False, True):
-            for q in (goals[k] for k in ranked):
-                if move_arm_to(robot, planner, q, planning_time, use_attach=True, rrt=rrt, speed=CARRY_SPEED):
-                    held["carry_arm"] = [float(v) for v in robot.arm_target]
-                    return "hanging" if not rrt else "hanging, planned"
+        for back in (0.0, edge_pinch.CARRY_BACK):
+            if back:
+                held["carry_backed_m"] = round(back_straight(robot, back, BACK_SPEED), 3)
+            if planner.base_touches():
+                held.setdefault("carry_ahead_m", []).append(round(ahead_until_clear(robot, planner), 3))
+            b = robot.base_pose()
+            c, s = math.cos(b.yaw), math.sin(b.yaw)
+            yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
+            goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
+                     for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z,
+                                                               cy)) if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
+            # straight joint-space moves first: a planned path's detours swing the object round on its pinch; of
+            # those, the ones on which the hand's twist levers it least about the pinch first
+            here = robot.arm_qpos()
+            loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]
+            held["pivot_load"] = round(min(loads), 2) if loads else None
+            ranked = [q for _, q in sorted(zip(loads, range(len(goals)), strict=True))]
+            for rrt in (False, True):
+                for q in (goals[k] for k in ranked):
+                    if move_arm_to(robot, planner, q, planning_time, use_attach=True, rrt=rrt, speed=CARRY_SPEED):
+                        held["carry_arm"] = [float(v) for v in robot.arm_target]
+                        return "hanging" if not rrt else "hanging, planned"
         return "held where it was lifted"

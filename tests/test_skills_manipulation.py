@@ -491,6 +491,31 @@ def test_the_held_box_is_checked_against_the_scene_and_the_robot(fresh_world):
     assert "base_link" in planner.held_hits(robot.arm_qpos())
 
 
+def test_a_base_backed_into_something_is_seen_and_driven_ahead_until_clear(fresh_world):
+    """A base that backed into a cabinet behind it makes every arm configuration collide in the planner
+    (every IK and carry plan failed for a pinched book): `base_touches` names what it touches, the arm's own
+    contacts not counted, and `ahead_until_clear` drives ahead until it touches nothing."""
+    import math
+
+    import numpy as np
+    import sapien
+
+    from skills import edge_pinch
+    from skills.perception_grasping import ahead_until_clear
+
+    world, robot, planner = _unfolded_at_start(fresh_world)
+    b = robot.base_pose()
+    planner.set_scene(world, (b.x, b.y), objects=False)
+    assert planner.base_touches() == []
+    behind = np.array([b.x - 0.36 * math.cos(b.yaw), b.y - 0.36 * math.sin(b.yaw), 0.2])
+    planner.add_box("behind", [0.2, 0.2, 0.4], sapien.Pose(behind), furniture=True)
+    assert planner.base_touches() == ["behind"]
+    moved = ahead_until_clear(robot, planner)
+    assert 0.01 < moved <= edge_pinch.CLEAR_MOST + 0.01 and planner.base_touches() == [], moved
+    after = robot.base_pose()
+    assert (after.x - b.x) * math.cos(b.yaw) + (after.y - b.y) * math.sin(b.yaw) > 0.01  # ahead, not back
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("lift_z", [1.05], ids=["table"])
 def test_a_hand_pointing_down_is_carried_pointing_down(fresh_world, lift_z):
