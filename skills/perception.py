@@ -102,6 +102,13 @@ def xy_extent(points: np.ndarray) -> float:
     return float((along.max(0) - along.min(0)).max()) if len(points) else 0.0
 
 
+def xy_narrowest(points: np.ndarray) -> float:
+    """The smallest horizontal span across the points (their narrowest direction, to within 6 %): a flat
+    object's width, a line's nothing."""
+    along = points[:, :2] @ _SPAN_DIRS.T
+    return float((along.max(0) - along.min(0)).min()) if len(points) else 0.0
+
+
 def segments(labels: np.ndarray, points: np.ndarray, min_pixels: int = 1) -> list[Segment]:
     """The segments (labels > 0) with at least `min_pixels` finite points."""
     out = []

@@ -110,9 +110,11 @@ def looks_alike(size: tuple[float, ...], first) -> bool:
 def flat_like(seg: perception.Segment, first) -> bool:
     """Whether a seen segment could be the flat object first seen as `first` (height, length, width) after
     it was dragged: no higher than it was plus a margin, its widest span (a rectangle's diagonal) within
-    a quarter of the first one's."""
+    a quarter of the first one's, its narrowest at least half the first one's width (a strip along a top's
+    edge, 0.5 m long and no width, was taken for a dragged book)."""
     diagonal = math.hypot(first[1], first[2])
-    return seg.height <= first[0] + 0.015 and abs(seg.extent - diagonal) <= diagonal / 4
+    return (seg.height <= first[0] + 0.015 and abs(seg.extent - diagonal) <= diagonal / 4
+            and perception.xy_narrowest(seg.points) >= first[2] / 2)
 
 
 def tip_clearance(height: float, whole: bool) -> float:

@@ -312,6 +312,8 @@ def test_a_dragged_book_looked_for_farther_out_is_told_from_a_remote_control_bes
     assert flat_like(seg(0.23, 0.16, 0.035), first)
     assert not flat_like(seg(0.14, 0.05, 0.022), first)  # a remote control: too short across
     assert not flat_like(seg(0.23, 0.16, 0.09), first)  # a box that size but standing higher
+    strip = seg(0.28, 0.004, 0.03)  # a top's edge seen as a strip as long as the book's diagonal, no width
+    assert abs(strip.extent - math.hypot(0.231, 0.163)) < 0.01 and not flat_like(strip, first)
 
 
 class _ReachEdge:
