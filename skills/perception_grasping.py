@@ -117,6 +117,19 @@ def flat_like(seg: perception.Segment, first) -> bool:
             and perception.xy_narrowest(seg.points) >= first[2] / 2)
 
 
+def grown_or_seed(found: perception.Segment, grown: np.ndarray, support_z: float | None, expected,
+                  match: float) -> tuple[np.ndarray, perception.CloudGrasp, float]:
+    """The grown cloud and its grasp, unless the grasp lies farther than `match` from `expected` while the
+    segment it grew from lies within: then it grew into a neighbour lying against it (a glasses case against
+    a book: the grasp went to the case, 24 cm from where the book was seen), and the segment alone is taken.
+    Returns (cloud, grasp, how far off the grown one's grasp was, or 0)."""
+    g = perception.cloud_grasp(grown, support_z)
+    off = math.dist((g.x, g.y), np.asarray(expected)[:2])
+    if off > match >= float(np.linalg.norm(found.centroid[:2] - np.asarray(expected)[:2])):
+        return found.points, perception.cloud_grasp(found.points, support_z), off
+    return grown, g, 0.0
+
+
 def tip_clearance(height: float, whole: bool) -> float:
     """How far over the support the finger tips stop in a top-down grasp of a `whole` object `height` high
     (not a neck's, not a rim's: their bottoms are what the tips must stay above): THIN_TIP_CLEAR for a thin
@@ -402,8 +415,10 @@ class PerceptionGrasper:
         support_z = perception.support_below(found, view.points, view.normals, labels)
         loose = None if support_z is None else perception.unlabelled_points(labels, view.points, support_z,
                                                                              found.centroid)
-        cloud = perception.grow_cloud(found, pieces, support_z, loose=loose)
-        g = perception.cloud_grasp(cloud, support_z)
+        cloud, g, off = grown_or_seed(found, perception.grow_cloud(found, pieces, support_z, loose=loose),
+                                      support_z, expected, match)
+        if off:
+            detail["grown_off_m"] = round(off, 3)
         detail["seen"] = {"pixels": found.pixels, "points": len(cloud), "centre": [round(g.x, 3), round(g.y, 3)],
                           "width": round(g.width, 3), "length": round(g.length, 3), "top": round(g.top, 3),
                           "bottom": round(g.bottom, 3), "offset_m": round(float(np.linalg.norm(

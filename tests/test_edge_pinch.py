@@ -410,3 +410,33 @@ def test_the_hand_is_lifted_off_a_dragged_book_by_the_shoulder_where_no_lift_pos
     assert hand.asked[2][0] == pytest.approx(0.7 - 0.03)  # on along the drag, towards the robot
     assert hand.goal[1] == pytest.approx(0.2 - edge_pinch.SHOULDER_RAISE) and len(hand.followed) == 1
     assert not lift_off(_PressedHand(straight_ok=False), _PressedHand(straight_ok=False), np.array([-1.0, 0, 0]))
+
+
+def test_a_cloud_grown_into_a_neighbour_far_from_where_the_object_was_seen_is_cut_back_to_its_segment():
+    from skills import perception
+    from skills.perception import Segment
+    from skills.perception_grasping import MATCH_DISTANCE, grown_or_seed
+
+    def seg(label: int, pts: np.ndarray) -> Segment:
+        return Segment(label, len(pts), pts, pts.mean(0), (0.0, 0.0))
+
+    def slab(cx, cy, length, width, thick, bottom=0.8):
+        """A box's top face and its sides (what cameras around it see), from 5 mm over its support up."""
+        top = _book(cx, cy, length, width, bottom=bottom, thick=thick)
+        rim = top[(np.abs(top[:, 0] - cx) > length / 2 - 1e-6) | (np.abs(top[:, 1] - cy) > width / 2 - 1e-6)]
+        sides = [rim - [0.0, 0.0, dz] for dz in np.linspace(0.0, thick - 0.005, 6)[1:]]
+        return np.vstack([top, *sides])
+
+    book = seg(1, slab(0.62, 0.0, 0.23, 0.16, 0.03))
+    case = seg(2, slab(0.395, 0.0, 0.21, 0.08, 0.05))  # 1 cm from the book's end, higher than it
+    grown = perception.grow_cloud(book, [case], 0.8)
+    assert len(grown) > len(book.points)  # the premise: the case was grown into
+    expected = np.array([0.63, 0.01, 0.82])  # where the image shows the book
+    cloud, g, off = grown_or_seed(book, grown, 0.8, expected, MATCH_DISTANCE)
+    assert off > MATCH_DISTANCE and len(cloud) == len(book.points)
+    assert math.dist((g.x, g.y), (0.62, 0.0)) < 0.01
+    # an object grown whole from a piece of it (a tray's two halves): its grasp stays near, the whole is kept
+    half, other = seg(1, slab(0.6, 0.0, 0.12, 0.2, 0.04)), seg(2, slab(0.725, 0.0, 0.12, 0.2, 0.04))
+    whole = perception.grow_cloud(half, [other], 0.8)
+    cloud, _, off = grown_or_seed(half, whole, 0.8, np.array([0.62, 0.0, 0.82]), MATCH_DISTANCE)
+    assert off == 0.0 and len(cloud) == len(whole) > len(half.points)
