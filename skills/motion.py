@@ -292,7 +292,7 @@ class ArmPlanner:
         """A collision-free arm configuration putting gripper_link at `pose` (world frame), nearest to the
         current one; None if none was found. Where `n_init` starts find none, `more` are tried (IK_MORE_STARTS
         for a pre-grasp: near the edge of the reach, a level hand close to the shoulder, 12 random starts found
-        one in 4 to 9 calls of 10, 40 in every call; for every IK call they made the episode 40 % slower)."""
+        one in 4 to 9 calls of 10, 40 in every call; not for every call: a failing one took 55 ms, with 40 141 ms)."""
         found = self.iks(pose, n_init)
         if not found and more:
             found = self.iks(pose, more)

@@ -509,9 +509,12 @@ def test_a_base_backed_into_something_is_seen_and_driven_ahead_until_clear(fresh
     assert planner.base_touches() == []
     behind = np.array([b.x - 0.36 * math.cos(b.yaw), b.y - 0.36 * math.sin(b.yaw), 0.2])
     planner.add_box("behind", [0.2, 0.2, 0.4], sapien.Pose(behind), furniture=True)
-    assert planner.base_touches() == ["behind"]
-    moved = ahead_until_clear(robot, planner)
-    assert 0.01 < moved <= edge_pinch.CLEAR_MOST + 0.01 and planner.base_touches() == [], moved
+    try:  # the mplib planner is shared by the process's tests: the box goes with this one
+        assert planner.base_touches() == ["behind"]
+        moved = ahead_until_clear(robot, planner)
+        assert 0.01 < moved <= edge_pinch.CLEAR_MOST + 0.01 and planner.base_touches() == [], moved
+    finally:
+        planner.remove_box("behind")
     after = robot.base_pose()
     assert (after.x - b.x) * math.cos(b.yaw) + (after.y - b.y) * math.sin(b.yaw) > 0.01  # ahead, not back
 
