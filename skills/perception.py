@@ -98,15 +98,18 @@ def xy_extent(points: np.ndarray) -> float:
     """The largest horizontal span across the points (their widest direction, within 0.5 %). Not the diagonal
     of their box in world axes: that grows with an object's turn, and a 27 x 19 cm tray turned 46 degrees
     measured 0.40 m so, which stopped its cloud from growing over its own rim."""
-    along = points[:, :2] @ _SPAN_DIRS.T
-    return float((along.max(0) - along.min(0)).max()) if len(points) else 0.0
+    return float(_xy_spans(points).max()) if len(points) else 0.0
 
 
 def xy_narrowest(points: np.ndarray) -> float:
     """The smallest horizontal span across the points (their narrowest direction, to within 6 %): a flat
     object's width, a line's nothing."""
+    return float(_xy_spans(points).min()) if len(points) else 0.0
+
+
+def _xy_spans(points: np.ndarray) -> np.ndarray:
     along = points[:, :2] @ _SPAN_DIRS.T
-    return float((along.max(0) - along.min(0)).min()) if len(points) else 0.0
+    return along.max(0) - along.min(0)
 
 
 def segments(labels: np.ndarray, points: np.ndarray, min_pixels: int = 1) -> list[Segment]:

@@ -799,21 +799,26 @@ class EdgeHold(SeenHold):
                 held["carry_backed_m"] = round(back_straight(robot, back, BACK_SPEED), 3)
             if planner.base_touches():
                 held.setdefault("carry_ahead_m", []).append(round(ahead_until_clear(robot, planner), 3))
-            b = robot.base_pose()
-            c, s = math.cos(b.yaw), math.sin(b.yaw)
-            yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
-            goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
-                     for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z,
-                                                               cy)) if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
-            # straight joint-space moves first: a planned path's detours swing the object round on its pinch; of
-            # those, the ones on which the hand's twist levers it least about the pinch first
-            here = robot.arm_qpos()
-            loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]
-            held["pivot_load"] = round(min(loads), 2) if loads else None
-            ranked = [q for _, q in sorted(zip(loads, range(len(goals)), strict=True))]
+            goals = self._hang_goals(robot, planner)
+            # straight joint-space moves first: a planned path's detours swing the object round on its pinch
             for rrt in (False, True):
-                for q in (goals[k] for k in ranked):
+                for q in goals:
                     if move_arm_to(robot, planner, q, planning_time, use_attach=True, rrt=rrt, speed=CARRY_SPEED):
                         held["carry_arm"] = [float(v) for v in robot.arm_target]
                         return "hanging" if not rrt else "hanging, planned"
         return "held where it was lifted"
+
+    def _hang_goals(self, robot: Robot, planner: ArmPlanner) -> list[np.ndarray]:
+        """Arm configurations at the hand-down carry spots from where the base stands, those on whose straight
+        way there the hand's twist levers the object least about the pinch first (`held_geometry`'s
+        `pivot_load`: the least of them)."""
+        b = robot.base_pose()
+        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
+        goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
+                 for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
+                           if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
+        here = robot.arm_qpos()
+        loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]
+        robot.cache["held_geometry"]["pivot_load"] = round(min(loads), 2) if loads else None
+        return [goals[k] for _, k in sorted(zip(loads, range(len(goals)), strict=True))]
