@@ -287,13 +287,28 @@ def put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: n
         for over in overs:
             near_edge = direction * (edge + over) + across * a
             centre = near_edge + gx * held["depth"] / 2
-            if float(centre @ gx) + held["depth"] / 2 > back - ON_TOP or not free(centre, held["depth"],
-                                                                                  held["span"], yaw):
+            if float(centre @ gx) + held["depth"] / 2 > back - ON_TOP:
                 continue
             origin = near_edge - gx * held["edge_in"] - across * held["across_mid"]
-            out.append((level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True)), centre))
+            pose = level_pinch(float(origin[0]), float(origin[1]), z, yaw, held.get("up", True))
+            if not free(*lying_at(held, pose, centre, yaw)):
+                continue
+            out.append((pose, centre))
             break
     return out
+
+
+def lying_at(held: dict, hand: sapien.Pose, centre, yaw: float) -> tuple[np.ndarray, float, float, float]:
+    """The rectangle (centre, its size along `yaw` and across, yaw) the object held by its edge covers put down
+    level with the hand at `hand`: its own box as it lay in the hand at the pinch (`in_hand`, its length and
+    width), or where that is not known the box along the hand around `centre` (`held_edge`'s depth and span).
+    Why its own: a book lying skewed to the support's edge is pinched skewed, and the box along the hand of
+    a 28 x 20 cm book so held was 27 x 28 cm: no stretch of a shelf holding a box and a teddy bear was free."""
+    if not all(k in held for k in ("in_hand", "in_hand_q", "length", "width")):
+        return np.asarray(centre), held["depth"], held["span"], yaw
+    box = hand * sapien.Pose(held["in_hand"], held["in_hand_q"])
+    bx = box.to_transformation_matrix()[:2, 0]
+    return np.asarray(box.p[:2]), held["length"], held["width"], math.atan2(float(bx[1]), float(bx[0]))
 
 
 def hanging_release(size, box_offset: sapien.Pose, spot_xy, surface_z: float, closing_yaw: float,

@@ -63,6 +63,8 @@ TOP_NEAR = 0.8  # metres: how far from the front's middle its top may reach (a d
 LEAN_ASIDE = 0.4  # radians: a leaning hand also puts down turned this far to either side of the reach
 OBSTACLE_MARGIN = 0.05  # metres beyond the furniture's footprint where seen points still count as obstacles
 OVERHANG = 0.3  # share of the held object's footprint that may reach past the surface, where nothing else fits
+HANG_OVERHANG = 0.2  # ... for an object let fall flat from hanging (its landing is less sure than a put-down's;
+# a 29 cm book on a 48 cm washing machine top beside a banana had 1 cm too little room with none)
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 # spots tried, nearest the shoulder first, at least 6 cm apart: a large cereal box hanging 30 cm under a hand
 # pointing down at 1.22 m had no IK over the first 4 of a washing machine's free spots, and over the 9th and
@@ -85,6 +87,7 @@ LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried i
 EDGE_SPARE_RISES = (0.02,)  # metres above the release pose an object held by its edge may be let go from
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
+MIN_BOX = 0.03  # metres: the planner's box for the held object is no thinner (as the grasper's carry box)
 
 
 def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndarray:
@@ -299,12 +302,7 @@ class PerceptionPlacer:
                      rec_id: str, selected=None, creep_in: float = 0.0):
         xy = (float(expected[0]), float(expected[1]))
         planner.set_scene(world, xy, objects=False)
-        size = [2 * held["radius"], 2 * held["radius"], held["height"]]
-        if "in_hand" in held:  # the object's frame in the hand when it closed (its z axis up then)
-            box_offset = sapien.Pose(held["in_hand"], held.get("in_hand_q", [1.0, 0.0, 0.0, 0.0]))
-        else:
-            tcp = robot.tcp_pose()
-            box_offset = tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
+        size, box_offset = held_box(robot, held)
         planner.attach_box(size, box_offset, checked=bool(held.get("edge")))
         touched = planner.touches_scene()
         if touched:
@@ -459,10 +457,10 @@ class PerceptionPlacer:
         end of a free spot as large as it is and let go, to fall flat over the spot (edge_pinch.hanging_release).
         A SkillResult once let go, None while it is still held."""
         depth, span = held["depth"], held["span"]
-        lying = (depth + 2 * edge_pinch.PUT_CLEAR, span + 2 * edge_pinch.PUT_CLEAR)
-        spots = perception.free_spots(plane, points, 0.5 * math.hypot(*lying), shoulder_xy(robot), MAX_REACH,
-                                      footprint=lying)
+        spots, overhang = hanging_spots(plane, points, held, shoulder_xy(robot))
         detail["hanging_spots"] = len(spots)
+        if overhang and spots:
+            detail["hanging_overhang"] = overhang
         detail.pop("reason", None)
         if not spots:
             return None
@@ -578,6 +576,36 @@ class PerceptionPlacer:
             near = (np.linalg.norm(pts[..., :2] - np.asarray(spot), axis=-1) < held["radius"] + 0.03) \
                 & (pts[..., 2] > plane.z + 0.01) & (pts[..., 2] < plane.z + held["height"] + 0.05)
         return int(near.sum()) >= 15
+
+
+def held_box(robot: Robot, held: dict) -> tuple[list[float], sapien.Pose]:
+    """The planner's box for the held object and its pose in gripper_link's frame: the object's own box (its
+    length and width along its axes and its height, about its frame in the hand when it closed, `hand_hold`'s
+    `in_hand`), or where its axes are not known a square as wide as its footprint's diagonal. Why its own: a
+    book carried by its edge is checked against the furniture in every move (ArmPlanner.held_hits), and the
+    square of a 28 x 20 cm book is 34 cm wide; its hanging release is set by the box's lowest corner."""
+    if "in_hand" in held and "in_hand_q" in held and "length" in held and "width" in held:
+        return ([max(held["length"], MIN_BOX), max(held["width"], MIN_BOX), max(held["height"], MIN_BOX)],
+                sapien.Pose(held["in_hand"], held["in_hand_q"]))
+    size = [2 * held["radius"], 2 * held["radius"], held["height"]]
+    if "in_hand" in held:  # the object's centre in the hand when it closed
+        return size, sapien.Pose(held["in_hand"])
+    tcp = robot.tcp_pose()
+    return size, tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
+
+
+def hanging_spots(plane, points: np.ndarray, held: dict, shoulder) -> tuple[list, float]:
+    """Spots (`perception.free_spots`'s) where an object held by its edge, let fall flat from hanging, lies
+    with edge_pinch.PUT_CLEAR around it (the box along the hand at the pinch: how it falls is less sure than
+    how it is put down level); where none holds all of it, its sides up to HANG_OVERHANG of its size past the
+    top's edge. Returns them and that share."""
+    lying = (held["depth"] + 2 * edge_pinch.PUT_CLEAR, held["span"] + 2 * edge_pinch.PUT_CLEAR)
+    for overhang in (0.0, HANG_OVERHANG):
+        spots = perception.free_spots(plane, points, 0.5 * math.hypot(*lying), shoulder, MAX_REACH,
+                                      footprint=lying, overhang=overhang)
+        if spots:
+            break
+    return spots, overhang
 
 
 def way_up(planner: ArmPlanner, release: sapien.Pose, held: dict):

@@ -122,6 +122,45 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     assert release.p[1] + held["edge_in"] == pytest.approx(2.0 - edge_pinch.PUT_OVER_MORE, abs=1e-6)
 
 
+def test_a_book_pinched_skewed_needs_only_its_own_rectangle_free_on_the_receptacle():
+    """A book lying 29 degrees off square to the table's edge is pinched skewed (square to the edge): put down,
+    it covers its own 23 x 16 cm rectangle, not the larger box along the hand around it, and something standing
+    in a corner of that box leaves the stretch free."""
+    n, e = np.array([0.0, -1.0]), 0.0
+    yaw = math.pi / 2 + 0.5
+    cloud = _book(0.6, 0.09, 0.23, 0.16, yaw=yaw)
+    cand = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, n, e)[0]
+    held = edge_pinch.held_edge(cand.pose, cloud, 0.835, 0.8)
+    assert held["depth"] * held["span"] > 1.3 * 0.23 * 0.16  # the box along the hand
+    book = sapien.Pose([0.6, 0.09, 0.8175], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    rel = cand.pose.inv() * book
+    own = {**held, "in_hand": list(rel.p), "in_hand_q": list(rel.q), "length": 0.23, "width": 0.16}
+    n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.5))
+    table = (0.0, 2.0, 0.85, 3.0)
+    release, centre = edge_pinch.put_down_poses(own, n2, e2, np.array([0.5, 1.6]), 0.7, lambda *a: True, table)[0]
+    c, length, width, turned = edge_pinch.lying_at(own, release, centre, math.pi / 2)
+    assert (length, width) == (0.23, 0.16)
+    # the skew in the hand is kept: the book lies 29 degrees off square to this table's edge too
+    assert abs(math.remainder(turned - math.pi / 2, math.pi)) == pytest.approx(0.5, abs=0.05)
+    assert np.linalg.norm(c - centre) < 0.03
+    # the corners of the box along the hand: the book's rectangle (and its clearance) leaves them free
+    corners = [centre + np.array([sx * held["span"], sy * held["depth"]]) / 2 * 0.9 for sx in (-1, 1) for sy in (-1, 1)]
+    clear = [k for k in corners if edge_pinch.footprint_free(np.array([[k[0], k[1], 0.75]] * 10), 0.7, c, length,
+                                                             width, turned)]
+    assert len(clear) == 4
+    busy = np.array([[clear[0][0], clear[0][1], 0.75]] * 10)
+
+    def free(*a):
+        return edge_pinch.footprint_free(busy, 0.7, *a)
+
+    assert edge_pinch.put_down_poses(own, n2, e2, np.array([0.5, 1.6]), 0.7, free, table)[0][1] \
+        == pytest.approx(centre)
+    # taken as the box along the hand, that stretch is not free
+    square = {k: v for k, v in own.items() if k != "in_hand_q"}
+    assert edge_pinch.put_down_poses(square, n2, e2, np.array([0.5, 1.6]), 0.7, free, table)[0][1] \
+        != pytest.approx(centre)
+
+
 def test_the_hand_turns_a_hanging_object_level_high_enough_for_it_to_clear_the_top_first():
     rises = edge_pinch.level_rises({"depth": 0.23})
     assert rises[0] >= 0.23 + 0.02 and rises[1:] == edge_pinch.LEVEL_RISES

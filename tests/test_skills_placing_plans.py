@@ -86,3 +86,37 @@ def test_what_stands_beyond_the_edge_still_blocks_an_overhanging_rim():
     spots = free_spots(plane, np.concatenate([points, lamp]), 0.13, (0.13, -0.5), 1.5, overhang=0.3)
     assert spots, "room is left on the side away from the lamp"
     assert all(np.hypot(x - 0.13, y - 0.27) >= 0.13 + 0.02 - 0.005 for x, y, *_ in spots)  # rim and edge margin clear
+
+
+def test_the_planner_carries_the_held_objects_own_box_where_its_axes_are_known():
+    """A 28 x 20 cm book in the hand is a 28 x 20 cm box about its own frame, not the 34 cm square of its
+    footprint's diagonal (which a hanging release set down by its lowest corner, and straight moves hit)."""
+    import sapien
+
+    from skills.perception_placing import held_box
+
+    q = [0.9239, 0.0, 0.3827, 0.0]
+    held = {"below_tcp": 0.02, "radius": 0.171, "height": 0.04, "length": 0.28, "width": 0.2,
+            "in_hand": [0.1, 0.0, 0.02], "in_hand_q": q}
+    size, pose = held_box(None, held)
+    assert size == [0.28, 0.2, 0.04]
+    assert np.allclose(pose.p, [0.1, 0.0, 0.02]) and np.allclose(pose.q, q)
+    # without its axes: the square of its diagonal about its centre in the hand
+    size, pose = held_box(None, {k: v for k, v in held.items() if k != "in_hand_q"})
+    assert size == [0.342, 0.342, 0.04] and np.allclose(pose.q, sapien.Pose().q)
+
+
+def test_a_book_let_fall_from_hanging_may_reach_a_little_past_the_tops_edge_where_nothing_else_fits():
+    """A 29 x 22 cm book over a 48 x 54 cm washing machine top with a banana on it: 1 cm too little room for
+    it and its clearance all on the top, room with its side a little over the edge; its centre stays on."""
+    from skills.perception_placing import HANG_OVERHANG, hanging_spots
+
+    plane, points = _top(0.0, 0.0, 0.48, 0.54, 0.8)
+    banana = np.concatenate([_column(x, y, 0.8, 0.83) for x in (0.14, 0.19) for y in np.arange(0.17, 0.32, 0.02)])
+    held = {"depth": 0.286, "span": 0.223}
+    spots, overhang = hanging_spots(plane, np.concatenate([points, banana[:, None, :]]), held, (0.3, 0.9))
+    assert spots and overhang == HANG_OVERHANG
+    assert all(0.19 + 0.1 < x < 0.48 - 0.08 for x, *_ in spots)  # beside the banana, the centre well on the top
+    # with nothing on the top it all fits there
+    spots, overhang = hanging_spots(plane, points, held, (0.3, 0.9))
+    assert spots and overhang == 0.0
