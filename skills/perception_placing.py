@@ -87,7 +87,7 @@ LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried i
 EDGE_SPARE_RISES = (0.02,)  # metres above the release pose an object held by its edge may be let go from
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
-MIN_BOX = 0.03  # metres: the planner's box for the held object is no thinner (as the grasper's carry box)
+MIN_BOX = 0.03  # metres: the planner's box for an object held by its edge is no thinner (as the grasper's)
 
 
 def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndarray:
@@ -579,17 +579,19 @@ class PerceptionPlacer:
 
 
 def held_box(robot: Robot, held: dict) -> tuple[list[float], sapien.Pose]:
-    """The planner's box for the held object and its pose in gripper_link's frame: the object's own box (its
-    length and width along its axes and its height, about its frame in the hand when it closed, `hand_hold`'s
-    `in_hand`), or where its axes are not known a square as wide as its footprint's diagonal. Why its own: a
-    book carried by its edge is checked against the furniture in every move (ArmPlanner.held_hits), and the
-    square of a 28 x 20 cm book is 34 cm wide; its hanging release is set by the box's lowest corner."""
-    if "in_hand" in held and "in_hand_q" in held and "length" in held and "width" in held:
+    """The planner's box for the held object and its pose in gripper_link's frame. For an object held by its
+    edge (a book, carried hanging), its own box: its length and width along its axes and its height, about
+    its frame in the hand when it closed (`hand_hold`'s `in_hand`): it is checked against the furniture in
+    every move (ArmPlanner.held_hits) and its hanging release is set by the box's lowest corner, and the square
+    of a 28 x 20 cm book's diagonal is 34 cm wide. For others a square as wide as their footprint's diagonal
+    about their centre: no move checks it, and the seen boxes it touches where the planner starts are taken
+    for the object itself (`forget_touching`), which a generous box makes sure of."""
+    if held.get("edge") and all(k in held for k in ("in_hand", "in_hand_q", "length", "width")):
         return ([max(held["length"], MIN_BOX), max(held["width"], MIN_BOX), max(held["height"], MIN_BOX)],
                 sapien.Pose(held["in_hand"], held["in_hand_q"]))
     size = [2 * held["radius"], 2 * held["radius"], held["height"]]
-    if "in_hand" in held:  # the object's centre in the hand when it closed
-        return size, sapien.Pose(held["in_hand"])
+    if "in_hand" in held:  # the object's frame in the hand when it closed (its z axis up then)
+        return size, sapien.Pose(held["in_hand"], held.get("in_hand_q", [1.0, 0.0, 0.0, 0.0]))
     tcp = robot.tcp_pose()
     return size, tcp.inv() * sapien.Pose(tcp.p - np.array([0.0, 0.0, held["below_tcp"] - held["height"] / 2]))
 

@@ -88,22 +88,20 @@ def test_what_stands_beyond_the_edge_still_blocks_an_overhanging_rim():
     assert all(np.hypot(x - 0.13, y - 0.27) >= 0.13 + 0.02 - 0.005 for x, y, *_ in spots)  # rim and edge margin clear
 
 
-def test_the_planner_carries_the_held_objects_own_box_where_its_axes_are_known():
-    """A 28 x 20 cm book in the hand is a 28 x 20 cm box about its own frame, not the 34 cm square of its
-    footprint's diagonal (which a hanging release set down by its lowest corner, and straight moves hit)."""
-    import sapien
-
+def test_the_planner_carries_a_book_held_by_its_edge_as_its_own_box():
+    """A 28 x 20 cm book held by its edge is a 28 x 20 cm box about its own frame in the hand, not the 34 cm
+    square of its footprint's diagonal (which its hanging release set down by the square's lowest corner, and
+    which straight moves checked against the furniture); an object held otherwise keeps the square."""
     from skills.perception_placing import held_box
 
     q = [0.9239, 0.0, 0.3827, 0.0]
     held = {"below_tcp": 0.02, "radius": 0.171, "height": 0.04, "length": 0.28, "width": 0.2,
-            "in_hand": [0.1, 0.0, 0.02], "in_hand_q": q}
+            "in_hand": [0.1, 0.0, 0.02], "in_hand_q": q, "edge": True}
     size, pose = held_box(None, held)
     assert size == [0.28, 0.2, 0.04]
     assert np.allclose(pose.p, [0.1, 0.0, 0.02]) and np.allclose(pose.q, q)
-    # without its axes: the square of its diagonal about its centre in the hand
-    size, pose = held_box(None, {k: v for k, v in held.items() if k != "in_hand_q"})
-    assert size == [0.342, 0.342, 0.04] and np.allclose(pose.q, sapien.Pose().q)
+    size, pose = held_box(None, {**held, "edge": False})
+    assert size == [0.342, 0.342, 0.04] and np.allclose(pose.q, q)
 
 
 def test_a_book_let_fall_from_hanging_may_reach_a_little_past_the_tops_edge_where_nothing_else_fits():
