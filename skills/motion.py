@@ -35,6 +35,7 @@ SCREW_TOL = 0.01
 # the other elbow or wrist branch, and the path there swings the hand through a wide arc (it released
 # objects 0.6 m above the surface).
 SHORT_STRAY = 0.03
+STRAIGHT_IKS = 4  # IK solutions whose straight joint-space paths a short move tries, nearest first
 RRT_RETRY = 2.0  # a failed RRTConnect is tried once more with this many times its time budget
 RRT_RANGE = 0.1  # RRTConnect's step (rad), mplib's default
 ARM_LINKS = ("elbow_flex_link", "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
@@ -340,10 +341,16 @@ class ArmPlanner:
         common case for short moves: descend, lift, retreat), else a screw motion, else RRTConnect
         (`rrt=False` for moves that must stay short and straight: then a joint-space path whose hand strays
         more than SHORT_STRAY from the straight line is left for the screw motion; `ik_more`: `ik`'s `more`).
+        Where the nearest IK solution's straight path is not free or strays, a short move tries the next
+        STRAIGHT_IKS - 1 solutions' too before the screw motion: a level hand over a 0.96 m top, its book to be
+        lowered 30 cm, found no straight move down on its nearest branch, and the screw motion stopped 2 cm short.
         None when nothing was found."""
-        goal = self.ik(pose, more=ik_more)
-        if goal is not None:
-            path = self.straight(goal, use_attach)
+        found = self.iks(pose)
+        if not found and ik_more:
+            found = self.iks(pose, ik_more)
+        goal = found[0] if found else None
+        for q in found[:1 if rrt else STRAIGHT_IKS]:
+            path = self.straight(q, use_attach)
             stray = self.strays(path, pose) if path is not None and not rrt else 0.0
             if stray > SHORT_STRAY:
                 self.last_status = f"the joint-space path strays {stray:.2f} m off the line"

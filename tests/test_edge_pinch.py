@@ -479,3 +479,22 @@ def test_a_cloud_grown_into_a_neighbour_far_from_where_the_object_was_seen_is_cu
     whole = perception.grow_cloud(half, [other], 0.8)
     cloud, _, off = grown_or_seed(half, whole, 0.8, np.array([0.62, 0.0, 0.82]), MATCH_DISTANCE)
     assert off == 0.0 and len(cloud) == len(whole) > len(half.points)
+
+
+def test_a_short_move_takes_the_next_ik_branchs_straight_path_where_the_nearest_strays():
+    from skills.motion import STRAIGHT_IKS, ArmPlanner
+
+    planner = ArmPlanner.__new__(ArmPlanner)
+    branches = [np.full(7, float(k)) for k in range(6)]  # nearest first; only branch 2's path keeps to the line
+    planner.iks = lambda pose, n_init=12, seed=None: list(branches)
+    planner.straight = lambda q, use_attach=False: np.stack([q])
+    planner.strays = lambda path, pose: 0.0 if path[0][0] == 2.0 else 0.2
+    planner.plan_screw = lambda pose, use_attach=False: None
+    planner.plan_qpos = lambda q, **kwargs: np.stack([q, q])
+    path = planner.plan_pose(sapien.Pose(), rrt=False)
+    assert path is not None and path[0][0] == 2.0
+    # past STRAIGHT_IKS branches it is left to the screw motion (none here)
+    planner.strays = lambda path, pose: 0.0 if path[0][0] == STRAIGHT_IKS else 0.2
+    assert planner.plan_pose(sapien.Pose(), rrt=False) is None
+    # a move that may be planned takes the nearest branch's straight path whatever its hand does on the way
+    assert planner.plan_pose(sapien.Pose(), rrt=True)[0][0] == 0.0
