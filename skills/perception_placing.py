@@ -84,6 +84,7 @@ SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the sur
 FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
+DROP_CLEAR = 0.02  # metres below the release pose the lower finger drops to after letting go of an edge-held object
 EDGE_SPARE_RISES = (0.02,)  # metres above the release pose an object held by its edge may be let go from
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
@@ -544,6 +545,7 @@ class PerceptionPlacer:
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
         if held.get("edge"):
+            release, detail["dropped_clear_m"] = drop_clear(robot, planner, release)
             release, detail["withdrawn"] = withdraw_level(robot, planner, release, held)
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
@@ -639,6 +641,22 @@ def level_above(planner: ArmPlanner, release: sapien.Pose, held: dict) -> np.nda
                 return free[0][1]
             return min(free, key=lambda f: edge_pinch.worst_pivot_load(planner.fk, here, f[0], centre))[1]
     return None
+
+
+def drop_clear(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> tuple[sapien.Pose, float]:
+    """After letting go of an object held by its edge, the open hand goes straight down until the lower finger
+    is DROP_CLEAR below the release pose (it is under the object's overhang, past the furniture's edge), where
+    that move is free: where contact was felt above the release pose (a book sagging in the pinch met the top
+    with its far end first) its near edge still rested on the lower finger, and the level withdrawal dragged
+    it along and off the top (w121, w240: stopped 1 cm high, the book on the floor). Returns where the hand
+    got to and how far it went down."""
+    here = robot.tcp_pose()
+    drop = float(here.p[2] - min(here.p[2], release.p[2]) + DROP_CLEAR)
+    path = planner.plan_pose(sapien.Pose(here.p - np.array([0.0, 0.0, drop]), here.q), rrt=False)
+    if path is None:
+        return here, 0.0
+    robot.follow(path)
+    return robot.tcp_pose(), round(drop, 3)
 
 
 def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose,

@@ -2,6 +2,7 @@
 from what the camera saw, and the one slow retry of a pose RRTConnect ran out of time for."""
 
 import numpy as np
+import pytest
 
 from skills.perception import Plane
 from skills.perception_placing import above_plane_boxes, plans_in_turn
@@ -118,3 +119,43 @@ def test_a_book_let_fall_from_hanging_may_reach_a_little_past_the_tops_edge_wher
     # with nothing on the top it all fits there
     spots, overhang = hanging_spots(plane, points, held, (0.3, 0.9))
     assert spots and overhang == 0.0
+
+
+class _Hand:
+    """The robot and planner doubles `drop_clear` sees: where the hand is, and which straight moves are free."""
+
+    def __init__(self, z: float, free: bool):
+        self.z, self.free, self.asked = z, free, []
+
+    def tcp_pose(self):
+        import sapien
+
+        return sapien.Pose([0.5, 0.0, self.z])
+
+    def plan_pose(self, pose, rrt=True, **_):
+        self.asked.append((float(pose.p[2]), rrt))
+        return [pose.p[2]] if self.free else None
+
+    def follow(self, path):
+        self.z = float(path[-1])
+
+
+def test_the_open_hand_drops_clear_of_a_book_before_withdrawing():
+    """A book's far end met the top first and the hand stopped 1 cm over the release pose: its near edge
+    still rests on the lower finger, which goes straight down to 2 cm under the release pose (its overhang
+    past the edge), not withdrawn from under it (that dragged the book off the top); where that move is not
+    free the hand stays."""
+    import sapien
+
+    from skills.perception_placing import DROP_CLEAR, drop_clear
+
+    release = sapien.Pose([0.5, 0.0, 1.0])
+    hand = _Hand(1.01, free=True)
+    at, dropped = drop_clear(hand, hand, release)
+    assert hand.asked == [(pytest.approx(1.0 - DROP_CLEAR), False)] and at.p[2] == pytest.approx(0.98)
+    assert dropped == pytest.approx(0.01 + DROP_CLEAR)
+    hand = _Hand(0.995, free=True)  # it went on past the release pose: from there
+    assert drop_clear(hand, hand, release)[1] == pytest.approx(DROP_CLEAR)
+    hand = _Hand(1.01, free=False)
+    at, dropped = drop_clear(hand, hand, release)
+    assert dropped == 0.0 and at.p[2] == pytest.approx(1.01)
