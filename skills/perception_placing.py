@@ -649,14 +649,15 @@ def drop_clear(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> tuple
     that move is free: where contact was felt above the release pose (a book sagging in the pinch met the top
     with its far end first) its near edge still rested on the lower finger, and the level withdrawal dragged
     it along and off the top (w121, w240: stopped 1 cm high, the book on the floor). Returns where the hand
-    got to and how far it went down."""
+    got to and how far it went down (measured)."""
     here = robot.tcp_pose()
     drop = float(here.p[2] - min(here.p[2], release.p[2]) + DROP_CLEAR)
     path = planner.plan_pose(sapien.Pose(here.p - np.array([0.0, 0.0, drop]), here.q), rrt=False)
     if path is None:
         return here, 0.0
     robot.follow(path)
-    return robot.tcp_pose(), round(drop, 3)
+    got = robot.tcp_pose()
+    return got, round(float(here.p[2] - got.p[2]), 3)  # as far as it went (a finger on the top stops it)
 
 
 def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
