@@ -84,8 +84,7 @@ SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the sur
 FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
-DROP_CLEAR = 0.02  # metres below the release pose the lower finger drops to after letting go of an edge-held object
-EDGE_SPARE_RISES = (0.02,)  # metres above the release pose an object held by its edge may be let go from
+CENTRE_TOL = 0.003  # metres off the middle of a let-go edge-held object's thickness the open hand may stay
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
 MIN_BOX = 0.03  # metres: the planner's box for an object held by its edge is no thinner (as the grasper's)
@@ -534,7 +533,7 @@ class PerceptionPlacer:
         meets the surface, let go, lift the hand and look. None (still holding it) when there is no straight
         way down from there."""
         robot.follow(traj)
-        lowered = lower_until_contact(robot, planner, release, EDGE_SPARE_RISES if held.get("edge") else ())
+        lowered = lower_until_contact(robot, planner, release)
         if lowered is None:  # no straight way down from here: opening here would drop it from on high
             detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
             return None
@@ -545,7 +544,7 @@ class PerceptionPlacer:
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
         if held.get("edge"):
-            release, detail["dropped_clear_m"] = drop_clear(robot, planner, release)
+            release, detail["centred_m"] = centre_open_hand(robot, planner, plane.z, held)
             release, detail["withdrawn"] = withdraw_level(robot, planner, release, held)
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
@@ -643,21 +642,24 @@ def level_above(planner: ArmPlanner, release: sapien.Pose, held: dict) -> np.nda
     return None
 
 
-def drop_clear(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> tuple[sapien.Pose, float]:
-    """After letting go of an object held by its edge, the open hand goes straight down until the lower finger
-    is DROP_CLEAR below the release pose (it is under the object's overhang, past the furniture's edge), where
-    that move is free: where contact was felt above the release pose (a book sagging in the pinch met the top
-    with its far end first) its near edge still rested on the lower finger, and the level withdrawal dragged
-    it along and off the top (w121, w240: stopped 1 cm high, the book on the floor). Returns where the hand
-    got to and how far it went down (measured)."""
+def centre_open_hand(robot: Robot, planner: ArmPlanner, surface_z: float, held: dict) -> tuple[sapien.Pose, float]:
+    """After letting go of an object held by its edge, the open hand goes straight up or down until it is level
+    with the middle of the object's thickness as it lies on the surface, where that move is free: the open
+    fingers are then both 5 cm off that middle, clear of its top and bottom. Why: the arm, pressing down until
+    the object met the top, sank 1-2 cm further once it let go, and the open upper finger lay on a book's top
+    (4.3 cm thick) — the level withdrawal dragged the book along and the rise lifted its edge, off the top
+    (w144, w227, traced); where it was let go from 2 cm up, the lower finger stayed under its raised edge
+    (w232). Returns where the hand got to and how far it moved (measured; up positive)."""
     here = robot.tcp_pose()
-    drop = float(here.p[2] - min(here.p[2], release.p[2]) + DROP_CLEAR)
-    path = planner.plan_pose(sapien.Pose(here.p - np.array([0.0, 0.0, drop]), here.q), rrt=False)
+    goal = surface_z + held["height"] / 2
+    if abs(float(here.p[2]) - goal) < CENTRE_TOL:
+        return here, 0.0
+    path = planner.plan_pose(sapien.Pose([float(here.p[0]), float(here.p[1]), goal], here.q), rrt=False)
     if path is None:
         return here, 0.0
     robot.follow(path)
     got = robot.tcp_pose()
-    return got, round(float(here.p[2] - got.p[2]), 3)  # as far as it went (a finger on the top stops it)
+    return got, round(float(got.p[2] - here.p[2]), 3)
 
 
 def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
@@ -742,18 +744,17 @@ def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budge
         yield slow, plan(slow, slow_budget), True
 
 
-def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
-                        spare: tuple[float, ...] = ()) -> float | None:
+def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float | None:
     """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
     resistance: from CONTACT_ABOVE over the release pose on, the hand lags LAG behind the height its joints
     were commanded to and has stopped going down (the object, or the finger tips, on the surface), as a robot
     feels contact through its joint efforts. How far the held object's bottom hangs below the hand is only
     known from the grasp, so the release pose alone leaves it dropped or pressed in by a few centimetres: a
-    tall bottle dropped 3 cm topples. Where there is no straight way down to the release pose either, to
-    `spare` metres above it, in turn (for what lies flat and is not hurt by the drop: a book's lower finger
-    touched the top at the release pose). Returns how far below the release pose the hand stopped (negative:
-    above it); None when there is no straight way down."""
-    for rise in (-GUARD, 0.0, *spare):
+    tall bottle dropped 3 cm topples. Not from higher up where there is no straight way down to the release
+    pose: a book let go 2 cm over it (as was once tried) lay with its edge on the open lower finger, and 4 of
+    11 so let go were dragged off the top as the hand withdrew. Returns how far below the release pose the
+    hand stopped (negative: above it); None when there is no straight way down."""
+    for rise in (-GUARD, 0.0):
         path = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
         if path is not None:
             break

@@ -122,7 +122,7 @@ def test_a_book_let_fall_from_hanging_may_reach_a_little_past_the_tops_edge_wher
 
 
 class _Hand:
-    """The robot and planner doubles `drop_clear` sees: where the hand is, and which straight moves are free."""
+    """The robot and planner doubles `centre_open_hand` sees: where the hand is, which straight moves are free."""
 
     def __init__(self, z: float, free: bool):
         self.z, self.free, self.asked = z, free, []
@@ -140,22 +140,22 @@ class _Hand:
         self.z = float(path[-1])
 
 
-def test_the_open_hand_drops_clear_of_a_book_before_withdrawing():
-    """A book's far end met the top first and the hand stopped 1 cm over the release pose: its near edge
-    still rests on the lower finger, which goes straight down to 2 cm under the release pose (its overhang
-    past the edge), not withdrawn from under it (that dragged the book off the top); where that move is not
-    free the hand stays."""
-    import sapien
+def test_the_open_hand_centres_on_a_let_go_book_before_withdrawing():
+    """A 4.3 cm book let go on a 0.7 m top, the arm sunk 1.8 cm below its middle once it let go: the open
+    upper finger (5 cm over the hand) lay on its top and the withdrawal dragged it off. The hand goes straight
+    back up to the book's middle, by a short straight move; let go from 2 cm up it comes down to it instead;
+    already there, or where that move is not free, it stays."""
+    from skills.perception_placing import centre_open_hand
 
-    from skills.perception_placing import DROP_CLEAR, drop_clear
-
-    release = sapien.Pose([0.5, 0.0, 1.0])
-    hand = _Hand(1.01, free=True)
-    at, dropped = drop_clear(hand, hand, release)
-    assert hand.asked == [(pytest.approx(1.0 - DROP_CLEAR), False)] and at.p[2] == pytest.approx(0.98)
-    assert dropped == pytest.approx(0.01 + DROP_CLEAR)
-    hand = _Hand(0.995, free=True)  # it went on past the release pose: from there
-    assert drop_clear(hand, hand, release)[1] == pytest.approx(DROP_CLEAR)
-    hand = _Hand(1.01, free=False)
-    at, dropped = drop_clear(hand, hand, release)
-    assert dropped == 0.0 and at.p[2] == pytest.approx(1.01)
+    held = {"height": 0.043}
+    hand = _Hand(0.709, free=True)
+    at, moved = centre_open_hand(hand, hand, 0.705, held)
+    assert hand.asked == [(pytest.approx(0.7265), False)] and at.p[2] == pytest.approx(0.7265)
+    assert moved == pytest.approx(0.018, abs=1e-3)
+    hand = _Hand(0.7485, free=True)
+    assert centre_open_hand(hand, hand, 0.705, held)[1] == pytest.approx(-0.022, abs=1e-3)
+    hand = _Hand(0.7275, free=True)
+    assert centre_open_hand(hand, hand, 0.705, held)[1] == 0.0 and not hand.asked
+    hand = _Hand(0.709, free=False)
+    at, moved = centre_open_hand(hand, hand, 0.705, held)
+    assert moved == 0.0 and at.p[2] == pytest.approx(0.709)
