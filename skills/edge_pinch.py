@@ -63,6 +63,7 @@ CLEAR_MOST = 0.15  # ... at most
 CARRY_BACK = 0.25  # metres the base backs off where no way to the hanging carry was found, before trying again
 SLIDE_CLEAR = 0.03  # metres past its support's edge a pinched object is slid off where it was not lifted
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
+PUT_CLEAR_TIGHT = 0.005  # ... where no stretch is that free (the hand lowers it until it feels the top)
 HANG_DROP = 0.01  # metres the hanging object's lowest point is over the surface at the hanging release pose
 HANG_LEAN = 0.35  # radians the hand leans there, so that the object let go falls the chosen way (a 23 cm book
 # standing on a 3.5 cm edge tips past 9 degrees)
@@ -329,15 +330,31 @@ def hanging_release(size, box_offset: sapien.Pose, spot_xy, surface_z: float, cl
                     closing_yaw, roll=roll)
 
 
+def free_put_down_poses(held: dict, direction: np.ndarray, edge: float, along_from: np.ndarray, surface_z: float,
+                        points: np.ndarray, footprint) -> tuple[list[tuple[sapien.Pose, np.ndarray]], float]:
+    """`put_down_poses` where no seen point stands within PUT_CLEAR of the object's rectangle, or, where no
+    stretch is that free, within PUT_CLEAR_TIGHT: a 29 x 20 cm book on a 48 x 54 cm washing machine top had
+    23 cm of it free beside a banana, 1 cm less than the book's width and its clearance, and was not put down
+    at all (w167). Returns the poses and the clearance they keep."""
+    for clear in (PUT_CLEAR, PUT_CLEAR_TIGHT):
+        def free(centre, depth: float, span: float, yaw: float, clear: float = clear) -> bool:
+            return footprint_free(points, surface_z, centre, depth, span, yaw, clear=clear)
+
+        poses = put_down_poses(held, direction, edge, along_from, surface_z, free, footprint)
+        if poses:
+            return poses, clear
+    return [], PUT_CLEAR_TIGHT
+
+
 def footprint_free(points: np.ndarray, plane_z: float, centre, depth: float, span: float, yaw: float,
-                   max_height: float = 0.4) -> bool:
+                   max_height: float = 0.4, clear: float = PUT_CLEAR) -> bool:
     """Whether no seen point stands on the surface (plane_z) inside the rectangle `depth` along `yaw` by
-    `span` across it around `centre`, grown by PUT_CLEAR."""
+    `span` across it around `centre`, grown by `clear`."""
     p = points.reshape(-1, 3)
     p = p[np.isfinite(p).all(1)]
     p = p[(p[:, 2] > plane_z + 0.012) & (p[:, 2] < plane_z + max_height)]
     d = p[:, :2] - np.asarray(centre[:2])
     u = d @ np.array([math.cos(yaw), math.sin(yaw)])
     v = d @ np.array([-math.sin(yaw), math.cos(yaw)])
-    inside = (np.abs(u) < depth / 2 + PUT_CLEAR) & (np.abs(v) < span / 2 + PUT_CLEAR)
+    inside = (np.abs(u) < depth / 2 + clear) & (np.abs(v) < span / 2 + clear)
     return int(inside.sum()) < 5

@@ -421,11 +421,9 @@ class PerceptionPlacer:
         n, e = edge_pinch.facing_edge(footprint, shoulder)
         torso_up = planner
 
-        def free(centre, depth: float, span: float, yaw: float) -> bool:
-            return edge_pinch.footprint_free(points, plane.z, centre, depth, span, yaw)
-
-        poses = edge_pinch.put_down_poses(held, n, e, np.asarray(shoulder), plane.z, free, footprint)
-        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "edge_spots": len(poses)}
+        poses, clear = edge_pinch.free_put_down_poses(held, n, e, np.asarray(shoulder), plane.z, points, footprint)
+        detail["surface"] = {"z": round(plane.z, 3), "points": len(plane.xy), "edge_spots": len(poses),
+                             "clear": clear}
         result = self._edge_spots(world, robot, planner, plane, points, held, detail, poses, size, box_offset,
                                   footprint)
         if result is None and poses and plane.z < edge_pinch.LOW_TOP:

@@ -122,6 +122,29 @@ def test_the_held_edge_and_the_put_down_over_the_receptacles_edge():
     assert release.p[1] + held["edge_in"] == pytest.approx(2.0 - edge_pinch.PUT_OVER_MORE, abs=1e-6)
 
 
+def test_a_book_goes_down_closer_to_its_neighbours_only_where_no_stretch_has_the_usual_room():
+    """Two objects on the top 1.2 cm beyond the book's sides where it would go in front of the shoulder: not
+    PUT_CLEAR free, so at first the book goes further along the edge; where the top is so narrow that it is the
+    only stretch, it goes down between them with PUT_CLEAR_TIGHT; 3 mm beyond its sides, not at all."""
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)
+    n, e = np.array([0.0, -1.0]), 0.0
+    held = edge_pinch.held_edge(edge_pinch.pinch_candidates(cloud, 0.835, 0.8, n, e)[0].pose, cloud, 0.835, 0.8)
+    n2, e2 = edge_pinch.facing_edge((0.0, 2.0, 1.0, 3.0), (0.5, 1.6))
+
+    def neighbours(gap: float) -> np.ndarray:
+        return np.array([[0.5 + side * (held["span"] / 2 + gap), 2.1, 0.75] for side in (-1, 1)] * 10)
+
+    wide = (0.0, 2.0, 1.0, 3.0)
+    poses, clear = edge_pinch.free_put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, neighbours(0.012), wide)
+    assert clear == edge_pinch.PUT_CLEAR and all(abs(float(c[0]) - 0.5) > 0.05 for _, c in poses)
+    narrow = (0.5 - held["span"] / 2 - edge_pinch.ON_TOP - 0.005, 2.0, 0.5 + held["span"] / 2 + edge_pinch.ON_TOP
+              + 0.005, 3.0)
+    poses, clear = edge_pinch.free_put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, neighbours(0.012), narrow)
+    assert clear == edge_pinch.PUT_CLEAR_TIGHT and poses
+    assert all(float(c[0]) == pytest.approx(0.5, abs=0.006) for _, c in poses)
+    assert edge_pinch.free_put_down_poses(held, n2, e2, np.array([0.5, 1.6]), 0.7, neighbours(0.003), narrow)[0] == []
+
+
 def test_a_book_pinched_skewed_needs_only_its_own_rectangle_free_on_the_receptacle():
     """A book lying 29 degrees off square to the table's edge is pinched skewed (square to the edge): put down,
     it covers its own 23 x 16 cm rectangle, not the larger box along the hand around it, and something standing
