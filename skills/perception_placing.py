@@ -84,6 +84,7 @@ SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the sur
 FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
+EDGE_SPARE_RISES = (0.01, 0.02)  # metres above the release pose an object held by its edge may be let go from
 CENTRE_TOL = 0.003  # metres off the middle of a let-go edge-held object's thickness the open hand may stay
 LEAVE_RISES = (0.05, 0.03)  # metres: the shorter straight rises tried after a release where ABOVE is out of reach
 DEFAULT_HELD = {"below_tcp": 0.06, "radius": 0.05, "height": 0.08}  # when the grasper left no geometry
@@ -531,11 +532,16 @@ class PerceptionPlacer:
         meets the surface, let go, lift the hand and look. None (still holding it) when there is no straight
         way down from there."""
         robot.follow(traj)
-        lowered = lower_until_contact(robot, planner, release)
+        lowered = lower_until_contact(robot, planner, release, EDGE_SPARE_RISES if held.get("edge") else ())
         if lowered is None:  # no straight way down from here: opening here would drop it from on high
             detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
             return None
         detail["lowered_past_m"] = lowered
+        if held.get("edge") and lowered < -CENTRE_TOL and not withdraws_down(planner, robot.tcp_pose(), release,
+                                                                            held, plane.z + held["height"] / 2):
+            # let go this high, the object's edge would lie on the open lower finger all the way back
+            detail["reason"] = "let go above the release pose, no straight move down and back from there"
+            return None
         detail["release_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4)
         robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
         robot.release()
@@ -543,7 +549,8 @@ class PerceptionPlacer:
         detail["released"] = True
         if held.get("edge"):
             release, detail["centred_m"] = centre_open_hand(robot, planner, plane.z, held)
-            release, detail["withdrawn"] = withdraw_level(robot, planner, release, held)
+            release, detail["withdrawn"] = withdraw_level(robot, planner, release, held,
+                                                          plane.z + held["height"] / 2)
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
@@ -660,17 +667,43 @@ def centre_open_hand(robot: Robot, planner: ArmPlanner, surface_z: float, held: 
     return got, round(float(got.p[2] - here.p[2]), 3)
 
 
-def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
-                   held: dict) -> tuple[sapien.Pose, str]:
+def withdrawal_distance(held: dict) -> float:
+    """How far the hand withdraws after letting go of an object held by its edge: its tips past that edge."""
+    return FINGER_TIP - held.get("edge_in", 0.0) + edge_pinch.WITHDRAW
+
+
+def withdraws_down(planner: ArmPlanner, here: sapien.Pose, release: sapien.Pose, held: dict,
+                   centre_z: float) -> bool:
+    """Whether the hand at `here` has a straight move down to `centre_z` (the middle of the let-go object's
+    thickness), there or withdrawn back (`withdraw_level`'s two ways down). Asked before letting go of an
+    object held by its edge above its release pose: without one, its edge lies on the open lower finger and
+    the level withdrawal or the base backing off drags it along (a book off a 1.17 m top, w121)."""
+    gx = release.to_transformation_matrix()[:3, 0]
+    back = release.p - gx * withdrawal_distance(held)
+    return any(planner.plan_pose(sapien.Pose([float(x), float(y), centre_z], here.q), rrt=False) is not None
+               for x, y in ((here.p[0], here.p[1]), (back[0], back[1])))
+
+
+def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose, held: dict,
+                   centre_z: float) -> tuple[sapien.Pose, str]:
     """After letting go of an object held by its edge the lower finger is under it: the hand withdraws level,
     backwards along the way it points, until the tips are past the object's edge (the arm's straight move, or
-    the base backing off). Returns where it got to (to rise from) and which of the two moved it."""
+    the base backing off). Where the hand is not yet level with the middle of the object's thickness
+    (`centre_z`; `centre_open_hand` found no straight move there, as where the object was let go from above
+    the release pose) it withdraws down to it on the way first: the lower finger leaves the object's edge
+    at once, where a level withdrawal dragged it along. Returns where it got to (to rise from) and which of
+    the two moved it."""
     gx = release.to_transformation_matrix()[:3, 0]
-    distance = FINGER_TIP - held.get("edge_in", 0.0) + edge_pinch.WITHDRAW
-    out = planner.plan_pose(sapien.Pose(release.p - gx * distance, release.q), rrt=False)
-    if out is not None:
-        robot.follow(out)
-        return robot.tcp_pose(), "arm"
+    distance = withdrawal_distance(held)
+    back = release.p - gx * distance
+    heights = [float(release.p[2])]
+    if abs(float(release.p[2]) - centre_z) >= CENTRE_TOL:
+        heights.insert(0, centre_z)
+    for z in heights:
+        out = planner.plan_pose(sapien.Pose([float(back[0]), float(back[1]), z], release.q), rrt=False)
+        if out is not None:
+            robot.follow(out)
+            return robot.tcp_pose(), "arm" if z == heights[-1] else "arm, down"
     # the base backs away instead, the arm as it is: the hand goes back level with it
     back_straight(robot, distance + 0.02)
     return robot.tcp_pose(), "base"
@@ -742,17 +775,19 @@ def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budge
         yield slow, plan(slow, slow_budget), True
 
 
-def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose) -> float | None:
+def lower_until_contact(robot: Robot, planner: ArmPlanner, release: sapien.Pose,
+                        spare: tuple[float, ...] = ()) -> float | None:
     """Lower the hand straight down to `release` and on up to GUARD below it, stopping where it meets
     resistance: from CONTACT_ABOVE over the release pose on, the hand lags LAG behind the height its joints
     were commanded to and has stopped going down (the object, or the finger tips, on the surface), as a robot
     feels contact through its joint efforts. How far the held object's bottom hangs below the hand is only
     known from the grasp, so the release pose alone leaves it dropped or pressed in by a few centimetres: a
-    tall bottle dropped 3 cm topples. Not from higher up where there is no straight way down to the release
-    pose: a book let go 2 cm over it (as was once tried) lay with its edge on the open lower finger, and 4 of
-    11 so let go were dragged off the top as the hand withdrew. Returns how far below the release pose the
-    hand stopped (negative: above it); None when there is no straight way down."""
-    for rise in (-GUARD, 0.0):
+    tall bottle dropped 3 cm topples. Where there is no straight way down to the release pose either, to
+    `spare` metres above it, in turn (for what lies flat and is not hurt by the drop: a book over a 0.96 m top
+    found none to the release pose; let go from there, its edge falls onto the open lower finger, which
+    withdraws down and back at once, `withdraw_level`). Returns how far below the release pose the hand
+    stopped (negative: above it); None when there is no straight way down."""
+    for rise in (-GUARD, 0.0, *spare):
         path = planner.plan_pose(sapien.Pose(release.p + np.array([0.0, 0.0, rise]), release.q), rrt=False)
         if path is not None:
             break

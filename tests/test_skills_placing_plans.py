@@ -159,3 +159,37 @@ def test_the_open_hand_centres_on_a_let_go_book_before_withdrawing():
     hand = _Hand(0.709, free=False)
     at, moved = centre_open_hand(hand, hand, 0.705, held)
     assert moved == 0.0 and at.p[2] == pytest.approx(0.709)
+
+
+def test_a_hand_above_the_let_go_books_middle_withdraws_down_to_it_on_the_way():
+    """Let go from 2 cm over the release pose (no straight way down there), the book's edge lies on the open
+    lower finger: the hand withdraws back and down to the book's middle in one straight move (the finger
+    leaves the edge at once), level only where that move is not free; a centred hand withdraws level."""
+    import sapien
+
+    from skills.perception_placing import withdraw_level
+
+    held = {"height": 0.043, "edge_in": 0.005}
+    release = sapien.Pose([0.5, 0.0, 0.76])
+    hand = _Hand(0.76, free=True)
+    _, how = withdraw_level(hand, hand, release, held, 0.7265)
+    assert hand.asked == [(pytest.approx(0.7265), False)] and how == "arm, down"
+    hand = _Hand(0.7265, free=True)
+    _, how = withdraw_level(hand, hand, sapien.Pose([0.5, 0.0, 0.7265]), held, 0.7265)
+    assert hand.asked == [(pytest.approx(0.7265), False)] and how == "arm"
+
+
+def test_a_hand_whose_way_down_is_not_free_withdraws_level():
+    """Where the move back and down is not free, the level one is taken (and the base's only after that)."""
+    import sapien
+
+    from skills.perception_placing import withdraw_level
+
+    class _Level(_Hand):
+        def plan_pose(self, pose, rrt=True, **_):
+            self.asked.append((float(pose.p[2]), rrt))
+            return [pose.p[2]] if abs(pose.p[2] - 0.76) < 1e-6 else None
+
+    hand = _Level(0.76, free=True)
+    _, how = withdraw_level(hand, hand, sapien.Pose([0.5, 0.0, 0.76]), {"height": 0.043}, 0.7265)
+    assert [z for z, _ in hand.asked] == pytest.approx([0.7265, 0.76]) and how == "arm"
