@@ -11,7 +11,6 @@ every world, its obstacle set replaced per call of `set_scene`.
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
 from functools import cache
@@ -46,17 +45,6 @@ HELD_SHRINK = 0.005  # metres off each side of the held box in its own collision
 HELD_SCREW_CHECKS = 16  # control steps of a screw motion the held box is checked at (the end and middles first)
 HELD_RETRIES = 2  # more RRT tries where the held box touched the map's furniture on the path found
 IK_MORE_STARTS = 40  # random IK starts a pre-grasp is tried with where the first ones found none (ArmPlanner.ik)
-
-
-def seed_random_starts(seed: int) -> None:
-    """Seed the random starts of mplib's IK (pinocchio's random configurations, drawn from the C library's
-    `rand()`). Every ArmPlanner seeds them from its world's seed, so that what a skill plans does not depend on
-    what ran before it in the process: unseeded, the stream went on from episode to episode, a book's drag
-    near the edge of the reach found no IK chain in 4 of 6 benchmark runs of one code and in 1 of 6 of the code
-    before it (the runs of one code repeat one stream, so they are not independent samples), and failures in
-    a benchmark run did not come back in replays of their episode. RRTConnect's sampling (OMPL's own
-    generator) and the planners' wall-clock budgets are not seeded by this."""
-    ctypes.CDLL(None).srand(ctypes.c_uint(seed & 0xFFFFFFFF))
 
 
 @cache
@@ -106,7 +94,6 @@ class ArmPlanner:
         t0 = time.perf_counter()
         self.planner = _planner(self.urdf)
         self.build_s = time.perf_counter() - t0
-        seed_random_starts(robot.world.spec.seed)
         names = list(self.planner.user_joint_names)
         self.full_names = names
         self.group = [names[i] for i in self.planner.move_group_joint_indices]

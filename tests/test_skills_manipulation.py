@@ -5,7 +5,6 @@ planning-URDF cache."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from plugins.types import Pose2D
@@ -50,22 +49,6 @@ def test_planning_urdf_is_prepared_once(tmp_path):
         return float(joint.find("origin").get("xyz").split()[2])
 
     assert torso_z(first) - torso_z(low) == pytest.approx(0.37 - 0.1, abs=1e-4)
-
-
-def test_the_ik_random_starts_repeat_from_a_worlds_seed():
-    """What an ArmPlanner's IK tries from random starts depends on its world's seed only, not on the IK calls
-    that ran before in the process (a book's drag failed or not by that stream's offset)."""
-    from skills.motion import _planner, seed_random_starts
-    from skills.planning_urdf import prepared_urdf
-
-    model = _planner(str(prepared_urdf(None))).pinocchio_model
-    seed_random_starts(29)
-    first = [model.get_random_configuration() for _ in range(3)]
-    model.get_random_configuration()  # more draws in between, as other skills' IK makes
-    seed_random_starts(29)
-    assert all(np.array_equal(a, model.get_random_configuration()) for a in first)
-    seed_random_starts(30)
-    assert not np.array_equal(first[0], model.get_random_configuration())
 
 
 def _oracle_episode(world, navigator, grasper, placer) -> dict:
