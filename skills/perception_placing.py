@@ -537,8 +537,9 @@ class PerceptionPlacer:
             detail["reason"] = f"no straight move down to the release pose ({planner.last_status})"
             return None
         detail["lowered_past_m"] = lowered
-        if held.get("edge") and lowered < -CENTRE_TOL and not withdraws_down(planner, robot.tcp_pose(), release,
-                                                                            held, plane.z + held["height"] / 2):
+        middle = plane.z + held["height"] / 2  # of an edge-held object's thickness, as it will lie
+        if held.get("edge") and lowered < -CENTRE_TOL and not withdraws_down(planner, robot.tcp_pose(), held,
+                                                                            middle):
             # let go this high, the object's edge would lie on the open lower finger all the way back
             detail["reason"] = "let go above the release pose, no straight move down and back from there"
             return None
@@ -548,9 +549,8 @@ class PerceptionPlacer:
         robot.cache.pop("held_geometry", None)
         detail["released"] = True
         if held.get("edge"):
-            release, detail["centred_m"] = centre_open_hand(robot, planner, plane.z, held)
-            release, detail["withdrawn"] = withdraw_level(robot, planner, release, held,
-                                                          plane.z + held["height"] / 2)
+            release, detail["centred_m"] = centre_open_hand(robot, planner, middle)
+            release, detail["withdrawn"] = withdraw_level(robot, planner, release, held, middle)
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
@@ -647,19 +647,18 @@ def level_above(planner: ArmPlanner, release: sapien.Pose, held: dict) -> np.nda
     return None
 
 
-def centre_open_hand(robot: Robot, planner: ArmPlanner, surface_z: float, held: dict) -> tuple[sapien.Pose, float]:
+def centre_open_hand(robot: Robot, planner: ArmPlanner, middle: float) -> tuple[sapien.Pose, float]:
     """After letting go of an object held by its edge, the open hand goes straight up or down until it is level
-    with the middle of the object's thickness as it lies on the surface, where that move is free: the open
+    with `middle`, that of the object's thickness as it lies on the surface, where that move is free: the open
     fingers are then both 5 cm off that middle, clear of its top and bottom. Why: the arm, pressing down until
     the object met the top, sank 1-2 cm further once it let go, and the open upper finger lay on a book's top
     (4.3 cm thick) — the level withdrawal dragged the book along and the rise lifted its edge, off the top
     (w144, w227, traced); where it was let go from 2 cm up, the lower finger stayed under its raised edge
     (w232). Returns where the hand got to and how far it moved (measured; up positive)."""
     here = robot.tcp_pose()
-    goal = surface_z + held["height"] / 2
-    if abs(float(here.p[2]) - goal) < CENTRE_TOL:
+    if abs(float(here.p[2]) - middle) < CENTRE_TOL:
         return here, 0.0
-    path = planner.plan_pose(sapien.Pose([float(here.p[0]), float(here.p[1]), goal], here.q), rrt=False)
+    path = planner.plan_pose(sapien.Pose([float(here.p[0]), float(here.p[1]), middle], here.q), rrt=False)
     if path is None:
         return here, 0.0
     robot.follow(path)
@@ -672,40 +671,40 @@ def withdrawal_distance(held: dict) -> float:
     return FINGER_TIP - held.get("edge_in", 0.0) + edge_pinch.WITHDRAW
 
 
-def withdraws_down(planner: ArmPlanner, here: sapien.Pose, release: sapien.Pose, held: dict,
-                   centre_z: float) -> bool:
-    """Whether the hand at `here` has a straight move down to `centre_z` (the middle of the let-go object's
+def withdrawn(hand: sapien.Pose, held: dict, z: float) -> sapien.Pose:
+    """The hand at `hand` withdrawn backwards along the way it points (`withdrawal_distance`), at height `z`."""
+    back = hand.p - hand.to_transformation_matrix()[:3, 0] * withdrawal_distance(held)
+    return sapien.Pose([float(back[0]), float(back[1]), z], hand.q)
+
+
+def withdraws_down(planner: ArmPlanner, here: sapien.Pose, held: dict, middle: float) -> bool:
+    """Whether the hand at `here` has a straight move down to `middle` (that of the let-go object's
     thickness), there or withdrawn back (`withdraw_level`'s two ways down). Asked before letting go of an
     object held by its edge above its release pose: without one, its edge lies on the open lower finger and
     the level withdrawal or the base backing off drags it along (a book off a 1.17 m top, w121)."""
-    gx = release.to_transformation_matrix()[:3, 0]
-    back = release.p - gx * withdrawal_distance(held)
-    return any(planner.plan_pose(sapien.Pose([float(x), float(y), centre_z], here.q), rrt=False) is not None
-               for x, y in ((here.p[0], here.p[1]), (back[0], back[1])))
+    return any(planner.plan_pose(pose, rrt=False) is not None
+               for pose in (sapien.Pose([float(here.p[0]), float(here.p[1]), middle], here.q),
+                            withdrawn(here, held, middle)))
 
 
 def withdraw_level(robot: Robot, planner: ArmPlanner, release: sapien.Pose, held: dict,
-                   centre_z: float) -> tuple[sapien.Pose, str]:
+                   middle: float) -> tuple[sapien.Pose, str]:
     """After letting go of an object held by its edge the lower finger is under it: the hand withdraws level,
     backwards along the way it points, until the tips are past the object's edge (the arm's straight move, or
     the base backing off). Where the hand is not yet level with the middle of the object's thickness
-    (`centre_z`; `centre_open_hand` found no straight move there, as where the object was let go from above
+    (`middle`; `centre_open_hand` found no straight move there, as where the object was let go from above
     the release pose) it withdraws down to it on the way first: the lower finger leaves the object's edge
     at once, where a level withdrawal dragged it along. Returns where it got to (to rise from) and which of
     the two moved it."""
-    gx = release.to_transformation_matrix()[:3, 0]
-    distance = withdrawal_distance(held)
-    back = release.p - gx * distance
-    heights = [float(release.p[2])]
-    if abs(float(release.p[2]) - centre_z) >= CENTRE_TOL:
-        heights.insert(0, centre_z)
+    level = float(release.p[2])
+    heights = [middle, level] if abs(level - middle) >= CENTRE_TOL else [level]
     for z in heights:
-        out = planner.plan_pose(sapien.Pose([float(back[0]), float(back[1]), z], release.q), rrt=False)
+        out = planner.plan_pose(withdrawn(release, held, z), rrt=False)
         if out is not None:
             robot.follow(out)
-            return robot.tcp_pose(), "arm" if z == heights[-1] else "arm, down"
+            return robot.tcp_pose(), "arm" if z == level else "arm, down"
     # the base backs away instead, the arm as it is: the hand goes back level with it
-    back_straight(robot, distance + 0.02)
+    back_straight(robot, withdrawal_distance(held) + 0.02)
     return robot.tcp_pose(), "base"
 
 

@@ -149,15 +149,15 @@ def test_the_open_hand_centres_on_a_let_go_book_before_withdrawing():
 
     held = {"height": 0.043}
     hand = _Hand(0.709, free=True)
-    at, moved = centre_open_hand(hand, hand, 0.705, held)
+    at, moved = centre_open_hand(hand, hand, 0.705 + held["height"] / 2)
     assert hand.asked == [(pytest.approx(0.7265), False)] and at.p[2] == pytest.approx(0.7265)
     assert moved == pytest.approx(0.018, abs=1e-3)
     hand = _Hand(0.7485, free=True)
-    assert centre_open_hand(hand, hand, 0.705, held)[1] == pytest.approx(-0.022, abs=1e-3)
+    assert centre_open_hand(hand, hand, 0.705 + held["height"] / 2)[1] == pytest.approx(-0.022, abs=1e-3)
     hand = _Hand(0.7275, free=True)
-    assert centre_open_hand(hand, hand, 0.705, held)[1] == 0.0 and not hand.asked
+    assert centre_open_hand(hand, hand, 0.705 + held["height"] / 2)[1] == 0.0 and not hand.asked
     hand = _Hand(0.709, free=False)
-    at, moved = centre_open_hand(hand, hand, 0.705, held)
+    at, moved = centre_open_hand(hand, hand, 0.705 + held["height"] / 2)
     assert moved == 0.0 and at.p[2] == pytest.approx(0.709)
 
 
