@@ -18,6 +18,7 @@ from orchestrator.episode import EpisodeSpec
 from plugins import Registry, config_hash
 from plugins.roles.selection import SelectionRequest
 from plugins.roles.skills import Sighting
+from plugins.seeding import seed_episode
 from plugins.types import ContractError, Exploration, Pose2D, Query, Ranking, Selection, SkillResult
 
 
@@ -120,9 +121,13 @@ class WorldHost:
     def navigate(self, spec_dict: dict[str, Any], goal: dict[str, float], fresh: bool,
                  record_to: str | None = None) -> dict[str, Any]:
         """Drive to `goal`; `fresh` reloads the world first (a new attempt starts from the initial state).
-        `record_to`: start a video there, if the world supports it (`world.start_recording(path)`)."""
+        `record_to`: start a video there, if the world supports it (`world.start_recording(path)`).
+        A fresh attempt also seeds the process's random streams from the episode id (plugins/seeding.py), so
+        that what its skills plan does not depend on the episodes this host ran before."""
         spec = EpisodeSpec.from_dict(spec_dict)
         world = self._world(spec, fresh=fresh)
+        if fresh:
+            seed_episode(spec.episode_id)
         self.recorder = None
         if record_to and hasattr(world, "start_recording"):
             self.recorder = world.start_recording(record_to)

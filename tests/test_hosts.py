@@ -36,3 +36,24 @@ def test_when_the_placer_fails_after_a_short_stop_the_reason_names_both(tmp_path
     assert not out["success"]
     assert out["reason"] == ("could not reach the receptacle (base stopped 0.250 m / 0.000 rad from the goal), "
                              "then: no free spot seen")
+
+
+def test_each_fresh_attempt_seeds_the_processs_random_streams_from_the_episode_id(tmp_path):
+    """mplib's IK draws its random starts from the C library's rand(): unseeded, an episode's plans depended
+    on the episodes the host ran before it (plugins/seeding.py)."""
+    import ctypes
+    import dataclasses
+
+    rand = ctypes.CDLL(None).rand
+    spec = fake_specs(1)[0]
+    host = WorldHost(str(tmp_path))
+    goal = Exploration.from_dict(host.explore(spec.to_dict())).images[0].base_pose.to_dict()
+
+    def draws(s, fresh=True):
+        host.navigate(s.to_dict(), goal, fresh)
+        return [rand() for _ in range(3)]
+
+    first = draws(spec)
+    assert draws(spec) == first
+    assert draws(spec, fresh=False) != first  # a later phase of the attempt goes on with the stream
+    assert draws(dataclasses.replace(spec, episode_id=spec.episode_id + "-b")) != first

@@ -17,6 +17,10 @@ object's true pose); they are kept to measure the gap to the perception skills.
 Each returns a `SkillResult`; a failure the robot can have (object slipped, goal unreachable, nothing seen
 there) is a `SkillResult(success=False, reason=...)`, not an exception. Exceptions are for bugs and broken
 input. A skill's `success` is its own belief (fingers closed on something, the object seen on the surface).
+
+Each attempt of an episode starts with the host process's random streams (the C library's `rand()`, Python's
+`random`, numpy's global generator) seeded from the episode id (plugins/seeding.py): a skill that draws from
+them replays alike for one episode, whatever the host ran before it.
 """
 
 from __future__ import annotations
