@@ -115,12 +115,14 @@ def observe(world) -> View:
 ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
              "forearm_roll_link", "wrist_flex_link", "wrist_roll_link", "gripper_link")
 SELF_MARGIN = 0.09  # metres around the arm's link chain whose points are the robot itself
+HELD_MARGIN = 0.03  # metres around the box of a held object whose grasp measured it
 
 
 def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
     """The view without the robot's own arm (and what it holds): points within `margin` of the chain of arm
     link origins, or of the segment from the hand 0.25 m down (fingers and a held object; 3 cm when nothing
-    is held), become NaN. From the joint state, as a robot filters itself out of its depth images."""
+    is held), or within HELD_MARGIN of the held object's own box where its grasp measured it (`held_box_points`),
+    become NaN. From the joint state, as a robot filters itself out of its depth images."""
     from scipy.spatial import cKDTree
 
     links = robot.agent.robot.links_map
@@ -139,11 +141,33 @@ def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
     ok = np.isfinite(flat).all(1)
     d = np.full(len(flat), np.inf)
     d[ok], _ = tree.query(flat[ok], k=1, distance_upper_bound=margin)
-    mine = (d < margin).reshape(pts.shape[:2])
+    mine = d < margin
+    in_box = held_box_points(flat, robot)
+    if in_box is not None:
+        mine |= in_box
+    mine = mine.reshape(pts.shape[:2])
     if not mine.any():
         return view
     depth = np.where(mine, 0.0, view.depth)
     return View(view.rgb, depth, view.intrinsic, view.camera_pose)
+
+
+def held_box_points(points: np.ndarray, robot, margin: float = HELD_MARGIN) -> np.ndarray | None:
+    """Which of `points` (N x 3) lie within `margin` of the box of what the hand holds, from the size and the
+    frame in the hand its grasp measured (`held_geometry`'s length, width, height, in_hand); None where it
+    holds nothing so measured. Why: a book held by its edge hangs 29 cm below the hand and reaches 14 cm to
+    either side of it, past the segment below the hand that `drop_self` filters; its corners, seen over a
+    washing machine's front edge, were taken for something standing there, and no stretch of the top was
+    free to put it down on (w167)."""
+    held = robot.cache.get("held_geometry") or {}
+    if robot.held is None or not all(k in held for k in ("in_hand", "in_hand_q", "length", "width", "height")):
+        return None
+    import sapien
+
+    box = (robot.tcp_pose() * sapien.Pose(held["in_hand"], held["in_hand_q"])).to_transformation_matrix()
+    half = np.array([held["length"], held["width"], held["height"]]) / 2 + margin
+    with np.errstate(invalid="ignore"):
+        return (np.abs((points - box[:3, 3]) @ box[:3, :3]) <= half).all(1)
 
 
 def head_angles(robot, point) -> tuple[float, float]:

@@ -521,3 +521,32 @@ def test_a_short_move_takes_the_next_ik_branchs_straight_path_where_the_nearest_
     assert planner.plan_pose(sapien.Pose(), rrt=False) is None
     # a move that may be planned takes the nearest branch's straight path whatever its hand does on the way
     assert planner.plan_pose(sapien.Pose(), rrt=True)[0][0] == 0.0
+
+
+def test_the_corners_of_a_book_hanging_from_the_hand_are_the_robots_own_points():
+    """`camera.held_box_points`: a book held by its edge hangs below the hand and reaches past the segment
+    under the hand that `drop_self` filters; its corners, seen over a top's front edge, were taken for
+    something standing there and no stretch was free to put it down on (w167)."""
+    from skills.camera import held_box_points
+
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)
+    cand = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)[0]
+    centre = sapien.Pose([0.6, 0.055, 0.8175], [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
+    rel = cand.pose.inv() * centre
+    held = {"in_hand": list(rel.p), "in_hand_q": list(rel.q), "length": 0.23, "width": 0.16, "height": 0.035}
+    hanging = top_down(0.3, 0.0, 1.2, edge_pinch.hang_yaws(cand.pose, 0.0)[0])
+
+    class Robot:
+        def __init__(self, holds: bool):
+            self.held, self.cache = (object() if holds else None), {"held_geometry": held}
+
+        def tcp_pose(self):
+            return hanging
+
+    book = hanging * sapien.Pose(held["in_hand"], held["in_hand_q"])
+    m = book.to_transformation_matrix()
+    corners = np.array([[sx * 0.115, sy * 0.08, 0.0] for sx in (-1, 1) for sy in (-1, 1)]) @ m[:3, :3].T + m[:3, 3]
+    beside = corners + 0.08 * (corners - book.p) / np.linalg.norm(corners - book.p, axis=1, keepdims=True)
+    mask = held_box_points(np.concatenate([corners, beside, [[np.nan] * 3]]), Robot(True))
+    assert mask.tolist() == [True] * 4 + [False] * 5
+    assert held_box_points(corners, Robot(False)) is None  # let go: what lies below the hand is seen again
