@@ -65,6 +65,7 @@ SLIDE_CLEAR = 0.03  # metres past its support's edge a pinched object is slid of
 PUT_CLEAR = 0.02  # metres around the put-down footprint where nothing may stand on the surface
 PUT_CLEAR_TIGHT = 0.005  # ... where no stretch is that free (the hand lowers it until it feels the top)
 HANG_DROP = 0.01  # metres the hanging object's lowest point is over the surface at the hanging release pose
+HANG_TILT = 0.7  # radians the hanging carry's hand may turn about the pinch so the object hangs in line under it
 HANG_LEAN = 0.35  # radians the hand leans there, so that the object let go falls the chosen way (a 23 cm book
 # standing on a 3.5 cm edge tips past 9 degrees)
 
@@ -224,6 +225,17 @@ def pivot_load(hand: sapien.Pose, centre_in_hand: np.ndarray) -> float:
     if n < 1e-6:
         return 0.0
     return abs(float(np.cross(c / n, [0.0, 0.0, -1.0]) @ r[:, 1]))
+
+
+def in_line_tilt(centre_in_hand) -> float:
+    """The `approach.top_down` tilt (the hand turned about the pinch's normal, the way the fingers close)
+    at which an object pinched by its edge hangs with its centre straight below the pinch (`pivot_load`
+    least, within HANG_TILT). Why: a book pinched 9 cm off the middle of its edge, carried with the hand
+    pointing straight down, swung 43 degrees between the pads on the drive until its centre hung below them,
+    and fell off the 1.18 m top it was put down on, where the placer took it to lie (w121, traced)."""
+    tilts = np.linspace(-HANG_TILT, HANG_TILT, 57)
+    loads = [pivot_load(top_down(0.0, 0.0, 0.0, 0.0, tilt=float(t)), centre_in_hand) for t in tilts]
+    return float(tilts[int(np.argmin(loads))])
 
 
 def worst_pivot_load(fk, start: np.ndarray, goal: np.ndarray, centre_in_hand, samples: int = 12) -> float:

@@ -94,6 +94,7 @@ STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not clos
 RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object is looked for
 THIN = 0.02  # metres high: an object this thin (a phone lying flat) is grasped with the tips THIN_TIP_CLEAR
 THIN_TIP_CLEAR = 0.003  # metres over its support (gripper.TIP_CLEAR for the others)
+IN_LINE_MIN = 0.05  # radians: an object hanging this nearly in line under the pinch is carried hand straight down
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 
 
@@ -809,14 +810,18 @@ class EdgeHold(SeenHold):
         return "held where it was lifted"
 
     def _hang_goals(self, robot: Robot, planner: ArmPlanner) -> list[np.ndarray]:
-        """Arm configurations at the hand-down carry spots from where the base stands, those on whose straight
-        way there the hand's twist levers the object least about the pinch first (`held_geometry`'s
-        `pivot_load`: the least of them)."""
+        """Arm configurations at the hand-down carry spots from where the base stands, the hand pointing down
+        or turned about the pinch so that the object hangs in line under it (`edge_pinch.in_line_tilt`),
+        those on whose straight way there the hand's twist levers the object least about the pinch first
+        (`held_geometry`'s `pivot_load`: the least of them)."""
         b = robot.base_pose()
         c, s = math.cos(b.yaw), math.sin(b.yaw)
         yaws = edge_pinch.hang_yaws(robot.tcp_pose(), b.yaw)
-        goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws
-                 for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy))
+        in_line = edge_pinch.in_line_tilt(self.offset.p)
+        tilts = (in_line, 0.0) if abs(in_line) > IN_LINE_MIN else (0.0,)
+        goals = [q for fwd, left, z in down_carry_spots(float(robot.tcp_pose().p[2])) for cy in yaws for t in tilts
+                 for q in [q for q in planner.iks(top_down(b.x + fwd * c - left * s, b.y + fwd * s + left * c, z, cy,
+                                                           tilt=t))
                            if planner.reach(q) <= CARRY_REACH][:CARRY_IKS]]
         here = robot.arm_qpos()
         loads = [edge_pinch.worst_pivot_load(planner.fk, here, q, self.offset.p) for q in goals]

@@ -550,3 +550,17 @@ def test_the_corners_of_a_book_hanging_from_the_hand_are_the_robots_own_points()
     mask = held_box_points(np.concatenate([corners, beside, [[np.nan] * 3]]), Robot(True))
     assert mask.tolist() == [True] * 4 + [False] * 5
     assert held_box_points(corners, Robot(False)) is None  # let go: what lies below the hand is seen again
+
+
+def test_a_book_pinched_off_the_middle_of_its_edge_is_carried_with_its_centre_below_the_pinch():
+    """`edge_pinch.in_line_tilt`: pointing straight down, a book pinched 9 cm off its edge's middle is levered
+    round between the pads by its weight (it swung 43 degrees on the drive, w121); turned about the pinch by
+    that tilt it hangs in line, its centre straight below the hand."""
+    centre = np.array([0.113, 0.003, -0.089])  # w121's book in gripper_link's frame
+    assert edge_pinch.pivot_load(top_down(0.0, 0.0, 1.0, 0.3), centre) > 0.5
+    t = edge_pinch.in_line_tilt(centre)
+    hand = top_down(0.0, 0.0, 1.0, 0.3, tilt=t)
+    assert abs(t) > 0.5 and edge_pinch.pivot_load(hand, centre) < 0.03
+    below = hand.to_transformation_matrix()[:3, :3] @ centre
+    assert np.linalg.norm(below[:2]) < 0.01 and below[2] < -0.13
+    assert edge_pinch.in_line_tilt(np.array([0.14, 0.0, 0.0])) == pytest.approx(0.0)  # pinched in the middle
