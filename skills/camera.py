@@ -121,7 +121,7 @@ HELD_MARGIN = 0.03  # metres around the box of a held object whose grasp measure
 def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
     """The view without the robot's own arm (and what it holds): points within `margin` of the chain of arm
     link origins, or of the segment from the hand 0.25 m down (fingers and a held object; 3 cm when nothing
-    is held), or within HELD_MARGIN of the held object's own box where its grasp measured it (`held_box_points`),
+    is held), or within HELD_MARGIN of the box of an object held by its edge (`held_box_points`),
     become NaN. From the joint state, as a robot filters itself out of its depth images."""
     from scipy.spatial import cKDTree
 
@@ -153,14 +153,16 @@ def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
 
 
 def held_box_points(points: np.ndarray, robot, margin: float = HELD_MARGIN) -> np.ndarray | None:
-    """Which of `points` (N x 3) lie within `margin` of the box of what the hand holds, from the size and the
-    frame in the hand its grasp measured (`held_geometry`'s length, width, height, in_hand); None where it
-    holds nothing so measured. Why: a book held by its edge hangs 29 cm below the hand and reaches 14 cm to
-    either side of it, past the segment below the hand that `drop_self` filters; its corners, seen over a
+    """Which of `points` (N x 3) lie within `margin` of the box of an object the hand holds by its edge, from
+    the size and the frame in the hand its grasp measured (`held_geometry`'s length, width, height, in_hand);
+    None where it holds nothing so. Why: a book held by its edge hangs 29 cm below the hand and reaches 14 cm
+    to either side of it, past the segment below the hand that `drop_self` filters; its corners, seen over a
     washing machine's front edge, were taken for something standing there, and no stretch of the top was
-    free to put it down on (w167)."""
+    free to put it down on (w167). Others hang within that segment (held from above, at most 30 cm tall), and
+    are left to it: filtering their seen box too was not measured against the protocol's objects."""
     held = robot.cache.get("held_geometry") or {}
-    if robot.held is None or not all(k in held for k in ("in_hand", "in_hand_q", "length", "width", "height")):
+    if robot.held is None or not held.get("edge") or not all(
+            k in held for k in ("in_hand", "in_hand_q", "length", "width", "height")):
         return None
     import sapien
 

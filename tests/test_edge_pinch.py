@@ -533,7 +533,8 @@ def test_the_corners_of_a_book_hanging_from_the_hand_are_the_robots_own_points()
     cand = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)[0]
     centre = sapien.Pose([0.6, 0.055, 0.8175], [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
     rel = cand.pose.inv() * centre
-    held = {"in_hand": list(rel.p), "in_hand_q": list(rel.q), "length": 0.23, "width": 0.16, "height": 0.035}
+    held = {"edge": True, "in_hand": list(rel.p), "in_hand_q": list(rel.q), "length": 0.23, "width": 0.16,
+            "height": 0.035}
     hanging = top_down(0.3, 0.0, 1.2, edge_pinch.hang_yaws(cand.pose, 0.0)[0])
 
     class Robot:
@@ -550,6 +551,8 @@ def test_the_corners_of_a_book_hanging_from_the_hand_are_the_robots_own_points()
     mask = held_box_points(np.concatenate([corners, beside, [[np.nan] * 3]]), Robot(True))
     assert mask.tolist() == [True] * 4 + [False] * 5
     assert held_box_points(corners, Robot(False)) is None  # let go: what lies below the hand is seen again
+    held["edge"] = False
+    assert held_box_points(corners, Robot(True)) is None  # held from above: the segment below the hand
 
 
 def test_a_book_pinched_off_the_middle_of_its_edge_is_carried_with_its_centre_below_the_pinch():
