@@ -567,3 +567,35 @@ def test_a_book_pinched_off_the_middle_of_its_edge_is_carried_with_its_centre_be
     below = hand.to_transformation_matrix()[:3, :3] @ centre
     assert np.linalg.norm(below[:2]) < 0.01 and below[2] < -0.13
     assert edge_pinch.in_line_tilt(np.array([0.14, 0.0, 0.0])) == pytest.approx(0.0)  # pinched in the middle
+
+
+class _FarReach:
+    """Stand-ins (test doubles) for the robot and planner where a level hand has IK solutions only 0.65 m or
+    more from the shoulder (as at 1.05 m on Fetch: none in 300 random starts at 0.6 m); the robot stands on the
+    y axis south of the edge and backs off along it."""
+
+    def __init__(self, y: float):
+        self.y, self.last_status = y, ""
+
+    def ik(self, pose, n_init=12, more=0):
+        return np.zeros(7) if abs(float(pose.p[1]) - self.y) >= 0.65 else None
+
+    def base_touches(self):
+        return False
+
+
+def test_the_base_backs_off_until_a_high_pinch_and_its_pre_grasp_are_in_the_level_hands_reach(monkeypatch):
+    """A book dragged to a 1.03 m shelf's edge stood 0.34 m from the robot: backed 0.3 m, neither the pinch
+    nor its pre-grasp (10 cm nearer) had IK, and it was not grasped (w171, w154); backing on to 0.5 m does."""
+    import skills.perception_grasping as pg
+
+    def back(robot, d, *args):
+        robot.y -= d
+        return d
+
+    monkeypatch.setattr(pg, "back_straight", back)
+    cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)  # near edge 6 cm past the edge at y 0
+    cands = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)
+    robot = _FarReach(y=float(cands[0].pose.p[1]) - 0.34)
+    backed, reached, _ = pg.back_into_reach(robot, robot, cands)
+    assert reached and 0.3 < backed <= 0.5 + 1e-9
