@@ -41,10 +41,11 @@ DRAG_STEP = 0.03  # metres between the arm configurations the drag goes through
 DRAG_SPEED = 0.3  # rad/s of the joint that moves most while dragging
 CHAIN_JUMP = 0.3  # radians a joint may turn between two of them (more: another branch of the arm)
 CHAIN_HALVINGS = 2  # times a step is halved where the next configuration is further than that
-# metres the base backs off, in turn, until the arm reaches a pinch and its pre-grasp: a level hand at 1.05 m (a
-# book dragged to a 1.03 m shelf's edge) has IK solutions from random starts only 0.65 m or more from the shoulder
-# (none in 300 at 0.6 m, 11 % of them at 0.65 m, over half at 0.7-0.8 m), and its pre-grasp is 10 cm nearer
-BACK_STEPS = (0.0, 0.1, 0.1, 0.1, 0.1, 0.1)
+BACK_STEPS = (0.0, 0.1, 0.1, 0.1)  # metres the base backs off, in turn, until the arm reaches a pinch
+# ... on a top above LOW_TOP (where no pinch with the torso down follows): a level hand at 1.05 m (a book dragged
+# to a 1.03 m shelf's edge) has IK solutions from random starts only 0.65 m or more from the shoulder (none in
+# 300 at 0.6 m, 11 % of them at 0.65 m, over half at 0.7-0.8 m), and its pre-grasp is 10 cm nearer
+HIGH_BACK_STEPS = (*BACK_STEPS, 0.1, 0.1)
 SLIDE_ABOVE = 0.06  # metres above the press point the hand comes down from and goes back up to
 # (metres up, metres on along the drag) the hand is lifted by after a drag, the first that is reachable
 DRAG_LIFTS = ((SLIDE_ABOVE, 0.0), (0.03, 0.0), (SLIDE_ABOVE, 0.03), (0.03, 0.03))

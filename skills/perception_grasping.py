@@ -593,7 +593,8 @@ class PerceptionGrasper:
         if not cands:
             detail["reason"] = "the object does not overhang the edge far enough to be pinched"
             return SkillResult(False, detail["reason"], detail)
-        backed, reached, cands = back_into_reach(robot, planner, cands)
+        backed, reached, cands = back_into_reach(robot, planner, cands, edge_pinch.HIGH_BACK_STEPS
+                                                 if g.bottom > edge_pinch.LOW_TOP else edge_pinch.BACK_STEPS)
         info["backed_m"] = round(backed, 3)
         hold = EdgeHold(g, seen.cloud)
         lo, hi = seen.cloud.min(0), seen.cloud.max(0)
@@ -716,15 +717,15 @@ def _chain_to(planner: ArmPlanner, chain: list[np.ndarray], before: sapien.Pose,
                                                                               halvings - 1)
 
 
-def back_into_reach(robot: Robot, planner: ArmPlanner,
-                    cands: list[GraspCandidate]) -> tuple[float, bool, list[GraspCandidate]]:
-    """Back the base off, a step at a time (edge_pinch.BACK_STEPS), until the arm reaches some pinch and its
-    pre-grasp: a level hand just in front of the stand-off is too close to the shoulder. Returns metres backed,
+def back_into_reach(robot: Robot, planner: ArmPlanner, cands: list[GraspCandidate],
+                    steps: tuple[float, ...] = edge_pinch.BACK_STEPS) -> tuple[float, bool, list[GraspCandidate]]:
+    """Back the base off, a step at a time (`steps`), until the arm reaches some pinch and its pre-grasp: a
+    level hand just in front of the stand-off is too close to the shoulder. Returns metres backed,
     whether one was reached, and the candidates with that one first (near the edge of the reach IK from random
     starts finds a pose one time and not the next: the first candidate tried after it was not the one reached,
     and every one failed)."""
     backed = 0.0
-    for step in edge_pinch.BACK_STEPS:
+    for step in steps:
         blocked = False
         if step:
             backed += back_straight(robot, step)

@@ -586,7 +586,9 @@ class _FarReach:
 
 def test_the_base_backs_off_until_a_high_pinch_and_its_pre_grasp_are_in_the_level_hands_reach(monkeypatch):
     """A book dragged to a 1.03 m shelf's edge stood 0.34 m from the robot: backed 0.3 m, neither the pinch
-    nor its pre-grasp (10 cm nearer) had IK, and it was not grasped (w171, w154); backing on to 0.5 m does."""
+    nor its pre-grasp (10 cm nearer) had IK, and it was not grasped (w171, w154); backing on to 0.5 m does. Not
+    on a low top, where the pinch with the torso down follows (backed 0.5 m, a coffee table's book was pinched
+    with the torso up and its put-down beside a wall found no way: w167)."""
     import skills.perception_grasping as pg
 
     def back(robot, d, *args):
@@ -597,5 +599,7 @@ def test_the_base_backs_off_until_a_high_pinch_and_its_pre_grasp_are_in_the_leve
     cloud = _book(0.6, 0.115 - 0.06, 0.23, 0.16, yaw=math.pi / 2)  # near edge 6 cm past the edge at y 0
     cands = edge_pinch.pinch_candidates(cloud, 0.835, 0.8, np.array([0.0, -1.0]), 0.0)
     robot = _FarReach(y=float(cands[0].pose.p[1]) - 0.34)
-    backed, reached, _ = pg.back_into_reach(robot, robot, cands)
+    backed, reached, _ = pg.back_into_reach(robot, robot, cands, edge_pinch.HIGH_BACK_STEPS)
     assert reached and 0.3 < backed <= 0.5 + 1e-9
+    robot.y = float(cands[0].pose.p[1]) - 0.34  # a low top's: no further than 0.3 m, the torso goes down next
+    assert not pg.back_into_reach(robot, robot, cands)[1]
