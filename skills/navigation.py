@@ -50,8 +50,10 @@ class DriveParams:
         return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
 
 
-HANGING_TURN = 0.8  # rad/s at most while an object hangs from a pinch on its edge (DriveParams.max_turn: 1.6)
-HANGING_TURN_ACCEL = 2.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0)
+# rad/s at most while an object hangs from a pinch on its edge (DriveParams.max_turn: 1.6); at 0.8 a book
+# pinched off its edge's middle slid 3 cm in the pads on a turn (w220, its pose in the hand logged)
+HANGING_TURN = 0.5
+HANGING_TURN_ACCEL = 1.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0): half a metre out, 0.5 m/s^2
 STUCK_STEPS = 25  # control steps a turn may make no progress before it goes the other way round
 TIGHT_RADIUS = 0.30  # metres the grid is grown by where the default one has no path (Fetch's base: 0.28)
 
