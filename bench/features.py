@@ -52,11 +52,11 @@ def _per_second(runtime: str, images, paths) -> float:
     return len(images) / (time.perf_counter() - t0)
 
 
-def run(quick: bool = False) -> list[Figure]:
+def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     from orchestrator import features_build
     from tests.retrieval_synth import make_dataset
 
-    worlds, per_world = (4, 24) if quick else (12, 64)
+    worlds, per_world = (1, 4) if smoke else (4, 24) if quick else (12, 64)
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-feat-", dir="/tmp"))
     try:
         root = make_dataset(tmp / "ds", n_worlds=worlds, images_per_world=per_world, size=320, seed=5,

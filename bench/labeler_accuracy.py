@@ -115,7 +115,9 @@ def table(worlds: int, seeds: int) -> tuple[list[str], list[Figure]]:
     return lines, figures
 
 
-def run(quick: bool = False) -> list[Figure]:
+def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
+    if smoke:
+        return table(1, 1)[1]
     return table(10 if quick else 50, 2 if quick else 3)[1]
 
 

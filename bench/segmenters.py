@@ -87,14 +87,14 @@ def measure(dataset: Path, segmenter: str, limit: int | None = None, config: dic
     return out
 
 
-def run(quick: bool = False) -> list:
-    """`make bench` entry: both built-in segmenters on the tiny dataset (quick: first 60 images)."""
+def run(quick: bool = False, smoke: bool = False) -> list:
+    """`make bench` entry: both built-in segmenters on the tiny dataset (quick: first 60 images, smoke: 3)."""
     from bench.figures import Figure
 
     dataset = ensure_dataset(DEFAULT_DATASET)
     figures = []
     for name in ("oracle-masks", "rgbd"):
-        m = measure(dataset, name, limit=60 if quick else None)
+        m = measure(dataset, name, limit=3 if smoke else 60 if quick else None)
         what = f"{m['images']} images of {dataset.name}, GT entities ≥ {MIN_GT_PIXELS} px"
         for kind in ("object", "receptacle"):
             k = m[kind]

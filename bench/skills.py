@@ -11,6 +11,8 @@ Pipelines:
 - `perception`: planar + perception + perception (the defaults: what the robot sees);
 - `oracle`: planar + oracle-mplib + oracle-surface (simulator ground truth);
 - `fast`: teleport + kinematic-attach + oracle-surface (fast evaluation).
+Every pipeline plans on the same robot map of each world (`--mapper`, default `rgbd`: built from the
+exploration's RGB-D images, orchestrator/maps.py; `oracle-spec`: the simulator's blueprint).
 Timings are per episode, the four skill calls and their scoring, on one core (torch/OpenMP threads = 1).
 Targets are objects some grasp of the gripper holds (`WorldObject.fits`: across them, their top part, a
 vessel's wall, a flat object's edge), as `fetchcarry run --dataset` picks them. Grasp success is over all
@@ -19,7 +21,7 @@ the report counts it); it is also given over the episodes whose receptacle has r
 truth: a top already full is the task's fault, and the placer should then say "no free spot", which is counted).
 
     PYTHONPATH=. python -m bench.skills [--quick] [--worlds M] [--episodes N] [--pipelines perception,oracle]
-        [--categories plate,bowl] [--first-world SEED] [--all-targets]
+        [--categories plate,bowl] [--first-world SEED] [--all-targets] [--mapper rgbd|oracle-spec]
 """
 
 from __future__ import annotations
@@ -42,15 +44,19 @@ PIPELINES = {"perception": ("planar", "perception", "perception"),
 
 
 def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, log=None,
-              categories: frozenset[str] | None = None, all_targets: bool = False):
-    """(world id, target id, receptacle id, target sighting, receptacle sighting) for every pipeline alike."""
+              categories: frozenset[str] | None = None, all_targets: bool = False, mapper: str = "rgbd"):
+    """(world id, target id, receptacle id, target sighting, receptacle sighting) for every pipeline alike,
+    and each world's robot map by world id."""
     import numpy as np
 
+    from orchestrator.maps import load_or_build
+    from plugins import Registry
     from skills.episode import sighting_of
     from skills.gripper import MAX_OPENING
     from worlds.explore import WaypointExplorer
 
-    out = []
+    make_map = Registry(extra_modules=("skills.plugin",), entry_points=False).create("mapper", mapper)
+    out, maps = [], {}
     for wid in world_ids:
         spec = loader.spec(wid)
         carryable = [o for o in spec.objects if (all_targets or o.fits(MAX_OPENING))  # the episode source's rule
@@ -59,6 +65,10 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
             continue
         world = loader.load(wid)
         exploration = WaypointExplorer({}).explore(world, str(explore_dir / wid))
+        t0 = time.perf_counter()
+        maps[wid] = load_or_build(make_map, mapper, {}, exploration, world, explore_dir / wid / "maps")
+        if log:
+            log(f"{wid}: {mapper} map in {time.perf_counter() - t0:.1f} s")
         rng = np.random.default_rng(spec.seed)
         picked = 0
         for _ in range(per_world * 4):
@@ -74,10 +84,10 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
                 continue
             out.append((wid, obj.id, rec.id, st, sr, obj.category))
             picked += 1
-    return out
+    return out, maps
 
 
-def measure(pipeline: str, episodes, loader, log=None) -> dict:
+def measure(pipeline: str, episodes, maps: dict, loader, log=None) -> dict:
     from plugins import Registry
     from skills.episode import run_episode
     from skills.scoring import has_room
@@ -88,6 +98,7 @@ def measure(pipeline: str, episodes, loader, log=None) -> dict:
     rows = []
     for wid, target, rec, st, sr, category in episodes:
         world = loader.load(wid)
+        world.robot_map = maps[wid]
         room = has_room(world, target, rec)  # before anything moves
         ep = run_episode(world, nav, grasper, placer, st, sr, target, rec)
         rows.append({"world": wid, "target": target, "category": category, "receptacle": rec, "skill_s": ep.skill_s,
@@ -124,7 +135,8 @@ def summarise(rows: list[dict]) -> dict:
 
 def figures(pipeline: str, s: dict) -> list[Figure]:
     label = "+".join(PIPELINES[pipeline])
-    where = f"{s['episodes']} episodes in {s['worlds']} worlds, oracle-selected images, 1 thread"
+    where = (f"{s['episodes']} episodes in {s['worlds']} worlds, {s.get('mapper', 'rgbd')} map, oracle-selected "
+             "images, 1 thread")
     wrong = sum(1 for r in s["rows"] for why in r["reasons"].values() if why == "wrong object")
     return [
         Figure(BENCH, f"{pipeline} grasp success", s["grasp_rate"], "ratio",
@@ -152,31 +164,35 @@ def per_category(rows: list[dict]) -> dict[str, dict]:
     return dict(sorted(out.items()))
 
 
-def run(quick: bool, worlds: int | None = None, episodes: int | None = None, log=None,
+def run(quick: bool = False, worlds: int | None = None, episodes: int | None = None, log=None,
         pipelines: tuple[str, ...] = ("perception", "oracle"), categories: frozenset[str] | None = None,
-        first_world: int = 100, all_targets: bool = False) -> list[Figure]:
+        first_world: int = 100, all_targets: bool = False, mapper: str = "rgbd",
+        smoke: bool = False) -> list[Figure]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import tempfile
 
     import torch
 
     torch.set_num_threads(1)
+    if smoke:  # the tiniest: one world, one episode, the oracle skills only
+        pipelines = ("oracle",)
     from worlds.env import WorldLoader
 
-    m = worlds or (2 if quick else 10)
-    n = episodes or (1 if quick else 2)
+    m = worlds or (1 if smoke else 2 if quick else 10)
+    n = episodes or (1 if quick or smoke else 2)
     world_ids = [f"w{first_world + k}" for k in range(m)]
     loader = WorldLoader({})
     cache = Path(os.environ.get("FETCHCARRY_CACHE", Path(tempfile.gettempdir()) / "fetchcarry-bench"))
     out = []
     try:
         t0 = time.perf_counter()
-        chosen = _episodes(world_ids, n, loader, cache / "bench-skills-explore", log, categories, all_targets)
+        chosen, maps = _episodes(world_ids, n, loader, cache / "bench-skills-explore", log, categories,
+                                 all_targets, mapper)
         if log:
             log(f"{len(chosen)} episodes chosen, worlds explored in {time.perf_counter() - t0:.0f} s")
         for pipeline in pipelines:
             t0 = time.perf_counter()
-            s = measure(pipeline, chosen, loader, log)
+            s = {**measure(pipeline, chosen, maps, loader, log), "mapper": mapper}
             if log:
                 log(f"{pipeline}: {time.perf_counter() - t0:.0f} s in all")
                 for cat, c in per_category(s["rows"]).items():
@@ -197,6 +213,7 @@ def main() -> int:
     parser.add_argument("--first-world", type=int, default=100, help="generator seed of the first world")
     parser.add_argument("--all-targets", action="store_true",
                         help="also targets no grasp of the gripper fits by the catalog's geometry (WorldObject.fits)")
+    parser.add_argument("--mapper", default="rgbd", help="the robot map every pipeline plans on (rgbd, oracle-spec)")
     args = parser.parse_args()
     from bench.figures import markdown
     from worlds.catalog import OBJECT_CATEGORIES
@@ -208,7 +225,7 @@ def main() -> int:
     figs = run(args.quick, args.worlds, args.episodes, log=lambda s: print(s, file=sys.stderr, flush=True),
                pipelines=tuple(p for p in args.pipelines.split(",") if p),
                categories=frozenset(c.strip() for c in args.categories.split(",")) if args.categories else None,
-               first_world=args.first_world, all_targets=args.all_targets)
+               first_world=args.first_world, all_targets=args.all_targets, mapper=args.mapper)
     print(markdown(figs))
     return 0
 

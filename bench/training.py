@@ -21,13 +21,13 @@ use_test_doubles()  # puts the project root (and tests/) on the path for the syn
 BENCH = "training"
 
 
-def run(quick: bool = False) -> list[Figure]:
+def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     import typer
 
     from orchestrator.cli import app
     from tests.retrieval_synth import make_dataset
 
-    worlds, per_world, epochs = (8, 16, 2) if quick else (20, 24, 5)
+    worlds, per_world, epochs = (6, 4, 1) if smoke else (8, 16, 2) if quick else (20, 24, 5)
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-train-", dir="/tmp"))
     dataset = make_dataset(tmp / "ds", n_worlds=worlds, images_per_world=per_world, size=128, seed=3,
                            splits={"train": list(range(worlds - 4)), "val": [worlds - 4, worlds - 3],

@@ -116,8 +116,9 @@ def oracle_trial(envs: int, seed: int, explore: dict) -> dict:
             "images": manifest["stats"]["images"], "label_pixels": manifest["stats"]["label_pixels"]}
 
 
-def run(quick: bool = False) -> list:
-    """`make bench` entry (bench/__main__.py): the same measurements as figures; quick = 2 envs, else 20."""
+def run(quick: bool = False, smoke: bool = False) -> list:
+    """`make bench` entry (bench/__main__.py): the same measurements as figures; quick = 2 envs, smoke = 1
+    env and one dataset build (1 worker), else 20."""
     from bench.figures import Figure
 
     sim = bench_sim()
@@ -127,8 +128,8 @@ def run(quick: bool = False) -> list:
                Figure("worlds", "world switch (mean)", sim["switch_mean_s"], "s", "reconfigure: new spec"),
                Figure("worlds", "render fps", sim["render_fps"], "frames/s", what),
                Figure("worlds", "explore fps", sim["explore_fps"], "frames/s", what + " + PNG + visibility")]
-    envs = 2 if quick else 20
-    for workers in (1, 2):
+    envs = 1 if smoke else 2 if quick else 20
+    for workers in (1,) if smoke else (1, 2):
         d = bench_dataset(envs, workers)
         name = f"dataset build {envs} envs, {workers} worker(s)"
         figures.append(Figure("worlds", name, d["seconds"], "s",

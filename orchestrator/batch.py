@@ -19,6 +19,7 @@ SPEC_SCHEMA = 1
 DEFAULT_PLUGINS: dict[str, str] = {
     "world": "procedural",
     "explorer": "waypoints",
+    "mapper": "rgbd",
     "retriever": "relaxformer",
     "selector": "oracle",
     "navigator": "planar",
@@ -87,7 +88,7 @@ def episodes_from_spec(data: dict[str, Any], choices: dict[str, PluginChoice], k
         try:
             spec = EpisodeSpec(
                 episode_id=str(ep.get("id", f"e{i:04d}")), world_id=ep["world_id"],
-                instruction=ep["instruction"], target=ep["target"], receptacle=ep["receptacle"],
+                instruction=ep["instruction"], target=ep.get("target"), receptacle=ep.get("receptacle"),
                 plugins=choices, k=ep.get("k", default_k), target_phrase=ep.get("target_phrase", ""),
                 receptacle_phrase=ep.get("receptacle_phrase", ""),
                 min_visible_pixels=ep.get("min_visible_pixels", data.get("min_visible_pixels", 1)))
@@ -129,14 +130,28 @@ def check_entities(registry: Registry, specs: list[EpisodeSpec]) -> None:
             continue
         for field, kind in (("target", "objects"), ("receptacle", "receptacles")):
             value = getattr(spec, field)
-            if value not in entities[kind]:
+            if value is not None and value not in entities[kind]:
                 some = ", ".join(entities[kind][:8]) + (", ..." if len(entities[kind]) > 8 else "")
                 raise SpecError(f"episode {spec.episode_id!r}: {field} {value!r} is not one of the {kind} of "
                                 f"world {spec.world_id!r} ({some})")
 
 
+def check_ground_truth(registry: Registry, specs: list[EpisodeSpec]) -> None:
+    """Raise SpecError for an episode without target and receptacle ids whose selector reads ground truth
+    (`Provided.ground_truth`, e.g. `oracle`): a simulated user who knows the truth has none to know."""
+    for spec in specs:
+        choice = spec.plugins["selector"]
+        if spec.scored or not registry.get("selector", choice.name).provided.ground_truth:
+            continue
+        others = [n for n in registry.names("selector") if not registry.get("selector", n).provided.ground_truth]
+        raise SpecError(f"episode {spec.episode_id!r} has no target and receptacle ids, and selector "
+                        f"{choice.name!r} chooses from them (ground truth); choose another selector "
+                        f"({', '.join(others) or 'none installed'}), or give the ids")
+
+
 def create_batch(store: Store, registry: Registry, specs: list[EpisodeSpec], meta: dict[str, Any]) -> str:
     """Store a new batch; its provenance (plugin names, versions, config hashes) goes into its meta."""
+    check_ground_truth(registry, specs)
     batch_id = new_batch_id()
     first = specs[0].plugins
     provenance = {role: registry.provenance(role, c.name, c.config) for role, c in first.items()}

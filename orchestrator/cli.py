@@ -21,6 +21,7 @@ from rich.table import Table
 from orchestrator.batch import (
     check_choices,
     check_entities,
+    check_ground_truth,
     create_batch,
     episodes_from_spec,
     plugin_choices,
@@ -168,10 +169,17 @@ def run(
         "--all-targets", help="With --dataset: also run instructions whose target no grasp of Fetch's "
                               "gripper fits (wider than it opens, no rim to pinch, too thick to pinch by "
                               "its edge; skipped by default, and counted).")] = False,
+    instruction: Annotated[str | None, typer.Option(
+        "--instruction", help="Run this one instruction in --world-id (no SPEC_FILE; with --dataset, a world of "
+                              "the dataset): no target or receptacle ids, so unscored; the report says what "
+                              "the robot moved. Needs a selector that reads no ground truth (not oracle).")] = None,
+    world_id: Annotated[str | None, typer.Option("--world-id", help="The world of --instruction.")] = None,
     workers: Workers = 1,
     k: Annotated[int | None, typer.Option("--k", help="Top-K shown to the selector.")] = None,
-    world: Annotated[str | None, typer.Option("--world")] = None,
+    world: Annotated[str | None, typer.Option("--world", help="The world plugin (its id is --world-id).")] = None,
     explorer: Annotated[str | None, typer.Option("--explorer")] = None,
+    mapper: Annotated[str | None, typer.Option("--mapper", help="The robot's map: rgbd (from the exploration's "
+                                                               "RGB-D) or oracle-spec (the world's spec).")] = None,
     retriever: Annotated[str | None, typer.Option("--retriever")] = None,
     selector: Annotated[str | None, typer.Option("--selector")] = None,
     navigator: Annotated[str | None, typer.Option("--navigator")] = None,
@@ -187,14 +195,23 @@ def run(
     ray_address: RayAddress = None,
     as_json: AsJson = False,
 ) -> None:
-    """Create a batch from SPEC_FILE (or --dataset DIR) and run it; prints the batch id."""
+    """Create a batch from SPEC_FILE (or --dataset DIR, or one --instruction in --world-id) and run it; prints
+    the batch id."""
     _positive("--workers", workers)
     _positive("--k", k)
     _positive("--limit", limit)
     timeouts = _timeouts(phase_timeout)
-    if (spec_file is None) == (dataset is None):
-        raise UserError("give either a SPEC_FILE or --dataset DIR")
-    if spec_file:
+    if (instruction is None) != (world_id is None):
+        raise UserError("--instruction and --world-id go together: one instruction in one world")
+    if instruction is not None:
+        if spec_file is not None:
+            raise UserError("give either a SPEC_FILE or --instruction, not both")
+        if dataset is not None:
+            _check_dataset_world(dataset, world_id)
+        data = {"episodes": [{"world_id": world_id, "instruction": instruction}]}
+    elif (spec_file is None) == (dataset is None):
+        raise UserError("give either a SPEC_FILE or --dataset DIR (or --instruction TEXT --world-id W)")
+    elif spec_file:
         data = read_spec_file(spec_file)
     else:
         data = read_dataset_episodes(dataset, split, limit, None if all_targets else MAX_OPENING)
@@ -202,7 +219,7 @@ def run(
             err_console.print(f"skipped {data['skipped']} instructions whose target no grasp fits (wider than the "
                               f"gripper's {MAX_OPENING * 100:.1f} cm opening, no rim, thicker than "
                               f"{FLAT_MAX * 100:.0f} cm; --all-targets runs them)")
-    roles = {"world": world, "explorer": explorer, "retriever": retriever, "selector": selector,
+    roles = {"world": world, "explorer": explorer, "mapper": mapper, "retriever": retriever, "selector": selector,
              "navigator": navigator, "grasper": grasper, "placer": placer}
     _, batch_id, counts = _run_batch(data, dataset, spec_file, roles, plugin_config, k, record, workers, timeouts,
                                      run_dir_opt, redis_url, ray_address, as_json)
@@ -210,6 +227,18 @@ def run(
         print(json.dumps({"batch_id": batch_id, "counts": counts}))
     else:
         print(batch_id)
+
+
+def _check_dataset_world(dataset: Path, world_id: str) -> None:
+    """A world of the dataset, or a UserError naming some that are (else `w<seed>` would be generated and
+    its exploration be missing from the dataset only once the episode runs)."""
+    if not (dataset / "manifest.json").is_file():
+        raise UserError(f"{dataset} is not a dataset: no manifest.json")
+    worlds = dataset / "worlds"
+    if "/" in world_id or world_id in ("", ".", "..") or not (worlds / world_id / "world.json").is_file():
+        known = sorted(p.name for p in worlds.iterdir() if (p / "world.json").is_file()) if worlds.is_dir() else []
+        some = ", ".join(known[:8]) + (", ..." if len(known) > 8 else "") if known else "none"
+        raise UserError(f"unknown world {world_id!r} in dataset {dataset} (its worlds: {some})")
 
 
 def _run_batch(data: dict[str, Any], dataset: Path | None, spec_file: Path | None, roles: dict[str, str | None],
@@ -230,6 +259,7 @@ def _run_batch(data: dict[str, Any], dataset: Path | None, spec_file: Path | Non
     registry = Registry()
     check_choices(registry, choices)
     check_entities(registry, specs)
+    check_ground_truth(registry, specs)
     path = run_dir(run_dir_opt)
     with open_store(path, redis_url) as store:
         batch_id = create_batch(store, registry, specs, {"spec_file": str(spec_file or ""),
@@ -320,6 +350,11 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
             ("overall success (of episodes)", summary["success_rate"])]
     for label, value in rows:
         table.add_row(label, _fmt(value))
+    for label, key in (("grasps after a wrong target image", "grasps_after_wrong_target"),
+                       ("placements after a wrong receptacle image", "places_after_wrong_receptacle"),
+                       ("unscored episodes (no ids)", "unscored")):
+        if summary[key]:
+            table.add_row(label, str(summary[key]))
     for label, key, unit in (("mean rank chosen, target", "mean_target_rank_chosen", ""),
                              ("mean rank chosen, receptacle", "mean_receptacle_rank_chosen", ""),
                              ("mean time a person took", "mean_person_s", " s")):
@@ -334,6 +369,8 @@ def report(batch_id: str, run_dir_opt: RunDir = None, redis_url: RedisUrl = None
                       markup=False, highlight=False)
     for reason, n in summary["failures"].items():
         console.print(f"  failed ×{n}: {reason}", markup=False, highlight=False)
+    for episode_id, account in summary["outcomes"].items():
+        console.print(f"  unscored {episode_id}: {account}", markup=False, highlight=False)
     console.print(f"chart: {chart}", markup=False, highlight=False)
 
 
@@ -351,6 +388,7 @@ def eval_episodes(
     all_targets: Annotated[bool, typer.Option(
         "--all-targets", help="also draw setups whose target no grasp of Fetch's gripper fits")] = False,
     workers: Workers = 1,
+    mapper: Annotated[str | None, typer.Option("--mapper", help="rgbd or oracle-spec, as in run")] = None,
     retriever: Annotated[str | None, typer.Option("--retriever")] = None,
     selector: Annotated[str | None, typer.Option("--selector")] = None,
     navigator: Annotated[str | None, typer.Option("--navigator")] = None,
@@ -376,7 +414,7 @@ def eval_episodes(
     _positive("--repeats", repeats)
     timeouts = _timeouts(phase_timeout)
     data = paper_batch(dataset, split, setups, repeats, seed, None if all_targets else MAX_OPENING)
-    roles = {"world": None, "explorer": None, "retriever": retriever, "selector": selector,
+    roles = {"world": None, "explorer": None, "mapper": mapper, "retriever": retriever, "selector": selector,
              "navigator": navigator, "grasper": grasper, "placer": placer}
     path, batch_id, _ = _run_batch(data, dataset, None, roles, plugin_config, None, 0, workers, timeouts,
                                    run_dir_opt, redis_url, ray_address, as_json)

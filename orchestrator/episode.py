@@ -43,19 +43,27 @@ class PluginChoice:
 @dataclass(frozen=True)
 class EpisodeSpec:
     """One fetch-and-carry task. `target` / `receptacle` are ground-truth entity ids in the world, used to
-    judge the selection and the skills; they are never shown to a retriever."""
+    judge the selection and the skills after the fact; they are never shown to a retriever, nor to a
+    selector that does not declare it reads ground truth, and they decide nothing in the episode's course.
+    Both None: an unscored episode (an instruction only, as a user gives it): it runs the same, its
+    success is not judged, and its result says what the robot did to the world instead."""
 
     episode_id: str
     world_id: str
     instruction: str
-    target: str
-    receptacle: str
+    target: str | None
+    receptacle: str | None
     plugins: dict[str, PluginChoice]
     k: int = 10
     target_phrase: str = ""
     receptacle_phrase: str = ""
     min_visible_pixels: int = 1
     record: bool = False  # write a video of the simulator phases (overview camera)
+
+    @property
+    def scored(self) -> bool:
+        """Whether the episode has the ids its selection and skills are judged by."""
+        return self.target is not None and self.receptacle is not None
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -72,8 +80,14 @@ def validate_spec(spec: EpisodeSpec) -> EpisodeSpec:
     where = f"episode {spec.episode_id!r}"
     for name in ("episode_id", "world_id", "target", "receptacle"):
         value = getattr(spec, name)
+        if name in ("target", "receptacle") and value is None:
+            continue  # an unscored episode (both None, checked below)
         if not isinstance(value, str) or not value.strip():
             raise SpecError(f"{where}: {name} must be a non-empty string")
+    if (spec.target is None) != (spec.receptacle is None):
+        given, missing = ("target", "receptacle") if spec.receptacle is None else ("receptacle", "target")
+        raise SpecError(f"{where}: has a {given} id but no {missing} id; give both (a scored episode) or "
+                        "neither (an instruction only, unscored)")
     for name in ("episode_id", "world_id"):
         if not SAFE_ID.fullmatch(getattr(spec, name)):
             raise SpecError(f"{where}: {name} {getattr(spec, name)!r} may hold only letters, digits, '_', '.' "

@@ -3,10 +3,16 @@
 RelaX-Former's physical evaluation runs 20 setups (environment, target, receptacle) five times each, top-K
 10, and counts each phase only where it was attempted: a grasp only after a selected target image that
 truly shows the target, a placement only after a held grasp and a found receptacle (`orchestrator.report`
-computes the rates that way). Here the five episodes of a setup are the dataset's instruction and four
-rewordings of it (`worlds.instructions.rephrase`: same referring expressions, other sentence shapes and
-synonyms), as five people would ask for the same task; the simulator itself is deterministic, so repeating
-the same sentence would repeat the same episode.
+computes the rates that way). A wrong selection does not stop an episode (the robot grasps what the chosen
+image shows and the world scores it, as "wrong object" where it took another object), but such a grasp or
+placement is no attempt of these columns: the episode counts in overall SR only (as a failure unless the
+world scores the task done), and in the report's `grasps_after_wrong_target` /
+`places_after_wrong_receptacle`. The protocol's episodes all have ids.
+
+Here the five episodes of a setup are the dataset's instruction and four rewordings of it
+(`worlds.instructions.rephrase`: same referring expressions, other sentence shapes and synonyms), as five
+people would ask for the same task; the simulator itself is deterministic, so repeating the same sentence
+would repeat the same episode.
 
 Setups are drawn from the split's instructions round-robin over its worlds (seeded), so 20 setups come
 from as many homes as the split has, up to 20.
@@ -27,7 +33,8 @@ PROTOCOLS = ("paper",)
 PAPER_SETUPS = 20
 PAPER_REPEATS = 5
 PAPER_K = 10
-# The paper's columns: share of episodes (or of attempts) in which each phase succeeded.
+# The paper's columns: share of episodes (or of attempts) in which each phase succeeded; the attempts are
+# conditional on a right selection (see the module docstring for a wrong one).
 COLUMNS = (("target retrieval (top-K)", "target_in_topk"), ("receptacle retrieval (top-K)", "receptacle_in_topk"),
            ("grasp", "grasp_success"), ("place", "place_success"), ("overall SR", "success_rate"))
 
@@ -90,8 +97,11 @@ def paper_batch(dataset: Path, split: str, setups: int = PAPER_SETUPS, repeats: 
 
 
 def paper_rows(summary: dict[str, Any]) -> list[tuple[str, float | None, str]]:
-    """(column, rate, what it is counted over) in the paper's order, from `report.summarize`."""
+    """(column, rate, what it is counted over) in the paper's order, from `report.summarize`: grasp attempts
+    follow a selected image that shows the target, place attempts a held grasp and a selected image that
+    shows the receptacle; overall SR is over the scored episodes (all of a protocol batch)."""
+    episodes = summary.get("scored_episodes", summary["episodes"])
     over = {"target_in_topk": "episodes", "receptacle_in_topk": "episodes",
             "grasp_success": f"{summary['grasp_attempts']} attempts",
-            "place_success": f"{summary['place_attempts']} attempts", "success_rate": f"{summary['episodes']} episodes"}
+            "place_success": f"{summary['place_attempts']} attempts", "success_rate": f"{episodes} episodes"}
     return [(name, summary.get(key), over[key]) for name, key in COLUMNS]

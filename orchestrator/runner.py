@@ -45,6 +45,7 @@ from orchestrator.cluster import (
 from orchestrator.episode import PHASES, SIM_PHASES, WORK_PHASES, EpisodeSpec, resume_phase
 from orchestrator.hosts import RetrievalHost, SelectionHost, WorldHost
 from orchestrator.store import Attempt, StaleAttempt, Store
+from plugins import Registry
 from plugins.roles.selection import SelectionRequest
 from plugins.roles.skills import Sighting
 from plugins.types import Exploration, ImageRecord, Query, Ranking, Selection
@@ -112,14 +113,22 @@ def _cause(exc: RayTaskError) -> str:
 
 class BatchRunner:
     def __init__(self, store: Store, batch_id: str, config: RunConfig,
-                 on_finish: Callable[[str, str], None] | None = None):
+                 on_finish: Callable[[str, str], None] | None = None, registry: Registry | None = None):
         self.store = store
         self.batch_id = batch_id
         self.cfg = config
         self.on_finish = on_finish or (lambda episode_id, outcome: None)
+        self._registry = registry
         self.world_hosts: list[Any] = []
         self.shared: dict[int, _Shared] = {}  # id(actor handle) -> its gate, for the shared hosts
         self.startup_s = 0.0  # time to start the hosts, apart from episode work (benchmarks subtract it)
+
+    def reads_ground_truth(self, selector: str) -> bool:
+        """Whether the selector's entry declares it reads ground truth (`Provided.ground_truth`): only then
+        does its request carry the episode's ids and the images' visibility."""
+        if self._registry is None:
+            self._registry = Registry()  # this process's plugins: the same entry points and modules as the hosts'
+        return self._registry.get("selector", selector).provided.ground_truth
 
     # --- actors -----------------------------------------------------------------------------------
     def _world_host_cpus(self, placement: dict[str, Any]) -> float:
@@ -388,8 +397,25 @@ class _Attempt:
             "provenance": meta.get("provenance", {}),
             "recording": self.record.get("recording"),
             "node": self.node,  # the node of the attempt that finished it (phases name theirs: "node")
+            # without ids nothing judges the episode: no success either way, and the world's account instead
+            "scored": self.spec.scored,
+            "success": (self.record["phase"] == "done") if self.spec.scored else None,
+            "world_outcome": self._world_outcome(),
         }
         self.store.finish(self.attempt, self.record, result)
+
+    def _world_outcome(self) -> dict[str, Any] | None:
+        """What the world said the episode did (`outcome` in the last simulator phase's detail, from
+        `world.describe_outcome`), or None where no skill ran in this attempt or the world cannot tell."""
+        for phase in reversed(SIM_PHASES):
+            entry = self.record["phases"].get(phase) or {}
+            if entry.get("attempt") != self.attempt.number:  # a dead attempt's world state is gone
+                continue
+            output = entry.get("output") or {}
+            outcome = (output.get("detail") or {}).get("outcome")
+            if outcome is not None:
+                return outcome
+        return None
 
     # --- phases -----------------------------------------------------------------------------------
     async def _exploration(self, spec: dict[str, Any]) -> dict[str, Any]:
@@ -412,6 +438,13 @@ class _Attempt:
         return {"rankings": {r["mode"]: r for r in rankings}}
 
     async def select(self, spec: dict[str, Any]) -> dict[str, Any]:
+        """The selector's choice decides the episode's course; ground truth only scores it afterwards.
+
+        The request carries the episode's ids and the images' visibility only for a selector that declares
+        it reads ground truth (`oracle`); every other one gets it `without_ground_truth()`. The episode goes
+        on with whatever image was chosen: only no target image at all ("none of these") ends it here. The
+        `*_in_topk`, `*_ok` fields are the evaluation's after-the-fact verdicts (None for an episode
+        without ids): a wrong target image leads to a grasp that the world scores ("wrong object")."""
         exploration = Exploration.from_dict(await self._exploration(spec)).by_id()
         rankings = {m: Ranking.from_dict(r)
                     for m, r in self.record["phases"]["retrieving"]["output"]["rankings"].items()}
@@ -421,22 +454,25 @@ class _Attempt:
             rankings=rankings, images={i: exploration[i] for i in shown}, target_id=self.spec.target,
             receptacle_id=self.spec.receptacle, k=self.spec.k)
         choice = self.spec.plugins["selector"].to_dict()
+        if not self.runner.reads_ground_truth(choice["name"]):
+            request = request.without_ground_truth()
         selection = Selection.from_dict(await self._call(
             "selecting", self.runner.selection_host, "select", choice, request.to_dict()))
-        output = {"selection": selection.to_dict()}
+        output = {"selection": selection.to_dict(), "scored": self.spec.scored}
         for mode, entity, chosen in (("target", self.spec.target, selection.target_image),
                                      ("receptacle", self.spec.receptacle, selection.receptacle_image)):
             ids = rankings[mode].image_ids()
+            output[f"{mode}_rank"] = ids.index(chosen) + 1 if chosen is not None else None
+            output[f"{mode}_image"] = exploration[chosen].to_dict() if chosen is not None else None
+            if entity is None:  # unscored: nothing to judge the choice by
+                output[f"{mode}_in_topk"] = output[f"{mode}_ok"] = None
+                continue
             output[f"{mode}_in_topk"] = any(
                 exploration[i].shows(entity, self.spec.min_visible_pixels) for i in ids)
-            output[f"{mode}_rank"] = ids.index(chosen) + 1 if chosen is not None else None
-            ok = chosen is not None and exploration[chosen].shows(entity, self.spec.min_visible_pixels)
-            output[f"{mode}_ok"] = ok
-            output[f"{mode}_image"] = exploration[chosen].to_dict() if chosen is not None else None
-        if not output["target_ok"]:
-            why = ("no target image selected" if selection.target_image is None
-                   else f"selected image {selection.target_image} does not show the target")
-            raise _PhaseFailed(why, output)
+            output[f"{mode}_ok"] = chosen is not None and exploration[chosen].shows(
+                entity, self.spec.min_visible_pixels)
+        if selection.target_image is None:
+            raise _PhaseFailed("no target image selected", output)
         return output
 
     def _chosen(self, mode: str) -> ImageRecord:
@@ -462,11 +498,10 @@ class _Attempt:
         return self._skill(await self._call("grasping", self.host, "grasp", spec, self._sighting("target")))
 
     async def place(self, spec: dict[str, Any]) -> dict[str, Any]:
-        selecting = self.record["phases"]["selecting"]["output"]
-        if not selecting["receptacle_ok"]:
-            why = ("no receptacle image selected" if selecting["receptacle_image"] is None
-                   else "selected receptacle image does not show the receptacle")
-            raise _PhaseFailed(why)
+        """Place on what the chosen receptacle image shows; a wrong one is the world's to score afterwards.
+        No receptacle image selected ("none of these") ends the episode here, after the grasp."""
+        if self.record["phases"]["selecting"]["output"]["receptacle_image"] is None:
+            raise _PhaseFailed("no receptacle image selected")
         approach = self._chosen("receptacle").base_pose.to_dict()
         return self._skill(await self._call("placing", self.host, "place", spec, approach,
                                             self._sighting("receptacle")))

@@ -14,6 +14,12 @@ class Provided:
     `factory(config)` builds the implementation from a JSON-able config dict. Factories rather than
     instances, because implementations are built inside each Ray actor (plugin managers and most
     implementations do not pickle) and may be costly (models, simulators).
+
+    `ground_truth`: the implementation reads simulator ground truth, as a simulated user or an oracle
+    skill does. The runner gives a selector the episode's target and receptacle ids and the images'
+    visibility only when its entry says so (plugins/roles/selection.py), and an episode without ids
+    (unscored) cannot use such a selector; the world host gives a skill or mapper the World only when its
+    entry says so, else a `RobotView` (plugins/roles/skills.py).
     """
 
     name: str
@@ -22,3 +28,4 @@ class Provided:
     version: str | None = None  # None: the version of the distribution that registered the plugin
     defaults: dict[str, Any] = field(default_factory=dict)
     required: tuple[str, ...] = ()  # config keys a user must give (checked before a batch starts)
+    ground_truth: bool = False

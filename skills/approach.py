@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import FloorGrid
 from plugins.types import Pose2D
 from skills.gripper import FULLY_OPEN, MAX_OPENING, TIP_CLEAR
-from worlds.floorplan import FloorPlan
 
 STANDOFF = 0.36  # metres from the furniture edge to the base centre (base radius about 0.3)
 STANDOFF_RADIUS = 0.31  # clearance the base needs at the stand-off
@@ -60,12 +60,13 @@ OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets 
 LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
 
 
-def stand_offs(spec, receptacle_id: str, point: tuple[float, float], plan: FloorPlan,
-               lead_plan: FloorPlan | None = None, standoff: float = STANDOFF) -> list[StandOff]:
-    """Feasible stand-offs for reaching `point` on `receptacle_id`, nearest reach first, `standoff` out from
-    the edge. With `lead_plan` (the navigation grid), the lead point LEAD further out must be free there too:
-    the base turns on the spot at the lead point, with the arm in its carry pose."""
-    rec = spec.receptacle(receptacle_id)
+def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: FloorGrid,
+               lead_plan: FloorGrid | None = None, standoff: float = STANDOFF) -> list[StandOff]:
+    """Feasible stand-offs for reaching `point` on `receptacle_id` of `furniture` (the robot map, or a spec
+    for the oracle skills: anything whose `receptacle(id)` has a `footprint`), nearest reach first,
+    `standoff` out from the edge. With `lead_plan` (the navigation grid), the lead point LEAD further out must
+    be free there too: the base turns on the spot at the lead point, with the arm in its carry pose."""
+    rec = furniture.receptacle(receptacle_id)
     x0, y0, x1, y1 = rec.footprint
     px, py = point
     out = []
@@ -100,8 +101,9 @@ def shoulder_xy(robot) -> tuple[float, float]:
     return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
 
 
-def standoff_plan(spec) -> FloorPlan:
-    return FloorPlan(spec, radius=STANDOFF_RADIUS)
+def standoff_plan(robot_map) -> FloorGrid:
+    """Where the base fits at a stand-off (a smaller radius than the navigation grid's: driven straight in)."""
+    return robot_map.floor_plan(STANDOFF_RADIUS)
 
 
 def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
@@ -289,13 +291,13 @@ def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[
     return [c for _, c in out]
 
 
-def furniture_under(spec, point, margin: float = 0.05) -> str | None:
-    """The receptacle of the map (the spec's furniture: position, yaw, size) whose footprint holds `point`
-    and whose top is the highest at or below it; else the one with a top nearest below it within 0.3 m
-    horizontally. None when no furniture is there."""
+def furniture_under(furniture, point, margin: float = 0.05) -> str | None:
+    """The surface of the map (`furniture.receptacles`: footprint and top height) whose footprint holds
+    `point` and whose top is the highest at or below it; else the one with a top nearest below it within
+    0.3 m horizontally. None when no furniture is there."""
     px, py, pz = (float(v) for v in point[:3])
     best, best_key = None, None
-    for rec in spec.receptacles:
+    for rec in furniture.receptacles:
         if rec.top_height > pz + margin:
             continue
         x0, y0, x1, y1 = rec.footprint
@@ -306,3 +308,15 @@ def furniture_under(spec, point, margin: float = 0.05) -> str | None:
         if best_key is None or key < best_key:
             best, best_key = rec.id, key
     return best
+
+
+def surface_over(furniture, point, margin: float = 0.05):
+    """The map surface whose footprint holds `point` (within `margin`) and whose top is above it, the lowest
+    such: the furniture a seen point lies inside of (a shelf's inner board seen through its open front,
+    where the map's surfaces are the tops reached from above). None when there is none."""
+    px, py, pz = (float(v) for v in point[:3])
+    over = [rec for rec in furniture.receptacles if rec.top_height > pz + margin
+            and rec.footprint[0] - margin <= px <= rec.footprint[2] + margin
+            and rec.footprint[1] - margin <= py <= rec.footprint[3] + margin]
+    return min(over, key=lambda rec: rec.top_height, default=None)
+

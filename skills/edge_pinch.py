@@ -88,16 +88,16 @@ def facing_edge(footprint, toward) -> tuple[np.ndarray, float]:
 WALL_PROBE = 0.08  # metres in from an edge where a part of the furniture rising over its top walls it off
 
 
-def open_edges(spec, rec_id: str, top: float, near_xy, reach: float = 0.15) -> list[tuple[np.ndarray, float]]:
+def open_edges(robot_map, rec_id: str, top: float, near_xy, reach: float = 0.15) -> list[tuple[np.ndarray, float]]:
     """The sides of the furniture's footprint (as `facing_edge`'s) with nothing of it rising over its top
     inside them across from `near_xy` (`reach` either way along the side; the map's boxes of it: a sofa's
     back and arms, a bed's headboard wall a side off), the one nearest `near_xy` first: an object dragged to
     a walled side has nowhere to overhang."""
-    from skills.motion import receptacle_boxes
+    from skills.motion import map_boxes
 
-    x0, y0, x1, y1 = spec.receptacle(rec_id).footprint
+    x0, y0, x1, y1 = robot_map.receptacle(rec_id).footprint
     risers = []
-    for name, size, pose in receptacle_boxes(spec):
+    for name, size, pose in map_boxes(robot_map):
         if name.startswith(f"{rec_id}_"):
             half = np.abs(pose.to_transformation_matrix()[:3, :3]) @ (np.asarray(size) / 2)
             if float(pose.p[2] + half[2]) > top + 0.01:

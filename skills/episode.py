@@ -68,12 +68,13 @@ class EpisodeResult:
 
 
 def run_episode(world, navigator, grasper, placer, target: Sighting, receptacle: Sighting, target_id: str,
-                receptacle_id: str) -> EpisodeResult:
+                receptacle_id: str, robot_view=None) -> EpisodeResult:
     """Navigate to the target image's pose, grasp, navigate to the receptacle image's pose, place; stop at the
     first failure. The grasp and the place are scored from ground truth afterwards (skills/scoring.py), with
     `target_id` / `receptacle_id`, which the skills never see. `skill_s` is the wall time of the four skill
     calls and their scoring (world loading excluded). The process's random streams are seeded from the three ids
-    first (plugins/seeding.py), so an episode replays alike whatever ran before it."""
+    first (plugins/seeding.py), so an episode replays alike whatever ran before it. `robot_view`: what the skills
+    act on instead of the World (plugins/roles/skills.py `RobotView`); the scoring always reads the World."""
     from plugins.seeding import seed_episode
     from skills.robot import robot_for
     from skills.scoring import score_grasp, score_place
@@ -82,10 +83,11 @@ def run_episode(world, navigator, grasper, placer, target: Sighting, receptacle:
     seed_episode(f"{world.world_id}/{target_id}/{receptacle_id}")
     t0 = time.perf_counter()
     robot = robot_for(world)
-    for name, call in (("navigate_target", lambda: navigator.navigate(world, target.image.base_pose)),
-                       ("grasp", lambda: score_grasp(world, grasper.grasp(world, target), target_id)),
-                       ("navigate_receptacle", lambda: navigator.navigate(world, receptacle.image.base_pose)),
-                       ("place", lambda: score_place(world, placer.place(world, receptacle), target_id,
+    given = world if robot_view is None else robot_view
+    for name, call in (("navigate_target", lambda: navigator.navigate(given, target.image.base_pose)),
+                       ("grasp", lambda: score_grasp(world, grasper.grasp(given, target), target_id)),
+                       ("navigate_receptacle", lambda: navigator.navigate(given, receptacle.image.base_pose)),
+                       ("place", lambda: score_place(world, placer.place(given, receptacle), target_id,
                                                      receptacle_id, lambda n: robot.step(n=n)))):
         res = call()
         out.results[name] = res

@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import Pose2D, SkillResult
 from skills.approach import (
@@ -64,15 +65,17 @@ def touching(world, actor, other_id: str) -> bool:
 
 def approach_entity(world, robot: Robot, receptacle_id: str, point: tuple[float, float], detail: dict,
                     drive_params: DriveParams | None = None, choice: int = 0,
-                    standoff: float = STANDOFF) -> SkillResult | None:
+                    standoff: float = STANDOFF, furniture=None) -> SkillResult | None:
     """Bring the base to the `choice`-th best stand-off (0: the best) for reaching `point` on the receptacle,
     `standoff` out from its edge, with the navigator that ran last (driving when none did); when the drive
     there did not even start (no path on the grid: the stand-off lies in a pocket between furniture), the
-    next ones, up to UNREACHED more. Returns a failed SkillResult, or None."""
-    if "standoff_plan" not in robot.cache:
-        robot.cache["standoff_plan"] = standoff_plan(world.spec)
-    options = stand_offs(world.spec, receptacle_id, point, robot.cache["standoff_plan"], floor_plan(world),
-                         standoff)
+    next ones, up to UNREACHED more. Returns a failed SkillResult, or None.
+
+    `furniture`: where `receptacle_id` is looked up, the robot map by default (an oracle skill passes the
+    world's spec, whose ids its ground truth names); the floor grids are always the robot map's."""
+    robot_map = map_of(world)
+    options = stand_offs(robot_map if furniture is None else furniture, receptacle_id, point,
+                         standoff_plan(robot_map), floor_plan(world), standoff)
     if len(options) <= choice or (choice and options[choice].reach > MAX_REACH):
         return SkillResult(False, f"no {'further ' if choice else ''}place to stand in front of {receptacle_id}",
                            detail)
@@ -121,11 +124,11 @@ UNFOLD_TURNS = (0.0, 0.7, -0.7, 1.4, -1.4, 2.1, -2.1, math.pi)  # radians the ba
 UNFOLD_MOVES = (0.25, 0.5)  # metres it may drive first when no turn on the spot is clear
 
 
-def top_spaces(spec, near: tuple[float, float], radius: float = 2.0) -> list[tuple[str, list[float], sapien.Pose]]:
-    """Planner boxes over the furniture tops near `near`, TOP_SPACE high: where objects may stand (a robot
-    does not know where they are until it looks)."""
+def top_spaces(robot_map, near: tuple[float, float], radius: float = 2.0) -> list[tuple[str, list[float], sapien.Pose]]:
+    """Planner boxes over the map's furniture tops near `near`, TOP_SPACE high: where objects may stand (a
+    robot does not know where they are until it looks)."""
     out = []
-    for rec in spec.receptacles:
+    for rec in robot_map.receptacles:
         x0, y0, x1, y1 = rec.footprint
         if math.dist(((x0 + x1) / 2, (y0 + y1) / 2), near) > radius + max(x1 - x0, y1 - y0):
             continue
@@ -145,7 +148,7 @@ def unfold_clear(world, robot: Robot, planner: ArmPlanner, detail: dict,
     if not robot.tucked():
         return
     b = robot.base_pose()
-    planner.set_scene(world, (b.x, b.y), objects=False, seen=top_spaces(world.spec, (b.x, b.y)), radius=2.5)
+    planner.set_scene(world, (b.x, b.y), objects=False, seen=top_spaces(map_of(world), (b.x, b.y)), radius=2.5)
     path = unfold_path()
     z = float(robot.base_link_pose().p[2])
     plan = floor_plan(world)
@@ -510,7 +513,8 @@ class MplibGrasper:
         unfold_clear(world, robot, planner, detail, self.drive)
         result = None
         for choice in range(STANDOFF_TRIES):
-            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice)
+            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice,
+                                   furniture=world.spec)
             if fail is not None:
                 result = fail if choice == 0 else None  # after the first: report why the first failed
                 break
@@ -558,7 +562,8 @@ class KinematicAttachGrasper:
         robot.teleport_torso()
         planner = ArmPlanner(robot, self.cache_dir)
         for choice in range(STANDOFF_TRIES):
-            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice)
+            fail = approach_entity(world, robot, obj.on, (float(p[0]), float(p[1])), detail, self.drive, choice,
+                                   furniture=world.spec)
             if fail is not None:
                 return fail if choice == 0 else SkillResult(False, "no collision-free arm pose at the object",
                                                              detail)

@@ -1,9 +1,9 @@
 """Collision-aware arm planning for Fetch with mplib, over the prepared planning URDF.
 
-Why the world is given to the planner as boxes from the spec: every receptacle is a recipe of boxes
-(worlds/catalog.py) and every object has a known footprint radius and height, so exact fcl boxes are cheap
-and need no depth camera. The planner's base pose is set from the simulator's `base_link` before each plan
-(the base joints are frozen in the planning URDF).
+The static world reaches the planner as the robot map's obstacle boxes (plugins/roles/mapping.py: fitted
+to what the exploration saw by the `rgbd` mapper, the catalog's parts under `oracle-spec`); the objects as
+boxes around what the live camera sees (`set_scene(seen=...)`). The planner's base pose is set from the
+simulator's `base_link` before each plan (the base joints are frozen in the planning URDF).
 
 One `mplib.Planner` per process (building it parses the URDF and meshes: about a second); it is reused for
 every world, its obstacle set replaced per call of `set_scene`.
@@ -18,10 +18,10 @@ from functools import cache
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import map_of
 from skills.approach import local_extents
 from skills.planning_urdf import prepared_urdf
 from skills.robot import ARM_JOINTS, TORSO_UP, Robot, unwrap_like
-from worlds import catalog
 
 _SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
 PLAN_SPEED = 1.5  # joint velocity limit (rad/s) for time parametrisation
@@ -64,24 +64,9 @@ def fcl_box(size, pose: sapien.Pose):
     return fcl.CollisionObject(fcl.Box(np.asarray(size, dtype=np.float64)), pose.p, pose.q)
 
 
-def receptacle_boxes(spec) -> list[tuple[str, list[float], sapien.Pose]]:
-    """(name, full size, world pose) of every box of every receptacle, and of the walls."""
-    out = []
-    for rec in spec.receptacles:
-        kind = catalog.RECEPTACLE_KINDS[rec.kind]
-        w, d, h = rec.dims
-        q = [math.cos(rec.yaw / 2), 0.0, 0.0, math.sin(rec.yaw / 2)]
-        root = sapien.Pose([rec.position[0], rec.position[1], 0.0], q)
-        for k, part in enumerate(kind.parts):
-            local = sapien.Pose([part.centre[0] * w, part.centre[1] * d, part.centre[2] * h])
-            size = [2 * max(half * dim, 0.005) for half, dim in zip(part.half, (w, d, h), strict=True)]
-            out.append((f"{rec.id}_{k}", size, root * local))
-    for wall in spec.walls:
-        length = math.hypot(wall.x1 - wall.x0, wall.y1 - wall.y0) + wall.thickness
-        along_x = wall.y0 == wall.y1
-        size = [length, wall.thickness, wall.height] if along_x else [wall.thickness, length, wall.height]
-        out.append((wall.id, size, sapien.Pose([(wall.x0 + wall.x1) / 2, (wall.y0 + wall.y1) / 2, wall.height / 2])))
-    return out
+def map_boxes(robot_map) -> list[tuple[str, list[float], sapien.Pose]]:
+    """(name, full size, world pose) of every obstacle box of the robot map (furniture and walls)."""
+    return [(b.name, list(b.size), sapien.Pose(list(b.centre), list(b.quat))) for b in robot_map.boxes]
 
 
 class ArmPlanner:
@@ -100,6 +85,7 @@ class ArmPlanner:
         assert self.group == list(ARM_JOINTS), f"unexpected move group {self.group}"
         self.names_in_scene: list[str] = []
         self.furniture: set[str] = set()  # the map's boxes (furniture, walls) among them
+        self.walls: set[str] = set()  # those of them that are no surface's furniture (walls, tall obstacles)
         self.held_box: tuple[np.ndarray, sapien.Pose] | None = None  # (size, offset from gripper_link)
         self.held_checked = False  # whether moves with it keep it clear (`attach_box`)
         self.plan_s = 0.0
@@ -110,7 +96,7 @@ class ArmPlanner:
     def set_scene(self, world, near: tuple[float, float], exclude: tuple[str, ...] = (), radius: float = 2.0,
                   object_margin: float = 0.005, objects: bool = True,
                   seen: list[tuple[str, list[float], sapien.Pose]] = ()) -> None:
-        """Obstacles within `radius` of `near`: furniture and wall boxes (the map), and every object but
+        """Obstacles within `radius` of `near`: furniture and wall boxes (the robot map), and every object but
         `exclude` as a box around its current pose (objects move; the spec's positions are only where they
         began). `objects=False` leaves the objects' true poses out (the perception skills): `seen` boxes
         (name, size, pose), from what the camera saw, stand in for them."""
@@ -119,8 +105,11 @@ class ArmPlanner:
             self.planner.remove_normal_object(name)
         self.names_in_scene = []
         _SCENE_NAMES[id(self.planner)] = self.names_in_scene
-        boxes = [b for b in receptacle_boxes(world.spec) if math.dist(b[2].p[:2], near) < radius + max(b[1][:2])]
+        robot_map = map_of(world)
+        boxes = [b for b in map_boxes(robot_map) if math.dist(b[2].p[:2], near) < radius + max(b[1][:2])]
         self.furniture = {name for name, _, _ in boxes}
+        self.walls = {name for name in self.furniture
+                      if not any(name.startswith(f"{s.id}_") for s in robot_map.surfaces)}
         boxes += list(seen)
         for obj in world.spec.objects if objects else ():
             if obj.id in exclude:
@@ -162,13 +151,14 @@ class ArmPlanner:
         self.held_box = (np.asarray(size, dtype=np.float64), offset)
         self.planner.update_attached_box(self.held_box[0], np.concatenate([offset.p, offset.q]), link_id=link)
 
-    def held_hits(self, arm_q: np.ndarray) -> set[str]:
+    def held_hits(self, arm_q: np.ndarray, walls_only: bool = False) -> set[str]:
         """What the held box (`attach_box`) touches with the arm at configuration `arm_q`: the map's furniture
         and walls and the robot's links but the hand's (HAND_LINKS), by name; the planning world left there.
         Why: mplib's attached box takes part in none of its collision checks (`collide`, `collide_full`, the
         RRT's), so a carried book was swung into the table it came off and into the robot's shoulder. Boxes
         over what the camera saw are left out: on a 5 cm grid, those of a neighbour beside a free spot reach
-        over it, and the held box above the spot touched them (3 placements of the protocol's lost so)."""
+        over it, and the held box above the spot touched them (3 placements of the protocol's lost so).
+        `walls_only`: the map's boxes that are no surface's furniture (walls), nothing else."""
         if self.held_box is None:
             return set()
         from mplib.pymp.collision_detection import fcl
@@ -179,20 +169,24 @@ class ArmPlanner:
         world = self.planner.planning_world
         world.set_qpos_all(np.asarray(arm_q, dtype=np.float64))  # the links' collision shapes posed there
         model = self.planner.robot.get_fcl_model()
-        pairs = [*((n, o) for n, o in zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True)
-                   if n in self.furniture),
-                 *((n, o) for n, o in zip(model.get_collision_link_names(), model.get_collision_objects(),
-                                          strict=True) if n not in HAND_LINKS)]
+        obstacles = self.walls if walls_only else self.furniture
+        pairs = [(n, o) for n, o in zip(world.get_normal_object_names(), world.get_normal_objects(), strict=True)
+                 if n in obstacles]
+        if not walls_only:
+            pairs += [(n, o) for n, o in zip(model.get_collision_link_names(), model.get_collision_objects(),
+                                             strict=True) if n not in HAND_LINKS]
         return {n for n, o in pairs if fcl.collide(box, o, request).is_collision()}
 
     def held_check(self, start: np.ndarray):
         """For a move from arm configuration `start` with the held box: configuration -> what the box touches
         there that it did not touch at `start` (it rests on, or stands in, what it was just taken off: the box is
-        the seen one). None when nothing is held, or what is held is not checked (`attach_box`)."""
-        if self.held_box is None or not self.held_checked:
+        the seen one). None when nothing is held. A box not `checked` (`attach_box`) is still kept off the walls:
+        an RRT path above a dresser by a wall swung a held bottle into it, and it fell to the floor."""
+        if self.held_box is None:
             return None
-        already = self.held_hits(start)
-        return lambda q: self.held_hits(q) - already
+        walls_only = not self.held_checked
+        already = self.held_hits(start, walls_only)
+        return lambda q: self.held_hits(q, walls_only) - already
 
     def _posed(self) -> np.ndarray:
         """Put the planner's robot where the real one is (base and joints); its full configuration."""

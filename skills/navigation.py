@@ -1,10 +1,10 @@
-"""Base navigation: A* on the world's occupancy grid, then velocity control of Fetch's base along the path.
+"""Base navigation: A* on the robot map's floor grid, then velocity control of Fetch's base along the path.
 
-Why a grid planner over the spec (not the simulator): the spec knows every wall and footprint exactly, and
-`worlds.floorplan.FloorPlan` already grows them by the base radius, so a path through free cells keeps the
-base off the furniture by construction. The simulator then executes the path with the base's velocity
-controller (forward speed + yaw rate), which is where a real robot would lose accuracy; the final error is
-measured from the simulator's base joints and reported.
+Why a grid planner over the map (not the simulator): the map's floor grid (plugins/roles/mapping.py, built
+by the episode's mapper from what the robot saw) is already grown by the base radius, so a path through free
+cells keeps the base off what the robot saw standing there. The simulator then executes the path with the
+base's velocity controller (forward speed + yaw rate), which is where a real robot would lose accuracy; the
+final error is measured from the simulator's base joints and reported.
 
 `drive(world, goal)` is the shared function: the navigators call it for the image pose, and the grasper and
 placer call it for their stand-off pose in front of the furniture (see `skills/approach.py`).
@@ -21,9 +21,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
+from plugins.roles.mapping import CELL, FloorGrid, map_of
 from plugins.types import Pose2D, SkillResult
 from skills.robot import Robot, robot_for
-from worlds.floorplan import CELL, FloorPlan
+from worlds.floorplan import BASE_RADIUS
 
 SQRT2 = math.sqrt(2.0)
 
@@ -63,10 +64,10 @@ def wrap(a: float) -> float:
 
 
 class GridPlanner:
-    """A* over `FloorPlan.free` (8-connected), with a small cost for cells near obstacles, and
+    """A* over `FloorGrid.free` (8-connected), with a small cost for cells near obstacles, and
     line-of-sight shortcutting of the cell path into a few straight segments."""
 
-    def __init__(self, plan: FloorPlan, clearance_weight: float = 2.0):
+    def __init__(self, plan: FloorGrid, clearance_weight: float = 2.0):
         self.plan = plan
         self.free = plan.free
         dist = ndimage.distance_transform_edt(self.free) * CELL  # metres to the nearest blocked cell
@@ -151,8 +152,8 @@ class GridPlanner:
         return [start, *pts[1:-1], goal] if len(pts) > 1 else [start, goal]
 
 
-def route(plans: list[FloorPlan], start: tuple[float, float], goal: tuple[float, float],
-          clearance_weight: float = 2.0) -> tuple[list[tuple[float, float]] | None, FloorPlan]:
+def route(plans: list[FloorGrid], start: tuple[float, float], goal: tuple[float, float],
+          clearance_weight: float = 2.0) -> tuple[list[tuple[float, float]] | None, FloorGrid]:
     """The path on the first of `plans` that has one, and that plan (the last one when none has). The
     default grid's margin is for turning in place anywhere; it closes a gap between two beds that the base
     fits through, which a grid grown by less (TIGHT_RADIUS) leaves open."""
@@ -164,7 +165,7 @@ def route(plans: list[FloorPlan], start: tuple[float, float], goal: tuple[float,
     return path, plans[-1]
 
 
-def path_cells_free(plan: FloorPlan, path: list[tuple[float, float]], skip_ends: float = 0.0) -> bool:
+def path_cells_free(plan: FloorGrid, path: list[tuple[float, float]], skip_ends: float = 0.0) -> bool:
     """True if every point sampled along the path lies on a free cell (optionally ignoring `skip_ends`
     metres at both ends, where the base may stand closer to furniture than the grid's margin)."""
     total = sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
@@ -309,7 +310,7 @@ def back_while(robot: Robot, blocked: Callable[[], bool], most: float, speed: fl
     return BaseDriver(robot, DriveParams()).back_out(lambda _: not blocked(), most, speed)
 
 
-def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorPlan | None = None,
+def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorGrid | None = None,
           navigator: str = "planar") -> SkillResult:
     """Plan on the floor plan and drive the base to `goal` by velocity control. The detail records the
     path, env steps, planning and wall time, and the final error from the simulator's base joints."""
@@ -367,14 +368,10 @@ def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
                                   "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
 
 
-def floor_plan(world, radius: float | None = None) -> FloorPlan:
-    """The world's floor plan (grown by `radius`, default the base radius with a turning margin), built once
-    per World and radius (it is pure geometry of the spec)."""
-    robot = robot_for(world)
-    key = "floor_plan" if radius is None else f"floor_plan_{radius}"
-    if robot.cache.get(key) is None:
-        robot.cache[key] = FloorPlan(world.spec) if radius is None else FloorPlan(world.spec, radius=radius)
-    return robot.cache[key]
+def floor_plan(world, radius: float | None = None) -> FloorGrid:
+    """Where the base fits on the robot's map (grown by `radius`, default the base radius with a turning
+    margin); the map keeps one grid per radius."""
+    return map_of(world).floor_plan(BASE_RADIUS if radius is None else radius)
 
 
 class PlanarNavigator:

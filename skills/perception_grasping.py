@@ -37,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import edge_pinch, perception
@@ -210,9 +211,8 @@ class SeenHold:
         return 0.0
 
     def attach(self, robot: Robot) -> None:
-        eid, actor = robot.body_in_hand()  # bookkeeping for teleports only (see Robot.body_in_hand)
-        offset = robot.tcp_pose().inv() * actor.pose.sp if actor is not None else sapien.Pose()
-        robot.held = Attachment("", actor, offset, kinematic=False)
+        # what is held is known by what the camera saw, not by a body: a teleport finds the body itself
+        robot.held = Attachment("", None, sapien.Pose(), kinematic=False)
         g = self.whole
         robot.cache["held_geometry"] = {"below_tcp": self.below_tcp, "radius": 0.5 * math.hypot(g.width, g.length),
                                         "height": g.top - g.bottom, "length": g.length, "width": g.width,
@@ -317,7 +317,7 @@ class PerceptionGrasper:
         if expected is None:
             return SkillResult(False, "no object segment in the selected image", detail)
         detail["expected"] = [round(float(v), 3) for v in expected]
-        support = furniture_under(world.spec, expected)
+        support = furniture_under(map_of(world), expected)
         if support is None:
             return SkillResult(False, "no furniture under the object seen in the selected image", detail)
         detail["support"] = support
@@ -499,7 +499,7 @@ class PerceptionGrasper:
         object out over: the one the robot faces (`facing`) where it is open (`edge_pinch.open_edges`) and
         nothing seen lies in the drag's way, else the nearest other such side; why none is, as a string."""
         g = seen.g
-        open_ = edge_pinch.open_edges(world.spec, support, g.bottom, (g.x, g.y))
+        open_ = edge_pinch.open_edges(map_of(world), support, g.bottom, (g.x, g.y))
         if not open_:
             return "no side of the furniture is open for the object to overhang"
         others = [o.points for o in seen.objects
@@ -522,7 +522,7 @@ class PerceptionGrasper:
         support facing the robot (the map's footprint) and seen again, once more where it lagged behind the
         fingers, pinched by the overhang, carried hanging."""
         support = detail["support"]
-        n, e = edge_pinch.facing_edge(world.spec.receptacle(support).footprint, shoulder_xy(robot))
+        n, e = edge_pinch.facing_edge(map_of(world).receptacle(support).footprint, shoulder_xy(robot))
         info = detail["edge_pinch"] = {"drags_m": []}
         g = seen.g
         side = self._clear_side(world, seen, support, n)

@@ -29,10 +29,11 @@ from collections.abc import Callable
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import edge_pinch, perception
-from skills.approach import FINGER_TIP, STANDOFF, furniture_under, shoulder_xy, top_down
+from skills.approach import FINGER_TIP, STANDOFF, furniture_under, shoulder_xy, surface_over, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
     BESIDE_HAND,
@@ -250,18 +251,23 @@ class PerceptionPlacer:
             return SkillResult(False, f"selected image unreadable: {exc}", detail)
         expected = expected_surface_point(view, view.labels(self.segmenter), receptacle.pixel)
         up = np.array([0.0, 0.0, 0.05])
-        rec_id = None if expected is None else furniture_under(world.spec, expected + up)
+        rec_id = None if expected is None else furniture_under(map_of(world), expected + up)
         if rec_id is None:
             # no surface, or what the image shows as one is not a top (a shelf's inner board, seen through its
             # open front; the floor beside a cabinet's door): the top edge of the front the user pointed at
             edge = front_top(view, receptacle.pixel)
             # its top may lie up to FRONT_TOP_ABOVE over the front's edge (a counter's slab over its doors)
-            under = None if edge is None else furniture_under(world.spec, edge + (0.0, 0.0, FRONT_TOP_ABOVE))
+            under = None if edge is None else furniture_under(map_of(world), edge + (0.0, 0.0, FRONT_TOP_ABOVE))
             if edge is not None and (under is not None or expected is None):
                 expected, rec_id = edge, under
                 detail["front_top"] = True
         if expected is None:
             return SkillResult(False, "no horizontal surface in the selected image", detail)
+        if rec_id is None and (over := surface_over(map_of(world), expected)) is not None:
+            # what the image shows lies inside a piece of furniture (a shelf's inner board, pointed at from
+            # afar): the top over it, the one the robot reaches from above
+            expected, rec_id = np.array([expected[0], expected[1], over.top_height]), over.id
+            detail["top_over"] = True
         detail["expected"] = [round(float(v), 3) for v in expected]
         if rec_id is None:
             return SkillResult(False, "no furniture under the surface seen in the selected image", detail)
@@ -331,7 +337,7 @@ class PerceptionPlacer:
         normals = np.concatenate([v.normals.reshape(-1, 1, 3) for v in stack])
         # the surface is looked for on the receptacle the map has there, at about the height the image shows:
         # the highest plane around may be a neighbour's top (a counter beside a washing machine)
-        plane = receptacle_plane(points, normals, world.spec.receptacle(rec_id).footprint, expected,
+        plane = receptacle_plane(points, normals, map_of(world).receptacle(rec_id).footprint, expected,
                                  bool(detail.get("front_top")))
         if plane is None:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
@@ -371,7 +377,7 @@ class PerceptionPlacer:
         # furniture and walls around it), as small boxes on a coarse grid. Beside it they were the robot's own
         # hand and held object where the self-filter missed them, in the air where the arm had to pass: RRT found
         # no way to a shelf top beside a wall in 3 of 5 episodes (w2900021)
-        seen = above_plane_boxes(points, plane, xy, footprint=world.spec.receptacle(rec_id).footprint)
+        seen = above_plane_boxes(points, plane, xy, footprint=map_of(world).receptacle(rec_id).footprint)
         planner.set_scene(world, xy, objects=False, seen=seen)
         planner.attach_box(size, box_offset)
         detail["seen_self"] = planner.forget_touching([name for name, _, _ in seen])
@@ -417,7 +423,7 @@ class PerceptionPlacer:
         """Put down an object held by its edge (skills/edge_pinch.py): level, square to the surface's edge
         facing the robot (the map's footprint), that edge of the object just past it, on a free stretch; where
         none is found or reached, hanging (`_hanging_put_down`)."""
-        footprint = world.spec.receptacle(rec_id).footprint
+        footprint = map_of(world).receptacle(rec_id).footprint
         shoulder = shoulder_xy(robot)
         n, e = edge_pinch.facing_edge(footprint, shoulder)
         torso_up = planner
@@ -544,6 +550,7 @@ class PerceptionPlacer:
             detail["reason"] = "let go above the release pose, no straight move down and back from there"
             return None
         detail["release_error_m"] = round(float(np.linalg.norm(robot.tcp_pose().p - release.p)), 4)
+        let_go_at = robot.tcp_pose().p[:2].copy()  # the object lies under the hand, wherever the spot was
         robot.set_gripper(GRIPPER_OPEN, steps=12)  # and let it land before the hand moves
         robot.release()
         robot.cache.pop("held_geometry", None)
@@ -554,21 +561,26 @@ class PerceptionPlacer:
         up = way_up(planner, release, held)
         detail["hand_up"] = up is not None
         robot.follow(up if up is not None else np.array([robot.arm_target]))
-        seen = self._seen_at(world, robot, planner, plane, spot, held)
+        seen = self._seen_at(world, robot, planner, plane, spot, held, let_go_at)
         detail["seen_on_surface"] = seen
         detail["backed_m"] = round(back_straight(robot, BACK_AFTER_PLACING), 3)
         move_arm_to(robot, planner, CARRY_ARM, 0.3)
         return SkillResult(seen, "" if seen else "the object is not seen on the surface after release", detail)
 
-    def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict) -> bool:
+    def _seen_at(self, world, robot: Robot, planner: ArmPlanner, plane, spot, held: dict,
+                 let_go_at=None) -> bool:
         """Look at the spot: enough points standing on the plane there (the object, released)."""
         robot.step(n=10)  # let it settle
         # what was just put down is where the arm must not go now (a move to the look pose swept a candle
-        # off a nightstand)
+        # off a nightstand): a box over the spot and where the hand let go (the hand may have ended up to
+        # 15 cm from the spot; a box over the spot alone let the arm sweep a bottle off a dresser)
         r, h = held["radius"], held["height"]
+        xy = np.array([spot[:2], spot[:2] if let_go_at is None else let_go_at[:2]], dtype=np.float64)
+        lo, hi = xy.min(0) - r - 0.01, xy.max(0) + r + 0.01
         planner.set_scene(world, spot, objects=False,
-                          seen=[("placed", [2 * r + 0.02, 2 * r + 0.02, h + 0.02],
-                                 sapien.Pose([spot[0], spot[1], plane.z + h / 2 + 0.01]))])
+                          seen=[("placed", [float(hi[0] - lo[0]), float(hi[1] - lo[1]), h + 0.02],
+                                 sapien.Pose([float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2,
+                                              plane.z + h / 2 + 0.01]))])
         if arm_out_of_view(robot, planner, 0.5):
             # the hand stayed over the spot, and the robot's view of itself (camera.drop_self) would hide
             # what stands just below it: up and out of the way first

@@ -19,6 +19,7 @@ import time
 import numpy as np
 import sapien
 
+from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan
@@ -113,16 +114,14 @@ class SurfacePlacer:
             robot.held = held = dataclasses.replace(held, entity_id=eid, actor=actor,
                                                     offset=robot.tcp_pose().inv() * actor.pose.sp)
         detail.update(entity=held.entity_id, kinematic=held.kinematic)
-        if "standoff_plan" not in robot.cache:
-            robot.cache["standoff_plan"] = standoff_plan(world.spec)
         radius = world.spec.object(held.entity_id).radius
-        spots = place_spots(world, receptacle_id, radius, held.entity_id, robot.cache["standoff_plan"])
+        spots = place_spots(world, receptacle_id, radius, held.entity_id, standoff_plan(map_of(world)))
         if not spots:
             return SkillResult(False, f"no free spot on {receptacle_id} that the robot can reach", detail)
         robot.raise_torso()  # a no-op after either grasper; plans assume the torso at its manipulation height
         result = None
         for k, (x, y, _) in enumerate(spots[:3]):
-            fail = approach_entity(world, robot, receptacle_id, (x, y), detail, self.drive)
+            fail = approach_entity(world, robot, receptacle_id, (x, y), detail, self.drive, furniture=world.spec)
             if fail is not None:
                 result = fail
                 continue

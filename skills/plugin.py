@@ -1,5 +1,9 @@
-"""The built-in skill plugins: navigators `planar` (default) and `teleport`; graspers `perception` (default),
-`oracle-mplib` and `kinematic-attach`; placers `perception` (default) and `oracle-surface`.
+"""The built-in skill plugins: mappers `rgbd` (default) and `oracle-spec`; navigators `planar` (default) and
+`teleport`; graspers `perception` (default), `oracle-mplib` and `kinematic-attach`; placers `perception`
+(default) and `oracle-surface`.
+
+Every skill plans on the robot map the episode's mapper built (plugins/roles/mapping.py): `rgbd` from the
+exploration's depth images, `oracle-spec` from the world's spec.
 
 The `perception` skills act on what the robot sees (the selected image, its depth and camera pose, the live
 head camera); the oracles read simulator ground truth (which entity the image's mask shows, its true pose)
@@ -9,6 +13,7 @@ Factories import their modules when called, so listing plugins (the CLI, a Ray a
 does not load SAPIEN, mplib or torch.
 
 Configs (all optional):
+- `rgbd` (mapper): RgbdMapConfig fields (skills/mapping_rgbd.py: `stride`, `min_area`, `clutter_height`, ...).
 - `planar`: DriveParams fields (`max_speed`, `max_turn`, `accel`, `pos_tol`, `yaw_tol`, `max_steps`, ...).
 - `perception` (grasper): `cache_dir` (prepared URDF cache; default ~/.cache/fetchcarry/mplib or
   $FETCHCARRY_CACHE/mplib), `planning_time` (RRT seconds per plan), `drive` (DriveParams for the stand-off
@@ -33,6 +38,18 @@ def _teleport(config):
     from skills.navigation import TeleportNavigator
 
     return TeleportNavigator(config)
+
+
+def _rgbd_mapper(config):
+    from skills.mapping_rgbd import RgbdMapper
+
+    return RgbdMapper(config)
+
+
+def _oracle_spec_mapper(config):
+    from skills.mapping_oracle import OracleSpecMapper
+
+    return OracleSpecMapper(config)
 
 
 def _perception_grasper(config):
@@ -66,10 +83,21 @@ def _oracle_surface(config):
 
 
 @hookimpl
+def fetchcarry_mappers() -> list[Provided]:
+    return [
+        Provided("rgbd", _rgbd_mapper, "floor grid, furniture tops and arm obstacles from the exploration's "
+                 "depth images and camera poses (default)"),
+        Provided("oracle-spec", _oracle_spec_mapper, "the same map read from the world's spec: ground truth, "
+                 "a perfect map to compare against", ground_truth=True),
+    ]
+
+
+@hookimpl
 def fetchcarry_navigators() -> list[Provided]:
     return [
         Provided("planar", _planar, "A* on the floor plan's occupancy grid, then base velocity control (default)"),
-        Provided("teleport", _teleport, "sets the base pose directly: fast evaluation, no driving simulated"),
+        Provided("teleport", _teleport, "sets the base pose directly: fast evaluation, no driving simulated",
+                 ground_truth=True),
     ]
 
 
@@ -80,10 +108,11 @@ def fetchcarry_graspers() -> list[Provided]:
                  "finds the selected image's object in a fresh RGB-D view, top-down grasp from its point cloud "
                  "(default)"),
         Provided("oracle-mplib", _oracle_mplib,
-                 "oracle: reads simulator ground truth (the object's true pose); mplib-planned top-down grasp"),
+                 "oracle: reads simulator ground truth (the object's true pose); mplib-planned top-down grasp",
+                 ground_truth=True),
         Provided("kinematic-attach", _kinematic_attach,
                  "oracle: reads simulator ground truth; arm set to an IK pose at the object, object attached "
-                 "kinematically: fast evaluation only"),
+                 "kinematically: fast evaluation only", ground_truth=True),
     ]
 
 
@@ -93,5 +122,6 @@ def fetchcarry_placers() -> list[Provided]:
         Provided("perception", _perception_placer,
                  "finds the selected image's surface in a fresh RGB-D view, lowers onto a free spot (default)"),
         Provided("oracle-surface", _oracle_surface,
-                 "oracle: reads simulator ground truth (receptacle geometry, object poses); lower onto its top"),
+                 "oracle: reads simulator ground truth (receptacle geometry, object poses); lower onto its top",
+                 ground_truth=True),
     ]

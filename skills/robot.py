@@ -14,6 +14,7 @@ the env's default mode, so `env.step` accepts it. Planned arm trajectories are f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import weakref
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ import numpy as np
 import sapien
 import torch
 
+from plugins.roles.skills import simulator_of
 from plugins.types import Pose2D
 from skills.gripper import FINGER_TARGETS
 
@@ -154,7 +156,8 @@ class Robot:
 
     def body_in_hand(self):
         """(entity id, actor) of the object the fingers hold, or ("", None). The simulator's bookkeeping only:
-        a teleport must carry a held body along. No skill decides anything on it."""
+        a teleport must carry a held body along (`teleport_joints` asks when it moves one whose body no
+        skill named). No skill decides anything on it; it reads the world's entities."""
         for obj in self.world.spec.objects:
             actor = self.world.actor(obj.id)
             if bool(self.agent.is_grasping(actor)[0]):
@@ -228,6 +231,10 @@ class Robot:
         """Set joints without physics. A held object (by friction too) is carried along with the gripper."""
         robot = self.agent.robot
         held = self.held
+        if held is not None and held.actor is None:  # held by a perception grasper: the simulator finds it
+            eid, actor = self.body_in_hand()
+            if actor is not None:
+                self.held = held = dataclasses.replace(held, entity_id=held.entity_id or eid, actor=actor)
         held = held if held is not None and held.actor is not None else None
         rel = self.tcp_pose().inv() * held.actor.pose.sp if held is not None else None
         q = robot.get_qpos().clone()
@@ -314,7 +321,9 @@ _ROBOTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def robot_for(world) -> Robot:
-    """The Robot handle of `world` (one per World object)."""
+    """The Robot handle of `world` (one per World object: a skill given the World and one given its
+    `RobotView` drive the same body, with the same held object and joint targets)."""
+    world = simulator_of(world)
     robot = _ROBOTS.get(world)
     if robot is None:
         robot = Robot(world)

@@ -4,7 +4,8 @@ target, does the target rest on the episode's receptacle?
 Why here and not in the skills: a perception skill only believes it held something or put it down (its
 `SkillResult.success`); whether that was the right object and the right place is the evaluation's call,
 made by whoever knows the episode's ground truth (the world host, the skills benchmark). A look-alike picked
-up is the failure "wrong object".
+up is the failure "wrong object", the target put on another receptacle "wrong receptacle". An episode
+without ids is not judged; `describe_outcome` says what it did instead.
 """
 
 from __future__ import annotations
@@ -64,10 +65,20 @@ def score_place(world, result: SkillResult, target_id: str, receptacle_id: str, 
         return SkillResult(True, "", detail)
     if not result.success:
         return SkillResult(False, result.reason, detail)
-    on_other = [o.id for o in world.spec.objects if o.id != target_id
-                and rests_on_quick(world, o.id, receptacle_id) and o.on != receptacle_id]
-    why = "wrong object" if on_other else "target does not rest on the receptacle (ground truth)"
-    return SkillResult(False, why, detail)
+    return SkillResult(False, place_failure(world, target_id, receptacle_id), detail)
+
+
+def place_failure(world, target_id: str, receptacle_id: str) -> str:
+    """Why a placement the placer believed done is not the task done: "wrong object" where another object
+    than the target came to lie on the receptacle (a look-alike carried), "wrong receptacle" where the
+    target lies on another receptacle's top (the placement went to what a wrong image showed), else the
+    target is just not resting on the receptacle."""
+    if any(o.id != target_id and o.on != receptacle_id and rests_on_quick(world, o.id, receptacle_id)
+           for o in world.spec.objects):
+        return "wrong object"
+    if any(r.id != receptacle_id and rests_on_quick(world, target_id, r.id) for r in world.spec.receptacles):
+        return "wrong receptacle"
+    return "target does not rest on the receptacle (ground truth)"
 
 
 def rests_on_quick(world, entity_id: str, receptacle_id: str) -> bool:
@@ -129,3 +140,46 @@ def has_room(world, target_id: str, receptacle_id: str) -> bool:
     obj = world.spec.object(target_id)
     need = catalog.OBJECT_CATEGORIES[obj.category].footprint_width * obj.scale / 2
     return free_radius(world, target_id, receptacle_id) >= need
+
+
+MOVED = 0.05  # metres in the floor plane: an object this far from where the world put it was moved
+
+
+def describe_outcome(world) -> dict:
+    """What the episode did to the world, read from the simulator afterwards (ground truth after the fact):
+    the account the report gives of an episode without target and receptacle ids, which nothing scores.
+
+    `moved`: each object away from where the world put it (taken off its support, or shifted more than
+    MOVED): its id, what it is, the receptacle it started on (`from`) and where it is now (`onto`: the
+    receptacle whose top it lies on, "floor", or None: in the air, held). `held`: the moved object in the air
+    (in the hand), or None. `summary`: one line saying so."""
+    spec = world.spec
+    lifted = set(taken(world))
+    moved = []
+    for obj in spec.objects:
+        actor = world.actor(obj.id)
+        x, y = (float(v) for v in actor.pose.sp.p[:2])
+        shift = math.hypot(x - obj.position[0], y - obj.position[1])
+        if obj.id not in lifted and shift < MOVED:
+            continue
+        onto = next((r.id for r in spec.receptacles if rests_on_quick(world, obj.id, r.id)), None)
+        if onto is None and lowest_point(actor) < TAKEN:
+            onto = "floor"
+        moved.append({"object": obj.id, "what": " ".join(w for w in (obj.colour, obj.category) if w),
+                      "from": obj.on, "onto": onto, "shift_m": round(shift, 3)})
+    held = next((m["object"] for m in moved if m["onto"] is None), None)
+    return {"held": held, "moved": moved, "summary": outcome_summary(moved)}
+
+
+def outcome_summary(moved: list[dict]) -> str:
+    """One line from `describe_outcome`'s `moved`: "obj_3 (red mug) carried from table_1 onto cabinet_2"."""
+    lines = []
+    for m in moved:
+        name = f"{m['object']} ({m['what']})" if m.get("what") else m["object"]
+        if m["onto"] is None:
+            lines.append(f"{name} held, taken from {m['from']}")
+        elif m["onto"] == m["from"]:
+            lines.append(f"{name} moved on {m['from']}")
+        else:
+            lines.append(f"{name} carried from {m['from']} onto {m['onto']}")
+    return "; ".join(lines) or "nothing moved"

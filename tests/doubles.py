@@ -5,14 +5,18 @@ user adds an unpackaged plugin module.
 Conventions of the fake world: world ids look like "w<N>"; its objects are obj0-obj3 and its receptacles
 rec0-rec2 (`entities`); the explorer makes `images` records per world where image i shows entity
 `obj<i % 4>` and `rec<i % 3>`; the `phrase` retriever ranks images that show the entity named by the query
-phrase first. Retrievers never get
-`visible` (the hosts strip it), so it "sees" by that convention, from the image id's index.
+phrase (without one, the first `obj<N>` / `rec<N>` the instruction names) first. Retrievers never get
+`visible` (the hosts strip it), so it "sees" by that convention, from the image id's index. The fake
+grasper holds the object the grasped image shows (`obj<i % 4>`), the fake placer puts it on the receptacle
+its image shows (`rec<i % 3>`); the fake world scores both against the episode's ids, as the real one does
+("wrong object"), and describes what it holds and where it put it (`describe_outcome`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -22,6 +26,7 @@ import numpy as np
 from PIL import Image
 
 from plugins import Provided, hookimpl
+from plugins.roles.mapping import Occupancy, RobotMap
 from plugins.roles.skills import Sighting
 from plugins.types import Exploration, ImageRecord, Pose2D, Ranked, Ranking, SkillResult
 
@@ -33,8 +38,34 @@ class FakeWorld:
         self.world_id = world_id
         self.images = int(config.get("images", 12))
         self.loaded_at = time.time()
-        self.holding: str | None = None
+        self.holding: str | None = None  # the grasped image's id
+        self.placed_at: str | None = None  # the receptacle image's id it was put down at
         self.base = Pose2D(0.0, 0.0, 0.0)
+
+    def _held_object(self) -> str | None:
+        return _shown(self.holding, "obj") if self.holding else None
+
+    def score_grasp(self, result: SkillResult, target_id: str) -> SkillResult:
+        if not result.success or self._held_object() == target_id:
+            return result
+        return SkillResult(False, "wrong object", {**result.detail, "scored": {"taken": [self._held_object()]}})
+
+    def score_place(self, result: SkillResult, target_id: str, receptacle_id: str) -> SkillResult:
+        if not result.success:
+            return result
+        if self._held_object() != target_id:
+            return SkillResult(False, "wrong object", result.detail)
+        if _shown(self.placed_at, "rec") != receptacle_id:
+            return SkillResult(False, "wrong receptacle", result.detail)
+        return result
+
+    def describe_outcome(self) -> dict[str, Any]:
+        held = self._held_object()
+        if held is None:
+            return {"held": None, "moved": [], "summary": "nothing moved"}
+        onto = _shown(self.placed_at, "rec") if self.placed_at else None
+        return {"held": None if onto else held, "moved": [{"object": held, "from": "", "onto": onto}],
+                "summary": f"{held} carried onto {onto}" if onto else f"{held} held"}
 
 
 class FakeWorlds:
@@ -86,7 +117,8 @@ class PhraseRetriever:
             pass
         out = []
         for q in queries:
-            score = {im.image_id: float(fake_shows(im.image_id).get(q.phrase, 0)) for im in images}
+            phrase = q.phrase or _mentioned(q.instruction, "obj" if q.mode == "target" else "rec")
+            score = {im.image_id: float(fake_shows(im.image_id).get(phrase, 0)) for im in images}
             scored = sorted(images, key=lambda im: (-score[im.image_id], im.image_id))
             out.append(Ranking(q.mode, tuple(Ranked(im.image_id, score[im.image_id]) for im in scored[:k])))
         return out
@@ -96,6 +128,18 @@ def fake_shows(image_id: str) -> dict[str, int]:
     """What image `<world>-<i>` of the fake explorer shows (its `visible`), known by construction."""
     i = int(image_id.rsplit("-", 1)[1])
     return {f"obj{i % 4}": 100, f"rec{i % 3}": 500}
+
+
+def _mentioned(instruction: str, kind: str) -> str:
+    """The first entity id of a kind ("obj", "rec") the instruction names: the fake's phrase extraction, for
+    a query without a phrase (the real retrievers extract theirs from the instruction likewise)."""
+    found = re.search(rf"\b{kind}\d+\b", instruction)
+    return found.group(0) if found else ""
+
+
+def _shown(image_id: str, kind: str) -> str:
+    """The object ("obj") or the receptacle ("rec") that image `image_id` shows."""
+    return next(e for e in fake_shows(image_id) if e.startswith(kind))
 
 
 class RecordingRetriever:
@@ -154,6 +198,20 @@ class SlowSelector:
     def select(self, request):
         time.sleep(self.sleep_s)
         return self.oracle.select(request)
+
+
+class RecordingSelector:
+    """Writes the request it is given to `config["out"]` (JSON), then takes rank 1 of each list like `top1`:
+    lets a test see what a selector that reads no ground truth receives, across processes."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.out = Path(config["out"])
+
+    def select(self, request):
+        from plugins.types import Selection
+
+        self.out.write_text(json.dumps(request.to_dict()))
+        return Selection(request.rankings["target"].image_ids()[0], request.rankings["receptacle"].image_ids()[0])
 
 
 class Navigator:
@@ -244,6 +302,7 @@ class Placer:
     def place(self, world: FakeWorld, receptacle: Sighting) -> SkillResult:
         if world.holding is None:
             return SkillResult(False, "nothing held")
+        world.placed_at = receptacle.image.image_id
         return SkillResult(True, detail={"on": receptacle.image.image_id})
 
 
@@ -274,20 +333,38 @@ def fetchcarry_retrievers():
 
 @hookimpl
 def fetchcarry_selectors():
-    return [Provided("hang", HangingSelector), Provided("slow", SlowSelector)]
+    return [Provided("hang", HangingSelector), Provided("slow", SlowSelector, ground_truth=True),
+            Provided("recording", RecordingSelector, required=("out",))]
 
 
 @hookimpl
-def fetchcarry_navigators():
-    return [Provided("fake", Navigator), Provided("short", ShortNavigator)]
+def fetchcarry_navigators():  # the fake skills read and change the fake world's state: ground truth
+    return [Provided("fake", Navigator, ground_truth=True), Provided("short", ShortNavigator, ground_truth=True)]
 
 
 @hookimpl
 def fetchcarry_graspers():
-    return [Provided("fake", Grasper), Provided("crash-once", CrashOnceGrasper),
-            Provided("hang", HangingGrasper), Provided("fail", FailingGrasper)]
+    return [Provided(name, cls, ground_truth=True) for name, cls in (
+        ("fake", Grasper), ("crash-once", CrashOnceGrasper), ("hang", HangingGrasper), ("fail", FailingGrasper))]
 
 
 @hookimpl
 def fetchcarry_placers():
-    return [Provided("fake", Placer), Provided("fail", FailingPlacer)]
+    return [Provided("fake", Placer, ground_truth=True), Provided("fail", FailingPlacer, ground_truth=True)]
+
+
+class FakeMapper:
+    """A map of nothing: the fake skills need none (they read the fake world)."""
+
+    stored = False
+
+    def __init__(self, config: dict[str, Any]):
+        self.config = config
+
+    def build(self, exploration: Exploration, world: Any) -> RobotMap:
+        return RobotMap("fake", Occupancy(np.zeros((1, 1), np.int8), 0.0, 0.0), (), ())
+
+
+@hookimpl
+def fetchcarry_mappers():
+    return [Provided("fake", FakeMapper)]

@@ -12,7 +12,7 @@ from orchestrator.episode import EpisodeSpec, PluginChoice
 
 def fake_plugins(**overrides: Any) -> dict[str, PluginChoice]:
     """All roles on the fake plugins; `grasper="hang"` or `grasper=("fake", {"spin_s": 1})` overrides."""
-    names = {"world": "fake", "explorer": "fake", "retriever": "phrase", "selector": "oracle",
+    names = {"world": "fake", "explorer": "fake", "mapper": "fake", "retriever": "phrase", "selector": "oracle",
              "navigator": "fake", "grasper": "fake", "placer": "fake"}
     choices = {}
     for role, name in names.items():

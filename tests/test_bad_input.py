@@ -113,6 +113,10 @@ def _attributes_missing(d):
     (d / "worlds" / "w02" / "world.json").write_text(json.dumps(world))
 
 
+FAKES = ["--world", "fake", "--explorer", "fake", "--mapper", "fake", "--retriever", "phrase", "--navigator", "fake",
+         "--grasper", "fake", "--placer", "fake"]
+UNSCORED = {"id": "e0", "world_id": "w0", "instruction": "bring obj0 to rec0"}  # an instruction only
+
 CASES = [
     # (id, args builder, expected message)
     ("unknown-selector", lambda s: ["run", s["spec"]("a.json", _spec()), "--selector", "nosuch"],
@@ -234,6 +238,33 @@ CASES = [
      "episode 'e0': unknown world 'kitchen': expected a dataset world or 'w<seed>'"),
     ("dataset-target-not-in-world", lambda s: ["run", "--dataset", s["dataset"]("m6", _target_not_in_world)],
      "episode 'w1-i0': target 'ghost' is not one of the objects of world 'w1'"),
+    # episodes without ids (an instruction only): no selector that reads ground truth, the world must exist
+    ("unscored-with-oracle", lambda s: ["run", s["spec"]("ad.json", _spec(episodes=[UNSCORED]))],
+     "episode 'e0' has no target and receptacle ids, and selector 'oracle' chooses from them (ground truth); "
+     "choose another selector (hang, recording, terminal, top1, web), or give the ids"),
+    ("instruction-with-oracle", lambda s: ["run", "--world-id", "w0", "--instruction", "bring obj0 to rec0", *FAKES],
+     "episode 'e0000' has no target and receptacle ids, and selector 'oracle' chooses from them"),
+    ("target-without-receptacle",
+     lambda s: ["run", s["spec"]("ae.json", _spec(episodes=[{**UNSCORED, "target": "obj0"}]))],
+     "episode 'e0': has a target id but no receptacle id; give both (a scored episode) or neither"),
+    ("neither-ids-nor-instruction", lambda s: ["run", s["spec"]("af.json", _spec(episodes=[{"world_id": "w0"}]))],
+     "episodes[0] lacks 'instruction'"),
+    ("world-id-without-instruction", lambda s: ["run", "--world-id", "w0", *FAKES],
+     "--instruction and --world-id go together"),
+    ("instruction-without-world", lambda s: ["run", "--instruction", "bring obj0 to rec0", *FAKES],
+     "--instruction and --world-id go together"),
+    ("instruction-and-spec-file",
+     lambda s: ["run", s["spec"]("a.json", _spec()), "--world-id", "w0", "--instruction", "bring obj0 to rec0"],
+     "give either a SPEC_FILE or --instruction, not both"),
+    ("instruction-unknown-world",
+     lambda s: ["run", "--world-id", "x0", "--instruction", "bring obj0 to rec0", *FAKES, "--selector", "top1"],
+     "episode 'e0000': fake world ids start with 'w', got 'x0'"),
+    ("instruction-world-not-in-dataset",
+     lambda s: ["run", "--dataset", s["dataset"]("ok4"), "--world-id", "w9", "--instruction", "bring the mug here",
+                "--selector", "top1"],
+     "unknown world 'w9' in dataset"),
+    ("instruction-empty", lambda s: ["run", "--world-id", "w0", "--instruction", " ", *FAKES, "--selector", "top1"],
+     "episode 'e0000': instruction is empty"),
     # shapes a JSON spec can get wrong without a traceback
     ("plugins-not-object", lambda s: ["run", s["spec"]("y.json", _spec(plugins="oops"))],
      "plugins must be an object of role: choice"),

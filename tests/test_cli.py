@@ -55,6 +55,30 @@ def test_run_status_report_on_embedded_redis(tmp_path, work_dir):
     assert not (Path(work_dir) / "redis" / "server.json").exists()  # embedded server stopped
 
 
+FAKE_FLAGS = ("--world", "fake", "--explorer", "fake", "--mapper", "fake", "--retriever", "phrase",
+              "--navigator", "fake", "--grasper", "fake", "--placer", "fake")
+
+
+@pytest.mark.usefixtures("ray_cluster")
+def test_an_instruction_alone_runs_end_to_end_and_the_report_says_what_moved(work_dir):
+    """No target or receptacle ids: the episode runs as any other (the retriever extracts its phrases from the
+    instruction), nothing scores it, and the report tells from the world what the robot carried where."""
+    result = _invoke("run", "--world-id", "w0", "--instruction", "put obj1 on rec2", *FAKE_FLAGS,
+                     "--selector", "top1", "--run-dir", work_dir, "--json")
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["counts"] == {"done": 1}
+    report = json.loads(_invoke("report", out["batch_id"], "--run-dir", work_dir, "--json").stdout)
+    assert report["unscored"] == 1 and report["scored_episodes"] == 0 and report["success_rate"] is None
+    assert report["outcomes"] == {"e0000": "obj1 carried onto rec2"}
+    assert report["target_in_topk"] is None and report["grasp_attempts"] == 0
+    table = _invoke("report", out["batch_id"], "--run-dir", work_dir).stdout
+    assert "unscored e0000: obj1 carried onto rec2" in table
+    (res,) = _results_offline(work_dir, out["batch_id"])
+    assert res["scored"] is False and res["success"] is None and res["outcome"] == "done"
+    assert res["world_outcome"]["moved"] == [{"object": "obj1", "from": "", "onto": "rec2"}]
+
+
 def test_plugins_list_shows_builtins_and_test_plugins():
     result = _invoke("plugins", "list", "--json")
     entries = json.loads(result.stdout)
@@ -66,7 +90,8 @@ def test_plugins_list_shows_builtins_and_test_plugins():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--selector", "nosuch"], "unknown selector 'nosuch'; available: hang, oracle, slow, terminal, top1, web"),
+    (["--selector", "nosuch"], "unknown selector 'nosuch'; available: hang, oracle, recording, slow, terminal, top1, "
+                               "web"),
     (["--workers", "0"], "--workers must be a positive integer, got 0"),
     (["--k", "-1"], "--k must be a positive integer, got -1"),
     (["--phase-timeout", "flying=3"], "--phase-timeout: unknown phase 'flying'"),

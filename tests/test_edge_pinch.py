@@ -305,6 +305,7 @@ def test_a_book_carried_hanging_has_its_bottom_a_book_length_below_the_hand():
 
 
 def test_a_sofas_back_and_arms_wall_its_sides_off():
+    from skills.mapping_oracle import spec_map
     from worlds.generator import generate
 
     spec = generate(100, "w100")
@@ -312,12 +313,12 @@ def test_a_sofas_back_and_arms_wall_its_sides_off():
     table = spec.receptacle("rec12")
     assert sofa.kind == "sofa" and sofa.yaw == 0.0 and table.kind == "table"
     # its seat's middle: only the front (+y, away from its back) is open; the arms wall off the ends there
-    sides = edge_pinch.open_edges(spec, sofa.id, sofa.top_height, sofa.position[:2])
+    sides = edge_pinch.open_edges(spec_map(spec), sofa.id, sofa.top_height, sofa.position[:2])
     assert [tuple(n) for n, _ in sides] == [(0.0, 1.0)]
     assert sides[0][1] == pytest.approx(sofa.footprint[3])
     # a table's four sides are open, the nearest to the object first
     x0, y0, x1, y1 = table.footprint
-    sides = edge_pinch.open_edges(spec, table.id, table.top_height, (x1 - 0.1, (y0 + y1) / 2))
+    sides = edge_pinch.open_edges(spec_map(spec), table.id, table.top_height, (x1 - 0.1, (y0 + y1) / 2))
     assert len(sides) == 4 and tuple(sides[0][0]) == (1.0, 0.0)
 
 

@@ -3,9 +3,14 @@ a Ray actor)."""
 
 from __future__ import annotations
 
-from orchestrator.hosts import WorldHost
+import dataclasses
+
+import pytest
+
+from orchestrator.hosts import SelectionHost, WorldHost
+from plugins.roles.selection import SelectionRequest
 from plugins.roles.skills import Sighting
-from plugins.types import Exploration
+from plugins.types import Exploration, Ranked, Ranking
 from tests.factories import fake_specs
 
 
@@ -57,3 +62,33 @@ def test_each_fresh_attempt_seeds_the_processs_random_streams_from_the_episode_i
     assert draws(spec) == first
     assert draws(spec, fresh=False) != first  # a later phase of the attempt goes on with the stream
     assert draws(dataclasses.replace(spec, episode_id=spec.episode_id + "-b")) != first
+
+
+def _request(tmp_path) -> SelectionRequest:
+    spec = fake_specs(1)[0]
+    images = Exploration.from_dict(WorldHost(str(tmp_path)).explore(spec.to_dict())).images[:3]
+    ranking = {m: Ranking(m, tuple(Ranked(im.image_id, 1.0) for im in images)) for m in ("target", "receptacle")}
+    return SelectionRequest("b", spec.episode_id, spec.instruction, ranking, {im.image_id: im for im in images},
+                            spec.target, spec.receptacle, 3)
+
+
+def test_the_selection_host_refuses_ground_truth_for_a_selector_that_does_not_read_it(tmp_path):
+    """A selector whose entry does not declare `ground_truth` (top1, web, terminal) must never see ids or
+    visibility: a request carrying them is the runner's bug, refused; the oracle gets them."""
+    host, request = SelectionHost(), _request(tmp_path)
+    assert request.images[next(iter(request.images))].visible  # the explorer's records carry visibility
+    with pytest.raises(RuntimeError, match="does not read ground truth"):
+        host.select({"name": "top1", "config": {}}, request.to_dict())
+    assert host.select({"name": "top1", "config": {}}, request.without_ground_truth().to_dict())["target_image"]
+    assert host.select({"name": "oracle", "config": {}}, request.to_dict())["target_image"] == "w0-000"
+
+
+def test_an_unscored_grasp_keeps_the_graspers_verdict_and_says_what_it_holds(tmp_path):
+    """Without ids nothing scores the grasp: the grasper's own verdict stands, and the world's account of
+    what happened (`describe_outcome`) goes into the result."""
+    spec = dataclasses.replace(fake_specs(1)[0], target=None, receptacle=None)
+    host = WorldHost(str(tmp_path))
+    images = Exploration.from_dict(host.explore(spec.to_dict())).images
+    host.navigate(spec.to_dict(), images[1].base_pose.to_dict(), True)
+    out = host.grasp(spec.to_dict(), Sighting(images[1].without_ground_truth(), None).to_dict())
+    assert out["success"] and out["detail"]["outcome"]["summary"] == "obj1 held"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import signal
 import threading
@@ -11,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.batch import create_batch
+from orchestrator.report import summarize
 from orchestrator.runner import BatchRunner, RunConfig
 from plugins import Registry
 from tests.factories import assert_exactly_once, fake_specs
@@ -35,13 +38,17 @@ def test_episodes_walk_every_phase(embedded_redis_url, store_factory, work_dir):
         assert all(p["outcome"] == "ok" and p["wall_s"] >= 0 for p in r["phases"].values())
         assert r["provenance"]["retriever"]["name"] == "phrase"
         assert r["provenance"]["retriever"]["version"] == "0.0-test"
-        assert r["phases"]["grasping"]["output"]["detail"] == {"lifted": True, "height": 0.25, "path": [0.0, 0.0]}
+        detail = r["phases"]["grasping"]["output"]["detail"]
+        assert detail.pop("outcome")["held"] == r["world_outcome"]["moved"][0]["object"]  # the world's account
+        assert detail == {"lifted": True, "height": 0.25, "path": [0.0, 0.0]}
         sel = r["phases"]["selecting"]["output"]
         assert sel["target_ok"] and sel["target_rank"] == 1
 
 
-def test_wrong_selection_fails_at_selecting_and_receptacle_miss_fails_at_placing(
+def test_no_target_image_ends_at_selecting_and_no_receptacle_image_at_placing(
         embedded_redis_url, store_factory, work_dir):
+    """The oracle finds no image of an entity in the top-K: it chooses none ("none of these"), which ends the
+    episode before the grasp (target) or before the placement (receptacle)."""
     store = store_factory(embedded_redis_url)
     specs = fake_specs(2)
     # Phrases that match no entity: the phrase retriever ranks arbitrary images first.
@@ -56,6 +63,50 @@ def test_wrong_selection_fails_at_selecting_and_receptacle_miss_fails_at_placing
     assert "grasping" not in first["phases"]
     assert second["failure"]["phase"] == "placing"
     assert second["phases"]["grasping"]["outcome"] == "ok"  # grasp is still attempted, as in the paper
+
+
+def test_a_wrong_image_chosen_is_grasped_or_placed_on_and_scored_by_the_world(
+        embedded_redis_url, store_factory, work_dir):
+    """Ground truth does not stop an episode: a selector's wrong target image leads to a grasp of what it
+    shows, which the world scores "wrong object" and the robot carries on to the receptacle; a wrong
+    receptacle image to a placement there, scored "wrong receptacle". Neither is an attempt of the paper's
+    grasp / place columns."""
+    store = store_factory(embedded_redis_url)
+    first, second = fake_specs(2, selector="top1")  # e000: obj0 to rec0, e001: obj1 to rec1
+    specs = [dataclasses.replace(first, target_phrase="obj1"),  # top1 takes an image of obj1, not of obj0
+             dataclasses.replace(second, receptacle_phrase="rec2")]
+    batch, counts = _run(store, specs, work_dir)
+    assert counts == {"failed": 2}
+    wrong_target, wrong_receptacle = (store.result(batch, e) for e in ("e000", "e001"))
+    selected = wrong_target["phases"]["selecting"]
+    assert selected["outcome"] == "ok" and selected["output"]["target_ok"] is False
+    grasped = wrong_target["phases"]["grasping"]  # the robot believes it holds what it was shown: it goes on
+    assert grasped["outcome"] == "ok" and grasped["output"]["detail"]["verdict"] == "wrong object"
+    assert grasped["output"]["detail"]["scored"] == {"taken": ["obj1"]}
+    assert wrong_target["failure"] == {"phase": "placing", "reason": "wrong object"}  # the look-alike, carried
+    assert wrong_receptacle["phases"]["selecting"]["output"]["receptacle_ok"] is False
+    assert wrong_receptacle["phases"]["grasping"]["outcome"] == "ok"
+    assert wrong_receptacle["failure"] == {"phase": "placing", "reason": "wrong receptacle"}
+    assert wrong_receptacle["world_outcome"]["summary"] == "obj1 carried onto rec2"
+    summary = summarize(store.results(batch), 2)
+    assert (summary["grasp_attempts"], summary["grasp_success"]) == (1, 1.0)  # e001's: its target was right
+    assert (summary["place_attempts"], summary["place_success"]) == (0, None)
+    assert summary["grasps_after_wrong_target"] == summary["places_after_wrong_receptacle"] == 1
+    assert summary["success_rate"] == 0.0 and summary["target_selected_ok"] == 0.5
+
+
+def test_selectors_that_read_no_ground_truth_get_no_ids_or_visibility(embedded_redis_url, store_factory, work_dir):
+    """Only a selector whose entry declares `ground_truth` (oracle, the `slow` double) is sent the episode's
+    ids and the images' visibility; the `recording` double (like top1, web, terminal) gets neither."""
+    store = store_factory(embedded_redis_url)
+    out = Path(work_dir) / "request.json"
+    batch, counts = _run(store, fake_specs(1, selector=("recording", {"out": str(out)})), work_dir, workers=1)
+    assert counts == {"done": 1}, store.result(batch, "e000")["failure"]
+    request = json.loads(out.read_text())
+    assert request["target_id"] is None and request["receptacle_id"] is None
+    assert request["images"] and all(im["visible"] == {} and im["bbox"] == {} for im in request["images"].values())
+    # the runner still scores the choice afterwards from the ground truth it kept
+    assert store.result(batch, "e000")["phases"]["selecting"]["output"]["target_ok"] is True
 
 
 def test_plugin_that_raises_fails_its_episode_and_the_batch_goes_on(embedded_redis_url, store_factory, work_dir):

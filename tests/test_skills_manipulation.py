@@ -318,14 +318,14 @@ def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
     world = fresh_world(WORLD)
     robot = robot_for(world)
     obj = world.spec.object(TARGET)
-    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.spec), floor_plan(world))[0]
+    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.robot_map), floor_plan(world))[0]
     pose = Pose2D(best.pose.x, best.pose.y, best.pose.yaw - math.pi / 2)  # the table on the left
     TeleportNavigator().navigate(world, pose)
     assert robot.raise_torso() < 0.01 and robot.tucked()
     planner = ArmPlanner(robot)
     from skills.grasping import top_spaces
 
-    planner.set_scene(world, (pose.x, pose.y), objects=False, seen=top_spaces(world.spec, (pose.x, pose.y)))
+    planner.set_scene(world, (pose.x, pose.y), objects=False, seen=top_spaces(world.robot_map, (pose.x, pose.y)))
     assert f"top_{obj.on}" in planner.path_touches(unfold_path(), robot.base_link_pose()), \
         "the premise: straight ahead, the unfolding arm passes over the table top"
     on_it = [o.id for o in world.spec.objects if o.on == obj.on]
@@ -353,7 +353,7 @@ def test_a_carrying_arm_over_the_furniture_edge_backs_the_base_until_the_planner
     robot = robot_for(world)
     obj = world.spec.object(TARGET)
     top = world.spec.receptacle(obj.on).top_height
-    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.spec), floor_plan(world))[0]
+    best = stand_offs(world.spec, obj.on, obj.position[:2], standoff_plan(world.robot_map), floor_plan(world))[0]
     back = Pose2D(best.pose.x - 0.15 * math.cos(best.pose.yaw), best.pose.y - 0.15 * math.sin(best.pose.yaw),
                   best.pose.yaw)
     TeleportNavigator().navigate(world, back)

@@ -169,6 +169,7 @@ def test_the_navigator_reaches_close_view_base_poses(world_loader):
     """The pose a selected close view hands the navigator (ImageRecord.base_pose) can be driven to."""
     import math
 
+    from skills.mapping_oracle import spec_map
     from skills.navigation import PlanarNavigator
     from worlds.explore import plan_close_views
     from worlds.floorplan import FloorPlan
@@ -177,6 +178,7 @@ def test_the_navigator_reaches_close_view_base_poses(world_loader):
     views = plan_close_views(spec, FloorPlan(spec), 3)
     for view in (views[0], views[-1]):
         world = world_loader.load_spec(spec)  # from the spec's start pose
+        world.robot_map = spec_map(spec)  # the views are planned on the spec: the navigator on its map
         res = PlanarNavigator({}).navigate(world, view.base)
         assert res.success, (view.id, res.reason)
         end = world.base_pose()

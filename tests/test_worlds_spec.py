@@ -51,11 +51,12 @@ def test_every_object_is_within_reach_of_a_free_stand_off():
     a bed's middle), some with no free stand-off at all."""
     from skills.approach import stand_offs, standoff_plan
     from skills.grasping import MAX_REACH
+    from skills.mapping_oracle import spec_map
 
     far = []
     for seed in range(40):
         spec = generate(seed)
-        plan = standoff_plan(spec)
+        plan = standoff_plan(spec_map(spec))
         for o in spec.objects:
             reach = min((s.reach for s in stand_offs(spec, o.on, o.position[:2], plan)), default=math.inf)
             if reach > MAX_REACH:

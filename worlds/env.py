@@ -419,6 +419,12 @@ class World:
 
         return score_place(self, result, target_id, receptacle_id, lambda n: robot_for(self).step(n=n))
 
+    def describe_outcome(self) -> dict:
+        """What the episode did to this world so far, from the simulator (skills/scoring.py)."""
+        from skills.scoring import describe_outcome
+
+        return describe_outcome(self)
+
     def head_camera(self):
         """The ManiSkill Camera on Fetch's head."""
         return self.base._sensors[HEAD_CAMERA]

@@ -192,6 +192,15 @@ def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | 
     return absolute(Exploration.from_dict(data), Path(cache_dir))
 
 
+def from_dataset(dataset: Path, world_id: str) -> Exploration:
+    """The exploration a dataset holds for a world (an explorer's `dataset` config): read, never re-rendered
+    or rewritten, because the dataset's instructions and ground truth refer to exactly those images."""
+    found = load_cached(Path(dataset) / "worlds" / world_id)
+    if found is None:
+        raise ExplorationError(f"dataset {dataset} has no exploration for world {world_id}")
+    return found
+
+
 def absolute(exploration: Exploration, root: Path) -> Exploration:
     """The exploration with its file paths (kept relative on disk, so a dataset can move) made absolute:
     the explorer contract hands out paths any process on this machine can open."""
@@ -220,11 +229,7 @@ class WaypointExplorer:
 
     def explore(self, world, cache_dir: str) -> Exploration:
         if self.dataset is not None:
-            world_dir = self.dataset / "worlds" / world.world_id
-            found = load_cached(world_dir)
-            if found is None:
-                raise ExplorationError(f"dataset {self.dataset} has no exploration for world {world.world_id}")
-            return found
+            return from_dataset(self.dataset, world.world_id)
         cache = Path(cache_dir)
         camera = world.head_camera()
         size = int(camera.config.width)
@@ -237,59 +242,15 @@ class WaypointExplorer:
         if not waypoints:
             raise ExplorationError(f"world {world.world_id}: no reachable waypoint")
         close = plan_close_views(world.spec, plan, self.config.close_views)
-        cache.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".explore-", dir=cache))
-        try:
-            images = self._shoot(world, waypoints, close, tmp)
-            final = cache / "images"
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(tmp / "images", final)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        exploration = Exploration(world.world_id, tuple(images))
-        record = {**exploration.to_dict(), "schema": SCHEMA, "key": key, "seg_ids": world.seg_ids,
-                  "config": self.config.to_dict(),
-                  "camera": {"width": size, "height": int(camera.config.height),
-                             "fov_y": float(camera.config.fov),
-                             "intrinsic": camera.get_params()["intrinsic_cv"][0].tolist()},
-                  "depth": {"format": "png16", "unit": "mm"}}
-        write_json_atomic(cache / "exploration.json", record)
+        exploration = publish(world, cache, key, self.config.to_dict(),
+                              lambda out: self._shoot(world, waypoints, close, out))
         # The world's base returns to its start so the next user finds it where the spec says.
         world.set_base_pose(Pose2D(*world.spec.robot_start))
         world.set_joints({"head_tilt_joint": 0.0, "head_pan_joint": 0.0})
-        return absolute(exploration, cache)
+        return exploration
 
-    def _shoot(self, world, waypoints, close: list[CloseView], out: Path) -> list[ImageRecord]:
-        images_dir = out / "images"
-        images_dir.mkdir()
-        labels = world.per_scene_labels()
-        # Renderer id -> dataset label lookup (robot, walls and floor map to 0).
-        lut = np.zeros(max(labels) + 2 if labels else 2, np.uint16)
-        for per_scene, eid in labels.items():
-            lut[per_scene] = world.seg_ids[eid]
-        names = {v: k for k, v in world.seg_ids.items()}
-        cam = world.head_camera()
-        # The raw SAPIEN camera: ManiSkill's get_obs converts every texture to torch and back, which cost
-        # about half the frame time here.
-        render_camera = cam.camera._render_cameras[0]
-        scene = world.base.scene
-        records, writes = [], []
-
-        def capture(image_id: str, base_pose: Pose2D, waypoint: str, meta: dict[str, Any]) -> None:
-            scene.update_render(update_sensors=True, update_human_render_cameras=False)
-            rgb, depth, seg = _picture(render_camera, lut)
-            base = f"images/{image_id}"
-            writes.append(png_writer.submit(_write_pngs, out / base, rgb, seg, depth))
-            visible, bbox = visibility(seg, names)
-            pose = cam.camera.get_global_pose().raw_pose[0]
-            records.append(ImageRecord(
-                image_id=image_id, path=f"{base}.png", base_pose=base_pose, waypoint=waypoint,
-                camera_pose=tuple(round(float(v), 5) for v in pose), visible=visible, bbox=bbox,
-                meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", **meta}))
-
-        # PNG encoding (cv2 releases the GIL) overlaps the next render on a second thread.
-        with ThreadPoolExecutor(max_workers=1) as png_writer:
+    def _shoot(self, world, waypoints, close: list[CloseView], out: Path) -> tuple[list[ImageRecord], dict]:
+        with Shooter(world, out) as shot:
             for wp in waypoints:
                 phase = (hash_unit(wp.id) * 2 * math.pi) / self.config.headings
                 for h in range(self.config.headings):
@@ -297,19 +258,97 @@ class WaypointExplorer:
                     world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
                     for t, tilt in enumerate(self.config.tilts):
                         world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
-                        capture(f"{world.world_id}_{wp.id}_h{h}_t{t}", Pose2D(wp.x, wp.y, round(yaw, 6)),
-                                wp.id, {"view": "sweep", "room": wp.room, "heading": h, "head_tilt": tilt})
+                        shot.capture(f"{world.world_id}_{wp.id}_h{h}_t{t}", Pose2D(wp.x, wp.y, round(yaw, 6)),
+                                     wp.id, {"view": "sweep", "room": wp.room, "heading": h, "head_tilt": tilt})
             head = head_geometry(world) if close else None
             for view in close:
                 tilt = aim_tilt(head, view.base, view.aim)
                 world.set_base_pose(view.base)
                 world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
-                capture(f"{world.world_id}_{view.id}", view.base, view.id,
-                        {"view": "close", "room": view.room, "receptacle": view.receptacle, "heading": None,
-                         "head_tilt": tilt, "aim": list(view.aim)})
-        for w in writes:
-            w.result()  # re-raise a failed write here
-        return records
+                shot.capture(f"{world.world_id}_{view.id}", view.base, view.id,
+                             {"view": "close", "room": view.room, "receptacle": view.receptacle, "heading": None,
+                              "head_tilt": tilt, "aim": list(view.aim)})
+        return shot.records, {}
+
+
+class Shooter:
+    """Head-camera captures as exploration images: RGB, label and depth PNGs under `out/images` (encoded on a
+    second thread, overlapping the next render) and one `ImageRecord` each. Ground-truth `visible` / `bbox`
+    are labelled from the simulator's segmentation (`world.per_scene_labels()`, `world.seg_ids`): scoring
+    after the fact, never read to decide where to look. Use as a context manager; leaving it waits for
+    every write (and re-raises a failed one)."""
+
+    def __init__(self, world, out: Path):
+        self.world, self.out = world, Path(out)
+        (self.out / "images").mkdir()
+        labels = world.per_scene_labels()
+        # Renderer id -> dataset label lookup (robot, walls and floor map to 0).
+        self.lut = np.zeros(max(labels) + 2 if labels else 2, np.uint16)
+        for per_scene, eid in labels.items():
+            self.lut[per_scene] = world.seg_ids[eid]
+        self.names = {v: k for k, v in world.seg_ids.items()}
+        self.cam = world.head_camera()
+        # The raw SAPIEN camera: ManiSkill's get_obs converts every texture to torch and back, which cost
+        # about half the frame time here.
+        self.render_camera = self.cam.camera._render_cameras[0]
+        self.scene = world.base.scene
+        self.records: list[ImageRecord] = []
+        self._writes = []
+        self._pool = ThreadPoolExecutor(max_workers=1)
+
+    def __enter__(self) -> Shooter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._pool.shutdown(wait=True)
+        if exc[0] is None:
+            for w in self._writes:
+                w.result()  # re-raise a failed write here
+
+    def capture(self, image_id: str, base_pose: Pose2D, waypoint: str, meta: dict[str, Any]) -> ImageRecord:
+        """Render the head camera where the robot now stands; the record is appended to `records` and
+        returned, with the depth image (uint16 mm) as `self.depth` until the next capture."""
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        rgb, depth, seg = _picture(self.render_camera, self.lut)
+        base = f"images/{image_id}"
+        self._writes.append(self._pool.submit(_write_pngs, self.out / base, rgb, seg, depth))
+        visible, bbox = visibility(seg, self.names)
+        pose = self.cam.camera.get_global_pose().raw_pose[0]
+        record = ImageRecord(
+            image_id=image_id, path=f"{base}.png", base_pose=base_pose, waypoint=waypoint,
+            camera_pose=tuple(round(float(v), 5) for v in pose), visible=visible, bbox=bbox,
+            meta={"seg": f"{base}.seg.png", "depth": f"{base}.depth.png", **meta})
+        self.records.append(record)
+        self.depth = depth
+        return record
+
+
+def camera_record(camera) -> dict[str, Any]:
+    """The head camera as `exploration.json` records it: size, vertical field of view, the 3x3 intrinsics."""
+    return {"width": int(camera.config.width), "height": int(camera.config.height),
+            "fov_y": float(camera.config.fov), "intrinsic": camera.get_params()["intrinsic_cv"][0].tolist()}
+
+
+def publish(world, cache: Path, key: str, config: dict[str, Any], shoot) -> Exploration:
+    """Run `shoot(folder)` (returns the image records and extra fields for `exploration.json`) into a temp
+    folder under `cache`, move its images into place, then write `exploration.json` last (atomically): a
+    killed explorer leaves the old exploration or none, never half of one. Returns it with absolute paths."""
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".explore-", dir=cache))
+    try:
+        images, more = shoot(tmp)
+        final = cache / "images"
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp / "images", final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    exploration = Exploration(world.world_id, tuple(images))
+    record = {**exploration.to_dict(), "schema": SCHEMA, "key": key, "seg_ids": world.seg_ids,
+              "config": config, "camera": camera_record(world.head_camera()),
+              "depth": {"format": "png16", "unit": "mm"}, **more}
+    write_json_atomic(cache / "exploration.json", record)
+    return absolute(exploration, cache)
 
 
 HEAD_TILT_LIMITS = (-0.76, 1.45)  # Fetch's head_tilt_joint range (radians, down positive)

@@ -8,14 +8,13 @@ cell reachable from the robot's start through the doors (4-connected flood fill)
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from plugins.roles.mapping import CELL, FloorGrid
 from worlds.spec import WorldSpec
 
-CELL = 0.05  # metres
 BASE_RADIUS = 0.42  # Fetch base radius (~0.28 m) plus a margin for turning in place
 
 
@@ -27,8 +26,8 @@ class Waypoint:
     y: float
 
 
-class FloorPlan:
-    """Occupancy of the floor, grown by the base radius.
+class FloorPlan(FloorGrid):
+    """Occupancy of the floor, grown by the base radius (the grid queries: `FloorGrid`).
 
     `free[i, j]` is the cell centred at (x0 + (j + 0.5) * CELL, y0 + (i + 0.5) * CELL)."""
 
@@ -36,11 +35,11 @@ class FloorPlan:
         self.spec = spec
         xs = [r.x0 for r in spec.rooms] + [r.x1 for r in spec.rooms]
         ys = [r.y0 for r in spec.rooms] + [r.y1 for r in spec.rooms]
-        self.x0, self.y0 = min(xs) - 0.2, min(ys) - 0.2
-        self.nx = int(math.ceil((max(xs) + 0.2 - self.x0) / CELL))
-        self.ny = int(math.ceil((max(ys) + 0.2 - self.y0) / CELL))
-        cx = self.x0 + (np.arange(self.nx) + 0.5) * CELL
-        cy = self.y0 + (np.arange(self.ny) + 0.5) * CELL
+        x0, y0 = min(xs) - 0.2, min(ys) - 0.2
+        nx = int(math.ceil((max(xs) + 0.2 - x0) / CELL))
+        ny = int(math.ceil((max(ys) + 0.2 - y0) / CELL))
+        cx = x0 + (np.arange(nx) + 0.5) * CELL
+        cy = y0 + (np.arange(ny) + 0.5) * CELL
         gx, gy = np.meshgrid(cx, cy)
         inside = np.zeros(gx.shape, bool)
         for room in spec.rooms:
@@ -59,48 +58,7 @@ class FloorPlan:
             strip = (gx >= a.x1 - radius) & (gx <= b.x0 + radius) & (gy >= a.y0 + radius) & \
                 (gy <= a.y1 - radius)
             inside |= strip
-        self.free = inside & ~blocked
-        self.cx, self.cy = cx, cy
-
-    def cell(self, x: float, y: float) -> tuple[int, int]:
-        return int((y - self.y0) / CELL), int((x - self.x0) / CELL)
-
-    def is_free(self, x: float, y: float) -> bool:
-        i, j = self.cell(x, y)
-        return 0 <= i < self.ny and 0 <= j < self.nx and bool(self.free[i, j])
-
-    def reachable(self, start: tuple[float, float] | None = None) -> np.ndarray:
-        """Cells reachable from `start` (default: the spec's robot start, or the nearest free cell)."""
-        sx, sy = start or self.spec.robot_start[:2]
-        i0, j0 = self._nearest_free(sx, sy)
-        seen = np.zeros_like(self.free)
-        if i0 < 0:
-            return seen
-        seen[i0, j0] = True
-        queue = deque([(i0, j0)])
-        while queue:
-            i, j = queue.popleft()
-            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                a, b = i + di, j + dj
-                if 0 <= a < self.ny and 0 <= b < self.nx and self.free[a, b] and not seen[a, b]:
-                    seen[a, b] = True
-                    queue.append((a, b))
-        return seen
-
-    def nearest_free(self, x: float, y: float) -> tuple[float, float] | None:
-        """Centre of the free cell nearest to (x, y), or None when nothing is free."""
-        i, j = self._nearest_free(x, y)
-        if i < 0:
-            return None
-        return round(float(self.cx[j]), 3), round(float(self.cy[i]), 3)
-
-    def _nearest_free(self, x: float, y: float) -> tuple[int, int]:
-        idx = np.argwhere(self.free)
-        if len(idx) == 0:
-            return -1, -1
-        i, j = self.cell(x, y)
-        k = int(np.argmin((idx[:, 0] - i) ** 2 + (idx[:, 1] - j) ** 2))
-        return int(idx[k, 0]), int(idx[k, 1])
+        super().__init__(inside & ~blocked, x0, y0, tuple(spec.robot_start[:2]))
 
     def waypoints(self, per_room: int, min_spacing: float = 0.8) -> list[Waypoint]:
         """Up to `per_room` reachable stand points per room, spread out: the free cell nearest the room's

@@ -5,6 +5,9 @@ highest-ranked image in the top-K that truly shows the entity (simulator visibil
 at the entity in it (the pixel of its ground-truth mask nearest the mask's centre; the box centre when the
 mask file cannot be read).
 `top1` takes rank 1 of each list, like fully automatic systems (NLMap).
+
+Only `oracle` declares that it reads ground truth (`ground_truth=True`): it alone is sent the episode's ids
+and the images' visibility (plugins/roles/selection.py), and it cannot serve an episode without ids.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ class OracleSelector:
         pixels: dict[str, tuple[int, int] | None] = {}
         info: dict[str, Any] = {}
         for mode, entity in (("target", request.target_id), ("receptacle", request.receptacle_id)):
+            if entity is None:
+                raise ValueError(f"the oracle selector needs the episode's {mode} id; this episode has none")
             ids = request.rankings[mode].image_ids()[: request.k]
             hit = next((i for i in ids if request.images[i].shows(entity, self.min_pixels)), None)
             chosen[mode] = hit
@@ -76,6 +81,6 @@ class Top1Selector:
 def fetchcarry_selectors() -> list[Provided]:
     return [
         Provided("oracle", OracleSelector, "simulated user: best-ranked image in the top-K that shows the "
-                 "object (ground-truth visibility)", defaults={"min_visible_pixels": 1}),
+                 "object (ground-truth visibility)", defaults={"min_visible_pixels": 1}, ground_truth=True),
         Provided("top1", Top1Selector, "no user: rank 1 of each list"),
     ]

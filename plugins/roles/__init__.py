@@ -4,12 +4,24 @@ A role is a registration hook: a plugin answers it with `Provided` entries (name
 orchestrator then picks one entry per role by name — a dictionary lookup, never a branch on names.
 """
 
-from plugins.roles import captioning, explore, phrases, retrieval, segmentation, selection, skills, verification, worlds
+from plugins.roles import (
+    captioning,
+    explore,
+    mapping,
+    phrases,
+    retrieval,
+    segmentation,
+    selection,
+    skills,
+    verification,
+    worlds,
+)
 
 # Episode roles: role name -> hook name. Every episode chooses one of each; the CLI flag is --<role>.
 ROLES: dict[str, str] = {
     "world": "fetchcarry_worlds",
     "explorer": "fetchcarry_explorers",
+    "mapper": "fetchcarry_mappers",
     "retriever": "fetchcarry_retrievers",
     "selector": "fetchcarry_selectors",
     "navigator": "fetchcarry_navigators",
@@ -29,4 +41,4 @@ COMPONENT_ROLES: dict[str, str] = {
 
 ALL_ROLES: dict[str, str] = {**ROLES, **COMPONENT_ROLES}
 
-SPEC_MODULES = (worlds, explore, retrieval, selection, skills, segmentation, phrases, verification, captioning)
+SPEC_MODULES = (worlds, explore, mapping, retrieval, selection, skills, segmentation, phrases, verification, captioning)

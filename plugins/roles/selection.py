@@ -1,7 +1,13 @@
-"""Role `selector`: the user (real or simulated) picks the target and receptacle images from the top-K."""
+"""Role `selector`: the user (real or simulated) picks the target and receptacle images from the top-K.
+
+Ground truth reaches only selectors that declare they read it (`Provided(..., ground_truth=True)`, e.g.
+`oracle`, a simulated user): the runner sends every other selector (a person's UI, an automatic choice) the
+request `without_ground_truth()`, and the selection host refuses a request that breaks this.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -12,18 +18,30 @@ from plugins.types import MODES, ImageRecord, Ranking, Selection
 
 @dataclass(frozen=True)
 class SelectionRequest:
-    """Everything a selector may show or use. `target_id` / `receptacle_id` are ground truth: only
-    simulated users (e.g. `oracle`) may look at them; `images` holds the records of the ranked images."""
+    """Everything a selector may show or use. `images` holds the records of the ranked images.
+
+    `target_id` / `receptacle_id` and the images' `visible` / `bbox` are ground truth: set only for a
+    selector whose entry declares `ground_truth` (a simulated user such as `oracle`); None and empty for
+    every other one, and None for an episode without ids whatever the selector."""
 
     batch_id: str
     episode_id: str
     instruction: str
     rankings: dict[str, Ranking]
     images: dict[str, ImageRecord]
-    target_id: str
-    receptacle_id: str
+    target_id: str | None
+    receptacle_id: str | None
     k: int
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def without_ground_truth(self) -> SelectionRequest:
+        """The request as a person or an automatic selector may see it: no ids, no visibility or boxes."""
+        return dataclasses.replace(self, target_id=None, receptacle_id=None,
+                                   images={i: im.without_ground_truth() for i, im in self.images.items()})
+
+    def has_ground_truth(self) -> bool:
+        return self.target_id is not None or self.receptacle_id is not None or any(
+            im.visible or im.bbox for im in self.images.values())
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -46,8 +64,8 @@ class SelectionRequest:
             instruction=d["instruction"],
             rankings={m: Ranking.from_dict(r) for m, r in d["rankings"].items() if m in MODES},
             images={i: ImageRecord.from_dict(im) for i, im in d["images"].items()},
-            target_id=d["target_id"],
-            receptacle_id=d["receptacle_id"],
+            target_id=d.get("target_id"),
+            receptacle_id=d.get("receptacle_id"),
             k=int(d["k"]),
             extra=d.get("extra", {}),
         )

@@ -7,7 +7,10 @@ Optional methods of the world object, which the world host calls where they exis
 - `start_recording(path)`: a recorder whose `close()` writes a video of the skills.
 - `score_grasp(result, target_id)` / `score_place(result, target_id, receptacle_id)`: the skill's
   `SkillResult` as the world's ground truth judges it (the skills never see the episode's entity ids; a
-  look-alike grasped is the failure "wrong object").
+  look-alike grasped is the failure "wrong object"). Called only for an episode with those ids.
+- `describe_outcome()`: what the episode has done to the world so far, read from the simulator after a
+  skill (JSON data: the object held, the objects carried from where onto what, and a one-line `summary`):
+  how the report tells what happened in an episode without ids, which cannot be scored.
 """
 
 from __future__ import annotations
