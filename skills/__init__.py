@@ -9,7 +9,7 @@ right object ended on the right receptacle is scored afterwards from ground trut
 Modules:
 - `robot`: the per-World handle every skill steps the simulator through (pd_joint_pos arm, base velocity,
   torso and head hold, gripper, kinematic attachment, carry/look/unfold poses).
-- `navigation`: A* on the floor plan's occupancy grid + base velocity control (`planar`), and `teleport`;
+- `navigation`: A* on the robot map's floor grid + base velocity control (`planar`), and `teleport`;
   `drive()` is shared with the grasper and placer for their final approach.
 - `approach`: stand-off poses in front of furniture, top-down grasp frames, the furniture under a point (the
   map), object extents from the simulator (oracles only).

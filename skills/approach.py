@@ -12,7 +12,7 @@ than the navigation grid's, since the last metre is driven straight in); the one
 nearest the target wins.
 
 Grasp frames: Fetch's `gripper_link` has x along the fingers (approach) and y along the closing direction;
-its origin is the middle of the finger pads, whose tips reach 0.031 m further and whose palm starts 0.032 m
+its origin is the middle of the finger pads, whose tips reach 0.031 m further and whose palm starts 0.030 m
 behind it. A top-down grasp points x down and y across the object's narrowest horizontal extent.
 """
 

@@ -20,7 +20,9 @@ Configs (all optional):
   approach), `match_distance` (metres between where the image shows the object and what is seen there).
 - `oracle-mplib`: `cache_dir`, `planning_time`, `drive`.
 - `kinematic-attach`: `cache_dir`, `drive`.
-- `perception` (placer), `oracle-surface`: `cache_dir`, `planning_time`, `drive`.
+- `perception` (placer), `oracle-surface`: `cache_dir`, `planning_time`, `drive`; the `perception`
+  placer also `slow_planning_time` (RRT's budget for one more try of the first pose it missed) and
+  `selected_view` (default true: the selected receptacle image's points join the live views').
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ def fetchcarry_mappers() -> list[Provided]:
 @hookimpl
 def fetchcarry_navigators() -> list[Provided]:
     return [
-        Provided("planar", _planar, "A* on the floor plan's occupancy grid, then base velocity control (default)"),
+        Provided("planar", _planar, "A* on the robot map's floor grid, then base velocity control (default)"),
         Provided("teleport", _teleport, "sets the base pose directly: fast evaluation, no driving simulated",
                  ground_truth=True),
     ]

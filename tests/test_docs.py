@@ -76,6 +76,8 @@ def test_the_spec_file_example_parses(tmp_path):
     assert json.loads(example)["plugins"]["retriever"]["name"] == specs[0].plugins["retriever"].name
 
 
+# What commands write or a user builds, not files of the checkout.
+OUTPUTS = ("http", "#", "RUN_DIR", "runs/", "data/", "artifacts/")
 PATH = re.compile(r"`((?:[\w.-]+/)+[\w.-]+\.(?:py|json|md|toml|png|lock|yaml|sh))`|\]\(([\w./-]+)\)")
 
 
@@ -85,7 +87,7 @@ def test_every_file_a_readme_names_exists(readme):
     named = {a or b for a, b in PATH.findall(text)} | set(re.findall(r"!\[[^]]*\]\(([^)]+)\)", text))
     missing = []
     for name in sorted(named):
-        if name.startswith(("http", "#")) or any(c in name for c in "<>*{}") or name.startswith(("RUN_DIR", "runs/", "data/", "artifacts/")):
+        if name.startswith(OUTPUTS) or any(c in name for c in "<>*{}"):
             continue
         if not ((readme.parent / name).exists() or (ROOT / name).exists()):
             missing.append(name)
