@@ -92,6 +92,9 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
           ray_address: Annotated[str | None, typer.Option("--ray-address", help="build on this Ray cluster's "
                                                           "nodes (OUT shared by all of them) instead of a "
                                                           "local one")] = None,
+          explorer: Annotated[str, typer.Option("--explorer", help="explorer plugin that takes the pictures: "
+                                                "waypoints (planned from the spec) or frontier (reads no "
+                                                "spec)")] = "waypoints",
           ) -> None:
     """Generate, explore and instruct N worlds in parallel; skip finished ones; write manifest.json."""
     if envs < 1:
@@ -107,11 +110,18 @@ def build(envs: Annotated[int, typer.Option("--envs", help="number of environmen
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from orchestrator.dataset_build import build as run_build
+    from plugins import PluginError, Registry
     from worlds.dataset import BuildConfig, DatasetError, check_target
+
+    try:
+        Registry().get("explorer", explorer)
+    except PluginError as exc:
+        _fail(f"--explorer: {exc}")
 
     slots = _read_slots(slots_from) if slots_from is not None else None
     held = {k: v for k, v in (("val", val_envs), ("test", test_envs)) if v is not None}
-    config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots, split_envs=held or None)
+    config = BuildConfig(seed=seed, instructions_per_world=instructions, slots=slots, split_envs=held or None,
+                         explorer=explorer)
     try:
         check_target(envs, out, config)  # before the progress bar, so an error is one line
     except DatasetError as exc:

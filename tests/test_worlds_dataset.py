@@ -131,6 +131,21 @@ def test_a_world_whose_split_changes_is_rebuilt_with_that_splits_exploration(wor
     assert ex["config"]["headings"] == 2 and moved["images"] > first["images"]
 
 
+@pytest.mark.slow
+def test_a_dataset_can_be_explored_by_the_spec_free_explorer(world_loader, tmp_path):
+    """`dataset build --explorer frontier`: the world's pictures come from the explorer that reads no spec;
+    the choice is part of the config, so a world explored otherwise is rebuilt, and the default stays out of
+    the stored config (datasets built before the field still match)."""
+    assert "explorer" not in BuildConfig().to_dict()
+    explore = {"headings": 4, "tilts": [0.3], "max_sweeps": 1, "close_views": 1, "max_images": 40,
+               "close_reserve": 10}
+    config = BuildConfig(seed=7, explore=explore, explorer="frontier").to_dict()
+    built = build_world(700003, "w700003", tmp_path, {**config, "split": "test"})
+    ex = json.loads((tmp_path / "worlds" / "w700003" / "exploration.json").read_text())
+    assert ex["config"]["max_sweeps"] == 1, "explored by frontier (waypoints has no max_sweeps)"
+    assert built["config"]["explorer"] == "frontier" and 0 < built["images"] <= 40
+
+
 def test_other_dataset_in_out_dir_is_refused(small_dataset):
     out, _, _ = small_dataset
     with pytest.raises(DatasetError, match="another dataset"):

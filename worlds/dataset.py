@@ -58,6 +58,9 @@ class BuildConfig:
     # Environments held out for val and test ({"val": 42, "test": 42}, the paper's scale); None: the
     # SPLIT_FRACTIONS, which at 700 worlds would leave fewer than 600 for training.
     split_envs: dict[str, int] | None = None
+    # The explorer plugin that takes each world's pictures: `waypoints` plans its stops from the spec (the
+    # reference); `frontier` reads no spec. Its config is `explore` (and `train_explore` on train worlds).
+    explorer: str = "waypoints"
 
     def to_dict(self) -> dict[str, Any]:
         d = {"seed": self.seed, "explore": self.explore, "generator": self.generator,
@@ -68,6 +71,8 @@ class BuildConfig:
                           if isinstance(self.slots, dict) else list(self.slots))
         if self.split_envs is not None:  # likewise absent by default
             d["split_envs"] = dict(self.split_envs)
+        if self.explorer != "waypoints":  # likewise
+            d["explorer"] = self.explorer
         return d
 
     def explore_for(self, split: str | None) -> dict[str, Any]:
@@ -130,7 +135,8 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     `config` is a `BuildConfig.to_dict()`, optionally with `split` (the world's split: train worlds take
     `train_explore`). Skips the work (and returns the stored summary) when the world is already complete
     with the same config and exploration."""
-    from worlds.explore import WaypointExplorer, load_cached, write_json_atomic
+    from plugins import Registry
+    from worlds.explore import load_cached, write_json_atomic
     from worlds.generator import GeneratorParams, generate
 
     cfg = BuildConfig.from_dict(config or {})
@@ -156,7 +162,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         world = loader.load_spec(spec)
         t_load = time.perf_counter() - t0
         t0 = time.perf_counter()
-        exploration = WaypointExplorer(explore).explore(world, str(tmp))
+        exploration = Registry().create("explorer", cfg.explorer, explore).explore(world, str(tmp))
         t_explore = time.perf_counter() - t0
         exploration = load_cached(tmp) or exploration
         instructions, fields = instruct(spec, exploration, seed, cfg)
