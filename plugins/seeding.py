@@ -2,12 +2,12 @@
 
 Why: mplib's IK tries random joint starts drawn from the C library's `rand()` (through pinocchio). Unseeded,
 that stream runs on from episode to episode in a host process, so what an episode's skills plan depended on
-the episodes run before it: a book's drag near the edge of the reach failed in 4 of 6 benchmark runs of one
-code and in 1 of 6 of the code before it by the stream's offset alone, and a failure did not come back when
-its episode was replayed. Seeding once per world instead made a protocol setup's five episodes (one world,
-one target) near-repeats of each other. So the key is the episode: its id in the orchestrator, its world,
-target and receptacle in the skills benchmark. RRTConnect's sampling (OMPL's own generator) and the
-planners' wall-clock budgets stay unseeded, so an episode replays alike most of the time, not always.
+the episodes run before it: a book's drag near the edge of the reach failed or not by the stream's offset
+alone, and a failure did not come back when its episode was run again alone. Seeding once per world instead
+made a protocol setup's five episodes (one world, one target) near-repeats of each other. So the key is the
+episode: its id in the orchestrator, its world, target and receptacle in the skills benchmark. RRTConnect's
+sampling (OMPL's own generator) and the planners' wall-clock budgets stay unseeded, so an episode replays
+alike most of the time, not always.
 """
 
 from __future__ import annotations

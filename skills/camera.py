@@ -158,7 +158,7 @@ def held_box_points(points: np.ndarray, robot, margin: float = HELD_MARGIN) -> n
     None where it holds nothing so. Why: a book held by its edge hangs 29 cm below the hand and reaches 14 cm
     to either side of it, past the segment below the hand that `drop_self` filters; its corners, seen over a
     washing machine's front edge, were taken for something standing there, and no stretch of the top was
-    free to put it down on (w167). Others hang within that segment (held from above, at most 30 cm tall), and
+    free to put it down on. Others hang within that segment (held from above, at most 30 cm tall), and
     are left to it: filtering their seen box too was not measured against the protocol's objects."""
     held = robot.cache.get("held_geometry") or {}
     if robot.held is None or not held.get("edge") or not all(

@@ -236,7 +236,7 @@ def in_line_tilt(centre_in_hand) -> float:
     at which an object pinched by its edge hangs with its centre straight below the pinch (`pivot_load`
     least, within HANG_TILT). Why: a book pinched 9 cm off the middle of its edge, carried with the hand
     pointing straight down, swung 43 degrees between the pads on the drive until its centre hung below them,
-    and fell off the 1.18 m top it was put down on, where the placer took it to lie (w121, traced)."""
+    and fell off the 1.18 m top it was put down on, where the placer took it to lie."""
     tilts = np.linspace(-HANG_TILT, HANG_TILT, 57)
     loads = [pivot_load(top_down(0.0, 0.0, 0.0, 0.0, tilt=float(t)), centre_in_hand) for t in tilts]
     return float(tilts[int(np.argmin(loads))])
@@ -351,7 +351,7 @@ def free_put_down_poses(held: dict, direction: np.ndarray, edge: float, along_fr
     """`put_down_poses` where no seen point stands within PUT_CLEAR of the object's rectangle, or, where no
     stretch is that free, within PUT_CLEAR_TIGHT: a 29 x 20 cm book on a 48 x 54 cm washing machine top had
     23 cm of it free beside a banana, 1 cm less than the book's width and its clearance, and was not put down
-    at all (w167). Returns the poses and the clearance they keep."""
+    at all. Returns the poses and the clearance they keep."""
     for clear in (PUT_CLEAR, PUT_CLEAR_TIGHT):
         def free(centre, depth: float, span: float, yaw: float, clear: float = clear) -> bool:
             return footprint_free(points, surface_z, centre, depth, span, yaw, clear=clear)

@@ -307,7 +307,7 @@ def hand_stays_down(planner: ArmPlanner, path: np.ndarray, samples: int = 12) ->
 
 # Hand positions (ahead of the base centre, to its left, height; metres) tried for carrying an object held by
 # a hand pointing down without turning it over: CARRY_ARM's hand is 0.28 m ahead at 1.2 m, and on the grasp's
-# elbow branch the arm reaches hand-down poses a little further out (measured on a replayed episode).
+# elbow branch the arm reaches hand-down poses a little further out.
 DOWN_CARRY_SPOTS = ((0.30, 0.0, 1.25), (0.30, 0.0, 1.15), (0.35, 0.0, 1.2), (0.35, 0.15, 1.15),
                     (0.35, -0.15, 1.15), (0.35, 0.0, 1.1), (0.30, 0.15, 1.2))
 CARRY_REACH = 0.38  # metres from the base centre the carrying arm may reach (CARRY_ARM's elbow: 0.32)

@@ -52,7 +52,7 @@ class DriveParams:
 
 
 # rad/s at most while an object hangs from a pinch on its edge (DriveParams.max_turn: 1.6); at 0.8 a book
-# pinched off its edge's middle slid 3 cm in the pads on a turn (w220, its pose in the hand logged)
+# pinched off its edge's middle slid 3 cm in the pads on a turn and was lost
 HANGING_TURN = 0.5
 HANGING_TURN_ACCEL = 1.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0): half a metre out, 0.5 m/s^2
 STUCK_STEPS = 25  # control steps a turn may make no progress before it goes the other way round
@@ -340,7 +340,7 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorGri
     yaw_err = abs(wrap(end.yaw - goal.yaw))
     if err > 3 * params.pos_tol or yaw_err > 3 * params.yaw_tol:
         # stopped short (caught on a corner, the path's step budget spent): once more from where it stands
-        # (3 carries in 73 on the rim benchmark ended so, 0.10-0.13 m off; replayed, they reached the goal)
+        # (a few carries in a hundred end 0.10-0.13 m off; a second plan from there reaches the goal)
         again = GridPlanner(plan, params.clearance_weight).plan_path((end.x, end.y), (goal.x, goal.y))
         if again is not None:
             detail["stopped_short"] = [round(err, 3), round(yaw_err, 3)]

@@ -69,7 +69,7 @@ HANG_OVERHANG = 0.2  # ... for an object let fall flat from hanging (its landing
 LEAN_REACH = 0.75  # metres from the shoulder: where spots for an object held by a leaning hand are tried first
 # spots tried, nearest the shoulder first, at least 6 cm apart: a large cereal box hanging 30 cm under a hand
 # pointing down at 1.22 m had no IK over the first 4 of a washing machine's free spots, and over the 9th and
-# 10th it had (3 of 4 replays placed, 1 of 4 with 4 spots); a spot with no IK costs a few milliseconds
+# 10th it had; a spot with no IK costs a few milliseconds
 SPOTS = 10
 LOOK_ASIDE = 0.3  # metres beside the expected point the head also looks at
 HIGH_HAND = 1.30  # metres: a hand pointing down above this also tries leaned releases (leaned_high)
@@ -376,7 +376,7 @@ class PerceptionPlacer:
         # obstacles for the arm: the points standing above the plane over the furniture (the map holds the
         # furniture and walls around it), as small boxes on a coarse grid. Beside it they were the robot's own
         # hand and held object where the self-filter missed them, in the air where the arm had to pass: RRT found
-        # no way to a shelf top beside a wall in 3 of 5 episodes (w2900021)
+        # no way to a shelf top beside a wall
         seen = above_plane_boxes(points, plane, xy, footprint=map_of(world).receptacle(rec_id).footprint)
         planner.set_scene(world, xy, objects=False, seen=seen)
         planner.attach_box(size, box_offset)
@@ -664,9 +664,9 @@ def centre_open_hand(robot: Robot, planner: ArmPlanner, middle: float) -> tuple[
     with `middle`, that of the object's thickness as it lies on the surface, where that move is free: the open
     fingers are then both 5 cm off that middle, clear of its top and bottom. Why: the arm, pressing down until
     the object met the top, sank 1-2 cm further once it let go, and the open upper finger lay on a book's top
-    (4.3 cm thick) — the level withdrawal dragged the book along and the rise lifted its edge, off the top
-    (w144, w227, traced); where it was let go from 2 cm up, the lower finger stayed under its raised edge
-    (w232). Returns where the hand got to and how far it moved (measured; up positive)."""
+    (4.3 cm thick) — the level withdrawal dragged the book along and the rise lifted its edge, off the top;
+    where it was let go from 2 cm up, the lower finger stayed under its raised edge. Returns where the hand got
+    to and how far it moved (measured; up positive)."""
     here = robot.tcp_pose()
     if abs(float(here.p[2]) - middle) < CENTRE_TOL:
         return here, 0.0
@@ -693,7 +693,7 @@ def withdraws_down(planner: ArmPlanner, here: sapien.Pose, held: dict, middle: f
     """Whether the hand at `here` has a straight move down to `middle` (that of the let-go object's
     thickness), there or withdrawn back (`withdraw_level`'s two ways down). Asked before letting go of an
     object held by its edge above its release pose: without one, its edge lies on the open lower finger and
-    the level withdrawal or the base backing off drags it along (a book off a 1.17 m top, w121)."""
+    the level withdrawal or the base backing off drags it along (a book off a 1.17 m top)."""
     return any(planner.plan_pose(pose, rrt=False) is not None
                for pose in (sapien.Pose([float(here.p[0]), float(here.p[1]), middle], here.q),
                             withdrawn(here, held, middle)))
@@ -736,7 +736,7 @@ def held_standoff(robot: Robot, held: dict, top_z: float) -> float:
     further where the held object hangs lower than the top, so that its front stays HELD_CLEAR off the
     furniture as the base drives in. A kettle held by its knob hangs 0.99 to 1.16 m high in the carry pose:
     its spout hit the front of a 1.17 m shelf, and the kettle turned 50 to 85 degrees between the fingers and
-    fell when let go (traced in replays)."""
+    fell when let go."""
     if held_bottom(robot, held) > top_z + HELD_CLEAR:
         return STANDOFF
     tcp = robot.tcp_pose()
@@ -774,7 +774,7 @@ def plans_in_turn(tries: list, plan: Callable, missed: Callable[[], bool], budge
     """(try, path or None, slow) for each of `tries` planned in order with `budget` (`plan(try, budget)`),
     then once more with `slow_budget` for the first whose plan `missed()` says ran out of time (RRTConnect
     found no way there; its IK was found): a short budget for every try keeps the common case fast, and a level
-    hand over a shelf top beside a wall needed 4 s once in two (w2900021). Lazy: each plan starts from where
+    hand over a shelf top beside a wall needed 4 s once in two. Lazy: each plan starts from where
     the caller left the arm."""
     slow = None
     for t in tries:
@@ -892,9 +892,9 @@ def leaned_high(poses: list[sapien.Pose], held: dict, shoulder: tuple[float, flo
     """For release poses of a hand pointing down that is above HIGH_HAND, the same poses leaned HIGH_TILT away
     from the shoulder about the hand's own point, raised by what that lean lowers the object's rim. A small kettle
     held by its knob, for a shelf top at 1.17 m, puts the hand at 1.37 m, where Fetch's IK finds no hand
-    pointing down 5 to 35 cm into the top, and several leaning 0.5 rad (0 of 4 placed in run T, 2 of 5 in run
-    V with this). The object then lands on its rim and settles on its base: tipping it over would take a
-    lean past its base's half-width over its centre's height."""
+    pointing down 5 to 35 cm into the top, and several leaning 0.5 rad. The object then lands on its rim and
+    settles on its base: tipping it over would take a lean past its base's half-width over its centre's
+    height."""
     if abs(float(held.get("tilt", 0.0))) > 0.1 or abs(float(held.get("roll", 0.0))) > ROLLED:
         return []  # a leaning hold leaned further: the kettle fell off, 2 of 2
     out = []

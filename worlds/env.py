@@ -63,7 +63,7 @@ class FetchHeadCam(Fetch):
     uid = AGENT_UID
     # The finger pads' friction: PhysX averages two materials' coefficients, so ManiSkill's 2.0 against the
     # objects' 0.3 held with 1.15, and objects pinched by a rim pivoted between the fingers and fell on the way
-    # (a jar by its wall: carried 0 of 5 in replays, 3 of 3 with this; a plate by its rim 3 of 4, 4 of 4).
+    # (a jar by its wall, a plate by its rim).
     # FINGER_FRICTION against 0.3 holds with 1.5, about a rubber pad's on plastic or ceramic.
     urdf_config = {**Fetch.urdf_config, "_materials": {"gripper": {
         "static_friction": FINGER_FRICTION, "dynamic_friction": FINGER_FRICTION, "restitution": 0.0}}}

@@ -3,7 +3,7 @@
 Why: SAPIEN loads a URDF `continuous` joint as a PhysX `revolute` joint, whose position PhysX keeps within
 (-2*pi, 2*pi]. A roll joint driven past -2*pi reads about +2*pi the next step, and the position drive then
 whirls it two turns back at full torque: after a put-down the upper arm's roll read -6.27, then +6.07, while
-its target went on to -6.46, and the arm swept a can 2 m off a washing machine (protocol run E). A `revolute`
+its target went on to -6.46, and the arm swept a can 2 m off a washing machine. A `revolute`
 joint with limits loads as `revolute_unwrapped`, whose position is never wrapped; limits of ROLL_LIMIT either
 way leave the joints as free as an episode needs (a few radians of travel). The base's yaw joint stays
 continuous: it is driven by velocity, never to a position. The planner has its own copy
