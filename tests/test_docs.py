@@ -92,3 +92,20 @@ def test_every_file_a_readme_names_exists(readme):
         if not ((readme.parent / name).exists() or (ROOT / name).exists()):
             missing.append(name)
     assert not missing, f"{readme.relative_to(ROOT)} names files that do not exist: {missing}"
+
+
+HISTORY = re.compile(r"\bw\d{3,}\b|\b(?:twenty-)?(?:first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|"
+                     r"eleventh|twelfth|thirteenth|fourteenth|fifteenth|sixteenth|seventeenth|eighteenth|"
+                     r"nineteenth|twentieth) session\b|\bprotocol run [A-Z]\b", re.I)
+
+
+def test_no_doc_or_code_outside_the_changelog_tells_history_or_names_a_home():
+    """A comment says why the code is as it is; which home or which run found it belongs in CHANGELOG.md and
+    the issue notes. World ids (`w167`) in code mean a fix cited one case."""
+    files = [p for p in ROOT.rglob("*") if p.suffix in (".py", ".md") and p.is_file()
+             and not {".venv", ".vendor", "tests", "runs", "data", ".git", "artifacts"} & set(p.relative_to(ROOT).parts)
+             and p.name != "CHANGELOG.md"]
+    assert len(files) > 50
+    hits = [f"{p.relative_to(ROOT)}:{i}: {line.strip()[:80]}" for p in files
+            for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1) if HISTORY.search(line)]
+    assert not hits, "history or world ids outside CHANGELOG.md:\n" + "\n".join(hits)
