@@ -1,13 +1,13 @@
 """The benchmarks' plugin path and their one plugin double.
 
-`use_test_doubles()` puts the test-double plugins of tests/doubles.py and this module's own on every
+`use_test_doubles()` puts the fake plugins of orchestrator/fakes.py and this module's own on every
 process's plugin path (Ray workers inherit the environment), the way the test suite does, and this checkout
 first on every process's import path (so a Ray worker imports the code being measured).
 
 This module's plugin: the `gallery` retriever, for benchmarks of the skills on real (procedural) worlds
-behind the `oracle` selector. The suite's `phrase` double cannot rank those: it reads what an image shows
+behind the `oracle` selector. The fake `phrase` retriever cannot rank those: it reads what an image shows
 from the fake explorer's image ids (`<world>-<i>`), and a procedural world's image ids
-(`w000_wp1_h2_t0`) say nothing of the kind. Like every double it stays out of the shipped packages.
+(`w000_wp1_h2_t0`) say nothing of the kind. A benchmark's own double, it stays out of the shipped packages.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from plugins import Provided, hookimpl
 from plugins.types import Ranked, Ranking
 
 ROOT = Path(__file__).resolve().parents[1]
-PLUGIN_MODULES = "tests.doubles,bench.doubles"
+PLUGIN_MODULES = "orchestrator.fakes,bench.doubles"
 
 
 def use_test_doubles() -> None:

@@ -1,7 +1,7 @@
 """Feature extraction speed of the shipped image streams (regions over EfficientNet-Lite0 at 256², oracle
 masks): the backbone in torch eager vs ONNX Runtime side by side at one thread in one process, then the
 whole `fetchcarry dataset features` path (cache writes included) with 2 Ray workers, on a synthetic
-dataset at 320² in the worlds layout built here (tests/retrieval_synth.py), so no simulator is needed.
+dataset at 320² in the worlds layout built here (retrieval/synth.py), so no simulator is needed.
 Real-data figures: `fetchcarry dataset features DIR --workers 2` prints images/s (retrieval/README.md).
 
     python -m bench.features [--quick]
@@ -17,7 +17,7 @@ from pathlib import Path
 from bench.doubles import use_test_doubles
 from bench.figures import Figure, main_for
 
-use_test_doubles()  # puts the project root (and tests/) on the path for the synthetic dataset
+use_test_doubles()  # this checkout first on every process's import path (the code measured)
 
 BENCH = "features"
 SPEC = {"effnet": {"image_size": 256}, "sog": False, "regions": {"image_size": 256, "map_size": 3},
@@ -54,7 +54,7 @@ def _per_second(runtime: str, images, paths) -> float:
 
 def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     from orchestrator import features_build
-    from tests.retrieval_synth import make_dataset
+    from retrieval.synth import make_dataset
 
     worlds, per_world = (1, 4) if smoke else (4, 24) if quick else (12, 64)
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-feat-", dir="/tmp"))

@@ -1,7 +1,7 @@
 """Orchestration cost: per-episode overhead of Ray + Redis on trivial plugins, and throughput of 2 world
 hosts vs 1 on a CPU-bound plugin, measured side by side in one run on one private Ray cluster.
 
-Uses the test-double plugins of tests/doubles.py (a fake world whose grasp busy-waits for a set time).
+Uses the fake plugins of orchestrator/fakes.py (a fake world whose grasp busy-waits for a set time).
 Run: `python -m bench.orchestration [--quick]`.
 """
 
@@ -18,7 +18,7 @@ use_test_doubles()
 
 def _batch(store, registry, n, **plugins):
     from orchestrator.batch import create_batch
-    from tests.factories import fake_specs
+    from orchestrator.fakes import fake_specs
 
     return create_batch(store, registry, fake_specs(n, worlds=2, **plugins), {"bench": True})
 

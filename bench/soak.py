@@ -1,6 +1,6 @@
 """Soak: a long batch through the CLI under every fault the orchestrator claims to survive, at once.
 
-N episodes (300; 40 with --quick) on the test-double plugins of tests/doubles.py (a fake world whose grasp
+N episodes (300; 40 with --quick) on the fake plugins of orchestrator/fakes.py (a fake world whose grasp
 sleeps, so the two cores stay free for Ray), 4 workers, driven by `fetchcarry run` in a subprocess:
 - a world host killed with SIGKILL every 10 s (its PID as the fake grasper writes it, checked to be a
   process of the current driver's Ray cluster before the signal);
@@ -44,7 +44,7 @@ def _free_port() -> int:
 
 
 def _spec_file(path: Path, n: int, grasp_sleep_s: float, pid_dir: Path) -> Path:
-    from tests.factories import fake_specs, write_spec_file
+    from orchestrator.fakes import fake_specs, write_spec_file
 
     return write_spec_file(path, fake_specs(n, worlds=4, grasper=("fake", {"sleep_s": grasp_sleep_s,
                                                                              "pid_dir": str(pid_dir)})))

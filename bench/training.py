@@ -1,5 +1,5 @@
 """Training cost: feature extraction per image and training seconds per epoch of `fetchcarry train
-relaxformer`, on a synthetic dataset in the worlds layout (tests/retrieval_synth.py) built here, so the
+relaxformer`, on a synthetic dataset in the worlds layout (retrieval/synth.py) built here, so the
 figure needs no simulator. The real-data timings are in retrieval/README.md.
 
     python -m bench.training [--quick]
@@ -16,7 +16,7 @@ from pathlib import Path
 from bench.doubles import use_test_doubles
 from bench.figures import Figure, main_for
 
-use_test_doubles()  # puts the project root (and tests/) on the path for the synthetic dataset
+use_test_doubles()  # this checkout first on every process's import path (the code measured)
 
 BENCH = "training"
 
@@ -25,7 +25,7 @@ def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     import typer
 
     from orchestrator.cli import app
-    from tests.retrieval_synth import make_dataset
+    from retrieval.synth import make_dataset
 
     worlds, per_world, epochs = (6, 4, 1) if smoke else (8, 16, 2) if quick else (20, 24, 5)
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-train-", dir="/tmp"))

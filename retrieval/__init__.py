@@ -11,6 +11,7 @@ orchestrator/ or Ray). Modules:
 - `endpoint`   the one small client for OpenAI-compatible endpoints: secret key, retries, concurrency, cache
 - `vlm`        the `vlm` Dense Labeler verifier and the `vlm-captions` set-of-mark captioner
 - `data`       reader of the dataset layout written by the worlds side
+- `synth`      tiny synthetic datasets in that layout (coloured rectangles), for tests and benchmarks
 - `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay,
                regions, region captions; `encoders.runtime`: the backbone under ONNX Runtime (default) or torch
 - `cache`      on-disk features keyed by (image content hash, encoder version), atomic writes

@@ -1,7 +1,8 @@
 """Shared test fixtures: one Ray cluster and one embedded Redis per test session.
 
-Set before anything starts Ray: the loopback-only Ray settings, and the test-double plugin module
-(tests.doubles) on every process's plugin path, the way a user adds an unpackaged plugin module.
+Set before anything starts Ray: the loopback-only Ray settings, and the fake plugins (orchestrator.fakes)
+and the misbehaving test doubles (tests.doubles) on every process's plugin path, the way a user adds an
+unpackaged plugin module.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-os.environ["FETCHCARRY_PLUGINS"] = "tests.doubles"
+os.environ["FETCHCARRY_PLUGINS"] = "orchestrator.fakes,tests.doubles"
 os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.pop("FETCHCARRY_REDIS_URL", None)  # tests choose their store explicitly

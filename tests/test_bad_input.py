@@ -12,8 +12,9 @@ import pytest
 from typer.testing import CliRunner
 
 from orchestrator.cli import app
+from orchestrator.fakes import fake_specs
 from tests.check_synth import make_check_dataset
-from tests.factories import fake_specs, write_dataset
+from tests.factories import write_dataset
 
 runner = CliRunner()
 

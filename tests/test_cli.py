@@ -18,7 +18,7 @@ import pytest
 from typer.testing import CliRunner
 
 from orchestrator.cli import app
-from tests.factories import fake_specs, write_spec_file
+from orchestrator.fakes import fake_specs, write_spec_file
 
 runner = CliRunner()
 

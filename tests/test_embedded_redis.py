@@ -13,9 +13,9 @@ import pytest
 
 from orchestrator.batch import create_batch
 from orchestrator.embedded_redis import EmbeddedRedis, _alive
+from orchestrator.fakes import fake_specs
 from orchestrator.store import Store
 from plugins import Registry
-from tests.factories import fake_specs
 
 
 def test_batch_survives_a_restart(work_dir):

@@ -216,7 +216,7 @@ def test_vlm_verifier_sends_the_image_and_judges_each_candidate(fake, tmp_path, 
 def test_vlm_verifier_in_the_dense_labeler(fake, tmp_path):
     from retrieval.data import Dataset
     from retrieval.labeler import label_split
-    from tests.retrieval_synth import make_dataset
+    from retrieval.synth import make_dataset
     from tests.test_retrieval_labeler import ReverseRetriever
 
     ds = Dataset(make_dataset(tmp_path / "ds", n_worlds=2, images_per_world=6, splits={"train": [0, 1]}))

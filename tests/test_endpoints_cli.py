@@ -9,8 +9,8 @@ import json
 import pytest
 
 from retrieval.encoders.base import torch_threads
+from retrieval.synth import make_dataset
 from tests.fake_openai import FakeOpenAI
-from tests.retrieval_synth import make_dataset
 from tests.test_endpoints import KEY
 from tests.test_retrieval_cli import TINY, _error, _ok
 from tests.test_retrieval_encoders import TINY_CLIP

@@ -14,10 +14,11 @@ from pathlib import Path
 import pytest
 
 from orchestrator.batch import create_batch
+from orchestrator.fakes import fake_specs
 from orchestrator.runner import BatchRunner, RunConfig
 from orchestrator.store import Store, StoreError
 from plugins import Registry
-from tests.factories import assert_exactly_once, fake_specs
+from tests.factories import assert_exactly_once
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 

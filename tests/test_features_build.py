@@ -7,7 +7,7 @@ from typer.testing import CliRunner
 from orchestrator.cli import app
 from orchestrator.features_build import run
 from retrieval.runs import feature_spec
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 runner = CliRunner()
 STREAMS = ("effnet", "effnet_tokens", "regions")

@@ -7,11 +7,11 @@ import dataclasses
 
 import pytest
 
+from orchestrator.fakes import fake_specs
 from orchestrator.hosts import SelectionHost, WorldHost
 from plugins.roles.selection import SelectionRequest
 from plugins.roles.skills import Sighting
 from plugins.types import Exploration, Ranked, Ranking
-from tests.factories import fake_specs
 
 
 def _held(tmp_path, **plugins):

@@ -14,9 +14,10 @@ from pathlib import Path
 import psutil
 import pytest
 
+from orchestrator.fakes import fake_specs
 from orchestrator.nodes import LoopbackCluster
 from orchestrator.report import summarize
-from tests.factories import assert_exactly_once, fake_specs
+from tests.factories import assert_exactly_once
 
 ROOT = Path(__file__).resolve().parents[1]
 # GCS declares a node dead after health_check_failure_threshold missed checks (≈ 15 s by default): faster here.

@@ -10,7 +10,7 @@ from retrieval.data import Dataset
 from retrieval.features import FeatureSpec, Featurizer
 from retrieval.packs import pack_path, world_features
 from retrieval.runs import feature_spec
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 STREAMS = ("effnet", "effnet_tokens", "regions")
 

@@ -164,8 +164,8 @@ def test_trace_hooks_of_the_hosts_reach_a_file_the_user_is_told(monkeypatch, cap
     """The hosts are Ray actors, whose stderr nobody sees (log_to_driver=False): the runner gives them a
     trace file and names it."""
     from orchestrator.batch import create_batch
+    from orchestrator.fakes import fake_specs
     from orchestrator.runner import HOST_TRACE, BatchRunner, RunConfig
-    from tests.factories import fake_specs
 
     store = store_factory(embedded_redis_url)
     batch = create_batch(store, Registry(), fake_specs(1), {})

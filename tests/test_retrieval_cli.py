@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from orchestrator.cli import app
 from retrieval.encoders.base import torch_threads
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 runner = CliRunner()
 TINY = ("--unlabeled", "none", "--effnet-size", "64", "--d-model", "32", "--layers", "1", "--batch-size", "8",

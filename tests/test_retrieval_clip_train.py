@@ -7,7 +7,7 @@ from retrieval.clip_train import ClipTrainConfig, clip_pairs, clip_spec, save_cl
 from retrieval.data import Dataset
 from retrieval.encoders import OpenCLIP
 from retrieval.encoders.base import torch_threads
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 from tests.test_retrieval_encoders import TINY_CLIP
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from retrieval.data import Dataset, DatasetError
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 
 def test_reads_synthetic_dataset(tmp_path):

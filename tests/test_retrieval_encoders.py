@@ -7,7 +7,7 @@ from retrieval.cache import FeatureCache, cached_features
 from retrieval.data import Dataset
 from retrieval.encoders import EfficientNetLite0, OpenCLIP, SegOverlay, content_hash, overlay_masks
 from retrieval.encoders.base import torch_threads
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 TINY_CLIP = {"embed_dim": 32,
              "vision_cfg": {"layers": 1, "width": 32, "patch_size": 16, "image_size": 32, "head_width": 16},

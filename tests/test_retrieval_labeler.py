@@ -8,8 +8,8 @@ from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import Featurizer
 from retrieval.labeler import LabelerResult, dense_label, label_split, score_verifier
+from retrieval.synth import make_dataset
 from retrieval.train import build_split
-from tests.retrieval_synth import make_dataset
 from tests.test_retrieval_train import SPEC
 
 

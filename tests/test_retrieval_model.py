@@ -12,7 +12,7 @@ from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer, to_torch
 from retrieval.model import CheckpointError, GalleryIndex, RelaXFormer, RelaXFormerConfig
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 
 TINY = dict(clip_image_dim=16, effnet_dim=24, effnet_tokens=4, sog_dim=24, sog_tokens=0, minilm_dim=12,
             clip_text_dim=16, max_noun_phrases=3, d_model=32, n_heads=2, image_layers=1, text_layers=1,

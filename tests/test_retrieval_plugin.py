@@ -12,7 +12,7 @@ from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import Featurizer
 from retrieval.model import RelaXFormer
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 from tests.test_retrieval_train import SMALL, SPEC
 
 CLIP_CFG = {"arch": None, "model_cfg": SPEC.clip["model_cfg"], "seed": 0, "threads": 1}

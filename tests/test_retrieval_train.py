@@ -9,8 +9,8 @@ from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import FeatureSpec, Featurizer
 from retrieval.model import RelaXFormer
+from retrieval.synth import make_dataset
 from retrieval.train import TrainConfig, build_split, evaluate_model, train, unlabeled_mask
-from tests.retrieval_synth import make_dataset
 from tests.test_retrieval_encoders import TINY_CLIP
 
 SPEC = FeatureSpec(clip={"arch": None, "model_cfg": TINY_CLIP, "seed": 0}, effnet={"image_size": 64},

@@ -21,9 +21,9 @@ import pytest
 
 from orchestrator.asks import Asks
 from orchestrator.batch import create_batch
+from orchestrator.fakes import fake_specs
 from orchestrator.runner import BatchRunner, RunConfig
 from plugins import Registry
-from tests.factories import fake_specs
 from tests.selection_helpers import BackgroundBatch
 from tests.store_audit import audit
 

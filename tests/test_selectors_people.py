@@ -17,8 +17,8 @@ import pexpect
 import pytest
 
 from orchestrator.asks import Asks
+from orchestrator.fakes import fake_specs
 from orchestrator.report import summarize
-from tests.factories import fake_specs
 from tests.selection_helpers import BackgroundBatch
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,9 +8,9 @@ import pytest
 
 from orchestrator.batch import create_batch
 from orchestrator.episode import new_record
+from orchestrator.fakes import fake_specs
 from orchestrator.store import StaleAttempt, Store, StoreError, redact
 from plugins import Registry
-from tests.factories import fake_specs
 from tests.store_audit import audit
 
 

@@ -10,9 +10,9 @@ import time
 import pytest
 
 from orchestrator.batch import create_batch
+from orchestrator.fakes import fake_specs
 from orchestrator.store import Store, StoreError
 from plugins import Registry
-from tests.factories import fake_specs
 
 pytestmark = pytest.mark.skipif(not (shutil.which("redis-server") and shutil.which("openssl")),
                                 reason="needs redis-server and openssl")

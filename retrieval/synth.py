@@ -1,4 +1,5 @@
-"""Tiny synthetic fetchcarry datasets in the worlds' on-disk layout, for retrieval tests.
+"""Tiny synthetic fetchcarry datasets in the worlds' on-disk layout, for retrieval tests and benchmarks: no
+simulator is needed to build one.
 
 Each world has a few coloured "furniture" rectangles (receptacles) and small coloured "objects"; each
 image shows one piece of furniture and maybe objects, with a matching 16-bit segmentation image.
