@@ -6,7 +6,7 @@ object and a different receptacle with a seeded generator. The selected images a
 would pick and point at (skills/episode.py `sighting_of`: the image showing the entity with the most
 pixels, the pixel nearest its mask's centre). Every pipeline runs the very same episodes, each on a freshly
 loaded world, navigate -> grasp -> navigate -> place (skills/episode.py), scored from ground truth after
-each skill (skills/scoring.py: the target taken off its surface; the target resting on the receptacle).
+each skill (worlds/scoring.py: the target taken off its surface; the target resting on the receptacle).
 Pipelines:
 - `perception`: planar + perception + perception (the defaults: what the robot sees);
 - `oracle`: planar + oracle-mplib + oracle-surface (simulator ground truth);
@@ -52,8 +52,8 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
     from orchestrator.maps import load_or_build
     from plugins import Registry
     from skills.episode import sighting_of
-    from skills.gripper import MAX_OPENING
     from worlds.explore import WaypointExplorer
+    from worlds.gripper import MAX_OPENING
 
     make_map = Registry(extra_modules=("skills.plugin",), entry_points=False).create("mapper", mapper)
     out, maps = [], {}
@@ -90,7 +90,7 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
 def measure(pipeline: str, episodes, maps: dict, loader, log=None) -> dict:
     from plugins import Registry
     from skills.episode import run_episode
-    from skills.scoring import has_room
+    from worlds.scoring import has_room
 
     reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
     nav, grasper, placer = (reg.create(role, name) for role, name in zip(("navigator", "grasper", "placer"),
@@ -146,7 +146,7 @@ def figures(pipeline: str, s: dict) -> list[Figure]:
                f"{label}: over {s['place_attempts']} episodes with a successful grasp (carry included); {where}"),
         Figure(BENCH, f"{pipeline} place success (room on the top)", s["place_rate_room"], "ratio",
                f"{label}: over the {s['place_attempts_room']} of them whose receptacle has room for the target "
-               f"(ground truth, skills/scoring.py has_room); of the {s['no_room']} without, the placer said "
+               f"(ground truth, worlds/scoring.py has_room); of the {s['no_room']} without, the placer said "
                f"'no free spot' {s['no_room_refused']}; {where}"),
         Figure(BENCH, f"{pipeline} episode skills wall (median)", s["episode_s_median"], "s",
                f"{label}: navigate+grasp+navigate+place, episodes that reached place; {where}"),

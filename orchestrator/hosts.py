@@ -191,7 +191,7 @@ class WorldHost:
     def grasp(self, spec_dict: dict[str, Any], sighting: dict[str, Any]) -> dict[str, Any]:
         """Grasp what the selected target image shows (`sighting`: plugins/roles/skills.py); the grasper sees
         no entity id. Its result is then scored from ground truth with the spec's target, where the world
-        can (`world.score_grasp`; skills/scoring.py): a look-alike lifted is "wrong object", kept as the
+        can (`world.score_grasp`; worlds/scoring.py): a look-alike lifted is "wrong object", kept as the
         grasp's `verdict` while the episode goes on with what the grasper believes it holds (`_goes_on`).
         An unscored episode (no ids) keeps the grasper's own verdict. Either way the result's detail gets
         what the world says happened (`outcome`, see `_described`)."""

@@ -70,14 +70,14 @@ class EpisodeResult:
 def run_episode(world, navigator, grasper, placer, target: Sighting, receptacle: Sighting, target_id: str,
                 receptacle_id: str, robot_view=None) -> EpisodeResult:
     """Navigate to the target image's pose, grasp, navigate to the receptacle image's pose, place; stop at the
-    first failure. The grasp and the place are scored from ground truth afterwards (skills/scoring.py), with
+    first failure. The grasp and the place are scored from ground truth afterwards (worlds/scoring.py), with
     `target_id` / `receptacle_id`, which the skills never see. `skill_s` is the wall time of the four skill
     calls and their scoring (world loading excluded). The process's random streams are seeded from the three ids
     first (plugins/seeding.py), so an episode replays alike whatever ran before it. `robot_view`: what the skills
     act on instead of the World (plugins/roles/skills.py `RobotView`); the scoring always reads the World."""
     from plugins.seeding import seed_episode
     from skills.robot import robot_for
-    from skills.scoring import score_grasp, score_place
+    from worlds.scoring import score_grasp, score_place
 
     out = EpisodeResult(world.world_id, target_id, receptacle_id)
     seed_episode(f"{world.world_id}/{target_id}/{receptacle_id}")

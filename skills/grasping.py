@@ -30,17 +30,16 @@ from skills.approach import (
     OUT_OF_REACH,
     STANDOFF,
     grasp_candidates,
-    local_extents,
-    lowest_point,
     stand_offs,
     standoff_plan,
     top_down,
 )
-from skills.gripper import MAX_OPENING
 from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight, drive, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
+from worlds.gripper import MAX_OPENING
+from worlds.shapes import local_extents, lowest_point
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from

@@ -19,9 +19,9 @@ import numpy as np
 import sapien
 
 from plugins.roles.mapping import map_of
-from skills.approach import local_extents
 from skills.planning_urdf import prepared_urdf
 from skills.robot import ARM_JOINTS, TORSO_UP, Robot, unwrap_like
+from worlds.shapes import local_extents
 
 _SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
 PLAN_SPEED = 1.5  # joint velocity limit (rad/s) for time parametrisation

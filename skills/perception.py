@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.gripper import TIP_CLEAR
+from worlds.gripper import TIP_CLEAR
 
 OBJECT_MAX_EXTENT = 0.52  # metres: a segment wider than this is furniture, not a hand-sized object (a large tray
 # is 0.51 across its corners)

@@ -24,7 +24,7 @@ Steps:
    after the lift and after the carry. When it failed (the object slipped out, or the fingers closed on
    nothing), steps 3-4 run once more: a dropped object usually lies on its support, near where it was.
 
-Whether the right object was taken is scored afterwards from ground truth (skills/scoring.py).
+Whether the right object was taken is scored afterwards from ground truth (worlds/scoring.py).
 """
 
 from __future__ import annotations
@@ -70,7 +70,6 @@ from skills.grasping import (
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight
 from skills.robot import (
@@ -84,6 +83,7 @@ from skills.robot import (
     robot_for,
     unwrap_like,
 )
+from worlds.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally

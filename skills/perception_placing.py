@@ -17,7 +17,7 @@ Steps:
    facing the robot and put down with the held part over that edge; the hand withdraws level before it rises.
 5. The placer's own check: a look at the spot shows something standing there on the plane.
 
-Whether the right object rests on the right receptacle is scored afterwards (skills/scoring.py).
+Whether the right object rests on the right receptacle is scored afterwards (worlds/scoring.py).
 """
 
 from __future__ import annotations

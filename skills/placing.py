@@ -6,8 +6,9 @@ Steps: pick a free spot on the receptacle's usable rectangle (away from the obje
 side the robot can stand at), approach the stand-off in front of it (skills/approach.py), plan the arm to a
 pose above the spot with the object as an attached box, lower it straight down until the object's bottom is
 just above the top, open the gripper (or end the kinematic attachment), lift the hand away, and wait a short
-settle time. Success: the object's bottom lies within `REST_TOL` of the receptacle's top, its centre inside
-the receptacle's footprint, it touches the receptacle, and it barely moves over the settle time.
+settle time. Success (worlds/scoring.py `rests_on`): the object's bottom lies within `REST_TOL` of the
+receptacle's top, its centre inside the receptacle's footprint, it touches the receptacle, and it barely
+moves over the settle time.
 """
 
 from __future__ import annotations
@@ -22,19 +23,17 @@ import sapien
 from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
-from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan
+from skills.approach import stand_offs, standoff_plan
 from skills.grasping import approach_entity
 from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for
+from worlds.scoring import rests_on
+from worlds.shapes import local_extents
 
 DROP = 0.015  # object bottom this far above the top when released
 ABOVE = 0.10  # the hand comes down from this far above the release pose
-REST_TOL = 0.02
-SETTLE_STEPS = 20  # 1 s at 20 Hz
-STILL_WINDOW = 6  # the last steps of the settle time, over which the object must be still
-STILL_SPEED = 0.02  # m/s
 
 
 def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) -> list[tuple[float, float, float]]:
@@ -58,27 +57,6 @@ def place_spots(world, receptacle_id: str, radius: float, exclude: str, plan) ->
             if options:
                 spots.append((x, y, options[0].reach))
     return sorted(spots, key=lambda s: s[2])
-
-
-def rests_on(world, entity_id: str, receptacle_id: str, steps_run) -> dict:
-    """Measure whether `entity_id` rests on `receptacle_id`: run `steps_run(n)` for the settle time and
-    compare the object's pose before and after (simulator state only)."""
-    actor = world.actor(entity_id)
-    rec = world.spec.receptacle(receptacle_id)
-    steps_run(SETTLE_STEPS - STILL_WINDOW)
-    before = actor.pose.sp.p.copy()
-    steps_run(STILL_WINDOW)
-    after = actor.pose.sp
-    bottom = lowest_point(actor)
-    fx0, fy0, fx1, fy1 = rec.footprint
-    inside = fx0 <= after.p[0] <= fx1 and fy0 <= after.p[1] <= fy1
-    speed = float(np.linalg.norm(after.p - before)) / (STILL_WINDOW / world.base.control_freq)
-    force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(receptacle_id))
-    touching = bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
-    height_err = abs(bottom - rec.top_height)
-    ok = inside and touching and height_err < REST_TOL and speed < STILL_SPEED
-    return {"rests": ok, "inside_footprint": inside, "touching": touching, "height_error_m": round(height_err, 4),
-            "settle_speed_mps": round(speed, 4), "final_position": [round(float(v), 4) for v in after.p]}
 
 
 class SurfacePlacer:

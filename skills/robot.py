@@ -26,7 +26,7 @@ import torch
 
 from plugins.roles.skills import simulator_of
 from plugins.types import Pose2D
-from skills.gripper import FINGER_TARGETS
+from worlds.gripper import FINGER_TARGETS
 
 CONTROL_MODE = "pd_joint_pos"
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
@@ -37,7 +37,7 @@ GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully o
 
 
 def finger_action(target: float) -> float:
-    """The normalised gripper action that aims each finger at `target` metres (skills/gripper.py)."""
+    """The normalised gripper action that aims each finger at `target` metres (worlds/gripper.py)."""
     lo, hi = FINGER_TARGETS
     return 2.0 * (target - lo) / (hi - lo) - 1.0
 
@@ -328,4 +328,5 @@ def robot_for(world) -> Robot:
     if robot is None:
         robot = Robot(world)
         _ROBOTS[world] = robot
+        world.hold_step = lambda n: robot.step(n=n)  # the world's judge settles the body through it
     return robot

@@ -11,8 +11,8 @@ pytestmark = pytest.mark.slow  # builds a world in the session's simulator
 def test_the_outcome_names_the_object_carried_and_the_one_held(fresh_world):
     import sapien
 
-    from skills.approach import lowest_point
-    from skills.scoring import describe_outcome, place_failure
+    from worlds.scoring import describe_outcome, place_failure
+    from worlds.shapes import lowest_point
 
     world = fresh_world("w140")
     assert describe_outcome(world) == {"held": None, "moved": [], "summary": "nothing moved"}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from skills.scoring import free_radius, has_room
+from worlds.scoring import free_radius, has_room
 
 
 def test_a_washing_machine_top_with_a_kettle_has_no_room_for_a_large_plate(skills_loader):

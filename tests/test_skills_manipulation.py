@@ -67,10 +67,10 @@ def _oracle_episode(world, navigator, grasper, placer) -> dict:
 
 @pytest.mark.slow
 def test_kinematic_attach_and_surface_place(fresh_world):
-    from skills.approach import lowest_point
     from skills.grasping import KinematicAttachGrasper
     from skills.navigation import TeleportNavigator
     from skills.placing import SurfacePlacer
+    from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
     ep = _oracle_episode(world, TeleportNavigator(), KinematicAttachGrasper(), SurfacePlacer())
@@ -85,7 +85,7 @@ def test_kinematic_attach_and_surface_place(fresh_world):
     # a placer that let go but did not see the object afterwards: the ground truth decides, and says so
     from plugins.types import SkillResult
     from skills.robot import robot_for
-    from skills.scoring import score_place
+    from worlds.scoring import score_place
 
     def steps(n):
         robot_for(world).step(n=n)
@@ -234,11 +234,11 @@ def explored_w5(skills_loader, tmp_path_factory):
 def test_perception_grasp_and_place_carry_the_target(fresh_world, explored_w5):
     """The default skills from what the robot sees: the target image's segment and depth, a fresh head-camera
     view; judged from ground truth afterwards. Fails when the grasp or the placement fails."""
-    from skills.approach import lowest_point
     from skills.episode import run_episode, sighting_of
     from skills.navigation import PlanarNavigator
     from skills.perception_grasping import PerceptionGrasper
     from skills.perception_placing import PerceptionPlacer
+    from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
     target, receptacle = sighting_of(explored_w5, world, TARGET), sighting_of(explored_w5, world, RECEPTACLE)
@@ -268,7 +268,7 @@ def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
     "wrong object" (ground truth, after the fact)."""
     from skills.episode import sighting_of
     from skills.navigation import TeleportNavigator
-    from skills.scoring import score_grasp
+    from worlds.scoring import score_grasp
 
     world = fresh_world(WORLD)
     other = sighting_of(explored_w5, world, TARGET)
@@ -284,7 +284,7 @@ def test_taken_means_off_its_surface_even_below_its_top(fresh_world):
     or back on its surface is not."""
     import sapien
 
-    from skills.scoring import taken
+    from worlds.scoring import taken
 
     world = fresh_world(WORLD)
     obj = world.spec.object(TARGET)
@@ -629,7 +629,7 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
 
 def _book_episode_failure(ep, world, book_id: str, dest) -> str | None:
     """What the edge-pinch episode did wrong (judged from ground truth), or None."""
-    from skills.approach import lowest_point
+    from worlds.shapes import lowest_point
 
     grasp = ep.results["grasp"]
     if not grasp.success:

@@ -345,8 +345,8 @@ def test_a_thin_object_is_grasped_with_the_tips_nearer_its_support():
     between them (4 mm with the usual clearance: missed whenever the hand stopped a few millimetres short); a
     kettle's 2 cm knob (a neck: the body below) and anything taller keep the usual clearance."""
     from skills.approach import FINGER_TIP, grasp_height
-    from skills.gripper import TIP_CLEAR
     from skills.perception_grasping import tip_clearance
+    from worlds.gripper import TIP_CLEAR
 
     bottom, top = 0.80, 0.81
     tips = grasp_height(top, bottom, tip_clearance(top - bottom, True)) - FINGER_TIP

@@ -33,8 +33,8 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
 from plugins.roles.worlds import WorldError  # noqa: E402
 from plugins.types import Pose2D  # noqa: E402
-from skills.gripper import FINGER_TARGETS  # noqa: E402
 from worlds import catalog, fetch_urdf, hulls, textures, visuals  # noqa: E402
+from worlds.gripper import FINGER_TARGETS  # noqa: E402
 from worlds.loader import CAMERA_SIZE, WORLD_ID, WorldLoader  # noqa: E402, F401 (re-exported)
 from worlds.spec import Receptacle, WorldObject, WorldSpec  # noqa: E402
 
@@ -75,7 +75,7 @@ class FetchHeadCam(Fetch):
 
     @property
     def _controller_configs(self):
-        # The fingers may be aimed further past closed than ManiSkill's 1 cm (skills/gripper.py
+        # The fingers may be aimed further past closed than ManiSkill's 1 cm (worlds/gripper.py
         # FINGER_TARGETS): aimed 1 cm past, ManiSkill's 1000 N/m drive squeezed an 8 mm wall with 14 N, and a
         # plate held by its rim pivoted down between the fingers. A stiffer drive held it but flicked a 1 cm
         # phone out from between the closing fingers; the drive is ManiSkill's, only the range is wider.
@@ -355,6 +355,11 @@ class World:
         self.seg_ids = spec.seg_ids()
         # Called after every simulator step a skill makes (e.g. a Recorder sampling frames).
         self.step_observers: list = []
+        # Steps the simulator n times with the robot holding its last commands (arm, gripper and torso
+        # targets, a kinematically attached object): set by the skills' Robot when one takes this world's
+        # body (skills/robot.py `robot_for`), so the judge's settle time (`score_place`) steps the body the
+        # way the skills left it without this package importing them.
+        self.hold_step = None
         self._floorplan = None
         self._joint_index = {j.name: i for i, j in enumerate(self.base.agent.robot.get_active_joints())}
 
@@ -407,21 +412,26 @@ class World:
         return Recorder(self, Path(out))
 
     def score_grasp(self, result, target_id: str):
-        """The grasp's SkillResult judged from ground truth (skills/scoring.py)."""
-        from skills.scoring import score_grasp
+        """The grasp's SkillResult judged from ground truth (worlds/scoring.py)."""
+        from worlds.scoring import score_grasp
 
         return score_grasp(self, result, target_id)
 
     def score_place(self, result, target_id: str, receptacle_id: str):
-        """The placement's SkillResult judged from ground truth, after a settle time (skills/scoring.py)."""
-        from skills.robot import robot_for
-        from skills.scoring import score_place
+        """The placement's SkillResult judged from ground truth, after a settle time (worlds/scoring.py)."""
+        from worlds.scoring import score_place
 
-        return score_place(self, result, target_id, receptacle_id, lambda n: robot_for(self).step(n=n))
+        def steps_run(n: int) -> None:
+            if self.hold_step is None:
+                raise RuntimeError(f"world {self.world_id}: no robot was driven here (skills/robot.py "
+                                   "`robot_for` sets World.hold_step), so there is nothing to settle")
+            self.hold_step(n)
+
+        return score_place(self, result, target_id, receptacle_id, steps_run)
 
     def describe_outcome(self) -> dict:
-        """What the episode did to this world so far, from the simulator (skills/scoring.py)."""
-        from skills.scoring import describe_outcome
+        """What the episode did to this world so far, from the simulator (worlds/scoring.py)."""
+        from worlds.scoring import describe_outcome
 
         return describe_outcome(self)
 

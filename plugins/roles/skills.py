@@ -13,7 +13,7 @@ assumption: a real robot has odometry and a localiser there.
 
 Why a sighting and not the target id: a user picks an image (and may point into it); the robot must find the
 thing it shows. Grasping a look-alike is then a possible outcome, and it is judged after the fact, from the
-simulator's ground truth, by the world host (skills/scoring.py) — never inside a skill.
+simulator's ground truth, by the world host (worlds/scoring.py) — never inside a skill.
 
 Skills whose entry declares `Provided(..., ground_truth=True)` (the `oracle-*` ones, and the fast evaluation
 paths `teleport` and `kinematic-attach`, which move the simulator's bodies directly) get the World itself and
@@ -124,7 +124,7 @@ class Placer(Protocol):
         """Put the held object on the receptacle the sighting shows; the navigator has already brought the
         robot to the image's base pose (or as near to it as it got: a drive that stopped short is not the end
         of the phase). Whether it truly rests on the right receptacle is scored afterwards
-        from ground truth (skills/scoring.py), not here.
+        from ground truth (worlds/scoring.py), not here.
         """
 
 

@@ -15,12 +15,15 @@ import math
 import numpy as np
 
 from plugins.types import SkillResult
-from skills.approach import local_points, lowest_point
-from skills.placing import rests_on
+from worlds.shapes import local_points, lowest_point
 
 TAKEN = 0.05  # metres: an object whose bottom is this far above its support was taken off it
 OFF_FOOTPRINT = 0.03  # metres beyond its support's footprint: held over the robot's base, not on the furniture
 ROOM_CELL = 0.01  # metres: the grid a receptacle's top is judged on for room
+REST_TOL = 0.02
+SETTLE_STEPS = 20  # 1 s at 20 Hz
+STILL_WINDOW = 6  # the last steps of the settle time, over which the object must be still
+STILL_SPEED = 0.02  # m/s
 
 
 def taken(world) -> list[str]:
@@ -49,6 +52,27 @@ def score_grasp(world, result: SkillResult, target_id: str) -> SkillResult:
     if target_id in lifted:
         return SkillResult(True, "", detail)
     return SkillResult(False, "wrong object" if lifted else "target not held (ground truth)", detail)
+
+
+def rests_on(world, entity_id: str, receptacle_id: str, steps_run) -> dict:
+    """Measure whether `entity_id` rests on `receptacle_id`: run `steps_run(n)` for the settle time and
+    compare the object's pose before and after (simulator state only)."""
+    actor = world.actor(entity_id)
+    rec = world.spec.receptacle(receptacle_id)
+    steps_run(SETTLE_STEPS - STILL_WINDOW)
+    before = actor.pose.sp.p.copy()
+    steps_run(STILL_WINDOW)
+    after = actor.pose.sp
+    bottom = lowest_point(actor)
+    fx0, fy0, fx1, fy1 = rec.footprint
+    inside = fx0 <= after.p[0] <= fx1 and fy0 <= after.p[1] <= fy1
+    speed = float(np.linalg.norm(after.p - before)) / (STILL_WINDOW / world.base.control_freq)
+    force = world.base.scene.get_pairwise_contact_forces(actor, world.actor(receptacle_id))
+    touching = bool(np.linalg.norm(force.cpu().numpy()) > 1e-3)
+    height_err = abs(bottom - rec.top_height)
+    ok = inside and touching and height_err < REST_TOL and speed < STILL_SPEED
+    return {"rests": ok, "inside_footprint": inside, "touching": touching, "height_error_m": round(height_err, 4),
+            "settle_speed_mps": round(speed, 4), "final_position": [round(float(v), 4) for v in after.p]}
 
 
 def score_place(world, result: SkillResult, target_id: str, receptacle_id: str, steps_run) -> SkillResult:
