@@ -19,6 +19,9 @@ orchestrator/ or Ray). Modules:
 - `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
 - `train`      seeded training loop and evaluation (library functions; a trainer program calls them)
 - `labeler`    Dense Labeler: unlabeled positives from a retriever's top-k and a verifier
+- `oracle_visibility`  the `oracle-visibility` verifier (reads ground truth: an upper bound), apart from the rest
+- `segmenters` the `rgbd` segmenter and what segmenters share; `oracle_masks`: the `oracle-masks` segmenter
+               (ground-truth masks), in a module of its own
 - `runs`       a training run: dataset dir + stream names -> checkpoint dir (atomic, seed-<n>/ for seeds)
 - `evaluation` ranking a split with any scorer; label / visible-set protocols; mean ± std over seeds
 - `ablation`   the paper's ablation as a table of variants (losses, streams removed)

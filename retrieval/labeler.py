@@ -16,7 +16,8 @@ callable still works (tests, notebooks).
   mode — the dataset's one annotation per query calibrates how sure "shows it" looks, the role the
   paper's MLLM check plays.
 - `vlm`: asks a vision-language model behind an OpenAI-compatible endpoint (`retrieval/vlm.py`).
-- `oracle-visibility`: a simulated annotator reading the simulator's visibility; an upper bound.
+- `oracle-visibility`: a simulated annotator reading the simulator's visibility; an upper bound
+  (retrieval/oracle_visibility.py).
 
 `LabelerResult` stores `top_k` with its candidates and is saved / loaded as one JSON file, so the step that
 reads the candidates can never read another cut than the one written (the seed pipeline wrote top-20 and
@@ -139,12 +140,6 @@ def _verdicts(verifier, candidates: list[Candidate]) -> list[Verdict]:
     return verdicts
 
 
-def visibility_verifier(instruction: Instruction, mode: Mode, image: ImageRecord, score: float = 0.0) -> bool:
-    """Oracle: a simulated annotator that accepts an image iff the simulator says the mode's entity is
-    visible in it (the instruction's ground-truth image list)."""
-    return image.image_id in instruction.images(mode)
-
-
 @dataclass(frozen=True)
 class ScoreVerifier:
     """Accepts a candidate whose score reaches its mode's threshold (see the module docstring)."""
@@ -197,18 +192,6 @@ class ScoreThresholdVerifier:
         if self.check is None:
             raise RuntimeError("verifier score: calibrate() first")
         return [Verdict(self.check(c.instruction, c.mode, c.image, c.score)) for c in candidates]
-
-
-class OracleVisibilityVerifier:
-    """The `oracle-visibility` verifier plugin (`visibility_verifier`): an upper bound, reads ground truth."""
-
-    version = "oracle-visibility-1"
-
-    def calibrate(self, retriever: Retriever, dataset: Dataset, split: str) -> None:
-        """Needs nothing."""
-
-    def verify(self, candidates: Sequence[Candidate]) -> list[Verdict]:
-        return [Verdict(visibility_verifier(c.instruction, c.mode, c.image)) for c in candidates]
 
 
 def make_verifier(name: str, config: dict | None = None):

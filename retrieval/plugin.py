@@ -9,7 +9,7 @@ Configs (JSON, merged over the defaults below by the registry):
                          cache_dir, threads, segmenter (a segmenter name or {"name", "config"} the region and
                          overlay streams use when serving; default `rgbd`, which reads no ground truth;
                          null: the one the checkpoint was trained with — the shipped one's is `oracle-masks`)
-- segmenter oracle-masks: min_pixels, root (see `retrieval.segmenters.OracleMasks`)
+- segmenter oracle-masks: min_pixels, root (see `retrieval.oracle_masks.OracleMasks`)
 - segmenter rgbd:         fov_y, floor_height, jump, concave, colour, wall_height, wall_width, min_pixels,
                           grow (see `retrieval.segmenters.RGBDSegmenter`)
 - phraser rules:          none (`retrieval.text.parse`); phraser llm: the endpoint keys below
@@ -78,7 +78,7 @@ def fetchcarry_retrievers() -> list[Provided]:
 
 
 def make_oracle_masks(config: dict[str, Any]):
-    from retrieval.segmenters import OracleMasks
+    from retrieval.oracle_masks import OracleMasks
 
     return _build(OracleMasks, "oracle-masks", config, role="segmenter")
 
@@ -138,7 +138,7 @@ def make_score_verifier(config: dict[str, Any]):
 
 
 def make_oracle_verifier(config: dict[str, Any]):
-    from retrieval.labeler import OracleVisibilityVerifier
+    from retrieval.oracle_visibility import OracleVisibilityVerifier
 
     return _build(OracleVisibilityVerifier, "oracle-visibility", config, role="verifier")
 

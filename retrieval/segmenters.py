@@ -1,7 +1,8 @@
-"""Built-in segmenters (role `segmenter`, contract in `plugins/roles/segmentation.py`).
+"""Built-in segmenters (role `segmenter`, contract in `plugins/roles/segmentation.py`) and what they share.
 
-- `OracleMasks` ("oracle-masks"): the simulator's instance masks (the dataset's `.seg.png`), made class-
-  and identity-agnostic. An oracle: it reads ground truth, standing in for SEEM / SAM in the paper.
+- `OracleMasks` ("oracle-masks", retrieval/oracle_masks.py): the simulator's instance masks (the dataset's
+  `.seg.png`), made class- and identity-agnostic. An oracle: it reads ground truth, standing in for SEEM /
+  SAM in the paper; kept in a module of its own, apart from the default's.
 - `RGBDSegmenter` ("rgbd"): RGB and depth only. Floor (from the camera pose and depth) is background;
   the rest is cut along depth jumps, concave creases (an object meets the surface it stands on) and
   colour edges; connected components become segments, the cut lines are given back to the segment on
@@ -20,7 +21,6 @@ import numpy as np
 
 from plugins.roles.segmentation import SegmentationError
 from plugins.types import ImageRecord
-from retrieval.data import DatasetError, load_seg
 
 
 def make_segmenter(choice: dict[str, Any] | str) -> Any:
@@ -47,7 +47,8 @@ def relabel_spatial(labels: np.ndarray, min_pixels: int = 1) -> np.ndarray:
     return lut[inverse].reshape(np.shape(labels))
 
 
-def _check(rgb: np.ndarray, depth: np.ndarray | None) -> None:
+def check_images(rgb: np.ndarray, depth: np.ndarray | None) -> None:
+    """SegmentationError unless `rgb` is uint8 H×W×3 and `depth` (if given) H×W like it."""
     if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3):
         raise SegmentationError(f"rgb must be uint8 H×W×3, got {getattr(rgb, 'dtype', type(rgb))} "
                                 f"{getattr(rgb, 'shape', '')}")
@@ -60,39 +61,6 @@ def sibling(path: Path | str, suffix: str) -> Path:
     """`<name>.png` -> `<name><suffix>` (the dataset's layout: `.seg.png`, `.depth.png` beside the image)."""
     path = Path(path)
     return path.with_name(path.name.removesuffix(".png") + suffix)
-
-
-class OracleMasks:
-    """Ground-truth instance masks, class-agnostic: receptacles and objects alike become segments 1..N in
-    raster order of their first pixel; segments under `min_pixels` are dropped.
-
-    The mask file is `record.meta["seg"]` (absolute, or relative to `root`), else `<image>.seg.png`
-    beside `record.path`."""
-
-    def __init__(self, min_pixels: int = 8, root: str = ""):
-        if isinstance(min_pixels, bool) or not isinstance(min_pixels, int) or min_pixels < 1:
-            raise SegmentationError(f"oracle-masks: min_pixels must be a positive integer, got {min_pixels!r}")
-        self.min_pixels = min_pixels
-        self.root = Path(root) if root else Path()
-        self.version = f"oracle-masks-v1-min{min_pixels}"
-
-    def mask_path(self, record: ImageRecord) -> Path:
-        given = record.meta.get("seg")
-        if isinstance(given, str) and given:
-            p = Path(given)
-            return p if p.is_absolute() else self.root / p
-        p = Path(record.path)
-        return sibling(p if p.is_absolute() else self.root / p, ".seg.png")
-
-    def segment(self, rgb: np.ndarray, depth: np.ndarray | None, record: ImageRecord) -> np.ndarray:
-        _check(rgb, depth)
-        try:
-            seg = load_seg(self.mask_path(record))
-        except DatasetError as exc:
-            raise SegmentationError(f"oracle-masks: {exc}") from None
-        if seg.shape != rgb.shape[:2]:
-            raise SegmentationError(f"oracle-masks: mask {seg.shape} does not match image {rgb.shape[:2]}")
-        return relabel_spatial(seg, self.min_pixels)
 
 
 def _quat_wxyz_to_matrix(q) -> np.ndarray:
@@ -294,7 +262,7 @@ class RGBDSegmenter:
     def segment(self, rgb: np.ndarray, depth: np.ndarray | None, record: ImageRecord) -> np.ndarray:
         import cv2
 
-        _check(rgb, depth)
+        check_images(rgb, depth)
         cut = np.zeros(rgb.shape[:2], bool)
         if depth is None:
             valid = np.ones(rgb.shape[:2], bool)

@@ -19,7 +19,7 @@ Steps:
    taken in from within the circle its side lies on; a flat one without a rim (a book lying flat) by its
    edge, dragged out over its support's edge first (skills/edge_pinch.py). The other seen objects become planner
    obstacles (the planner gets the furniture map and these boxes, never the objects' true poses). The motion
-   is the oracle grasper's (skills/grasping.py `attempt_grasps`).
+   is the one the oracle graspers share (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
    after the lift and after the carry. When it failed (the object slipped out, or the fingers closed on
    nothing), steps 3-4 run once more: a dropped object usually lies on its support, near where it was.

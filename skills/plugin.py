@@ -59,13 +59,13 @@ def _perception_grasper(config):
 
 
 def _oracle_mplib(config):
-    from skills.grasping import MplibGrasper
+    from skills.oracle_grasping import MplibGrasper
 
     return MplibGrasper(config)
 
 
 def _kinematic_attach(config):
-    from skills.grasping import KinematicAttachGrasper
+    from skills.oracle_grasping import KinematicAttachGrasper
 
     return KinematicAttachGrasper(config)
 

@@ -98,7 +98,8 @@ def test_relaxformer_serves_segments_that_read_no_ground_truth_unless_asked(regi
     """A checkpoint trained on the simulator's masks (`oracle-masks`, as the shipped one) is served with the
     RGB-D-only `rgbd` segmenter by default; `segmenter: null` serves the checkpoint's own; an unknown name is
     a clear error when the retriever is made, not at the first ranking."""
-    from retrieval.segmenters import OracleMasks, RGBDSegmenter
+    from retrieval.oracle_masks import OracleMasks
+    from retrieval.segmenters import RGBDSegmenter
 
     ck = _checkpoint(world, tmp_path / "ck")
     assert SPEC.segmenter["name"] == "oracle-masks"

@@ -14,7 +14,8 @@ from plugins import PluginError, Registry
 from plugins.roles.segmentation import SegmentationError
 from plugins.types import Exploration, ImageRecord, Pose2D, Query
 from retrieval.encoders import SegOverlay, overlay_masks
-from retrieval.segmenters import OracleMasks, RGBDSegmenter, make_segmenter, relabel_spatial
+from retrieval.oracle_masks import OracleMasks
+from retrieval.segmenters import RGBDSegmenter, make_segmenter, relabel_spatial
 
 
 def _record(path, seg_path=None, camera_pose=(), **kw) -> ImageRecord:

@@ -67,8 +67,8 @@ def _oracle_episode(world, navigator, grasper, placer) -> dict:
 
 @pytest.mark.slow
 def test_kinematic_attach_and_surface_place(fresh_world):
-    from skills.grasping import KinematicAttachGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import KinematicAttachGrasper
     from skills.placing import SurfacePlacer
     from worlds.shapes import lowest_point
 
@@ -100,8 +100,8 @@ def test_kinematic_attach_and_surface_place(fresh_world):
 
 @pytest.mark.slow
 def test_mplib_grasp_lifts_and_holds(fresh_world):
-    from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     world = fresh_world(WORLD)
     obj = world.spec.object(TARGET)
@@ -118,8 +118,8 @@ def test_mplib_grasp_lifts_and_holds(fresh_world):
 
 
 def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
-    from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     world = fresh_world(WORLD)
     wide = next(o for o in world.spec.objects if o.category in ("plate", "ball", "book"))
@@ -168,8 +168,8 @@ def test_grasp_at_the_edge_of_reach(skills_loader):
     import dataclasses
 
     from skills.episode import image_pose_for
-    from skills.grasping import MplibGrasper
     from skills.navigation import PlanarNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     spec = skills_loader.spec("w100")
     obj = spec.object("obj14")
@@ -197,8 +197,8 @@ def test_an_object_lying_across_the_reach_at_the_back_is_grasped_leaning_forward
     import math
 
     from skills.episode import image_pose_for
-    from skills.grasping import MplibGrasper
     from skills.navigation import PlanarNavigator
+    from skills.oracle_grasping import MplibGrasper
     from skills.robot import robot_for
 
     spec = skills_loader.spec("w100")
@@ -273,7 +273,7 @@ def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
     world = fresh_world(WORLD)
     other = sighting_of(explored_w5, world, TARGET)
     TeleportNavigator().navigate(world, other.image.base_pose)
-    from skills.grasping import KinematicAttachGrasper
+    from skills.oracle_grasping import KinematicAttachGrasper
 
     res = score_grasp(world, KinematicAttachGrasper().grasp(world, other), "obj0" if TARGET != "obj0" else "obj1")
     assert not res.success and res.reason == "wrong object", res.reason

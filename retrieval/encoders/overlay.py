@@ -96,7 +96,7 @@ class PathSegmenter:
 
 def SegFileSegmenter() -> PathSegmenter:  # the former class name, kept for callers
     """The ground-truth masks of the dataset (`oracle-masks`), as the overlay's default."""
-    from retrieval.segmenters import OracleMasks
+    from retrieval.oracle_masks import OracleMasks
 
     return PathSegmenter(OracleMasks())
 
