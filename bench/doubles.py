@@ -1,6 +1,6 @@
 """The benchmarks' plugin path and their one plugin double.
 
-`use_test_doubles()` puts the fake plugins of orchestrator/fakes.py and this module's own on every
+`use_test_doubles()` adds the fake plugins of orchestrator/fakes.py and this module's own to every
 process's plugin path (Ray workers inherit the environment), the way the test suite does, and this checkout
 first on every process's import path (so a Ray worker imports the code being measured).
 
@@ -25,7 +25,10 @@ PLUGIN_MODULES = "orchestrator.fakes,bench.doubles"
 
 
 def use_test_doubles() -> None:
-    os.environ["FETCHCARRY_PLUGINS"] = PLUGIN_MODULES
+    # added to what is there, not in its place: the test suite imports the bench modules in a process whose
+    # plugin path also names tests.doubles, which the tests after them need
+    given = [m.strip() for m in os.environ.get("FETCHCARRY_PLUGINS", "").split(",") if m.strip()]
+    os.environ["FETCHCARRY_PLUGINS"] = ",".join(dict.fromkeys([*given, *PLUGIN_MODULES.split(",")]))
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
