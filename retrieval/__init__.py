@@ -11,6 +11,7 @@ orchestrator/ or Ray). Modules:
 - `endpoint`   the one small client for OpenAI-compatible endpoints: secret key, retries, concurrency, cache
 - `vlm`        the `vlm` Dense Labeler verifier and the `vlm-captions` set-of-mark captioner
 - `data`       reader of the dataset layout written by the worlds side
+- `synth`      tiny synthetic datasets in that layout (coloured rectangles), for tests and benchmarks
 - `encoders`   frozen encoders: EfficientNet-Lite0 (ImageNet), open_clip, MiniLM, segmentation overlay,
                regions, region captions; `encoders.runtime`: the backbone under ONNX Runtime (default) or torch
 - `cache`      on-disk features keyed by (image content hash, encoder version), atomic writes
@@ -18,6 +19,9 @@ orchestrator/ or Ray). Modules:
 - `model`      RelaXFormer (ablatable streams, safetensors + JSON checkpoints) and GalleryIndex
 - `train`      seeded training loop and evaluation (library functions; a trainer program calls them)
 - `labeler`    Dense Labeler: unlabeled positives from a retriever's top-k and a verifier
+- `oracle_visibility`  the `oracle-visibility` verifier (reads ground truth: an upper bound), apart from the rest
+- `segmenters` the `rgbd` segmenter and what segmenters share; `oracle_masks`: the `oracle-masks` segmenter
+               (ground-truth masks), in a module of its own
 - `runs`       a training run: dataset dir + stream names -> checkpoint dir (atomic, seed-<n>/ for seeds)
 - `evaluation` ranking a split with any scorer; label / visible-set protocols; mean ± std over seeds
 - `ablation`   the paper's ablation as a table of variants (losses, streams removed)

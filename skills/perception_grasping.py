@@ -19,12 +19,12 @@ Steps:
    taken in from within the circle its side lies on; a flat one without a rim (a book lying flat) by its
    edge, dragged out over its support's edge first (skills/edge_pinch.py). The other seen objects become planner
    obstacles (the planner gets the furniture map and these boxes, never the objects' true poses). The motion
-   is the oracle grasper's (skills/grasping.py `attempt_grasps`).
+   is the one the oracle graspers share (skills/grasping.py `attempt_grasps`).
 5. The hold is judged as a robot can: the fingers stopped short of closing (something is between them),
    after the lift and after the carry. When it failed (the object slipped out, or the fingers closed on
    nothing), steps 3-4 run once more: a dropped object usually lies on its support, near where it was.
 
-Whether the right object was taken is scored afterwards from ground truth (skills/scoring.py).
+Whether the right object was taken is scored afterwards from ground truth (worlds/scoring.py).
 """
 
 from __future__ import annotations
@@ -70,7 +70,6 @@ from skills.grasping import (
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight
 from skills.robot import (
@@ -84,6 +83,7 @@ from skills.robot import (
     robot_for,
     unwrap_like,
 )
+from worlds.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally

@@ -12,7 +12,7 @@ from retrieval.data import Dataset
 from retrieval.encoders.base import torch_threads
 from retrieval.features import Featurizer
 from retrieval.model import RelaXFormer
-from tests.retrieval_synth import make_dataset
+from retrieval.synth import make_dataset
 from tests.test_retrieval_train import SMALL, SPEC
 
 CLIP_CFG = {"arch": None, "model_cfg": SPEC.clip["model_cfg"], "seed": 0, "threads": 1}
@@ -98,7 +98,8 @@ def test_relaxformer_serves_segments_that_read_no_ground_truth_unless_asked(regi
     """A checkpoint trained on the simulator's masks (`oracle-masks`, as the shipped one) is served with the
     RGB-D-only `rgbd` segmenter by default; `segmenter: null` serves the checkpoint's own; an unknown name is
     a clear error when the retriever is made, not at the first ranking."""
-    from retrieval.segmenters import OracleMasks, RGBDSegmenter
+    from retrieval.oracle_masks import OracleMasks
+    from retrieval.segmenters import RGBDSegmenter
 
     ck = _checkpoint(world, tmp_path / "ck")
     assert SPEC.segmenter["name"] == "oracle-masks"

@@ -67,10 +67,10 @@ def _oracle_episode(world, navigator, grasper, placer) -> dict:
 
 @pytest.mark.slow
 def test_kinematic_attach_and_surface_place(fresh_world):
-    from skills.approach import lowest_point
-    from skills.grasping import KinematicAttachGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import KinematicAttachGrasper
     from skills.placing import SurfacePlacer
+    from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
     ep = _oracle_episode(world, TeleportNavigator(), KinematicAttachGrasper(), SurfacePlacer())
@@ -85,7 +85,7 @@ def test_kinematic_attach_and_surface_place(fresh_world):
     # a placer that let go but did not see the object afterwards: the ground truth decides, and says so
     from plugins.types import SkillResult
     from skills.robot import robot_for
-    from skills.scoring import score_place
+    from worlds.scoring import score_place
 
     def steps(n):
         robot_for(world).step(n=n)
@@ -100,8 +100,8 @@ def test_kinematic_attach_and_surface_place(fresh_world):
 
 @pytest.mark.slow
 def test_mplib_grasp_lifts_and_holds(fresh_world):
-    from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     world = fresh_world(WORLD)
     obj = world.spec.object(TARGET)
@@ -118,8 +118,8 @@ def test_mplib_grasp_lifts_and_holds(fresh_world):
 
 
 def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
-    from skills.grasping import MplibGrasper
     from skills.navigation import TeleportNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     world = fresh_world(WORLD)
     wide = next(o for o in world.spec.objects if o.category in ("plate", "ball", "book"))
@@ -168,8 +168,8 @@ def test_grasp_at_the_edge_of_reach(skills_loader):
     import dataclasses
 
     from skills.episode import image_pose_for
-    from skills.grasping import MplibGrasper
     from skills.navigation import PlanarNavigator
+    from skills.oracle_grasping import MplibGrasper
 
     spec = skills_loader.spec("w100")
     obj = spec.object("obj14")
@@ -197,8 +197,8 @@ def test_an_object_lying_across_the_reach_at_the_back_is_grasped_leaning_forward
     import math
 
     from skills.episode import image_pose_for
-    from skills.grasping import MplibGrasper
     from skills.navigation import PlanarNavigator
+    from skills.oracle_grasping import MplibGrasper
     from skills.robot import robot_for
 
     spec = skills_loader.spec("w100")
@@ -234,11 +234,11 @@ def explored_w5(skills_loader, tmp_path_factory):
 def test_perception_grasp_and_place_carry_the_target(fresh_world, explored_w5):
     """The default skills from what the robot sees: the target image's segment and depth, a fresh head-camera
     view; judged from ground truth afterwards. Fails when the grasp or the placement fails."""
-    from skills.approach import lowest_point
     from skills.episode import run_episode, sighting_of
     from skills.navigation import PlanarNavigator
     from skills.perception_grasping import PerceptionGrasper
     from skills.perception_placing import PerceptionPlacer
+    from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
     target, receptacle = sighting_of(explored_w5, world, TARGET), sighting_of(explored_w5, world, RECEPTACLE)
@@ -268,12 +268,12 @@ def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
     "wrong object" (ground truth, after the fact)."""
     from skills.episode import sighting_of
     from skills.navigation import TeleportNavigator
-    from skills.scoring import score_grasp
+    from worlds.scoring import score_grasp
 
     world = fresh_world(WORLD)
     other = sighting_of(explored_w5, world, TARGET)
     TeleportNavigator().navigate(world, other.image.base_pose)
-    from skills.grasping import KinematicAttachGrasper
+    from skills.oracle_grasping import KinematicAttachGrasper
 
     res = score_grasp(world, KinematicAttachGrasper().grasp(world, other), "obj0" if TARGET != "obj0" else "obj1")
     assert not res.success and res.reason == "wrong object", res.reason
@@ -284,7 +284,7 @@ def test_taken_means_off_its_surface_even_below_its_top(fresh_world):
     or back on its surface is not."""
     import sapien
 
-    from skills.scoring import taken
+    from worlds.scoring import taken
 
     world = fresh_world(WORLD)
     obj = world.spec.object(TARGET)
@@ -629,7 +629,7 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
 
 def _book_episode_failure(ep, world, book_id: str, dest) -> str | None:
     """What the edge-pinch episode did wrong (judged from ground truth), or None."""
-    from skills.approach import lowest_point
+    from worlds.shapes import lowest_point
 
     grasp = ep.results["grasp"]
     if not grasp.success:
