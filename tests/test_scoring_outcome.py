@@ -1,4 +1,4 @@
-"""What an episode did to the world, read from the simulator afterwards (`skills.scoring.describe_outcome`):
+"""What an episode did to the world, read from the simulator afterwards (`worlds.scoring.describe_outcome`):
 the report's account of an episode without target and receptacle ids, which nothing can score."""
 
 from __future__ import annotations
