@@ -89,14 +89,28 @@ def restartable_redis():
         server.stop()
 
 
-def _outage(server, down_s, after):
-    """Stop the server (graceful: append-only file flushed) once `after()` holds, restart it later."""
+def _outage(server, down_s, after, seen=None):
+    """Stop the server (graceful: append-only file flushed) once `after()` holds, restart it later. `seen`, a
+    dict, gets what happened: whether `after()` held (not the 60 s deadline), the wall times the server was
+    known down (`down`: stopped, `up`: about to start) and whether a connection was refused in between."""
+    seen = {} if seen is None else seen
+
+    port = server.port  # unknown to the server object while it is stopped
+
     def run():
         deadline = time.time() + 60
         while not after() and time.time() < deadline:
             time.sleep(0.05)
+        seen["after"] = bool(after())
         server.stop()
+        seen["down"] = time.time()
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            seen["refused"] = False
+        except OSError:
+            seen["refused"] = True
         time.sleep(down_s)
+        seen["up"] = time.time()
         server.start()
 
     thread = threading.Thread(target=run)
@@ -104,16 +118,38 @@ def _outage(server, down_s, after):
     return thread
 
 
+def _stored_at(stream_id: str) -> float:
+    """Wall time (s) the server appended a stream entry: its id's milliseconds part."""
+    return int(stream_id.split("-")[0]) / 1000.0
+
+
 def test_redis_restart_during_batch(restartable_redis, work_dir):
+    """Redis stops while episodes run and is back 2 s later: every episode ends once. The outage must have
+    overlapped the run (else this proves nothing): it began after 2 episodes had finished, and some episode
+    claimed before it was recorded finished after it, by the server's own clock (stream ids)."""
     url = f"redis://127.0.0.1:{restartable_redis.port}/0"
     store = Store.connect(url)
     batch = create_batch(store, Registry(), fake_specs(8, grasper=("fake", {"spin_s": 0.3})), {})
     watcher = Store.connect(url, retry_s=0.5)
-    thread = _outage(restartable_redis, 2.0, lambda: watcher.counts(batch).get("done", 0) >= 2)
+    seen = {}
+    thread = _outage(restartable_redis, 2.0, lambda: watcher.counts(batch).get("done", 0) >= 2, seen)
+    t0 = time.time()
     counts = BatchRunner(store, batch, RunConfig(work_dir=work_dir, workers=2)).run()
+    t1 = time.time()
     thread.join()
     assert counts == {"done": 8}
     assert_exactly_once(store, batch, 8)
+    assert seen["after"] and seen["refused"], seen  # stopped for the progress watched, and really down
+    assert t0 < seen["down"] < seen["up"] < t1, (t0, seen, t1)
+    claimed, finished = {}, {}
+    for rid, event in store.events(batch, count=100000):
+        if event["type"] in ("claimed", "finished"):
+            (claimed if event["type"] == "claimed" else finished).setdefault(event["episode"], _stored_at(rid))
+    before = [e for e, t in finished.items() if t < seen["down"]]
+    after = [e for e, t in finished.items() if t > seen["up"]]
+    assert 2 <= len(before) < 8 and after, (before, after)
+    across = [e for e in after if claimed[e] < seen["down"]]
+    assert across, {e: (claimed[e], finished[e]) for e in after}  # in flight through the outage
 
 
 def test_redis_down_for_good_is_a_clear_error_then_resume_finishes(restartable_redis, work_dir):
