@@ -588,6 +588,7 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
     (`skills/edge_pinch.py`), carry it hanging and put it down flat on another table with the held edge over
     that table's edge. Judged from ground truth afterwards."""
     import dataclasses
+    import warnings
 
     from skills.episode import run_episode, sighting_of
     from skills.navigation import PlanarNavigator
@@ -609,22 +610,26 @@ def test_a_book_lying_flat_is_dragged_out_pinched_by_its_edge_and_put_down(skill
         world, str(tmp_path / "explore"))
     target, receptacle = sighting_of(explored, world, book.id), sighting_of(explored, world, dest.id)
     assert target is not None and receptacle is not None
-    # The random IK starts (one stream for the process: what ran before changes them) and RRT (unseeded,
-    # wall-time budgets) make each run's motions differ a little (in CI after the other tests: a slip), and
-    # the edge pinch is not a sure thing (about 0.6 of the benchmark's books are grasped, and about that share
-    # put down: in CI one try in three fell off the edge where it was put down, one found no straight move over
-    # the top): five tries, one must do all of it (with the pinch broken, by a press that does not hold the
-    # book, none does).
+    # What the code achieves: on the benchmark's books, grasps 90 of 98 and placements 87 of 90 over runs J and K
+    # (README), about 0.89 of episodes doing all of it; this setup did all of it in 5 of 5 tries (8-14 s each,
+    # 2026-12-25). Each episode is seeded from its ids (plugins/seeding.py), so a try replays the one before
+    # nearly alike; RRT's sampling and the planners' wall-clock budgets are not seeded, which on a loaded CI
+    # machine can still tip one try. So one of two tries must do all of it (a failed first try is reported as a
+    # warning): at 0.89 a try the test passes 0.988 of the time, at this setup's rate more often, while a code
+    # that does it half the time fails 1 run in 4 and one that fails it for a reason the seed replays fails
+    # every run. (One of five tries before: a code doing it 1 time in 5 passed 2 runs in 3.)
     failures = []
-    for _ in range(5):
+    for _ in range(2):
         world = skills_loader.load_spec(spec)
         ep = run_episode(world, PlanarNavigator(), PerceptionGrasper(), PerceptionPlacer(), target, receptacle,
                          book.id, dest.id)
         why = _book_episode_failure(ep, world, book.id, dest)
         if why is None:
+            if failures:
+                warnings.warn(f"the book's first try failed, its second did it: {failures[0]}", stacklevel=1)
             return
         failures.append(why)
-    pytest.fail(f"no try carried the book: {failures}")
+    pytest.fail(f"neither of two tries carried the book: {failures}")
 
 
 def _book_episode_failure(ep, world, book_id: str, dest) -> str | None:
