@@ -7,7 +7,6 @@ and which way is better come from `bench/goals.py`.
 
 from __future__ import annotations
 
-import json
 import math
 import numbers
 import os
@@ -17,6 +16,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from bench.goals import Goal, goal_for
+from plugins.files import atomic_write_json
 
 FAILED = "(benchmark failed)"  # the name of the row standing for a benchmark module that raised
 
@@ -93,12 +93,9 @@ def summary(figures: list[Figure]) -> str:
 
 def save(figures: list[Figure], path: Path, extra: dict | None = None) -> None:
     """The figures as JSON at `path`, written atomically (a temporary file, then renamed)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"schema": 2, "when": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": platform.node(),
                "cpus": os.cpu_count(), **(extra or {}), "figures": [f.to_dict() for f in figures]}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, allow_nan=False))
-    tmp.replace(path)
+    atomic_write_json(path, payload, indent=2, allow_nan=False)
 
 
 def main_for(run, doc: str) -> None:

@@ -35,11 +35,12 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
         _fail("--seed must be >= 0")
     if camera_size < 32 or camera_size > 1024:
         _fail("--camera-size must be between 32 and 1024")
+    from plugins.files import atomic_write_bytes
     from plugins.roles.worlds import WorldError
     from worlds.dataset import process_loader
     from worlds.explore import WaypointExplorer, load_cached
     from worlds.floorplan import FloorPlan
-    from worlds.overview import montage, overview_image, write_png_atomic
+    from worlds.overview import montage, overview_image, png_bytes
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -67,8 +68,8 @@ def show(seed: Annotated[int, typer.Option("--seed", help="world seed (the world
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     waypoints = FloorPlan(world.spec).waypoints(explorer.config.waypoints_per_room)
-    write_png_atomic(out / "overview.png", overview_image(world, waypoints=waypoints))
-    write_png_atomic(out / "montage.png", montage(exploration, world_dir))
+    atomic_write_bytes(out / "overview.png", png_bytes(overview_image(world, waypoints=waypoints)))
+    atomic_write_bytes(out / "montage.png", png_bytes(montage(exploration, world_dir)))
     spec = world.spec
     typer.echo(f"{world_id}: {len(spec.rooms)} rooms ({', '.join(r.name for r in spec.rooms)}), "
                f"{len(spec.receptacles)} receptacles, {len(spec.objects)} objects, "
@@ -283,7 +284,8 @@ def check(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset
         _fail(f"--out {out}: folder {out.parent} does not exist")
     import json
 
-    from worlds.check import CheckConfig, CheckError, run_check, write_json_atomic
+    from plugins.files import atomic_write_json
+    from worlds.check import CheckConfig, CheckError, run_check
 
     config = CheckConfig(max_crops_per_split=max_crops, crop_size=crop_size, seed=seed, threads=threads)
     from rich.console import Console
@@ -297,7 +299,7 @@ def check(directory: Annotated[Path, typer.Argument(metavar="DIR", help="dataset
             _fail(str(exc))
     if out is not None:
         try:
-            write_json_atomic(out, result)
+            atomic_write_json(out, result, indent=1)
         except OSError as exc:
             _fail(f"cannot write --out {out}: {exc.strerror}")
     if as_json:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw
 
-from orchestrator.files import atomic_write_bytes
+from plugins.files import atomic_write_bytes
 
 TILE = 160
 LABEL_H = 18

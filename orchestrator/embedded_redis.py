@@ -19,7 +19,7 @@ from pathlib import Path
 import psutil
 import redis
 
-from orchestrator.files import atomic_write_text
+from plugins.files import atomic_write_text
 
 
 class EmbeddedRedis:

@@ -18,8 +18,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from orchestrator.files import atomic_write_text
 from plugins import config_hash
+from plugins.files import atomic_write_text
 from plugins.roles.mapping import SCHEMA, RobotMap
 from plugins.types import ContractError, Exploration
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from orchestrator.cluster import SAFE_RAY_ENV, SECRET_ENV, SIM_RESOURCE, ClusterError, apply_safe_env
+from plugins.files import SECRET_MODE, atomic_write_text
 
 PORTS_PER_NODE = 48  # 6 fixed ports, the rest for worker processes
 PROJECT_ROOT = str(Path(__file__).resolve().parent.parent)
@@ -102,8 +103,7 @@ class LoopbackCluster:
         self.object_store_mb, self.start_timeout_s = object_store_mb, start_timeout_s
         self.root = tempfile.mkdtemp(prefix="fcn", dir="/tmp")
         self.token_file = Path(self.root) / "auth_token"
-        self.token_file.touch(mode=0o600)
-        self.token_file.write_text(secrets.token_hex(32))
+        atomic_write_text(self.token_file, secrets.token_hex(32), mode=SECRET_MODE)
         self.env = {k: v for k, v in os.environ.items() if k not in SECRET_ENV}
         self.env.update(SAFE_RAY_ENV)
         self.env.update(self.client_env())

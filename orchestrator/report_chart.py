@@ -6,7 +6,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from orchestrator.files import atomic_write_bytes
+from plugins.files import atomic_write_bytes
 
 BARS = (("target in top-K", "target_in_topk"), ("receptacle in top-K", "receptacle_in_topk"),
         ("grasp (of attempts)", "grasp_success"), ("place (of attempts)", "place_success"),

@@ -14,9 +14,7 @@ in each file's metadata and checked on read.
 from __future__ import annotations
 
 import hashlib
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -24,6 +22,7 @@ import numpy as np
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import save_file
 
+from plugins.files import atomic_write
 from retrieval.encoders.base import ImageEncoder
 
 
@@ -56,17 +55,9 @@ class FeatureCache:
             return None
 
     def put(self, key: str, version: str, arrays: dict[str, np.ndarray]) -> None:
-        path = self.path(key, version)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".safetensors")
-        os.close(fd)
-        try:
-            save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp,
-                      metadata={"version": version, "key": key})
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(self.path(key, version), lambda tmp: save_file(
+            {k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp),
+            metadata={"version": version, "key": key}))
 
 
 CHUNK = 32  # images keyed and computed together: encoders may memoise per-image work (a segmentation)

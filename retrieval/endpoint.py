@@ -30,7 +30,6 @@ import json
 import logging
 import os
 import re
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -39,6 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 from urllib.parse import urlsplit, urlunsplit
+
+from plugins.files import atomic_write_json
 
 log = logging.getLogger("fetchcarry.endpoint")
 
@@ -198,17 +199,8 @@ class AnswerCache:
         return data["answer"]
 
     def put(self, key: str, answer: str, model: str, prompt_version: str) -> None:
-        path = self.path(key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump({"schema": CACHE_SCHEMA, "kind": CACHE_KIND, "model": model,
-                           "prompt_version": prompt_version, "answer": answer}, f)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write_json(self.path(key), {"schema": CACHE_SCHEMA, "kind": CACHE_KIND, "model": model,
+                                           "prompt_version": prompt_version, "answer": answer})
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,6 @@ red for a negative. Both figures are written atomically (temp file + rename).
 
 from __future__ import annotations
 
-import os
-import tempfile
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,29 +14,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from plugins.files import atomic_write
+
 STATUS_COLOURS = {"positive": (40, 170, 60), "unlabeled": (240, 170, 20), "negative": (210, 40, 40)}
-
-
-def _readable(tmp: str) -> None:
-    """mkstemp makes 0600 files; a figure is for everyone the umask allows."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-
-
-def _save_atomic(image: Image.Image, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
-        image.save(tmp, format="PNG")
-        _readable(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def recall_curves_png(curves: dict[str, Sequence[float]], path: Path | str, title: str = "") -> Path:
@@ -60,16 +38,10 @@ def recall_curves_png(curves: dict[str, Sequence[float]], path: Path | str, titl
     ax.set_title(title)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=Path(path).parent, prefix=".tmp-", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp)
-        _readable(tmp)
-        os.replace(tmp, path)
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
-    return Path(path)
 
 
 def topk_grid_png(rows: Sequence[tuple[str, Sequence[tuple[Path | str, str]]]], path: Path | str,
@@ -100,4 +72,4 @@ def topk_grid_png(rows: Sequence[tuple[str, Sequence[tuple[Path | str, str]]]], 
             with Image.open(image_path) as im:
                 canvas.paste(im.convert("RGB").resize((tile, tile)), (x0 + frame, y + frame))
         y += cell
-    return _save_atomic(canvas, Path(path))
+    return atomic_write(path, lambda tmp: canvas.save(tmp, format="PNG"))

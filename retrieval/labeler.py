@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from plugins.files import atomic_write_json
 from plugins.roles.retrieval import Retriever
 from plugins.roles.verification import Candidate, Verdict
 from plugins.types import MODES, ImageRecord, Mode, Query
@@ -75,10 +74,7 @@ class LabelerResult:
                 "entries": [{"instruction": i, "mode": m, "candidates": self.candidates[(i, m)],
                              "accepted": self.accepted.get((i, m), []), "errors": self.errors.get((i, m), {})}
                             for i, m in self.candidates]}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f)
-        os.replace(tmp, path)
+        atomic_write_json(path, data)
 
     @classmethod
     def load(cls, path: Path | str, top_k: int | None = None) -> LabelerResult:

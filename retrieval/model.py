@@ -40,7 +40,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +49,8 @@ import torch.nn.functional as F
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
+
+from plugins.files import atomic_write, atomic_write_json
 
 CHECKPOINT_SCHEMA = 1
 CHECKPOINT_KIND = "fetchcarry-relaxformer"
@@ -260,8 +261,8 @@ class RelaXFormer(nn.Module):
         meta = {"schema": CHECKPOINT_SCHEMA, "kind": CHECKPOINT_KIND,
                 "config": dataclasses.asdict(self.config), "extra": extra or {}}
         state = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
-        _atomic(directory / "model.safetensors", lambda tmp: save_file(state, tmp))
-        _atomic(directory / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(meta, indent=2)))
+        atomic_write(directory / "model.safetensors", lambda tmp: save_file(state, str(tmp)))
+        atomic_write_json(directory / "config.json", meta, indent=2)
         return directory
 
     @classmethod
@@ -312,18 +313,6 @@ def _need(feats: dict[str, torch.Tensor], key: str) -> torch.Tensor:
         return feats[key]
     except KeyError:
         raise KeyError(f"features lack {key!r} (have {sorted(feats)})") from None
-
-
-def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp's 0600 would make checkpoints private to their writer
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def current_umask() -> int:

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import save_file
+
+from plugins.files import atomic_write
 
 PACK_VERSION = 1
 
@@ -67,16 +67,9 @@ def _read(path: Path, stamp: str) -> dict[str, np.ndarray] | None:
 
 
 def _write(path: Path, arrays: dict[str, np.ndarray], metadata: dict[str, str]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".safetensors")
-    os.close(fd)
-    try:
-        save_file({k: np.ascontiguousarray(v.astype(np.float16) if v.dtype == np.float32 else v)
-                   for k, v in arrays.items()}, tmp, metadata=metadata)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda tmp: save_file(
+        {k: np.ascontiguousarray(v.astype(np.float16) if v.dtype == np.float32 else v) for k, v in arrays.items()},
+        str(tmp), metadata=metadata))
 
 
 def world_features(featurizer, world) -> dict[str, np.ndarray]:

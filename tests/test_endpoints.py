@@ -55,7 +55,7 @@ def test_client_answers_sends_the_key_only_as_a_header_and_caches(fake, tmp_path
     _no_key_anywhere(caplog, repr(cfg), str(cfg), repr(client), cfg.api_key, repr(cfg.api_key))
     files = list((tmp_path / "answers").rglob("*.json"))
     assert len(files) == 3 and all(KEY not in f.read_text() for f in files)
-    assert not list((tmp_path / "answers").rglob(".tmp-*"))  # written via temp + rename
+    assert not list((tmp_path / "answers").rglob(".*"))  # written via temp + rename, none left
     # a rerun (a new process would build a new client) sends nothing
     again = ChatClient(cfg, "p1", "test").complete_many(reqs, json_object)
     assert [o.value for o in again] == [o.value for o in out] and all(o.cached for o in again)

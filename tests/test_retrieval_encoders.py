@@ -137,7 +137,7 @@ def test_cache_hits_and_invalidation(tmp_path):
     assert enc2.calls == 3
     # no temp files left behind, one file per (image, version)
     files = list((tmp_path / "cache").rglob("*"))
-    assert not [f for f in files if f.name.startswith(".tmp-")]
+    assert not [f for f in files if f.name.startswith(".")]
     assert len([f for f in files if f.suffix == ".safetensors"]) == 3 + 1 + 3
 
 

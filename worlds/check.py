@@ -22,11 +22,8 @@ The reader is `retrieval.data` (the layout's one reader); `CheckError` is what a
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import re
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -500,19 +497,6 @@ def _finite(x: Any) -> Any:
     if isinstance(x, list | tuple):
         return [_finite(v) for v in x]
     return x
-
-
-def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Temp file in the same folder, then rename; the temp file is removed if anything fails."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # Slots of referring expressions a check can rule on; the noun (category / kind) is always said.

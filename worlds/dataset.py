@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from plugins.files import atomic_write_json
+
 SCHEMA = 1
 KIND = "fetchcarry-dataset"
 COMPLETE = ".complete"
@@ -38,6 +40,7 @@ SPLIT_FRACTIONS = {"train": 0.7, "val": 0.15, "test": 0.15}
 CAMERA_SIZE = 320  # = worlds.env.CAMERA_SIZE (not imported: that module starts the simulator)
 TRAIN_EXPLORE = {"headings": 6}  # default BuildConfig.train_explore (see there)
 WORD = re.compile(r"[a-z]+")
+JSON_FORMAT = {"indent": 1, "sort_keys": True}  # how the dataset's JSON files are laid out (as exploration.json)
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
     `config` is a `BuildConfig.to_dict()`, optionally with `split` (the world's split: train worlds take
     `train_explore`). Skips the work (and returns the stored summary) when the world is already complete
     with the same config and exploration."""
-    from worlds.explore import WaypointExplorer, load_cached, write_json_atomic
+    from worlds.explore import WaypointExplorer, load_cached
     from worlds.generator import GeneratorParams, generate
 
     cfg = BuildConfig.from_dict(config or {})
@@ -160,7 +163,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
         t_explore = time.perf_counter() - t0
         exploration = load_cached(tmp) or exploration
         instructions, fields = instruct(spec, exploration, seed, cfg)
-        write_json_atomic(tmp / "instructions.json", instructions)
+        atomic_write_json(tmp / "instructions.json", instructions, **JSON_FORMAT)
         summary = {
             "world_id": world_id, "seed": seed, "images": len(exploration.images), **fields,
             "disk_bytes": sum(p.stat().st_size for p in tmp.rglob("*") if p.is_file()),
@@ -168,7 +171,7 @@ def build_world(seed: int, world_id: str, out_dir: str | Path, config: dict[str,
                         "total": round(time.perf_counter() - start, 3)},
             "config": cfg.to_dict(), "explore": explore,
         }
-        write_json_atomic(tmp / COMPLETE, summary)
+        atomic_write_json(tmp / COMPLETE, summary, **JSON_FORMAT)
         if final.exists():  # an incomplete leftover of an interrupted build
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -200,7 +203,7 @@ def reinstruct_world(world_dir: Path, cfg: BuildConfig) -> dict:
 
     instructions.json is replaced first and the .complete summary (which names the config) last, so a
     killed run redoes this world and a finished one is skipped."""
-    from worlds.explore import load_cached, write_json_atomic
+    from worlds.explore import load_cached
     from worlds.spec import WorldSpec
 
     done = json.loads((world_dir / COMPLETE).read_text())
@@ -211,9 +214,9 @@ def reinstruct_world(world_dir: Path, cfg: BuildConfig) -> dict:
     if exploration is None:
         raise DatasetError(f"{world_dir}: no readable exploration.json")
     instructions, fields = instruct(spec, exploration, int(done["seed"]), cfg)
-    write_json_atomic(world_dir / "instructions.json", instructions)
+    atomic_write_json(world_dir / "instructions.json", instructions, **JSON_FORMAT)
     summary = {**done, **fields, "config": cfg.to_dict()}
-    write_json_atomic(world_dir / COMPLETE, summary)
+    atomic_write_json(world_dir / COMPLETE, summary, **JSON_FORMAT)
     return summary
 
 
@@ -225,8 +228,6 @@ def reinstruct_dataset(out_dir: str | Path, slots, progress: Callable[[dict], No
     restriction can only be right after the build; re-rendering 700 homes for it would take an hour, while
     instructions take a fraction of a second per world. Images, depth, explorations and feature caches
     (keyed by image files) stay valid; the splits stay the same."""
-    from worlds.explore import write_json_atomic
-
     out = Path(out_dir)
     try:
         manifest = load_manifest(out)
@@ -245,7 +246,7 @@ def reinstruct_dataset(out_dir: str | Path, slots, progress: Callable[[dict], No
         if progress:
             progress(summaries[wid])
     manifest = make_manifest(config, ids, summaries)
-    write_json_atomic(out / "manifest.json", manifest)
+    atomic_write_json(out / "manifest.json", manifest, **JSON_FORMAT)
     return manifest
 
 
@@ -321,9 +322,7 @@ def build_dataset(n: int, out_dir: str | Path, config: BuildConfig, runner: Runn
         if progress:
             progress(summary)
     manifest = make_manifest(config, ids, summaries)
-    from worlds.explore import write_json_atomic
-
-    write_json_atomic(manifest_path, manifest)
+    atomic_write_json(manifest_path, manifest, **JSON_FORMAT)
     return manifest
 
 

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from plugins.files import atomic_write_json
 from plugins.roles.explore import ExplorationError
 from plugins.types import Exploration, ImageRecord, Pose2D
 from worlds.floorplan import FloorPlan
@@ -347,7 +348,7 @@ def publish(world, cache: Path, key: str, config: dict[str, Any], shoot) -> Expl
     record = {**exploration.to_dict(), "schema": SCHEMA, "key": key, "seg_ids": world.seg_ids,
               "config": config, "camera": camera_record(world.head_camera()),
               "depth": {"format": "png16", "unit": "mm"}, **more}
-    write_json_atomic(cache / "exploration.json", record)
+    atomic_write_json(cache / "exploration.json", record, indent=1, sort_keys=True)
     return absolute(exploration, cache)
 
 
@@ -422,12 +423,3 @@ def hash_unit(text: str) -> float:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to a temp file in the same folder, then rename: readers never see half a file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-    os.replace(tmp, path)

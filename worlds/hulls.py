@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plugins.files import atomic_write_text
 from worlds import catalog
 
 SECTORS = 16
@@ -86,9 +87,4 @@ def pieces_file(asset: catalog.MeshAsset) -> Path:
         lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in hull.vertices]
         lines += [f"f {a + 1 + offset} {b + 1 + offset} {c + 1 + offset}" for a, b, c in hull.faces]
         offset += len(hull.vertices)
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".obj.tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, "\n".join(lines) + "\n")

@@ -74,13 +74,11 @@ def montage(exploration: Exploration, world_dir: Path, columns: int = 8, tile: i
     return sheet[..., ::-1]
 
 
-def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
-    import os
-    import tempfile
-
+def png_bytes(rgb: np.ndarray) -> bytes:
+    """An RGB image [H, W, 3] as PNG bytes (for `plugins.files.atomic_write_bytes`)."""
     import cv2
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    cv2.imwrite(tmp, np.ascontiguousarray(rgb[..., ::-1]))
-    os.replace(tmp, path)
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise ValueError(f"cannot encode an image of shape {rgb.shape} as PNG")
+    return png.tobytes()

@@ -5,11 +5,11 @@ the place without a camera rig per room.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from plugins.files import atomic_write
 
 FPS = 15
 
@@ -45,15 +45,9 @@ class Recorder:
             self.view.remove()
         import imageio.v2 as imageio
 
-        self.out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".rec-", suffix=".mp4", dir=self.out.parent)
-        os.close(fd)
-        try:
+        def write(tmp: Path) -> None:
             with imageio.get_writer(tmp, fps=FPS, codec="libx264", macro_block_size=16) as writer:
                 for frame in self.frames:
                     writer.append_data(frame)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, self.out)
-        finally:
-            Path(tmp).unlink(missing_ok=True)
-        return self.out
+
+        return atomic_write(self.out, write, suffix=".mp4")

@@ -369,8 +369,10 @@ def cache_dir() -> Path:
 def environment_map():
     """The RenderCubemap of `environment_faces`, written once as six PNGs under `cache_dir()/textures`
     (file names carry a digest of the content; written atomically, so concurrent processes are safe)."""
-    import cv2
     import sapien
+
+    from plugins.files import atomic_write_bytes
+    from worlds.overview import png_bytes
 
     faces = environment_faces()
     digest = hashlib.sha256(b"".join(f.tobytes() for f in faces)).hexdigest()[:12]
@@ -380,9 +382,7 @@ def environment_map():
     for name, face in zip(("px", "nx", "py", "ny", "pz", "nz"), faces, strict=True):
         path = folder / f"env-{digest}-{name}.png"
         if not path.is_file():
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.png")
-            cv2.imwrite(str(tmp), cv2.cvtColor(face, cv2.COLOR_RGB2BGR))
-            os.replace(tmp, path)
+            atomic_write_bytes(path, png_bytes(face))
         paths.append(str(path))
     return sapien.render.RenderCubemap(*paths)
 
