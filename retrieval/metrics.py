@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 
 
 def recall_at_k(ranked: Sequence[str], relevant: Collection[str], k: int) -> float:
-    """Share of `relevant` found in `ranked[:k]`. Undefined (ValueError) without relevant images."""
+    """Share of `relevant` found in `ranked[:k]`; a relevant image missing from `ranked` counts as not found.
+
+    The project's one Recall@K (worlds.oracles scores its oracles with it too). An instruction without any
+    ground-truth image has no recall: this raises ValueError rather than return 0 (which would pull a mean
+    down) or NaN (which would poison it silently). Aggregators leave such instructions out before calling:
+    `evaluate` drops them and lists an environment left with none in `Report.skipped`;
+    `worlds.oracles.world_oracle_recalls` drops them from its per-world mean."""
     if k < 1:
         raise ValueError(f"k must be ≥ 1, got {k}")
     relevant = set(relevant)

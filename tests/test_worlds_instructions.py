@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from plugins.types import Exploration, ImageRecord, Pose2D
+from retrieval.metrics import recall_at_k
 from worlds.catalog import COLOURS
 from worlds.generator import generate
 from worlds.instructions import (
@@ -26,7 +27,7 @@ from worlds.instructions import (
     refer,
     text_stats,
 )
-from worlds.oracles import rank_by_score, recall_at_k
+from worlds.oracles import rank_by_score, world_oracle_recalls
 
 
 def _everything_visible(spec) -> Exploration:
@@ -212,6 +213,23 @@ def test_recall_and_seeded_tie_break():
     assert a == rank_by_score(ids, scores, 5, "x") and a != rank_by_score(ids, scores, 6, "x")
     assert set(a[:20]) == set(ids[:20])
     assert recall_at_k(a, ids[:20], 10) == 0.5
+
+
+def test_oracle_recall_leaves_out_instructions_without_ground_truth():
+    """The oracles use retrieval.metrics.recall_at_k (which raises without ground truth): an instruction
+    with no true image in a mode is left out of that mode's mean, and a world with none gives NaN."""
+    spec = generate(1)
+    ex = _everything_visible(spec)
+    ids = [im.image_id for im in ex.images]
+    obj = spec.objects[0]
+    ins = {"id": "a", "target_id": obj.id, "receptacle_id": spec.receptacles[0].id,
+           "target_images": ids[:3], "receptacle_images": ids[:2]}
+    alone = world_oracle_recalls(spec, ex, [ins], seed=0)
+    none = {**ins, "id": "b", "target_images": [], "receptacle_images": []}
+    assert world_oracle_recalls(spec, ex, [ins, none], seed=0) == alone
+    assert all(np.isnan(v) for v in world_oracle_recalls(spec, ex, [none], seed=0).values())
+    with pytest.raises(ValueError, match="undefined"):
+        recall_at_k(ids, [], 10)
 
 
 def test_colour_words_stay_true_to_the_rendered_colours():

@@ -1,4 +1,4 @@
-"""Recall@K as the seed code defines it, and two oracles that ignore part of the referring expression.
+"""Two oracles that ignore part of the referring expression.
 
 Why: the benchmark must be hard enough that recall means something. If an oracle that ignores the object
 (target mode: it ranks images only by whether they show the receptacle the target stands on) or one that
@@ -6,20 +6,22 @@ ignores colour, material and relations (receptacle mode: it ranks only by whethe
 of the same kind) reaches a high R@10, then R@10 is nearly free. `dataset build` reports both on the test
 split; the generator and explorer defaults are tuned so both stay <= 0.5.
 
-Recall@K: per instruction, the share of its ground-truth images (the full visible set) ranked within the top
-K of its world's gallery; averaged over the instructions of a world, then over worlds (macro; worlds with no
-instruction are left out). Oracle scores are 0/1, so ties are broken by a fixed random order: a permutation
-of the gallery drawn from `numpy.random.default_rng(tie_seed(seed, instruction_id))`.
+Recall@K is `retrieval.metrics.recall_at_k` (the project's one): per instruction, the share of its
+ground-truth images (the full visible set) ranked within the top K of its world's gallery. Instructions
+without ground-truth images are left out (that function raises on them); the rest are averaged over a world,
+then over worlds (macro; worlds with no such instruction are left out). Oracle scores are 0/1, so ties are
+broken by a fixed random order: a permutation of the gallery drawn from
+`numpy.random.default_rng(tie_seed(seed, instruction_id))`.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable
 
 import numpy as np
 
 from plugins.types import Exploration
+from retrieval.metrics import recall_at_k
 from worlds.instructions import RECEPTACLE_MIN_PIXELS
 from worlds.spec import WorldSpec
 
@@ -34,13 +36,6 @@ def rank_by_score(image_ids: list[str], scores: list[float], seed: int, instruct
     tiebreak = rng.permutation(len(image_ids))
     order = sorted(range(len(image_ids)), key=lambda i: (-scores[i], tiebreak[i]))
     return [image_ids[i] for i in order]
-
-
-def recall_at_k(ranked: list[str], truth: Iterable[str], k: int) -> float:
-    truth = set(truth)
-    if not truth:
-        return float("nan")
-    return len(truth & set(ranked[:k])) / len(truth)
 
 
 def receptacle_of_target_oracle(spec: WorldSpec, exploration: Exploration, instruction: dict) -> list[float]:
@@ -67,16 +62,18 @@ ORACLES = {
 
 def world_oracle_recalls(spec: WorldSpec, exploration: Exploration, instructions: list[dict], seed: int,
                          k: int = 10) -> dict[str, float]:
-    """Mean R@k of each oracle over one world's instructions (NaN when it has none)."""
+    """Mean R@k of each oracle over one world's instructions that have ground-truth images in its mode (NaN
+    when there are none)."""
     ids = [im.image_id for im in exploration.images]
     out = {}
     for name, (mode, scorer) in ORACLES.items():
         values = []
         for ins in instructions:
+            truth = set(ins[f"{mode}_images"])
+            if not truth:
+                continue  # recall is undefined without ground truth (retrieval.metrics.recall_at_k)
             ranked = rank_by_score(ids, scorer(spec, exploration, ins), seed, f"{name}:{ins['id']}")
-            r = recall_at_k(ranked, ins[f"{mode}_images"], k)
-            if not np.isnan(r):
-                values.append(r)
+            values.append(recall_at_k(ranked, truth, k))
         out[name] = float(np.mean(values)) if values else float("nan")
     return out
 
