@@ -1,4 +1,4 @@
-"""The after-the-fact scoring (`skills.scoring`) against a robot that is wrong about itself: each verdict is
+"""The after-the-fact scoring (`worlds.scoring`) against a robot that is wrong about itself: each verdict is
 set up directly in a world by setting actor poses, the skill's own report says "done", and the score must
 follow the simulator instead. Each case has its true positive beside it, so a scoring that trusts the report
 (or that fails everything) goes red either way.
@@ -74,7 +74,7 @@ def test_an_object_still_held_above_or_on_the_receptacle_is_not_placed(fresh_wor
     placer's own look afterwards did not confirm it."""
     from skills.approach import lowest_point
     from skills.robot import robot_for
-    from skills.scoring import score_place
+    from worlds.scoring import score_place
 
     world = fresh_world(WORLD)
     rec = world.spec.receptacle(RECEPTACLE)
@@ -108,7 +108,7 @@ def test_an_object_still_held_above_or_on_the_receptacle_is_not_placed(fresh_wor
 def test_the_target_resting_on_another_receptacle_is_the_wrong_receptacle(fresh_world):
     """(b) The target lies still on OTHER's top; the placer believes it put it on RECEPTACLE: "wrong
     receptacle". For an episode whose receptacle is OTHER the same pose is the success."""
-    from skills.scoring import place_failure, score_place
+    from worlds.scoring import place_failure, score_place
 
     world = fresh_world(WORLD)
     _rest_on(world, TARGET, OTHER)
@@ -124,7 +124,7 @@ def test_a_look_alike_taken_instead_of_the_target_is_the_wrong_object(fresh_worl
     """(c) The other large blue mug is lifted off its table, the grasper believes it holds the target: "wrong
     object"; carried to the receptacle and put down there, the placement is "wrong object" too. The target
     lifted is the success, and only the target counts as taken."""
-    from skills.scoring import score_grasp, score_place
+    from worlds.scoring import score_grasp, score_place
 
     world = fresh_world(WORLD)
     target, other = world.spec.object(TARGET), world.spec.object(LOOK_ALIKE)
@@ -152,7 +152,7 @@ def test_fingers_closed_on_nothing_is_no_grasp(fresh_world):
     grasper says it holds something, the score says the target is not held. The target nudged along its top
     (moved, not taken) is no grasp either; the target lifted is."""
     from skills.robot import GRIPPER_CLOSED, robot_for
-    from skills.scoring import score_grasp
+    from worlds.scoring import score_grasp
 
     world = fresh_world(WORLD)
     robot = robot_for(world)
