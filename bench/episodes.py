@@ -48,7 +48,7 @@ def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
 def _measure(store, registry, dataset, n, workers, pipeline, work, split="train"):
     from orchestrator.batch import create_batch, read_dataset_episodes
     from orchestrator.runner import BatchRunner, RunConfig
-    from skills.gripper import MAX_OPENING
+    from worlds.fetch import MAX_OPENING
 
     specs = episode_specs(dataset, read_dataset_episodes(dataset, split, n, MAX_OPENING), pipeline)
     batch = create_batch(store, registry, specs, {"bench": BENCH})

@@ -52,8 +52,8 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
     from orchestrator.maps import load_or_build
     from plugins import Registry
     from skills.episode import sighting_of
-    from skills.gripper import MAX_OPENING
     from worlds.explore import WaypointExplorer
+    from worlds.fetch import MAX_OPENING
 
     make_map = Registry(extra_modules=("skills.plugin",), entry_points=False).create("mapper", mapper)
     out, maps = [], {}

@@ -32,7 +32,7 @@ PER_WORLD = 5
 
 def _episodes(dataset: Path) -> dict:
     from orchestrator.batch import read_dataset_episodes
-    from skills.gripper import MAX_OPENING
+    from worlds.fetch import MAX_OPENING
 
     episodes, skipped, per_world = [], 0, Counter()
     for split in ("train", "val", "test"):

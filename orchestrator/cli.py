@@ -37,7 +37,7 @@ from orchestrator.runner import DEFAULT_TIMEOUTS, RunConfig
 from orchestrator.session import RunDirError, open_store, run_dir
 from orchestrator.store import Store, StoreError
 from plugins import PluginError, Registry
-from skills.gripper import FLAT_MAX, MAX_OPENING
+from worlds.fetch import FLAT_MAX, MAX_OPENING
 
 app = typer.Typer(help="Open-vocabulary fetch-and-carry: batch runs, reports, plugins.", no_args_is_help=True,
                   pretty_exceptions_enable=False)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from plugins.roles.segmentation import SegmentationError
+from plugins.rotations import quat_to_matrix
 from plugins.types import ImageRecord
 from retrieval.data import DatasetError, load_seg
 
@@ -95,15 +96,6 @@ class OracleMasks:
         return relabel_spatial(seg, self.min_pixels)
 
 
-def _quat_wxyz_to_matrix(q) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    n = np.sqrt(w * w + x * x + y * y + z * z) or 1.0
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def _shift(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
     """a[y + dy, x + dx] at (y, x); `fill` outside."""
     out = np.full_like(a, fill)
@@ -154,7 +146,7 @@ class RGBDSegmenter:
         pose = tuple(record.camera_pose or ())
         if len(pose) != 7:
             return cam, None
-        rot = _quat_wxyz_to_matrix(pose[3:])
+        rot = quat_to_matrix(pose[3:])
         centre = np.asarray(pose[:3], float)
         return cam @ rot.T + centre, centre
 

@@ -25,14 +25,19 @@ import numpy as np
 import sapien
 
 from plugins.roles.mapping import FloorGrid
+from plugins.rotations import matrix_to_quat, wrap_angle
 from plugins.types import Pose2D
-from skills.gripper import FULLY_OPEN, MAX_OPENING, TIP_CLEAR
+from worlds.fetch import (
+    FINGER_TIP,
+    FULLY_OPEN,
+    MAX_OPENING,
+    PALM,
+    SHOULDER_FORWARD,
+    STANDOFF,
+    STANDOFF_RADIUS,
+    TIP_CLEAR,
+)
 
-STANDOFF = 0.36  # metres from the furniture edge to the base centre (base radius about 0.3)
-STANDOFF_RADIUS = 0.31  # clearance the base needs at the stand-off
-SHOULDER_FORWARD = 0.03  # shoulder_pan_link ahead of the base centre
-FINGER_TIP = 0.031  # finger tips below gripper_link origin for a top-down grasp
-PALM = 0.030  # palm above gripper_link origin
 ELONGATED = 1.5  # a footprint this many times longer than wide is grasped across its short side first
 TILTS = (0.45, 0.9)  # radians from the vertical, tried after the straight top-down grasps
 # radians the fingers lean forward when they close along the reach (`top_down`'s roll), after the straight
@@ -106,12 +111,6 @@ def standoff_plan(robot_map) -> FloorGrid:
     return robot_map.floor_plan(STANDOFF_RADIUS)
 
 
-def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
-    from transforms3d.quaternions import mat2quat
-
-    return mat2quat(m)
-
-
 def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0, roll: float = 0.0) -> sapien.Pose:
     """gripper_link pose pointing down at (x, y, z), fingers closing along `closing_yaw`; `tilt` leans the
     fingers away from the vertical, towards the horizontal direction at closing_yaw - pi/2 (for a natural
@@ -126,7 +125,7 @@ def top_down(x: float, y: float, z: float, closing_yaw: float, tilt: float = 0.0
     if roll:
         gx, gy = down * math.cos(roll) + along * math.sin(roll), along * math.cos(roll) + up * math.sin(roll)
     gz = np.cross(gx, gy)
-    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, gz], axis=1)))
+    return sapien.Pose([x, y, z], matrix_to_quat(np.stack([gx, gy, gz], axis=1)))
 
 
 def local_extents(actor) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +194,7 @@ def level(x: float, y: float, z: float, approach_yaw: float, up: bool = True) ->
     gx = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
     gz = np.array([0.0, 0.0, 1.0 if up else -1.0])
     gy = np.cross(gz, gx)
-    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, gz], axis=1)))
+    return sapien.Pose([x, y, z], matrix_to_quat(np.stack([gx, gy, gz], axis=1)))
 
 
 def side_candidates(x: float, y: float, top: float, bottom: float, yaw: float, extents: tuple[float, float],
@@ -213,7 +212,7 @@ def side_candidates(x: float, y: float, top: float, bottom: float, yaw: float, e
     out = []
     for k in range(4):
         a = yaw + k * math.pi / 2
-        off = abs(math.remainder(a - reach, 2 * math.pi))
+        off = abs(wrap_angle(a - reach))
         depth, width = extents[k % 2], extents[(k + 1) % 2]
         if off > SIDE_ANGLE or width > max_width:
             continue
@@ -274,7 +273,7 @@ def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[
         for flip in (0.0, math.pi):
             cy = base_yaw + flip
             # natural: closing axis across the reach direction, fingers' y to the robot's left
-            badness = abs(math.atan2(math.sin(cy - reach_yaw - math.pi / 2), math.cos(cy - reach_yaw - math.pi / 2)))
+            badness = abs(wrap_angle(cy - reach_yaw - math.pi / 2))
             out.append((lengthwise + badness, GraspCandidate(top_down(x, y, z, cy), width, cy)))
             if badness < math.pi / 4:  # leaning grasps reach further; only where the wrist is natural
                 for k, tilt in enumerate(TILTS):

@@ -16,10 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from plugins.roles.skills import Sighting
+from plugins.rotations import wrap_angle
 from plugins.types import ImageRecord, Pose2D
 from retrieval.data import DatasetError, load_depth, load_rgb
 from retrieval.segmenters import sibling
 from skills import perception
+from worlds.fetch import HEAD_TILT_LIMITS
 
 SEGMENTER = {"name": "rgbd"}  # RGB-D only (retrieval/segmenters.py)
 
@@ -179,9 +181,9 @@ def head_angles(robot, point) -> tuple[float, float]:
     cam_p = robot.world.head_camera().camera.get_global_pose().sp.p
     base = robot.base_pose()
     dx, dy = float(point[0] - pan_p[0]), float(point[1] - pan_p[1])
-    pan = math.remainder(math.atan2(dy, dx) - base.yaw, 2 * math.pi)
+    pan = wrap_angle(math.atan2(dy, dx) - base.yaw)
     tilt = math.atan2(float(cam_p[2] - point[2]), math.hypot(dx, dy))
-    return float(np.clip(pan, -1.5, 1.5)), float(np.clip(tilt, -0.76, 1.45))
+    return float(np.clip(pan, -1.5, 1.5)), float(np.clip(tilt, *HEAD_TILT_LIMITS))
 
 
 def look_at(robot, point) -> View:

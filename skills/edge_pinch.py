@@ -23,7 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from skills.approach import FINGER_TIP, GraspCandidate, _quat_from_matrix, top_down
+from plugins.rotations import matrix_to_quat, wrap_angle
+from skills.approach import GraspCandidate, top_down
+from worlds.fetch import FINGER_TIP
 
 PRESS = 0.01  # metres the closed finger tips are aimed below the object's top while they drag it
 OVERHANG = 0.06  # metres of the object slid out past the edge, at most
@@ -168,7 +170,7 @@ def level_pinch(x: float, y: float, z: float, approach_yaw: float, up: bool = Tr
     gripper y up; False: the hand turned half a turn)."""
     gx = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
     gy = np.array([0.0, 0.0, 1.0 if up else -1.0])
-    return sapien.Pose([x, y, z], _quat_from_matrix(np.stack([gx, gy, np.cross(gx, gy)], axis=1)))
+    return sapien.Pose([x, y, z], matrix_to_quat(np.stack([gx, gy, np.cross(gx, gy)], axis=1)))
 
 
 def pinch_candidates(cloud: np.ndarray, top: float, bottom: float, direction: np.ndarray,
@@ -261,7 +263,7 @@ def hang_yaws(tcp: sapien.Pose, base_yaw: float) -> list[float]:
     pitched = gx if gy[2] > 0.0 else -gx  # gripper y after the hand's x turns to point down
     first = math.atan2(pitched[1], pitched[0])
     turns = sorted((first + k * math.pi / 2 for k in range(4)),
-                   key=lambda a: abs(math.remainder(a - first, 2 * math.pi)) + 0.1 * abs(math.sin(a - base_yaw)))
+                   key=lambda a: abs(wrap_angle(a - first)) + 0.1 * abs(math.sin(a - base_yaw)))
     return turns
 
 

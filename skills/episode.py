@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 from plugins.roles.skills import Sighting
+from plugins.rotations import wrap_angle
 from plugins.types import Pose2D, SkillResult
 from worlds.floorplan import FloorPlan
 
@@ -29,8 +30,8 @@ def image_pose_for(spec, entity_xy: tuple[float, float], room: str) -> Pose2D:
     phase = (hash_unit(wp.id) * 2 * math.pi) / config.headings  # the explorer's own heading formula
     want = math.atan2(entity_xy[1] - wp.y, entity_xy[0] - wp.x)
     yaws = [phase + h * 2 * math.pi / config.headings for h in range(config.headings)]
-    yaw = min(yaws, key=lambda a: abs(math.remainder(a - want, 2 * math.pi)))
-    return Pose2D(wp.x, wp.y, math.remainder(yaw, 2 * math.pi))
+    yaw = min(yaws, key=lambda a: abs(wrap_angle(a - want)))
+    return Pose2D(wp.x, wp.y, wrap_angle(yaw))
 
 
 def sighting_of(exploration, world, entity_id: str, min_pixels: int = 30) -> Sighting | None:

@@ -23,12 +23,11 @@ import sapien
 
 from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
+from plugins.rotations import wrap_angle, yaw_quat
 from plugins.types import Pose2D, SkillResult
 from skills.approach import (
-    FINGER_TIP,
     LEAD,
     OUT_OF_REACH,
-    STANDOFF,
     grasp_candidates,
     local_extents,
     lowest_point,
@@ -36,11 +35,11 @@ from skills.approach import (
     standoff_plan,
     top_down,
 )
-from skills.gripper import MAX_OPENING
 from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight, drive, floor_plan
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, GRIPPER_CLOSED, GRIPPER_OPEN, Robot, carry_arm_near, robot_for, unfold_path
+from worlds.fetch import FINGER_TIP, MAX_OPENING, STANDOFF
 
 LIFT = 0.12  # metres the object is lifted straight up after closing
 PRE_GRASP = 0.10  # metres above the grasp pose the gripper comes down from
@@ -160,11 +159,10 @@ def unfold_clear(world, robot: Robot, planner: ArmPlanner, detail: dict,
                 continue
             for turn in UNFOLD_TURNS:
                 yaw = b.yaw + turn
-                touched = planner.path_touches(path, sapien.Pose([x, y, z], [math.cos(yaw / 2), 0.0, 0.0,
-                                                                              math.sin(yaw / 2)]))
+                touched = planner.path_touches(path, sapien.Pose([x, y, z], yaw_quat(yaw)))
                 if not touched:
                     if r or turn:
-                        res = _navigator(robot, drive_params)(world, Pose2D(x, y, math.remainder(yaw, 2 * math.pi)))
+                        res = _navigator(robot, drive_params)(world, Pose2D(x, y, wrap_angle(yaw)))
                         detail["unfold_from"] = {"moved_m": r, "turned_rad": turn, "ok": res.success}
                     robot.unfold()
                     return
@@ -243,7 +241,7 @@ def hand_hold(tcp: sapien.Pose, centre) -> dict:
     c = np.asarray(centre.p, dtype=np.float64)
     ox = centre.to_transformation_matrix()[:3, 0]
     return {"tilt": tilt, "roll": math.asin(max(-1.0, min(1.0, float(gy[2])))),
-            "yaw_in_hand": math.remainder(math.atan2(ox[1], ox[0]) - cy, 2 * math.pi),
+            "yaw_in_hand": wrap_angle(math.atan2(ox[1], ox[0]) - cy),
             "ahead": float(np.dot(c[:2] - tcp.p[:2], lean)) if abs(tilt) > 0.1 else 0.0,
             "in_hand": [float(v) for v in rel.p], "in_hand_q": [float(v) for v in rel.q]}
 

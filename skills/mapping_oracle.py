@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from plugins.roles.mapping import FREE, OCCUPIED, Box, FloorGrid, Occupancy, RobotMap, Surface
+from plugins.rotations import yaw_quat
 from plugins.types import ContractError, Exploration
 from worlds.floorplan import FloorPlan
 
@@ -39,7 +40,7 @@ def spec_boxes(spec) -> list[Box]:
         kind = catalog.RECEPTACLE_KINDS[rec.kind]
         w, d, h = rec.dims
         c, s = math.cos(rec.yaw), math.sin(rec.yaw)
-        q = (math.cos(rec.yaw / 2), 0.0, 0.0, math.sin(rec.yaw / 2))
+        q = yaw_quat(rec.yaw)
         for k, part in enumerate(kind.parts):
             lx, ly, lz = part.centre[0] * w, part.centre[1] * d, part.centre[2] * h
             centre = (rec.position[0] + c * lx - s * ly, rec.position[1] + s * lx + c * ly, lz)

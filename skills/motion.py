@@ -19,9 +19,11 @@ import numpy as np
 import sapien
 
 from plugins.roles.mapping import map_of
+from plugins.rotations import wrap_angle
 from skills.approach import local_extents
 from skills.planning_urdf import prepared_urdf
-from skills.robot import ARM_JOINTS, TORSO_UP, Robot, unwrap_like
+from skills.robot import TORSO_UP, Robot, unwrap_like
+from worlds.fetch import ARM_JOINTS
 
 _SCENE_NAMES: dict[int, list[str]] = {}  # obstacles currently in each shared planner
 PLAN_SPEED = 1.5  # joint velocity limit (rad/s) for time parametrisation
@@ -272,7 +274,7 @@ class ArmPlanner:
             full[k] = q[self.robot.index[n]]
         for k, n in enumerate(self.full_names):
             if n in ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint"):
-                full[k] = (full[k] + math.pi) % (2 * math.pi) - math.pi
+                full[k] = wrap_angle(full[k])
         return full
 
     def _timed(self, fn, *args, **kwargs):

@@ -22,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from plugins.roles.mapping import CELL, FloorGrid, map_of
+from plugins.rotations import wrap_angle
 from plugins.types import Pose2D, SkillResult
 from skills.robot import Robot, robot_for
 from worlds.floorplan import BASE_RADIUS
@@ -57,10 +58,6 @@ HANGING_TURN = 0.5
 HANGING_TURN_ACCEL = 1.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0): half a metre out, 0.5 m/s^2
 STUCK_STEPS = 25  # control steps a turn may make no progress before it goes the other way round
 TIGHT_RADIUS = 0.30  # metres the grid is grown by where the default one has no path (Fetch's base: 0.28)
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class GridPlanner:
@@ -208,7 +205,7 @@ class BaseDriver:
     def turn_to(self, yaw: float, budget: int) -> int:
         # The yaw joint is continuous (unbounded): fix the absolute target once, so a half turn does not
         # dither between +pi and -pi.
-        target = self.robot.base_pose().yaw + wrap(yaw - self.robot.base_pose().yaw)
+        target = self.robot.base_pose().yaw + wrap_angle(yaw - self.robot.base_pose().yaw)
         used, other_way = 0, False
         best, best_at = math.inf, 0
         while used < budget:
@@ -233,9 +230,9 @@ class BaseDriver:
         used = 0
         pose = self.robot.base_pose()
         heading = math.atan2(y - pose.y, x - pose.x)
-        reverse = allow_reverse and abs(wrap(heading - pose.yaw)) > math.pi / 2
+        reverse = allow_reverse and abs(wrap_angle(heading - pose.yaw)) > math.pi / 2
         if math.hypot(x - pose.x, y - pose.y) > self.p.pos_tol:
-            used += self.turn_to(wrap(heading + (math.pi if reverse else 0.0)), budget)
+            used += self.turn_to(wrap_angle(heading + (math.pi if reverse else 0.0)), budget)
         tol = self.p.pos_tol if final else self.p.waypoint_tol
         while used < budget:
             pose = self.robot.base_pose()
@@ -245,7 +242,7 @@ class BaseDriver:
                 break
             heading = math.atan2(dy, dx)
             sign = -1.0 if reverse else 1.0
-            err = wrap(heading + (math.pi if reverse else 0.0) - pose.yaw)
+            err = wrap_angle(heading + (math.pi if reverse else 0.0) - pose.yaw)
             along = dist * math.cos(err)
             if (along < 0 and dist < 0.1) or (final and dist < 0.08 and abs(err) > 0.5):
                 break  # overshot, or beside the point: a base that cannot move sideways would circle it
@@ -337,7 +334,7 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorGri
     driver.follow(path, goal.yaw)
     end = robot.base_pose()
     err = math.hypot(end.x - goal.x, end.y - goal.y)
-    yaw_err = abs(wrap(end.yaw - goal.yaw))
+    yaw_err = abs(wrap_angle(end.yaw - goal.yaw))
     if err > 3 * params.pos_tol or yaw_err > 3 * params.yaw_tol:
         # stopped short (caught on a corner, the path's step budget spent): once more from where it stands
         # (3 carries in 73 on the rim benchmark ended so, 0.10-0.13 m off; replayed, they reached the goal)
@@ -347,7 +344,7 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorGri
             driver.follow(again, goal.yaw)
             end = robot.base_pose()
             err = math.hypot(end.x - goal.x, end.y - goal.y)
-            yaw_err = abs(wrap(end.yaw - goal.yaw))
+            yaw_err = abs(wrap_angle(end.yaw - goal.yaw))
     detail.update(path=[[round(x, 3), round(y, 3)] for x, y in path],
                   path_length=round(sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False)), 3),
                   env_steps=robot.steps - steps0, wall_s=round(time.perf_counter() - t0, 4),

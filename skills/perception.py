@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.gripper import TIP_CLEAR
+from plugins.rotations import quat_to_matrix
+from worlds.fetch import TIP_CLEAR
 
 OBJECT_MAX_EXTENT = 0.52  # metres: a segment wider than this is furniture, not a hand-sized object (a large tray
 # is 0.51 across its corners)
@@ -34,16 +35,6 @@ OBJECT_MIN_PIXELS = 15
 FLOOR_Z = 0.08  # points below this are floor
 SUPPORT_RING = 0.06  # metres around an object's footprint where its support plane is looked for
 UP = 0.85  # |normal.z| above this: a horizontal surface
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrix of a (w, x, y, z) quaternion."""
-    w, x, y, z = (float(v) for v in q)
-    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def backproject(depth_m: np.ndarray, intrinsic, camera_pose) -> np.ndarray:

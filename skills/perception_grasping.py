@@ -39,10 +39,10 @@ import sapien
 
 from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
+from plugins.rotations import yaw_quat
 from plugins.types import SkillResult
 from skills import edge_pinch, perception
 from skills.approach import (
-    FINGER_TIP,
     TILTS,
     GraspCandidate,
     furniture_under,
@@ -70,7 +70,6 @@ from skills.grasping import (
     reach_yaw,
     unfold_clear,
 )
-from skills.gripper import FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 from skills.motion import IK_MORE_STARTS, ArmPlanner
 from skills.navigation import DriveParams, back_straight
 from skills.robot import (
@@ -84,6 +83,7 @@ from skills.robot import (
     robot_for,
     unwrap_like,
 )
+from worlds.fetch import FINGER_TIP, FLAT_MAX, FULLY_OPEN, MAX_OPENING, TIP_CLEAR
 
 HELD_OPENING = 0.004  # metres between the fingers: less means they closed on nothing
 MATCH_DISTANCE = 0.15  # metres between the expected point and a seen object's centroid, horizontally
@@ -184,7 +184,7 @@ class SeenHold:
         w = self.whole
         # the object's frame: its box centre, x along its principal axis, z up
         centre = sapien.Pose([w.x, w.y, (w.top + w.bottom) / 2],
-                             [math.cos(w.major_yaw / 2), 0.0, 0.0, math.sin(w.major_yaw / 2)])
+                             yaw_quat(w.major_yaw))
         self.offset = tcp.inv() * centre
         self.below_tcp = float(tcp.p[2]) - w.bottom
         self.hand = hand_hold(tcp, centre)

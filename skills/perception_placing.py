@@ -33,7 +33,7 @@ from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import edge_pinch, perception
-from skills.approach import FINGER_TIP, STANDOFF, furniture_under, shoulder_xy, surface_over, top_down
+from skills.approach import furniture_under, shoulder_xy, surface_over, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
     BESIDE_HAND,
@@ -49,6 +49,7 @@ from skills.motion import ArmPlanner
 from skills.navigation import DriveParams, back_straight, back_while
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
+from worlds.fetch import FINGER_TIP, STANDOFF
 
 DROP = 0.01  # object bottom this far above the plane at the release pose (the hand goes on down to contact)
 GUARD = 0.03  # metres the hand may go on below the release pose until it meets the surface

@@ -21,6 +21,7 @@ import sapien
 
 from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
+from plugins.rotations import yaw_quat
 from plugins.types import SkillResult
 from skills.approach import local_extents, lowest_point, stand_offs, standoff_plan
 from skills.grasping import approach_entity
@@ -150,7 +151,7 @@ class SurfacePlacer:
         quarter = math.pi / 2
         tries = [(yaw0, ABOVE), (yaw0 + quarter, ABOVE), (yaw0 - quarter, ABOVE), (yaw0, 0.03), (yaw0 + math.pi, ABOVE)]
         for yaw, height in tries:
-            upright = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            upright = yaw_quat(yaw)
             obj_target = sapien.Pose([spot[0], spot[1], top + DROP - lo[2]], upright)
             release = obj_target * offset.inv()
             above = sapien.Pose(release.p + np.array([0.0, 0.0, height]), release.q)

@@ -25,19 +25,17 @@ import sapien
 import torch
 
 from plugins.roles.skills import simulator_of
+from plugins.rotations import wrap_angle
 from plugins.types import Pose2D
-from skills.gripper import FINGER_TARGETS
+from worlds.fetch import ARM_JOINTS, BASE_JOINTS, FINGER_TARGETS, TUCKED
 
 CONTROL_MODE = "pd_joint_pos"
-ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
-              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER_JOINTS = ("l_gripper_finger_joint", "r_gripper_finger_joint")
-BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
 GRIPPER_OPEN = 1.0  # normalised gripper action: +1 = 0.05 m per finger (fully open)
 
 
 def finger_action(target: float) -> float:
-    """The normalised gripper action that aims each finger at `target` metres (skills/gripper.py)."""
+    """The normalised gripper action that aims each finger at `target` metres (worlds/fetch.py)."""
     lo, hi = FINGER_TARGETS
     return 2.0 * (target - lo) / (hi - lo) - 1.0
 
@@ -51,11 +49,10 @@ TORSO_UP = 0.37  # torso height for manipulation; the planning URDF freezes the 
 # (inside the floor plan's margin: a wider pose hit walls when the base turned) and the fingers clear the
 # head, open or closed. Found once with mplib's IK (collision-free) and kept as data.
 CARRY_ARM = (1.22, -1.019, -2.307, 1.796, 0.404, 1.725, -1.101)
-# From the tucked arm (worlds.env.TUCKED_ARM) to CARRY_ARM: straighten the wrist, raise the shoulder, then
+# From the tucked arm (worlds.fetch.TUCKED) to CARRY_ARM: straighten the wrist, raise the shoulder, then
 # unfold; every segment checked collision-free in the planner (the direct joint path hits the base).
 UNFOLD = ((1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0), (1.32, 0.0, -0.2, 1.72, 0.0, 0.0, 0.0),
           (1.32, -0.8, 0.0, 0.0, 0.0, 0.0, 0.0), CARRY_ARM)
-TUCKED = (1.32, 1.40, -0.2, 1.72, 0.0, 1.66, 0.0)
 # Arm pose for looking: the gripper pointing down 0.5 m to the left of the base centre at 1.0 m (torso up),
 # outside the head camera's view (the carry pose hangs the hand right in front of it). A straight joint move
 # from CARRY_ARM; found once with mplib's IK and kept as data, like CARRY_ARM.
@@ -313,7 +310,7 @@ def unwrap_like(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
     a planned angle of 0.1 does not make the PD controller spin a joint that reads 2*pi + 0.1."""
     q = q.copy()
     for k in (2, 4, 6):
-        q[k] = ref[k] + (q[k] - ref[k] + math.pi) % (2 * math.pi) - math.pi
+        q[k] = ref[k] + wrap_angle(q[k] - ref[k])
     return q
 
 

@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from orchestrator.batch import read_dataset_episodes
 from orchestrator.cli import app
-from skills.gripper import FLAT_MAX, MAX_OPENING
 from tests.factories import write_dataset
 from worlds import catalog
+from worlds.fetch import FLAT_MAX, MAX_OPENING
 
 
 def _dataset(root, categories: dict[str, str]):
@@ -161,8 +161,8 @@ def test_a_hollow_vessel_collides_with_its_wall_not_its_hull(category):
 def test_the_closing_commands_aim_the_fingers_where_they_say():
     """The normalised gripper actions map onto the controller's finger range: open at its top, the default
     close 1 cm past closed (what ManiSkill's Fetch aims at), a rim's firm close 4 cm past."""
-    from skills.gripper import FINGER_TARGETS
     from skills.robot import GRIPPER_CLOSED, GRIPPER_FIRM, GRIPPER_OPEN
+    from worlds.fetch import FINGER_TARGETS
 
     lo, hi = FINGER_TARGETS
 

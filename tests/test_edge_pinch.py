@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 import sapien
 
+from plugins.rotations import matrix_to_quat
 from skills import edge_pinch
-from skills.approach import FINGER_TIP, _quat_from_matrix, top_down
+from skills.approach import top_down
+from worlds.fetch import FINGER_TIP
 
 
 def _book(cx: float, cy: float, length: float, width: float, bottom: float = 0.8, thick: float = 0.035,
@@ -196,7 +198,7 @@ def test_the_hanging_release_sets_the_lower_edge_down_on_the_spot():
     # in the hand's frame: its depth along the way the hand points (hanging 12 cm down from gripper_link), its
     # thickness across the fingers (their closing direction), its span beside them, 2 cm off the middle
     rot = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], axis=1)
-    offset = sapien.Pose([0.12, 0.0, 0.02], _quat_from_matrix(rot))
+    offset = sapien.Pose([0.12, 0.0, 0.02], matrix_to_quat(rot))
     for yaw in (0.3, 0.3 + math.pi):
         release = edge_pinch.hanging_release(size, offset, (1.0, 2.0), 0.7, yaw)
         box = (release * offset).to_transformation_matrix()
@@ -236,9 +238,9 @@ def test_a_pinched_book_is_levered_round_between_the_pads_only_when_the_hand_twi
     # in a vertical plane and its whole weight turns it about the pinch
     m = level.to_transformation_matrix()[:3, :3]
     rolled = m @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-    twisted = sapien.Pose(level.p, _quat_from_matrix(rolled))
+    twisted = sapien.Pose(level.p, matrix_to_quat(rolled))
     assert edge_pinch.pivot_load(twisted, centre) == pytest.approx(1.0, abs=1e-6)
-    half = sapien.Pose(level.p, _quat_from_matrix(m @ np.array([[1.0, 0.0, 0.0], [0.0, 0.7071, -0.7071],
+    half = sapien.Pose(level.p, matrix_to_quat(m @ np.array([[1.0, 0.0, 0.0], [0.0, 0.7071, -0.7071],
                                                                 [0.0, 0.7071, 0.7071]])))
     assert 0.6 < edge_pinch.pivot_load(half, centre) < 0.8
 
@@ -250,7 +252,7 @@ def test_the_worst_twist_along_a_move_is_found_between_its_ends():
     def fk(q):  # the hand rolled about its own pointing axis by q[0] and back by q[1]
         a = float(q[0] - q[1])
         roll = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
-        return sapien.Pose(level.p, _quat_from_matrix(m @ roll))
+        return sapien.Pose(level.p, matrix_to_quat(m @ roll))
 
     centre = np.array([0.15, 0.0, 0.0])
     start, cancelling = np.zeros(7), np.zeros(7)

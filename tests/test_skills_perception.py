@@ -10,6 +10,7 @@ import pytest
 import sapien
 
 from plugins.roles.skills import Sighting
+from plugins.rotations import quat_to_matrix
 from plugins.types import ContractError, ImageRecord, Pose2D, Selection
 from skills import perception
 
@@ -26,7 +27,7 @@ def _render(pose, boxes, table_z=0.7, h=128, w=128):
     """Ray-cast depth of a floor, a table top (z = table_z, x in [0.4, 1.4], |y| < 0.6) and axis-aligned
     boxes ((x0, y0, x1, y1, z1) standing on the table, or (..., z1, z0) from z0 up), plus each pixel's label
     (1 table, 2.. boxes)."""
-    rot = perception.quat_to_matrix(pose[3:])
+    rot = quat_to_matrix(pose[3:])
     origin = np.asarray(pose[:3])
     u = (np.arange(w) - K[0, 2]) / K[0, 0]
     v = (np.arange(h) - K[1, 2]) / K[1, 1]
@@ -344,9 +345,9 @@ def test_a_thin_object_is_grasped_with_the_tips_nearer_its_support():
     """A phone 1 cm thick lying on a table: the finger tips stop 3 mm over the table, so 7 mm of its sides lie
     between them (4 mm with the usual clearance: missed whenever the hand stopped a few millimetres short); a
     kettle's 2 cm knob (a neck: the body below) and anything taller keep the usual clearance."""
-    from skills.approach import FINGER_TIP, grasp_height
-    from skills.gripper import TIP_CLEAR
+    from skills.approach import grasp_height
     from skills.perception_grasping import tip_clearance
+    from worlds.fetch import FINGER_TIP, TIP_CLEAR
 
     bottom, top = 0.80, 0.81
     tips = grasp_height(top, bottom, tip_clearance(top - bottom, True)) - FINGER_TIP

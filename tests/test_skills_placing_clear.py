@@ -11,7 +11,6 @@ import pytest
 import sapien
 
 from plugins.types import Pose2D
-from skills.approach import STANDOFF
 from skills.perception_placing import (
     ABOVE,
     HELD_CLEAR,
@@ -22,6 +21,7 @@ from skills.perception_placing import (
     lift_over,
     way_up,
 )
+from worlds.fetch import STANDOFF
 
 KETTLE = {"below_tcp": 0.19, "radius": 0.072, "height": 0.176, "in_hand": [0.09, 0.0, 0.0]}  # hand pointing down
 

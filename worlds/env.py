@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from plugins.rotations import yaw_quat
 from worlds.vulkan import ensure_vulkan_env
 
 ensure_vulkan_env()
@@ -33,8 +34,8 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
 from plugins.roles.worlds import WorldError  # noqa: E402
 from plugins.types import Pose2D  # noqa: E402
-from skills.gripper import FINGER_TARGETS  # noqa: E402
 from worlds import catalog, fetch_urdf, hulls, textures, visuals  # noqa: E402
+from worlds.fetch import ARM_JOINTS, BASE_JOINTS, FINGER_TARGETS, TUCKED  # noqa: E402
 from worlds.loader import CAMERA_SIZE, WORLD_ID, WorldLoader  # noqa: E402, F401 (re-exported)
 from worlds.spec import Receptacle, WorldObject, WorldSpec  # noqa: E402
 
@@ -50,10 +51,8 @@ FINGER_FRICTION = 2.7
 AMBIENT = 0.22  # plus the environment map's diffuse light (worlds.textures.environment_map)
 
 # Fetch's standard "tucked" arm: folded beside the torso, out of the head camera's view.
-TUCKED_ARM = {"shoulder_pan_joint": 1.32, "shoulder_lift_joint": 1.40, "upperarm_roll_joint": -0.2,
-              "elbow_flex_joint": 1.72, "forearm_roll_joint": 0.0, "wrist_flex_joint": 1.66,
-              "wrist_roll_joint": 0.0, "l_gripper_finger_joint": 0.04, "r_gripper_finger_joint": 0.04}
-BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
+TUCKED_ARM = {**dict(zip(ARM_JOINTS, TUCKED, strict=True)), "l_gripper_finger_joint": 0.04,
+              "r_gripper_finger_joint": 0.04}
 
 
 @register_agent()
@@ -75,7 +74,7 @@ class FetchHeadCam(Fetch):
 
     @property
     def _controller_configs(self):
-        # The fingers may be aimed further past closed than ManiSkill's 1 cm (skills/gripper.py
+        # The fingers may be aimed further past closed than ManiSkill's 1 cm (worlds/fetch.py
         # FINGER_TARGETS): aimed 1 cm past, ManiSkill's 1000 N/m drive squeezed an 8 mm wall with 14 N, and a
         # plate held by its rim pivoted down between the fingers. A stiffer drive held it but flicked a 1 cm
         # phone out from between the closing fingers; the drive is ManiSkill's, only the range is wider.
@@ -211,7 +210,7 @@ class HomeEnv(BaseEnv):
             if kind.mesh is None:
                 builder._procedural_shapes.append(
                     visuals.primitive("box", half, centre, accent if part.accent else body, tile))
-        builder.initial_pose = sapien.Pose([rec.position[0], rec.position[1], 0.0], _yaw_quat(rec.yaw))
+        builder.initial_pose = sapien.Pose([rec.position[0], rec.position[1], 0.0], yaw_quat(rec.yaw))
         return builder.build_static(name=rec.id)
 
     def _build_object(self, obj: WorldObject):
@@ -238,7 +237,7 @@ class HomeEnv(BaseEnv):
         for shape in cat.shapes:
             mat = accent if shape.accent else body
             centre = [c * s for c in shape.centre]
-            quat = _yaw_quat(shape.yaw)
+            quat = yaw_quat(shape.yaw)
             if shape.kind == "box":
                 half = [v * s for v in shape.size]
                 builder.add_box_collision(sapien.Pose(centre, quat), half, density=OBJECT_DENSITY)
@@ -256,7 +255,7 @@ class HomeEnv(BaseEnv):
         if cat.seat:
             builder.add_box_collision(sapien.Pose([0.0, 0.0, 0.005 * s]), [cat.seat[0] * s, cat.seat[1] * s, 0.005 * s],
                                       density=OBJECT_DENSITY)
-        builder.initial_pose = sapien.Pose(list(obj.position), _yaw_quat(obj.yaw))
+        builder.initial_pose = sapien.Pose(list(obj.position), yaw_quat(obj.yaw))
         return builder.build(name=obj.id)
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -276,10 +275,6 @@ class HomeEnv(BaseEnv):
 
     def _get_obs_extra(self, info: dict):
         return {}
-
-
-def _yaw_quat(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
 
 def _mesh_placement(mesh: catalog.MeshAsset, scale: float) -> tuple[sapien.Pose, list[float]]:

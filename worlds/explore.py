@@ -48,7 +48,9 @@ import numpy as np
 
 from plugins.files import atomic_write_json
 from plugins.roles.explore import ExplorationError
+from plugins.rotations import wrap_angle
 from plugins.types import Exploration, ImageRecord, Pose2D
+from worlds.fetch import HEAD_TILT_LIMITS
 from worlds.floorplan import FloorPlan
 from worlds.spec import Receptacle, WorldSpec
 
@@ -255,7 +257,7 @@ class WaypointExplorer:
             for wp in waypoints:
                 phase = (hash_unit(wp.id) * 2 * math.pi) / self.config.headings
                 for h in range(self.config.headings):
-                    yaw = _wrap(phase + h * 2 * math.pi / self.config.headings)
+                    yaw = wrap_angle(phase + h * 2 * math.pi / self.config.headings)
                     world.set_base_pose(Pose2D(wp.x, wp.y, yaw))
                     for t, tilt in enumerate(self.config.tilts):
                         world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})
@@ -352,7 +354,6 @@ def publish(world, cache: Path, key: str, config: dict[str, Any], shoot) -> Expl
     return absolute(exploration, cache)
 
 
-HEAD_TILT_LIMITS = (-0.76, 1.45)  # Fetch's head_tilt_joint range (radians, down positive)
 
 
 def head_geometry(world) -> tuple[float, float, float]:
@@ -421,5 +422,3 @@ def hash_unit(text: str) -> float:
     return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16) / 2**32
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

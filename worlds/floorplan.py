@@ -15,7 +15,7 @@ import numpy as np
 from plugins.roles.mapping import CELL, FloorGrid
 from worlds.spec import WorldSpec
 
-BASE_RADIUS = 0.42  # Fetch base radius (~0.28 m) plus a margin for turning in place
+BASE_RADIUS = 0.42  # Fetch base radius (worlds.fetch.BASE_BODY_RADIUS: 0.28 m) plus a margin for turning in place
 
 
 @dataclass(frozen=True)

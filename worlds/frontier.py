@@ -57,6 +57,7 @@ from scipy import ndimage
 
 from plugins.roles.explore import ExplorationError
 from plugins.roles.mapping import CELL, FREE, UNKNOWN, Occupancy
+from plugins.rotations import wrap_angle
 from plugins.types import ContractError, Exploration, ImageRecord, Pose2D
 from skills.mapping_rgbd import (
     SURFACE_CELL,
@@ -71,7 +72,6 @@ from worlds.explore import (
     MIN_SPACING,
     SCHEMA,
     Shooter,
-    _wrap,
     aim_tilt,
     from_dataset,
     hash_unit,
@@ -169,7 +169,7 @@ class FrontierExplorer:
                 wp = f"fp{len(stands)}"
                 phase = hash_unit(wp) * 2 * math.pi / cfg.headings
                 for h in range(cfg.headings):
-                    yaw = round(_wrap(phase + h * 2 * math.pi / cfg.headings), 6)
+                    yaw = round(wrap_angle(phase + h * 2 * math.pi / cfg.headings), 6)
                     world.set_base_pose(Pose2D(here[0], here[1], yaw))
                     for t, tilt in enumerate(cfg.tilts):
                         world.set_joints({"head_tilt_joint": tilt, "head_pan_joint": 0.0})

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from worlds import catalog
+from worlds.fetch import STANDOFF, STANDOFF_RADIUS
 from worlds.spec import Receptacle, Room, Wall, WorldObject, WorldSpec, validate
 
 WALL_THICKNESS = 0.1
@@ -31,8 +32,7 @@ FURNITURE_GAP = 0.15
 # front, or an end not against a wall or a neighbour), with BASE_CLEARANCE of floor around the base.
 # skills/approach.py stands the base there; its arm gets 0.85 m from the shoulder with an object in hand.
 ARM_REACH = 0.8
-STANDOFF = 0.36
-BASE_CLEARANCE = 0.31
+BASE_CLEARANCE = STANDOFF_RADIUS
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from functools import cache
 
 import numpy as np
 
+from plugins.rotations import quat_to_matrix
 from worlds import catalog
 
 OBJECT_TILE_FACTOR = 0.5
@@ -62,11 +63,8 @@ def _flat(mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _pose_matrix(p, q) -> np.ndarray:
-    w, x, y, z = q
     m = np.eye(4)
-    m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    m[:3, :3] = quat_to_matrix(q)
     m[:3, 3] = p
     return m
 
