@@ -53,7 +53,7 @@ def _episodes(world_ids: list[str], per_world: int, loader, explore_dir: Path, l
     from plugins import Registry
     from skills.episode import sighting_of
     from worlds.explore import WaypointExplorer
-    from worlds.gripper import MAX_OPENING
+    from worlds.fetch import MAX_OPENING
 
     make_map = Registry(extra_modules=("skills.plugin",), entry_points=False).create("mapper", mapper)
     out, maps = [], {}

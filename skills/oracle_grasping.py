@@ -36,7 +36,7 @@ from skills.motion import ArmPlanner
 from skills.navigation import DriveParams
 from skills.oracle import sighted_entity
 from skills.robot import CARRY_ARM, Robot, robot_for
-from worlds.gripper import MAX_OPENING
+from worlds.fetch import MAX_OPENING
 from worlds.shapes import local_extents, lowest_point
 
 MIN_LIFT = 0.03  # metres above its surface for a grasp to count (the lift is shorter at the edge of reach)
