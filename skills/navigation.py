@@ -354,17 +354,6 @@ def drive(world, goal: Pose2D, params: DriveParams | None = None, plan: FloorGri
     return SkillResult(ok, "" if ok else f"base stopped {err:.3f} m / {yaw_err:.3f} rad from the goal", detail)
 
 
-def teleport(world, goal: Pose2D, navigator: str = "teleport") -> SkillResult:
-    """Set the base joints to `goal` (no physics in between), as MS-HAB's fast evaluation does."""
-    t0 = time.perf_counter()
-    robot = robot_for(world)
-    robot.teleport_base(goal)
-    end = robot.base_pose()
-    return SkillResult(True, "", {"navigator": navigator, "env_steps": 0, "wall_s":
-                                  round(time.perf_counter() - t0, 4),
-                                  "final_error_m": round(math.hypot(end.x - goal.x, end.y - goal.y), 4)})
-
-
 def floor_plan(world, radius: float | None = None) -> FloorGrid:
     """Where the base fits on the robot's map (grown by `radius`, default the base radius with a turning
     margin); the map keeps one grid per radius."""
@@ -386,19 +375,3 @@ class PlanarNavigator:
     def approach(self, world, goal: Pose2D) -> SkillResult:
         """Final approach to a stand-off pose (called by the grasper and placer)."""
         return drive(world, goal, self.params, navigator=self.name)
-
-
-class TeleportNavigator:
-    """`teleport`: sets the base pose directly (fast evaluation; no driving is simulated)."""
-
-    name = "teleport"
-
-    def __init__(self, config: dict | None = None):
-        self.config = config or {}
-
-    def navigate(self, world, goal: Pose2D) -> SkillResult:
-        robot_for(world).approach = self.approach
-        return teleport(world, goal, self.name)
-
-    def approach(self, world, goal: Pose2D) -> SkillResult:
-        return teleport(world, goal, self.name)

@@ -37,7 +37,7 @@ def _planar(config):
 
 
 def _teleport(config):
-    from skills.navigation import TeleportNavigator
+    from skills.oracle_navigation import TeleportNavigator
 
     return TeleportNavigator(config)
 
@@ -79,7 +79,7 @@ def _perception_placer(config):
 
 
 def _oracle_surface(config):
-    from skills.placing import SurfacePlacer
+    from skills.oracle_placing import SurfacePlacer
 
     return SurfacePlacer(config)
 

@@ -69,7 +69,7 @@ class SlowSelector:
     """The oracle, after `sleep_s`: a selection that is still in flight when another worker's times out."""
 
     def __init__(self, config: dict[str, Any]):
-        from orchestrator.selectors.automatic import OracleSelector
+        from orchestrator.selectors.oracle import OracleSelector
 
         self.sleep_s = float(config.get("sleep_s", 1.0))
         self.oracle = OracleSelector({})

@@ -56,8 +56,8 @@ def implementation_module(factory) -> str:
 
 
 def test_no_module_holds_an_oracle_and_a_plugin_without_ground_truth():
-    """`kinematic-attach` (ground truth, not named `oracle-*`) may live beside `oracle-mplib`; `teleport`
-    beside `planar` (no `oracle-*` there)."""
+    """A plugin that reads ground truth (`ground_truth=True`, whether or not it is named `oracle-*`: the
+    `oracle` selector, `teleport`, `kinematic-attach`) never shares a module with one that does not."""
     kinds: dict[str, set[str]] = defaultdict(set)
     for name in BUILT_IN:
         module = importlib.import_module(name)
@@ -66,9 +66,9 @@ def test_no_module_holds_an_oracle_and_a_plugin_without_ground_truth():
                 continue
             for provided in hook():
                 where = implementation_module(provided.factory)
-                if provided.name.startswith("oracle-"):
+                if provided.ground_truth or provided.name.startswith("oracle-"):
                     kinds[where].add("oracle")
-                elif not provided.ground_truth:
+                else:
                     kinds[where].add("no ground truth")
     assert [where for where, k in kinds.items() if k == {"oracle", "no ground truth"}] == []
     # nor does a plugin without ground truth import the code it shares with one from an oracle's module

@@ -67,9 +67,9 @@ def _oracle_episode(world, navigator, grasper, placer) -> dict:
 
 @pytest.mark.slow
 def test_kinematic_attach_and_surface_place(fresh_world):
-    from skills.navigation import TeleportNavigator
     from skills.oracle_grasping import KinematicAttachGrasper
-    from skills.placing import SurfacePlacer
+    from skills.oracle_navigation import TeleportNavigator
+    from skills.oracle_placing import SurfacePlacer
     from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
@@ -100,8 +100,8 @@ def test_kinematic_attach_and_surface_place(fresh_world):
 
 @pytest.mark.slow
 def test_mplib_grasp_lifts_and_holds(fresh_world):
-    from skills.navigation import TeleportNavigator
     from skills.oracle_grasping import MplibGrasper
+    from skills.oracle_navigation import TeleportNavigator
 
     world = fresh_world(WORLD)
     obj = world.spec.object(TARGET)
@@ -118,8 +118,8 @@ def test_mplib_grasp_lifts_and_holds(fresh_world):
 
 
 def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
-    from skills.navigation import TeleportNavigator
     from skills.oracle_grasping import MplibGrasper
+    from skills.oracle_navigation import TeleportNavigator
 
     world = fresh_world(WORLD)
     wide = next(o for o in world.spec.objects if o.category in ("plate", "ball", "book"))
@@ -131,7 +131,7 @@ def test_too_wide_object_is_a_failure_not_an_exception(fresh_world):
 
 
 def test_place_without_holding_fails(fresh_world):
-    from skills.placing import SurfacePlacer
+    from skills.oracle_placing import SurfacePlacer
 
     world = fresh_world(WORLD)
     world.set_base_pose(Pose2D(*world.spec.robot_start))
@@ -267,7 +267,7 @@ def test_a_look_alike_grasped_is_scored_wrong_object(fresh_world, explored_w5):
     """Pointing at another object than the episode's target: the skill may well succeed, the score says
     "wrong object" (ground truth, after the fact)."""
     from skills.episode import sighting_of
-    from skills.navigation import TeleportNavigator
+    from skills.oracle_navigation import TeleportNavigator
     from worlds.scoring import score_grasp
 
     world = fresh_world(WORLD)
@@ -312,7 +312,8 @@ def test_the_arm_unfolds_facing_away_from_a_furniture_top(fresh_world):
     from skills.approach import stand_offs, standoff_plan
     from skills.grasping import unfold_clear
     from skills.motion import ArmPlanner
-    from skills.navigation import TeleportNavigator, floor_plan
+    from skills.navigation import floor_plan
+    from skills.oracle_navigation import TeleportNavigator
     from skills.robot import robot_for, unfold_path
 
     world = fresh_world(WORLD)
@@ -346,7 +347,8 @@ def test_a_carrying_arm_over_the_furniture_edge_backs_the_base_until_the_planner
 
     from skills.approach import stand_offs, standoff_plan, top_down
     from skills.motion import ArmPlanner
-    from skills.navigation import TeleportNavigator, back_while, floor_plan
+    from skills.navigation import back_while, floor_plan
+    from skills.oracle_navigation import TeleportNavigator
     from skills.robot import robot_for
 
     world = fresh_world(WORLD)

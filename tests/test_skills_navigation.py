@@ -74,7 +74,7 @@ STEPS_SHORT = 120  # control steps: about half of what the drive across w3 takes
 
 
 def test_teleport_navigator_sets_the_pose(fresh_world):
-    from skills.navigation import TeleportNavigator
+    from skills.oracle_navigation import TeleportNavigator
 
     world = fresh_world("w3")
     goal = Pose2D(world.spec.robot_start[0] + 0.5, world.spec.robot_start[1], 0.7)

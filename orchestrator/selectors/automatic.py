@@ -1,86 +1,34 @@
-"""Selectors that need no person: `oracle` (a simulated user who knows the truth) and `top1` (no user).
-
-`oracle` is how the paper's "with user" numbers are reproduced in batch: it picks, per mode, the
-highest-ranked image in the top-K that truly shows the entity (simulator visibility), or none, and points
-at the entity in it (the pixel of its ground-truth mask nearest the mask's centre; the box centre when the
-mask file cannot be read).
-`top1` takes rank 1 of each list, like fully automatic systems (NLMap).
+"""Selectors that need no person, registered here: `oracle` (a simulated user who knows the truth; its code
+is in orchestrator/selectors/oracle.py, apart from everything that reads no ground truth) and `top1` (no
+user: rank 1 of each list, like fully automatic systems such as NLMap; orchestrator/selectors/top1.py).
 
 Only `oracle` declares that it reads ground truth (`ground_truth=True`): it alone is sent the episode's ids
-and the images' visibility (plugins/roles/selection.py), and it cannot serve an episode without ids.
+and the images' visibility (plugins/roles/selection.py).
 """
 
 from __future__ import annotations
 
-import json
-from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 from plugins import Provided, hookimpl
-from plugins.roles.selection import SelectionRequest
-from plugins.types import ImageRecord, Selection
 
 
-class OracleSelector:
-    def __init__(self, config: dict[str, Any]):
-        self.min_pixels = int(config.get("min_visible_pixels", 1))
+def _oracle(config: dict[str, Any]):
+    from orchestrator.selectors.oracle import OracleSelector
 
-    def select(self, request: SelectionRequest) -> Selection:
-        chosen: dict[str, str | None] = {}
-        pixels: dict[str, tuple[int, int] | None] = {}
-        info: dict[str, Any] = {}
-        for mode, entity in (("target", request.target_id), ("receptacle", request.receptacle_id)):
-            if entity is None:
-                raise ValueError(f"the oracle selector needs the episode's {mode} id; this episode has none")
-            ids = request.rankings[mode].image_ids()[: request.k]
-            hit = next((i for i in ids if request.images[i].shows(entity, self.min_pixels)), None)
-            chosen[mode] = hit
-            pixels[mode] = point_at(request.images[hit], entity) if hit is not None else None
-            info[f"{mode}_rank"] = ids.index(hit) + 1 if hit is not None else "not in top-K"
-        return Selection(chosen["target"], chosen["receptacle"], info, pixels["target"], pixels["receptacle"])
+    return OracleSelector(config)
 
 
-@lru_cache(maxsize=32)
-def _seg_ids(exploration_json: str) -> dict[str, int]:
-    try:
-        return dict(json.loads(Path(exploration_json).read_text()).get("seg_ids", {}))
-    except (OSError, ValueError):
-        return {}
+def _top1(config: dict[str, Any]):
+    from orchestrator.selectors.top1 import Top1Selector
 
-
-def point_at(record: ImageRecord, entity: str) -> tuple[int, int] | None:
-    """Where a user who sees the truth points at `entity` in the image (see the module docstring). The
-    entity's label comes from the `seg_ids` of the `exploration.json` beside the images."""
-    from retrieval.data import DatasetError, load_seg
-    from skills.perception import pixel_inside
-
-    label = _seg_ids(str(Path(record.path).parent.parent / "exploration.json")).get(entity)
-    seg_path = record.meta.get("seg")
-    if label is not None and isinstance(seg_path, str):
-        try:
-            pixel = pixel_inside(load_seg(seg_path) == label)
-        except DatasetError:
-            pixel = None
-        if pixel is not None:
-            return pixel
-    box = record.bbox.get(entity)
-    return ((box[0] + box[2] - 1) // 2, (box[1] + box[3] - 1) // 2) if box else None
-
-
-class Top1Selector:
-    def __init__(self, config: dict[str, Any]):
-        pass
-
-    def select(self, request: SelectionRequest) -> Selection:
-        first = {m: (r.image_ids() or [None])[0] for m, r in request.rankings.items()}
-        return Selection(first.get("target"), first.get("receptacle"), {"target_rank": 1, "receptacle_rank": 1})
+    return Top1Selector(config)
 
 
 @hookimpl
 def fetchcarry_selectors() -> list[Provided]:
     return [
-        Provided("oracle", OracleSelector, "simulated user: best-ranked image in the top-K that shows the "
+        Provided("oracle", _oracle, "simulated user: best-ranked image in the top-K that shows the "
                  "object (ground-truth visibility)", defaults={"min_visible_pixels": 1}, ground_truth=True),
-        Provided("top1", Top1Selector, "no user: rank 1 of each list"),
+        Provided("top1", _top1, "no user: rank 1 of each list"),
     ]
