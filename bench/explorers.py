@@ -1,4 +1,4 @@
-"""Explorers benchmark: the spec-free `frontier` explorer (worlds/frontier.py) beside the spec-planned
+"""Explorers benchmark: the spec-free `frontier` explorer (skills/frontier.py) beside the spec-planned
 `waypoints` one (worlds/explore.py) on the same generated homes.
 
 For each world of a seed neither was tuned on (default: generator seeds from 9000), both explore it with their
@@ -28,8 +28,8 @@ EXPLORERS = ("waypoints", "frontier")
 
 
 def _explorer(name: str):
+    from skills.frontier import FrontierExplorer
     from worlds.explore import WaypointExplorer
-    from worlds.frontier import FrontierExplorer
 
     return {"waypoints": WaypointExplorer, "frontier": FrontierExplorer}[name]({})
 

@@ -160,7 +160,7 @@ def cloud(images: tuple[ImageRecord, ...], c: RgbdMapConfig) -> tuple[np.ndarray
 def image_cloud(depth: np.ndarray, intrinsic, camera_pose, base_xy, c: RgbdMapConfig) -> tuple[np.ndarray, np.ndarray]:
     """(points N x 3, unit normals N x 3) of one depth image (metres), taken with the base at `base_xy`: every
     `stride`-th pixel, smooth, finite, within `max_depth`, the robot's own body left out. `cloud` calls it per
-    image; an explorer mapping as it goes (worlds/frontier.py) calls it on images not yet on disk."""
+    image; an explorer mapping as it goes (skills/frontier.py) calls it on images not yet on disk."""
     p, n, smooth = _strided_cloud(depth, intrinsic, camera_pose, c)
     p, n = p.reshape(-1, 3), n.reshape(-1, 3)
     ok = np.isfinite(p).all(1) & np.isfinite(n).all(1) & smooth.reshape(-1)

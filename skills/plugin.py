@@ -1,6 +1,6 @@
-"""The built-in skill plugins: mappers `rgbd` (default) and `oracle-spec`; navigators `planar` (default) and
-`teleport`; graspers `perception` (default), `oracle-mplib` and `kinematic-attach`; placers `perception`
-(default) and `oracle-surface`.
+"""The built-in skill plugins: explorer `frontier` (reads no spec, maps as it goes); mappers `rgbd`
+(default) and `oracle-spec`; navigators `planar` (default) and `teleport`; graspers `perception` (default),
+`oracle-mplib` and `kinematic-attach`; placers `perception` (default) and `oracle-surface`.
 
 Every skill plans on the robot map the episode's mapper built (plugins/roles/mapping.py): `rgbd` from the
 exploration's depth images, `oracle-spec` from the world's spec.
@@ -13,6 +13,8 @@ Factories import their modules when called, so listing plugins (the CLI, a Ray a
 does not load SAPIEN, mplib or torch.
 
 Configs (all optional):
+- `frontier` (explorer): FrontierConfig fields (skills/frontier.py: `headings`, `tilts`, `max_sweeps`,
+  `close_views` per surface, `max_images`, ...) or `dataset` (read the dataset's stored exploration).
 - `rgbd` (mapper): RgbdMapConfig fields (skills/mapping_rgbd.py: `stride`, `min_area`, `clutter_height`, ...).
 - `planar`: DriveParams fields (`max_speed`, `max_turn`, `accel`, `pos_tol`, `yaw_tol`, `max_steps`, ...).
 - `perception` (grasper): `cache_dir` (prepared URDF cache; default ~/.cache/fetchcarry/mplib or
@@ -28,6 +30,12 @@ Configs (all optional):
 from __future__ import annotations
 
 from plugins import Provided, hookimpl
+
+
+def _frontier(config):
+    from skills.frontier import FrontierExplorer
+
+    return FrontierExplorer(config)
 
 
 def _planar(config):
@@ -127,3 +135,13 @@ def fetchcarry_placers() -> list[Provided]:
                  "oracle: reads simulator ground truth (receptacle geometry, object poses); lower onto its top",
                  ground_truth=True),
     ]
+
+
+@hookimpl
+def fetchcarry_explorers() -> list[Provided]:
+    return [Provided("frontier", _frontier,
+                     description="Reads no spec: head-camera RGB-D sweeps from where the robot stands, then at "
+                                 "the frontiers of the floor grid it maps as it goes, then close views of the "
+                                 "horizontal surfaces it found; same image records as 'waypoints', cached",
+                     defaults={"headings": 10, "tilts": [0.0, 0.3, 0.6], "max_sweeps": 9, "close_views": 3,
+                               "max_images": 360, "dataset": None})]

@@ -1,4 +1,4 @@
-"""The spec-free explorer (worlds/frontier.py): it reads no spec, covers the home's floor, sees the furniture
+"""The spec-free explorer (skills/frontier.py): it reads no spec, covers the home's floor, sees the furniture
 tops and caches like the spec-planned one. The spec is read only here, after the fact, to score it."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import pytest
 from plugins import Registry
 from plugins.roles.mapping import CELL, FREE, OCCUPIED, UNKNOWN, Occupancy
 from plugins.types import ContractError, Exploration
+from skills.frontier import FrontierConfig, FrontierExplorer, aims, frontiers, next_stand
 from tests.fixtures_sim import SMALL
 from worlds.explore import absolute, parse_image_id
-from worlds.frontier import FrontierConfig, FrontierExplorer, aims, frontiers, next_stand
 from worlds.generator import generate
 
 TINY = {"headings": 3, "tilts": [0.3], "max_sweeps": 2, "close_views": 1}
@@ -50,7 +50,7 @@ def _digest(folder: Path) -> str:
 
 # --- without the simulator -----------------------------------------------------------------------------------
 def test_the_plugin_is_registered_and_its_config_is_checked():
-    reg = Registry(extra_modules=("worlds.plugin",), entry_points=False)
+    reg = Registry(extra_modules=("skills.plugin",), entry_points=False)
     assert "frontier" in reg.names("explorer")
     explorer = reg.create("explorer", "frontier", {"headings": 4, "tilts": [0.2]})
     assert explorer.config.headings == 4 and explorer.config.tilts == (0.2,)

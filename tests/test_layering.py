@@ -16,8 +16,6 @@ ROOT = Path(__file__).resolve().parents[1]
 # The built-in plugin modules, as pyproject.toml's `fetchcarry.plugins` entry points name them.
 BUILT_IN = ("orchestrator.selectors.automatic", "orchestrator.selectors.people", "worlds.plugin",
             "retrieval.plugin", "skills.plugin")
-# Imports from a lower package up that are known and not yet undone: module -> what it imports.
-KNOWN_UPWARD = {"worlds/frontier.py": {"skills.mapping_rgbd"}}
 
 
 def imported(path: Path) -> set[str]:
@@ -36,7 +34,7 @@ def upward(package: str, forbidden: str) -> dict[str, set[str]]:
     for path in sorted((ROOT / package).rglob("*.py")):
         bad = {m for m in imported(path) if m == forbidden or m.startswith(forbidden + ".")}
         rel = path.relative_to(ROOT).as_posix()
-        if bad - KNOWN_UPWARD.get(rel, set()):
+        if bad:
             found[rel] = bad
     return found
 

@@ -6,9 +6,9 @@ group exactly like third-party ones (pyproject: `worlds = "worlds.plugin"`).
 - explorer `waypoints`: `WaypointExplorer(config)`; config `waypoints_per_room`, `headings`, `tilts`,
   `close_views` (per receptacle), or
   `dataset` (read the dataset's stored exploration of the world instead of rendering).
-- explorer `frontier`: `FrontierExplorer(config)` (worlds/frontier.py), reads no spec: sweeps from where the
-  robot stands, frontiers of the floor grid it maps as it goes, close views of the tops it found; config
-  `headings`, `tilts`, `max_sweeps`, `close_views` (per surface), `max_images`, ... or `dataset`.
+
+The spec-free explorer `frontier` is registered by skills/plugin.py: it maps as it goes with the `rgbd`
+mapper's functions, so it lives with them in skills/ (worlds/ imports nothing from skills/).
 
 Imports of the simulator happen inside the factories, so listing plugins stays cheap.
 """
@@ -30,12 +30,6 @@ def _explorer(config):
     return WaypointExplorer(config)
 
 
-def _frontier(config):
-    from worlds.frontier import FrontierExplorer
-
-    return FrontierExplorer(config)
-
-
 @hookimpl
 def fetchcarry_worlds():
     return [Provided("procedural", _world_loader,
@@ -51,10 +45,4 @@ def fetchcarry_explorers():
                                  "tilts, plus close views of every piece of furniture's top; RGB + depth + "
                                  "segmentation, cached per world",
                      defaults={"waypoints_per_room": 3, "headings": 10, "tilts": [0.0, 0.3, 0.6],
-                               "close_views": 3, "dataset": None}),
-            Provided("frontier", _frontier,
-                     description="Reads no spec: head-camera RGB-D sweeps from where the robot stands, then at "
-                                 "the frontiers of the floor grid it maps as it goes, then close views of the "
-                                 "horizontal surfaces it found; same image records as 'waypoints', cached",
-                     defaults={"headings": 10, "tilts": [0.0, 0.3, 0.6], "max_sweeps": 9, "close_views": 3,
-                               "max_images": 360, "dataset": None})]
+                               "close_views": 3, "dataset": None})]
