@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,15 @@ from skills import perception
 from worlds.fetch import HEAD_TILT_LIMITS
 
 SEGMENTER = {"name": "rgbd"}  # RGB-D only (retrieval/segmenters.py)
+
+
+@lru_cache(maxsize=1)
+def skills_segmenter():
+    """The one segmenter every perception skill labels its views with (SEGMENTER), built on first use and
+    kept for the process: the grasper and the placer of one host share it."""
+    from retrieval.segmenters import make_segmenter
+
+    return make_segmenter(SEGMENTER)
 
 
 class ViewError(ValueError):
@@ -51,10 +60,8 @@ class View:
                            camera_pose=tuple(self.camera_pose))
 
     def labels(self, segmenter=None) -> np.ndarray:
-        if segmenter is None:
-            from retrieval.segmenters import make_segmenter
-
-            segmenter = make_segmenter(SEGMENTER)
+        """Segment labels of this view, by `segmenter` (default: `skills_segmenter()`)."""
+        segmenter = segmenter or skills_segmenter()
         depth_mm = np.clip(np.round(self.depth * 1000.0), 0, 65535).astype(np.uint16)
         return segmenter.segment(self.rgb, depth_mm, self.record())
 

@@ -89,7 +89,24 @@ def held_geometry(robot: Robot, actor) -> dict:
             **hand_hold(robot.tcp_pose(), actor.pose.sp * sapien.Pose((lo + hi) / 2))}
 
 
-class MplibGrasper:
+class _SightedEntity:
+    """What both oracle graspers do first: the object is the entity the selected image's ground-truth mask
+    shows at the sighting's pixel (skills/oracle.py); `grasp_entity` then works on that entity."""
+
+    name = ""
+
+    def grasp(self, world, target: Sighting) -> SkillResult:
+        target_id = sighted_entity(world, target, "object")
+        if target_id is None:
+            return SkillResult(False, "the selected image shows no object there (ground-truth mask)",
+                               {"grasper": self.name})
+        return self.grasp_entity(world, target_id)
+
+    def grasp_entity(self, world, target_id: str) -> SkillResult:
+        raise NotImplementedError
+
+
+class MplibGrasper(_SightedEntity):
     """`oracle-mplib`: plan to a pre-grasp above the object, screw down, close, lift straight up, plan to the
     carry pose; success is ManiSkill's `is_grasping` plus the object raised above its surface. Oracle: the
     object is the one the image's ground-truth mask shows at the sighting's pixel, at its true pose."""
@@ -101,13 +118,6 @@ class MplibGrasper:
         self.cache_dir = config.get("cache_dir")
         self.planning_time = float(config.get("planning_time", 1.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
-
-    def grasp(self, world, target: Sighting) -> SkillResult:
-        target_id = sighted_entity(world, target, "object")
-        if target_id is None:
-            return SkillResult(False, "the selected image shows no object there (ground-truth mask)",
-                               {"grasper": self.name})
-        return self.grasp_entity(world, target_id)
 
     def grasp_entity(self, world, target_id: str) -> SkillResult:
         t0 = time.perf_counter()
@@ -150,7 +160,7 @@ class MplibGrasper:
         return result
 
 
-class KinematicAttachGrasper:
+class KinematicAttachGrasper(_SightedEntity):
     """`kinematic-attach`: set the arm to a collision-free IK solution at the object, attach the object to the
     gripper kinematically, set the arm to the carry pose. For fast evaluation only: it proves that the pose
     was reachable, not that a real grasp would hold. Oracle, like `oracle-mplib`."""
@@ -161,13 +171,6 @@ class KinematicAttachGrasper:
         config = config or {}
         self.cache_dir = config.get("cache_dir")
         self.drive = DriveParams.from_dict(config.get("drive", {}))
-
-    def grasp(self, world, target: Sighting) -> SkillResult:
-        target_id = sighted_entity(world, target, "object")
-        if target_id is None:
-            return SkillResult(False, "the selected image shows no object there (ground-truth mask)",
-                               {"grasper": self.name})
-        return self.grasp_entity(world, target_id)
 
     def grasp_entity(self, world, target_id: str) -> SkillResult:
         t0 = time.perf_counter()

@@ -273,21 +273,11 @@ class PerceptionGrasper:
         self.planning_time = float(config.get("planning_time", 1.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
         self.match_distance = float(config.get("match_distance", MATCH_DISTANCE))
-        self._segmenter = None
-
-    @property
-    def segmenter(self):
-        if self._segmenter is None:
-            from retrieval.segmenters import make_segmenter
-            from skills.camera import SEGMENTER
-
-            self._segmenter = make_segmenter(SEGMENTER)
-        return self._segmenter
 
     def expected_point(self, world, target: Sighting, detail: dict) -> np.ndarray | None:
         """Where the selected image shows the object (`perception.pointed_point`; None: nothing there)."""
         view = load_view(target, world)
-        labels = view.labels(self.segmenter)
+        labels = view.labels()
         point, seg = perception.pointed_point(labels, view.points, target.pixel, view.object_segments(labels))
         if seg is not None:
             detail["image_segment"] = {"pixels": seg.pixels, "pixel_centre": [round(v, 1) for v in seg.pixel_centre]}
@@ -393,7 +383,7 @@ class PerceptionGrasper:
         if why:
             detail["look_arm"] = why  # observe anyway: the arm may hide part of the view
         view = look_at(robot, expected)
-        labels = view.labels(self.segmenter)
+        labels = view.labels()
         objects = view.object_segments(labels)
         if flat_alike:
             objects = [o for o in objects if flat_like(o, detail["first_seen"])]

@@ -224,16 +224,6 @@ class PerceptionPlacer:
         self.planning_time = float(config.get("planning_time", 1.0))
         self.slow_planning_time = float(config.get("slow_planning_time", 4.0))
         self.drive = DriveParams.from_dict(config.get("drive", {}))
-        self._segmenter = None
-
-    @property
-    def segmenter(self):
-        if self._segmenter is None:
-            from retrieval.segmenters import make_segmenter
-            from skills.camera import SEGMENTER
-
-            self._segmenter = make_segmenter(SEGMENTER)
-        return self._segmenter
 
     def place(self, world, receptacle: Sighting) -> SkillResult:
         t0 = time.perf_counter()
@@ -250,7 +240,7 @@ class PerceptionPlacer:
             view = load_view(receptacle, world)
         except ViewError as exc:
             return SkillResult(False, f"selected image unreadable: {exc}", detail)
-        expected = expected_surface_point(view, view.labels(self.segmenter), receptacle.pixel)
+        expected = expected_surface_point(view, view.labels(), receptacle.pixel)
         up = np.array([0.0, 0.0, 0.05])
         rec_id = None if expected is None else furniture_under(map_of(world), expected + up)
         if rec_id is None:
