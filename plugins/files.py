@@ -72,3 +72,10 @@ def atomic_write_json(path: Path | str, data: Any, *, mode: int = DEFAULT_MODE, 
     sort_keys, allow_nan). Serialized before the temp file is made, so data that does not serialize leaves
     `path` as it was."""
     return atomic_write_text(path, json.dumps(data, **options), mode=mode)
+
+
+def cache_root() -> Path:
+    """Where fetchcarry keeps files it generates and can always make again (the planner's URDF, the
+    simulator's Fetch URDF, texture maps): `$FETCHCARRY_CACHE`, else `~/.cache/fetchcarry`. One variable for
+    all of them, so that one setting moves (or isolates, in tests) every cache."""
+    return Path(os.environ.get("FETCHCARRY_CACHE") or Path.home() / ".cache" / "fetchcarry")

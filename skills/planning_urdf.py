@@ -28,6 +28,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from plugins.files import cache_root
 from skills.robot import TORSO_UP
 from worlds.fetch_urdf import source_urdf
 
@@ -43,7 +44,7 @@ def frozen(torso: float = TORSO_UP) -> dict[str, float]:
 
 
 def default_cache_dir() -> Path:
-    return Path(os.environ.get("FETCHCARRY_CACHE", Path.home() / ".cache" / "fetchcarry")) / "mplib"
+    return cache_root() / "mplib"
 
 
 def cache_key(urdf: Path, torso: float = TORSO_UP) -> str:

@@ -24,6 +24,8 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from plugins.files import cache_root
+
 VERSION = 1
 ROLL_JOINTS = ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint")
 ROLL_LIMIT = 6 * math.pi  # radians either way (three turns)
@@ -35,8 +37,8 @@ def source_urdf() -> Path:
     return Path(PACKAGE_ASSET_DIR) / "robots" / "fetch" / "fetch.urdf"
 
 
-def cache_root() -> Path:
-    return Path(os.environ.get("FETCHCARRY_CACHE", Path.home() / ".cache" / "fetchcarry")) / "sim"
+def sim_cache() -> Path:
+    return cache_root() / "sim"
 
 
 def unwrapped_roll_urdf(text: str, mesh_dir: Path) -> str:
@@ -67,7 +69,7 @@ def sim_urdf(cache: Path | None = None, urdf: Path | None = None) -> Path:
     h.update(urdf.read_bytes())
     if srdf.is_file():
         h.update(srdf.read_bytes())
-    root = cache or cache_root()
+    root = cache or sim_cache()
     folder = root / f"fetch-{h.hexdigest()[:16]}"
     out = folder / "fetch.urdf"
     if out.is_file():

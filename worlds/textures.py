@@ -20,13 +20,13 @@ done once per process (`functools.cache`); arrays go to the renderer directly (n
 from __future__ import annotations
 
 import hashlib
-import os
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 
+from plugins.files import cache_root
 from worlds import catalog
 
 SIZE = 256
@@ -360,9 +360,8 @@ def environment_faces(n: int = ENV_SIZE) -> list[np.ndarray]:
 
 
 def cache_dir() -> Path:
-    """Where generated files live (only the environment map needs files): FETCHCARRY_CACHE_DIR, else
-    ~/.cache/fetchcarry."""
-    return Path(os.environ.get("FETCHCARRY_CACHE_DIR") or Path.home() / ".cache" / "fetchcarry")
+    """Where generated files live (only the environment map needs files): plugins.files.cache_root()."""
+    return cache_root()
 
 
 @cache
