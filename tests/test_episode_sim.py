@@ -1,7 +1,7 @@
 """Whole episodes on the real simulator through Ray: dataset world, exploration from the dataset, the shipped
 `relaxformer` retriever (the default: no training step), oracle selection; then the fast pipeline (teleport
 navigation, kinematic-attach grasp, surface placement, a recorded video) and the default one (planar
-navigation, the perception grasper and placer). Both fail when the grasp or the placement fails."""
+navigation, the perception grasper and placer, top-10 lists). Both fail when the grasp or the placement fails."""
 
 from __future__ import annotations
 
@@ -42,16 +42,21 @@ def test_dataset_episode_end_to_end(small_dataset, work_dir):
 
 
 PLAIN = ("can", "cup", "toy block", "box", "candle", "mug", "sponge", "apple")  # shapes without a trick
+EPISODES = 4  # of four different categories, so that at least three are not the easiest
 
 
-def test_default_pipeline_carries_the_target(small_dataset, work_dir, tmp_path):
-    """The default plugins end to end on one episode (a plainly shaped target): the skills see only the
-    selected images and the head camera; success is scored from ground truth afterwards."""
+def test_default_pipeline_carries_the_targets(small_dataset, work_dir, tmp_path):
+    """The default plugins end to end, the retriever not bypassed: top-10 lists from the shipped model, the
+    oracle user picks in them, the skills see only the selected images and the head camera; success is scored
+    from ground truth afterwards. Of four targets at least three are in the top-10 (the shipped model's
+    top-10 recall is about 0.8), and all but at most one of the episodes whose target was selected carry it
+    onto the receptacle: a grasp or placement that fails everywhere goes red, one miss is the skills' spread
+    (grasp about 0.98, place about 0.8 per attempt in the paper protocol), not a defect."""
     from orchestrator.batch import DEFAULT_PLUGINS, read_dataset_episodes
     from worlds.spec import WorldSpec
 
-    assert (DEFAULT_PLUGINS["navigator"], DEFAULT_PLUGINS["grasper"], DEFAULT_PLUGINS["placer"]) == (
-        "planar", "perception", "perception")
+    assert (DEFAULT_PLUGINS["retriever"], DEFAULT_PLUGINS["navigator"], DEFAULT_PLUGINS["grasper"],
+            DEFAULT_PLUGINS["placer"]) == ("relaxformer", "planar", "perception", "perception")
     dataset, _, _ = small_dataset
     data = read_dataset_episodes(dataset, "train", None, 0.097)
     specs = {}
@@ -62,14 +67,23 @@ def test_default_pipeline_carries_the_target(small_dataset, work_dir, tmp_path):
             specs[ep["world_id"]] = WorldSpec.from_json(path.read_text())
         return specs[ep["world_id"]].object(ep["target"]).category
 
-    episode = next(ep for ep in data["episodes"] if category(ep) in PLAIN)
-    spec_file = tmp_path / "one.json"
-    spec_file.write_text(json.dumps({"episodes": [episode]}))
+    episodes, seen = [], set()
+    for ep in data["episodes"]:
+        if category(ep) in PLAIN and category(ep) not in seen and len(episodes) < EPISODES:
+            episodes.append(ep)
+            seen.add(category(ep))
+    assert len(episodes) == EPISODES, seen
+    spec_file = tmp_path / "four.json"
+    spec_file.write_text(json.dumps({"episodes": episodes}))
     result = CliRunner().invoke(app, [
         "run", str(spec_file), "--config", f"world.dataset={dataset}", "--config", f"explorer.dataset={dataset}",
-        "--k", "1000", "--run-dir", work_dir, "--json", "--phase-timeout", "retrieving=1800"])
+        "--k", "10", "--run-dir", work_dir, "--json", "--phase-timeout", "retrieving=1800"])
     assert result.exit_code == 0, result.output
     batch = json.loads(result.stdout.strip().splitlines()[-1])["batch_id"]
     report = json.loads(CliRunner().invoke(app, ["report", batch, "--run-dir", work_dir, "--json"]).stdout)
-    assert report["grasp_success"] == 1.0, (episode, report["failures"])
-    assert report["place_success"] == 1.0 and report["success_rate"] == 1.0, (episode, report["failures"])
+    assert report["finished"] == EPISODES, report
+    found = round(report["target_selected_ok"] * EPISODES)
+    assert found >= EPISODES - 1, (seen, report["failures"])
+    assert report["grasp_attempts"] == found, (seen, report["failures"])
+    assert report["grasp_success"] >= (found - 1) / found, (seen, report["failures"])
+    assert report["done"] >= found - 1, (seen, report["failures"])
