@@ -117,7 +117,10 @@ def observe(world) -> View:
     rgb = np.ascontiguousarray(render_camera.get_picture("Color")[..., :3])
     packed = render_camera.get_picture("PositionSegmentation")
     depth = np.clip(-packed[..., 2].astype(np.float64), 0, 65535) / 1000.0  # mm, camera looks along -z
-    pose = tuple(float(v) for v in cam.camera.get_global_pose().raw_pose[0])
+    from skills.robot import robot_for
+
+    seen_from = robot_for(world).head_camera_pose()  # where the robot believes its camera is
+    pose = tuple(float(v) for v in (*seen_from.p, *seen_from.q))
     return View(rgb, depth, live_intrinsic(world), pose)
 
 
@@ -134,8 +137,7 @@ def drop_self(view: View, robot, margin: float = SELF_MARGIN) -> View:
     become NaN. From the joint state, as a robot filters itself out of its depth images."""
     from scipy.spatial import cKDTree
 
-    links = robot.agent.robot.links_map
-    chain = [links[name].pose.sp.p for name in ARM_LINKS]
+    chain = [robot.link_position(name) for name in ARM_LINKS]
     tcp = robot.tcp_pose().p
     # what hangs below the hand is the robot's only while it holds something: after a release, the object
     # just put down under the hand must stay in the view (the placer looks for it there)
@@ -183,9 +185,8 @@ def held_box_points(points: np.ndarray, robot, margin: float = HELD_MARGIN) -> n
 
 def head_angles(robot, point) -> tuple[float, float]:
     """(pan, tilt) that turn the head camera towards a world point, from the head's links as they are."""
-    links = robot.agent.robot.links_map
-    pan_p = links["head_pan_link"].pose.sp.p
-    cam_p = robot.world.head_camera().camera.get_global_pose().sp.p
+    pan_p = robot.link_position("head_pan_link")
+    cam_p = robot.head_camera_pose().p
     base = robot.base_pose()
     dx, dy = float(point[0] - pan_p[0]), float(point[1] - pan_p[1])
     pan = wrap_angle(math.atan2(dy, dx) - base.yaw)

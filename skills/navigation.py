@@ -15,6 +15,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -360,6 +361,45 @@ def floor_plan(world, radius: float | None = None) -> FloorGrid:
     return map_of(world).floor_plan(BASE_RADIUS if radius is None else radius)
 
 
+@dataclass(frozen=True)
+class PoseNoise:
+    """A localisation error drawn for each navigation, to measure what it costs (`planar`'s config
+    `pose_noise`, `pose_noise_yaw`, `pose_noise_seed`; all zero by default: the simulator's base pose).
+
+    Model: after each drive to an image pose the robot believes it stands off its true pose by a planar
+    transform, x and y each normal with `pose_noise` metres of spread, the heading with `pose_noise_yaw`
+    radians; the error holds until the next navigation (the grasper's and placer's short approaches keep it),
+    as after a relocalisation against a map. The robot's own readings agree with one another
+    (skills/robot.py `belief`): what it mapped before and the selected images' poses do not. The error is
+    drawn from the goal and the seed, so an episode meets the same error every time it is run. Oracle skills
+    read true poses and mix the two frames: measure the default skills with it."""
+
+    xy: float = 0.0  # metres
+    yaw: float = 0.0  # radians
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PoseNoise:
+        try:
+            noise = cls(float(data.get("pose_noise", 0.0)), float(data.get("pose_noise_yaw", 0.0)),
+                        int(data.get("pose_noise_seed", 0)))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"planar: pose_noise, pose_noise_yaw must be numbers, pose_noise_seed an integer "
+                             f"({exc})") from None
+        if noise.xy < 0 or noise.yaw < 0 or not math.isfinite(noise.xy + noise.yaw):
+            raise ValueError(f"planar: pose_noise and pose_noise_yaw must be finite and >= 0, got {noise.xy}, "
+                             f"{noise.yaw}")
+        return noise
+
+    def draw(self, goal: Pose2D) -> tuple[float, float, float]:
+        if self.xy == 0.0 and self.yaw == 0.0:
+            return 0.0, 0.0, 0.0
+        key = zlib.crc32(f"{self.seed} {goal.x:.3f} {goal.y:.3f} {goal.yaw:.3f}".encode())
+        rng = np.random.default_rng(key)
+        dx, dy = rng.normal(0.0, self.xy, 2) if self.xy > 0 else (0.0, 0.0)
+        return float(dx), float(dy), float(rng.normal(0.0, self.yaw)) if self.yaw > 0 else 0.0
+
+
 class PlanarNavigator:
     """`planar`: A* on the occupancy grid + velocity control of the base (the default navigator)."""
 
@@ -367,10 +407,16 @@ class PlanarNavigator:
 
     def __init__(self, config: dict | None = None):
         self.params = DriveParams.from_dict(config or {})
+        self.noise = PoseNoise.from_dict(config or {})
 
     def navigate(self, world, goal: Pose2D) -> SkillResult:
-        robot_for(world).approach = self.approach  # the grasper and placer approach the same way
-        return drive(world, goal, self.params, navigator=self.name)
+        robot = robot_for(world)
+        robot.approach = self.approach  # the grasper and placer approach the same way
+        robot.mislocalise(*self.noise.draw(goal))
+        result = drive(world, goal, self.params, navigator=self.name)
+        if any(robot.belief):
+            result.detail["pose_error"] = [round(v, 4) for v in robot.belief]
+        return result
 
     def approach(self, world, goal: Pose2D) -> SkillResult:
         """Final approach to a stand-off pose (called by the grasper and placer)."""

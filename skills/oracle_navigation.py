@@ -34,7 +34,9 @@ class TeleportNavigator:
         self.config = config or {}
 
     def navigate(self, world, goal: Pose2D) -> SkillResult:
-        robot_for(world).approach = self.approach
+        robot = robot_for(world)
+        robot.approach = self.approach
+        robot.mislocalise()  # the true pose: teleporting models no localisation
         return teleport(world, goal, self.name)
 
     def approach(self, world, goal: Pose2D) -> SkillResult:

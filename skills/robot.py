@@ -25,7 +25,7 @@ import sapien
 import torch
 
 from plugins.roles.skills import simulator_of
-from plugins.rotations import wrap_angle
+from plugins.rotations import wrap_angle, yaw_quat
 from plugins.types import Pose2D
 from worlds.fetch import ARM_JOINTS, BASE_JOINTS, FINGER_TARGETS, TUCKED
 
@@ -99,6 +99,13 @@ class Robot:
         self.held: Attachment | None = None
         self.cache: dict[str, Any] = {}
         self.approach = None  # set by the navigator that ran last: callable(world, Pose2D) -> SkillResult
+        # Localisation: the planar transform from the simulator's frame to the frame the robot believes it
+        # is in, (dx, dy, dyaw). Zero: the robot knows its pose (the default, the README's localisation
+        # assumption). `mislocalise` sets it (`planar`'s `pose_noise`). Every pose a skill reads from the
+        # robot (base, base link, hand, arm links, head camera) is a believed one, so live perception, the arm
+        # and the base agree with one another and only what was mapped before (the map, the selected
+        # images' poses) is off by the error, as with a real robot's localisation error.
+        self.belief = (0.0, 0.0, 0.0)
 
     # -- state --------------------------------------------------------------------------------------
     def qpos(self) -> np.ndarray:
@@ -108,14 +115,39 @@ class Robot:
         return self.qpos()[self.arm_idx]
 
     def base_pose(self) -> Pose2D:
+        """Where the robot believes its base is (the base joints, through `belief`)."""
         q = self.qpos()
-        return Pose2D(float(q[self.base_idx[0]]), float(q[self.base_idx[1]]), float(q[self.base_idx[2]]))
+        x, y, yaw = float(q[self.base_idx[0]]), float(q[self.base_idx[1]]), float(q[self.base_idx[2]])
+        dx, dy, dyaw = self.belief
+        if dx == dy == dyaw == 0.0:
+            return Pose2D(x, y, yaw)
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        return Pose2D(c * x - s * y + dx, s * x + c * y + dy, yaw + dyaw)
+
+    def believed(self, pose: sapien.Pose) -> sapien.Pose:
+        """A simulator-frame pose of the robot's own body as the robot believes it (see `belief`)."""
+        dx, dy, dyaw = self.belief
+        if dx == dy == dyaw == 0.0:
+            return pose
+        return sapien.Pose([dx, dy, 0.0], yaw_quat(dyaw)) * pose
+
+    def mislocalise(self, dx: float = 0.0, dy: float = 0.0, dyaw: float = 0.0) -> None:
+        """Set the localisation error (metres, metres, radians); all zero: the true pose."""
+        self.belief = (float(dx), float(dy), float(dyaw))
 
     def base_link_pose(self) -> sapien.Pose:
-        return self.agent.base_link.pose.sp
+        return self.believed(self.agent.base_link.pose.sp)
 
     def tcp_pose(self) -> sapien.Pose:
-        return self.agent.tcp.pose.sp
+        return self.believed(self.agent.tcp.pose.sp)
+
+    def link_position(self, name: str) -> np.ndarray:
+        """Believed position of one of the robot's links (the arm chain, the head)."""
+        return self.believed(self.agent.robot.links_map[name].pose.sp).p
+
+    def head_camera_pose(self) -> sapien.Pose:
+        """Believed pose of the head camera (SAPIEN camera frame)."""
+        return self.believed(self.world.head_camera().camera.get_global_pose().sp)
 
     def gripper_opening(self) -> float:
         return float(self.qpos()[self.gripper_idx].sum())
@@ -165,7 +197,7 @@ class Robot:
         h = self.held
         if h is None or not h.kinematic:
             return
-        h.actor.set_pose(self.tcp_pose() * h.offset)
+        h.actor.set_pose(self.agent.tcp.pose.sp * h.offset)
 
     def follow(self, positions: np.ndarray, settle: int = 6, tol: float = 0.02) -> float:
         """Track a planned arm trajectory (one point per control step), then wait until the arm is within
@@ -233,7 +265,8 @@ class Robot:
             if actor is not None:
                 self.held = held = dataclasses.replace(held, entity_id=held.entity_id or eid, actor=actor)
         held = held if held is not None and held.actor is not None else None
-        rel = self.tcp_pose().inv() * held.actor.pose.sp if held is not None else None
+        hand = self.agent.tcp.pose.sp  # the simulator's own bookkeeping: true poses, not believed ones
+        rel = hand.inv() * held.actor.pose.sp if held is not None else None
         q = robot.get_qpos().clone()
         for i, v in values.items():
             q[0, i] = v
@@ -243,13 +276,18 @@ class Robot:
         self.agent.controller.reset()
         self.arm_target = self.qpos()[self.arm_idx].copy()
         if held is not None:
-            held.actor.set_pose(self.tcp_pose() * rel)
+            held.actor.set_pose(self.agent.tcp.pose.sp * rel)
             if not held.kinematic:
                 held.actor.set_linear_velocity(torch.zeros((1, 3)))
                 held.actor.set_angular_velocity(torch.zeros((1, 3)))
 
     def teleport_base(self, pose: Pose2D) -> None:
-        self.teleport_joints({self.base_idx[0]: pose.x, self.base_idx[1]: pose.y, self.base_idx[2]: pose.yaw})
+        """Put the base where the robot would believe it at `pose` (`belief` undone)."""
+        dx, dy, dyaw = self.belief
+        c, s = math.cos(-dyaw), math.sin(-dyaw)
+        x, y = pose.x - dx, pose.y - dy
+        self.teleport_joints({self.base_idx[0]: c * x - s * y, self.base_idx[1]: s * x + c * y,
+                              self.base_idx[2]: pose.yaw - dyaw})
 
     def teleport_arm(self, q: np.ndarray) -> None:
         self.teleport_joints({i: float(v) for i, v in zip(self.arm_idx, q, strict=True)})
@@ -260,7 +298,7 @@ class Robot:
 
     # -- holding ------------------------------------------------------------------------------------
     def attach(self, entity_id: str, actor, kinematic: bool) -> None:
-        offset = self.tcp_pose().inv() * actor.pose.sp
+        offset = self.agent.tcp.pose.sp.inv() * actor.pose.sp  # true poses: the simulator's bookkeeping
         groups = None
         if kinematic:
             # A kinematic body overlapping the fingers would push the arm off its targets with unbounded

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from plugins.types import Pose2D
@@ -71,6 +72,58 @@ def test_a_drive_that_stopped_short_goes_on_from_where_it_stands(fresh_world):
 
 
 STEPS_SHORT = 120  # control steps: about half of what the drive across w3 takes
+
+
+def test_pose_noise_is_drawn_per_goal_and_seed_and_checked():
+    from skills.navigation import PoseNoise
+
+    goal = Pose2D(1.0, 2.0, 0.5)
+    assert PoseNoise.from_dict({}).draw(goal) == (0.0, 0.0, 0.0)  # the default: the true pose
+    noise = PoseNoise.from_dict({"pose_noise": 0.05, "pose_noise_yaw": 0.02, "pose_noise_seed": 1})
+    drawn = noise.draw(goal)
+    assert drawn == noise.draw(goal) and drawn != noise.draw(Pose2D(1.5, 2.0, 0.5))
+    assert drawn != PoseNoise(0.05, 0.02, 2).draw(goal)
+    assert PoseNoise(0.05, 0.0, 1).draw(goal)[2] == 0.0
+    many = np.array([PoseNoise(0.05, 0.0, seed).draw(goal)[:2] for seed in range(400)])
+    assert 0.04 < many.std() < 0.06 and abs(many.mean()) < 0.01  # metres of spread per axis, unbiased
+    for bad in ({"pose_noise": -0.1}, {"pose_noise": "far"}, {"pose_noise_yaw": float("nan")}):
+        with pytest.raises(ValueError, match="planar: pose_noise"):
+            PoseNoise.from_dict(bad)
+
+
+@pytest.mark.slow
+def test_with_pose_noise_the_robot_drives_to_where_it_believes_the_goal_is(fresh_world):
+    """The base ends where the robot believes the goal is; its true pose is off by the drawn error, and the
+    hand and head camera it reads are offset by the same transform, so they agree with its base. Without
+    noise (or after `teleport`) belief and truth are one."""
+    from skills.navigation import PlanarNavigator, PoseNoise
+    from skills.oracle_navigation import TeleportNavigator
+    from skills.robot import robot_for
+    from worlds.floorplan import FloorPlan
+
+    world = fresh_world("w3")
+    wp = FloorPlan(world.spec).waypoints(3)[-1]
+    goal = Pose2D(wp.x, wp.y, 1.0)
+    config = {"pose_noise": 0.08, "pose_noise_yaw": 0.05, "pose_noise_seed": 3}
+    res = PlanarNavigator(config).navigate(world, goal)
+    assert res.success, res.reason
+    robot = robot_for(world)
+    dx, dy, dyaw = robot.belief
+    assert robot.belief == PoseNoise.from_dict(config).draw(goal) and math.hypot(dx, dy) > 0.01
+    assert res.detail["pose_error"] == [round(v, 4) for v in robot.belief]
+    believed, true = robot.base_pose(), world.base_pose()
+    assert math.hypot(believed.x - goal.x, believed.y - goal.y) < 0.1  # where it believes the goal is
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    assert abs(c * true.x - s * true.y + dx - believed.x) < 1e-6
+    assert abs(s * true.x + c * true.y + dy - believed.y) < 1e-6
+    assert math.hypot(true.x - believed.x, true.y - believed.y) > 0.01
+    hand_believed = robot.base_link_pose().inv() * robot.tcp_pose()
+    hand_true = robot.agent.base_link.pose.sp.inv() * robot.agent.tcp.pose.sp
+    assert np.allclose(hand_believed.p, hand_true.p, atol=1e-5)
+    camera = robot.head_camera_pose()
+    assert abs(camera.p[2] - world.head_camera().camera.get_global_pose().sp.p[2]) < 1e-6
+    TeleportNavigator({}).navigate(world, goal)
+    assert robot.belief == (0.0, 0.0, 0.0) and robot.base_pose() == world.base_pose()
 
 
 def test_teleport_navigator_sets_the_pose(fresh_world):
