@@ -73,10 +73,9 @@ from worlds.explore import (
     SCHEMA,
     Shooter,
     aim_tilt,
-    from_dataset,
+    explored_before,
     hash_unit,
     head_geometry,
-    load_cached,
     publish,
 )
 from worlds.floorplan import BASE_RADIUS
@@ -140,16 +139,12 @@ class FrontierExplorer:
         self.dataset = Path(config["dataset"]) if config.get("dataset") else None
 
     def explore(self, world, cache_dir: str) -> Exploration:
-        if self.dataset is not None:
-            return from_dataset(self.dataset, world.world_id)
-        cache = Path(cache_dir)
-        camera = world.head_camera()
-        key = cache_key(world.world_id, self.config, int(camera.config.width))
-        cached = load_cached(cache, key)
-        if cached is not None:
-            return cached
+        found, cache, key = explored_before(self.dataset, world, cache_dir,
+                                            lambda size: cache_key(world.world_id, self.config, size))
+        if found is not None:
+            return found
         start = world.base_pose()
-        intrinsic = np.asarray(camera.get_params()["intrinsic_cv"][0].tolist(), dtype=np.float64)
+        intrinsic = np.asarray(world.head_camera().get_params()["intrinsic_cv"][0].tolist(), dtype=np.float64)
         try:
             return publish(world, cache, key, self.config.to_dict(),
                            lambda out: self._shoot(world, start, intrinsic, out))

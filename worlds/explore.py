@@ -195,6 +195,17 @@ def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | 
     return absolute(Exploration.from_dict(data), Path(cache_dir))
 
 
+def explored_before(dataset: Path | None, world, cache_dir: str, key_for) -> tuple[Exploration | None, Path, str]:
+    """What an explorer finds before it renders anything: the dataset's exploration of the world (its config
+    `dataset`), else the one cached in `cache_dir` under the key `key_for(camera size)`, else None; with the
+    cache folder and the key a new exploration is published under."""
+    cache = Path(cache_dir)
+    if dataset is not None:
+        return from_dataset(dataset, world.world_id), cache, ""
+    key = key_for(int(world.head_camera().config.width))
+    return load_cached(cache, key), cache, key
+
+
 def from_dataset(dataset: Path, world_id: str) -> Exploration:
     """The exploration a dataset holds for a world (an explorer's `dataset` config): read, never re-rendered
     or rewritten, because the dataset's instructions and ground truth refer to exactly those images."""
@@ -231,15 +242,10 @@ class WaypointExplorer:
         self.dataset = Path(config["dataset"]) if config.get("dataset") else None
 
     def explore(self, world, cache_dir: str) -> Exploration:
-        if self.dataset is not None:
-            return from_dataset(self.dataset, world.world_id)
-        cache = Path(cache_dir)
-        camera = world.head_camera()
-        size = int(camera.config.width)
-        key = cache_key(world.spec.to_json(), self.config, size)
-        cached = load_cached(cache, key)
-        if cached is not None:
-            return cached
+        found, cache, key = explored_before(self.dataset, world, cache_dir,
+                                            lambda size: cache_key(world.spec.to_json(), self.config, size))
+        if found is not None:
+            return found
         plan = FloorPlan(world.spec)
         waypoints = plan.waypoints(self.config.waypoints_per_room)
         if not waypoints:
