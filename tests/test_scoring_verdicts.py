@@ -52,7 +52,7 @@ def _put(world, obj_id: str, xy: tuple[float, float], bottom: float):
     """Move the object upright-as-it-was to `xy` with its lowest point at height `bottom`; returns the actor."""
     import sapien
 
-    from skills.approach import lowest_point
+    from worlds.shapes import lowest_point
 
     actor = world.actor(obj_id)
     q = actor.pose.sp.q
@@ -72,9 +72,9 @@ def test_an_object_still_held_above_or_on_the_receptacle_is_not_placed(fresh_wor
     receptacle's top, and then level with the top (inside the footprint, still, at the right height: only the
     missing contact tells). Both are failures; let go there, it rests, and that is the success — also when the
     placer's own look afterwards did not confirm it."""
-    from skills.approach import lowest_point
     from skills.robot import robot_for
     from worlds.scoring import score_place
+    from worlds.shapes import lowest_point
 
     world = fresh_world(WORLD)
     rec = world.spec.receptacle(RECEPTACLE)
