@@ -94,7 +94,7 @@ TURNED_FLAT = 0.012  # metres under the seen narrowest width: fingers closed on 
 STUCK_OPEN = 0.002  # metres short of fully open: fingers this open did not close at all
 RETRY_DISTANCE = 0.25  # metres from where it was grasped that a slipped object is looked for
 THIN = 0.02  # metres high: an object this thin (a phone lying flat) is grasped with the tips THIN_TIP_CLEAR
-THIN_TIP_CLEAR = 0.003  # metres over its support (gripper.TIP_CLEAR for the others)
+THIN_TIP_CLEAR = 0.003  # metres over its support (worlds.fetch.TIP_CLEAR for the others)
 IN_LINE_MIN = 0.05  # radians: an object hanging this nearly in line under the pinch is carried hand straight down
 RETRIES = 1  # grasps tried again, from a fresh view, after the fingers closed on the object and it was not held
 

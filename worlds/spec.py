@@ -143,7 +143,7 @@ class WorldObject:
     def fits(self, opening: float) -> bool:
         """Some grasp of a parallel gripper opening `opening` holds it: closed across it (or its top part),
         or pinching a vessel's wall (a plate's rim, one side of a bowl), or, for a flat one (a book), across its
-        thickness at its support's edge (`gripper.FLAT_MAX`)."""
+        thickness at its support's edge (`worlds.fetch.FLAT_MAX`)."""
         from worlds.fetch import FLAT_MAX
 
         return self.grip_width <= opening or 0.0 < self.rim <= opening or self.height <= min(FLAT_MAX, opening)
