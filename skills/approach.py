@@ -63,6 +63,8 @@ class StandOff:
 
 
 OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets there
+PLACE_REACH = 0.75  # metres, shoulder to a put-down point moved in from out of reach (grasps reach 0.6-0.8)
+INSIDE = 0.1  # metres a moved put-down point keeps inside the furniture's footprint
 LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
 
 
@@ -91,7 +93,7 @@ def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: 
             # face the target (not only the edge), so the arm reaches straight ahead
             yaw = math.atan2(py - sy, px - sx)
             lead_free = lead_plan is None or lead_plan.is_free(sx - LEAD * math.cos(yaw), sy - LEAD * math.sin(yaw))
-            shoulder = (sx + SHOULDER_FORWARD * math.cos(yaw), sy + SHOULDER_FORWARD * math.sin(yaw))
+            shoulder = shoulder_xy_at(Pose2D(sx, sy, yaw))
             out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point), lead_free))
             if lead_free:
                 break
@@ -103,8 +105,12 @@ def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: 
 
 def shoulder_xy(robot) -> tuple[float, float]:
     """Where the arm's shoulder is over the floor (for reach distances)."""
-    b = robot.base_pose()
-    return b.x + SHOULDER_FORWARD * math.cos(b.yaw), b.y + SHOULDER_FORWARD * math.sin(b.yaw)
+    return shoulder_xy_at(robot.base_pose())
+
+
+def shoulder_xy_at(base: Pose2D) -> tuple[float, float]:
+    """The shoulder's floor position for the base at `base` (SHOULDER_FORWARD ahead of its centre)."""
+    return (base.x + SHOULDER_FORWARD * math.cos(base.yaw), base.y + SHOULDER_FORWARD * math.sin(base.yaw))
 
 
 def standoff_plan(robot_map) -> FloorGrid:
@@ -240,6 +246,26 @@ def top_down_candidates(x: float, y: float, z: float, yaw: float, widths: tuple[
                                                                               cy)))
     out.sort(key=lambda t: t[0])
     return [c for _, c in out]
+
+
+def reachable_on_top(furniture, receptacle_id: str, point: tuple[float, float], plan: FloorGrid,
+                     lead_plan: FloorGrid | None = None, standoff: float = STANDOFF,
+                     reach: float = PLACE_REACH) -> tuple[float, float]:
+    """Where to aim a put-down on `receptacle_id`: `point` (what the user pointed at) where some stand-off
+    reaches it, else the point `reach` from the shoulder at the best stand-off on the line towards `point`,
+    kept INSIDE the footprint. Why: any spot of the receptacle's top serves the task, and the point a person
+    picks in an image may lie where no arm gets (the far half of a bed standing in a corner, seen from the
+    door; the middle of a long table whose near sides are blocked). A grasp has no such freedom: the object
+    is where it is."""
+    options = stand_offs(furniture, receptacle_id, point, plan, lead_plan, standoff)
+    if not options or options[0].reach <= OUT_OF_REACH:
+        return point
+    best = options[0]
+    sx, sy = shoulder_xy_at(best.pose)
+    t = reach / max(best.reach, 1e-9)
+    x0, y0, x1, y1 = furniture.receptacle(receptacle_id).footprint
+    x, y = sx + (point[0] - sx) * t, sy + (point[1] - sy) * t
+    return (float(np.clip(x, x0 + INSIDE, x1 - INSIDE)), float(np.clip(y, y0 + INSIDE, y1 - INSIDE)))
 
 
 def furniture_under(furniture, point, margin: float = 0.05) -> str | None:

@@ -33,7 +33,7 @@ from plugins.roles.mapping import map_of
 from plugins.roles.skills import Sighting
 from plugins.types import SkillResult
 from skills import edge_pinch, perception
-from skills.approach import furniture_under, shoulder_xy, surface_over, top_down
+from skills.approach import furniture_under, reachable_on_top, shoulder_xy, standoff_plan, surface_over, top_down
 from skills.camera import ViewError, load_view, look_at
 from skills.grasping import (
     BESIDE_HAND,
@@ -46,7 +46,7 @@ from skills.grasping import (
     move_arm_to,
 )
 from skills.motion import ArmPlanner
-from skills.navigation import DriveParams, back_straight, back_while
+from skills.navigation import DriveParams, back_straight, back_while, floor_plan
 from skills.perception_grasping import HELD_OPENING, arm_out_of_view
 from skills.robot import CARRY_ARM, GRIPPER_OPEN, Robot, robot_for, unwrap_like
 from worlds.fetch import FINGER_TIP, STANDOFF
@@ -269,7 +269,12 @@ class PerceptionPlacer:
         planner = ArmPlanner(robot, self.cache_dir)
         ended = None  # a stand-off's result once it put the object down or let go: no further stand-off then
         why: list[str] = []  # each other stand-off's reason, in order: the first is usually the real one
-        point = expected
+        robot_map = map_of(world)
+        aim = reachable_on_top(robot_map, rec_id, (float(expected[0]), float(expected[1])), standoff_plan(robot_map),
+                               floor_plan(world), standoff)
+        point = np.array([aim[0], aim[1], expected[2]])
+        if aim != (float(expected[0]), float(expected[1])):
+            detail["moved_in_to"] = [round(aim[0], 3), round(aim[1], 3)]  # what was pointed at is out of reach
         for choice in range(2):
             detail.pop("reason", None)
             free = detail.pop("free_out_of_reach", None)

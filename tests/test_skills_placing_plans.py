@@ -193,3 +193,43 @@ def test_a_hand_whose_way_down_is_not_free_withdraws_level():
     hand = _Level(0.76, free=True)
     _, how = withdraw_level(hand, hand, sapien.Pose([0.5, 0.0, 0.76]), {"height": 0.043}, 0.7265)
     assert [z for z, _ in hand.asked] == pytest.approx([0.7265, 0.76]) and how == "arm"
+
+
+class _Top:
+    """A map with one surface (what `reachable_on_top` reads: `receptacle(id).footprint`)."""
+
+    def __init__(self, footprint):
+        from plugins.roles.mapping import Surface
+
+        self.surface = Surface("s0", 0.5, footprint)
+
+    def receptacle(self, surface_id):
+        return self.surface
+
+
+def _floor(free_x_from: float):
+    """A 6 x 6 m floor grid (5 cm cells) free only where x >= `free_x_from` (a wall of furniture west of it)."""
+    from plugins.roles.mapping import CELL, FloorGrid
+
+    xs = (np.arange(120) + 0.5) * CELL
+    return FloorGrid(np.tile(xs >= free_x_from, (120, 1)), 0.0, 0.0)
+
+
+def test_a_put_down_pointed_out_of_reach_aims_at_the_reachable_part_of_the_top():
+    """A 2 x 2 m bed standing in a corner (only its east side has floor): the point the user picked 0.3 m
+    from its west edge is 2 m from any shoulder, so the put-down aims 0.75 m from the shoulder at the east
+    stand-off, on the line towards it; a point in reach is kept as it is."""
+    from skills.approach import PLACE_REACH, reachable_on_top, shoulder_xy_at, stand_offs
+
+    top, floor = _Top((1.0, 1.0, 3.0, 3.0)), _floor(3.2)
+    far = (1.3, 2.0)
+    aim = reachable_on_top(top, "s0", far, floor)
+    best = stand_offs(top, "s0", aim, floor)[0]
+    assert best.side == "east" and best.reach <= PLACE_REACH + 0.02
+    assert 1.1 <= aim[0] <= 2.9 and 1.1 <= aim[1] <= 2.9 and aim[0] > far[0]  # on the top, moved towards the robot
+    sx, sy = shoulder_xy_at(stand_offs(top, "s0", far, floor)[0].pose)
+    cross = (aim[0] - sx) * (far[1] - sy) - (aim[1] - sy) * (far[0] - sx)
+    assert abs(cross) < 1e-6  # on the line from the shoulder to what was pointed at
+    near = (2.6, 1.8)
+    assert reachable_on_top(top, "s0", near, floor) == near
+    assert reachable_on_top(top, "s0", far, _floor(0.0)) == far  # the west side's floor is free: in reach
