@@ -366,13 +366,13 @@ class PoseNoise:
     """A localisation error drawn for each navigation, to measure what it costs (`planar`'s config
     `pose_noise`, `pose_noise_yaw`, `pose_noise_seed`; all zero by default: the simulator's base pose).
 
-    Model: after each drive to an image pose the robot believes it stands off its true pose by a planar
-    transform, x and y each normal with `pose_noise` metres of spread, the heading with `pose_noise_yaw`
-    radians; the error holds until the next navigation (the grasper's and placer's short approaches keep it),
-    as after a relocalisation against a map. The robot's own readings agree with one another
-    (skills/robot.py `belief`): what it mapped before and the selected images' poses do not. The error is
-    drawn from the goal and the seed, so an episode meets the same error every time it is run. Oracle skills
-    read true poses and mix the two frames: measure the default skills with it."""
+    Model: each drive to an image pose ends on the goal, and there the robot's estimate of its pose is off by
+    an error, x and y each normal with `pose_noise` metres of spread, the heading with `pose_noise_yaw`
+    radians (about the robot); it holds until the next navigation (the grasper's and placer's short
+    approaches move on the wrong estimate), as after a relocalisation against a map. The robot's own
+    readings agree with one another (skills/robot.py `belief`): what it mapped before and the selected
+    images' poses do not. The error is drawn from the goal and the seed, so an episode meets the same error
+    every time it is run. Oracle skills read true poses and mix the two frames: measure the default skills."""
 
     xy: float = 0.0  # metres
     yaw: float = 0.0  # radians
@@ -412,10 +412,12 @@ class PlanarNavigator:
     def navigate(self, world, goal: Pose2D) -> SkillResult:
         robot = robot_for(world)
         robot.approach = self.approach  # the grasper and placer approach the same way
-        robot.mislocalise(*self.noise.draw(goal))
+        robot.mislocalise()  # the drive ends on the goal; the error is the robot's estimate of where it ended
         result = drive(world, goal, self.params, navigator=self.name)
-        if any(robot.belief):
-            result.detail["pose_error"] = [round(v, 4) for v in robot.belief]
+        error = self.noise.draw(goal)
+        robot.mislocalise(*error)
+        if any(error):
+            result.detail["pose_error"] = [round(v, 4) for v in error]
         return result
 
     def approach(self, world, goal: Pose2D) -> SkillResult:

@@ -99,13 +99,14 @@ class Robot:
         self.held: Attachment | None = None
         self.cache: dict[str, Any] = {}
         self.approach = None  # set by the navigator that ran last: callable(world, Pose2D) -> SkillResult
-        # Localisation: the planar transform from the simulator's frame to the frame the robot believes it
-        # is in, (dx, dy, dyaw). Zero: the robot knows its pose (the default, the README's localisation
+        # Localisation: the planar rigid transform (tx, ty, tyaw) from the simulator's frame to the frame the
+        # robot believes it is in. Identity: the robot knows its pose (the default, the README's localisation
         # assumption). `mislocalise` sets it (`planar`'s `pose_noise`). Every pose a skill reads from the
         # robot (base, base link, hand, arm links, head camera) is a believed one, so live perception, the arm
         # and the base agree with one another and only what was mapped before (the map, the selected
         # images' poses) is off by the error, as with a real robot's localisation error.
         self.belief = (0.0, 0.0, 0.0)
+        self.pose_error = (0.0, 0.0, 0.0)  # (dx, dy, dyaw) of the believed base pose when `mislocalise` ran
 
     # -- state --------------------------------------------------------------------------------------
     def qpos(self) -> np.ndarray:
@@ -132,8 +133,14 @@ class Robot:
         return sapien.Pose([dx, dy, 0.0], yaw_quat(dyaw)) * pose
 
     def mislocalise(self, dx: float = 0.0, dy: float = 0.0, dyaw: float = 0.0) -> None:
-        """Set the localisation error (metres, metres, radians); all zero: the true pose."""
-        self.belief = (float(dx), float(dy), float(dyaw))
+        """From now on the robot believes its base stands at (x + dx, y + dy, yaw + dyaw) where it truly stands
+        at (x, y, yaw), and reads every other pose of its body through the same rigid transform (a heading
+        error turns the belief about the robot, not about the world's origin); all zero: the true pose."""
+        q = self.qpos()
+        x, y = float(q[self.base_idx[0]]), float(q[self.base_idx[1]])
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        self.belief = (x + dx - (c * x - s * y), y + dy - (s * x + c * y), float(dyaw))
+        self.pose_error = (float(dx), float(dy), float(dyaw))
 
     def base_link_pose(self) -> sapien.Pose:
         return self.believed(self.agent.base_link.pose.sp)

@@ -92,10 +92,10 @@ def test_pose_noise_is_drawn_per_goal_and_seed_and_checked():
 
 
 @pytest.mark.slow
-def test_with_pose_noise_the_robot_drives_to_where_it_believes_the_goal_is(fresh_world):
-    """The base ends where the robot believes the goal is; its true pose is off by the drawn error, and the
-    hand and head camera it reads are offset by the same transform, so they agree with its base. Without
-    noise (or after `teleport`) belief and truth are one."""
+def test_with_pose_noise_the_robot_ends_on_the_goal_believing_itself_off_by_the_error(fresh_world):
+    """The drive ends on the goal; there the robot's estimate of its base is off by the drawn error (about the
+    robot, not the world's origin), and the hand and head camera it reads move by the same transform, so they
+    agree with its base. After `teleport` belief and truth are one again."""
     from skills.navigation import PlanarNavigator, PoseNoise
     from skills.oracle_navigation import TeleportNavigator
     from skills.robot import robot_for
@@ -108,22 +108,21 @@ def test_with_pose_noise_the_robot_drives_to_where_it_believes_the_goal_is(fresh
     res = PlanarNavigator(config).navigate(world, goal)
     assert res.success, res.reason
     robot = robot_for(world)
-    dx, dy, dyaw = robot.belief
-    assert robot.belief == PoseNoise.from_dict(config).draw(goal) and math.hypot(dx, dy) > 0.01
-    assert res.detail["pose_error"] == [round(v, 4) for v in robot.belief]
-    believed, true = robot.base_pose(), world.base_pose()
-    assert math.hypot(believed.x - goal.x, believed.y - goal.y) < 0.1  # where it believes the goal is
-    c, s = math.cos(dyaw), math.sin(dyaw)
-    assert abs(c * true.x - s * true.y + dx - believed.x) < 1e-6
-    assert abs(s * true.x + c * true.y + dy - believed.y) < 1e-6
-    assert math.hypot(true.x - believed.x, true.y - believed.y) > 0.01
+    dx, dy, dyaw = PoseNoise.from_dict(config).draw(goal)
+    assert math.hypot(dx, dy) > 0.01 and res.detail["pose_error"] == [round(v, 4) for v in (dx, dy, dyaw)]
+    true, believed = world.base_pose(), robot.base_pose()
+    assert math.hypot(true.x - goal.x, true.y - goal.y) < 0.1  # the drive itself ends on the goal
+    assert abs(believed.x - true.x - dx) < 1e-6 and abs(believed.y - true.y - dy) < 1e-6
+    assert abs(believed.yaw - true.yaw - dyaw) < 1e-6
     hand_believed = robot.base_link_pose().inv() * robot.tcp_pose()
     hand_true = robot.agent.base_link.pose.sp.inv() * robot.agent.tcp.pose.sp
     assert np.allclose(hand_believed.p, hand_true.p, atol=1e-5)
-    camera = robot.head_camera_pose()
-    assert abs(camera.p[2] - world.head_camera().camera.get_global_pose().sp.p[2]) < 1e-6
+    camera = robot.head_camera_pose().p
+    true_camera = world.head_camera().camera.get_global_pose().sp.p
+    lever = math.hypot(true_camera[0] - true.x, true_camera[1] - true.y)  # the camera turns about the base
+    assert math.dist(camera[:2], true_camera[:2]) <= math.hypot(dx, dy) + lever * abs(dyaw) + 1e-6
     TeleportNavigator({}).navigate(world, goal)
-    assert robot.belief == (0.0, 0.0, 0.0) and robot.base_pose() == world.base_pose()
+    assert robot.base_pose() == world.base_pose()
 
 
 def test_teleport_navigator_sets_the_pose(fresh_world):
