@@ -69,7 +69,6 @@ from skills.mapping_rgbd import (
 )
 from worlds.explore import (
     AIM_ABOVE_TOP,
-    MIN_SPACING,
     SCHEMA,
     Shooter,
     aim_tilt,
@@ -77,6 +76,7 @@ from worlds.explore import (
     hash_unit,
     head_geometry,
     publish,
+    spaced_spot,
 )
 from worlds.floorplan import BASE_RADIUS
 
@@ -360,14 +360,10 @@ def plan_views(surfaces, regions, occupancy: Occupancy, start: tuple[float, floa
         for ax, ay in aims(region, x0, y0, per_surface):
             if len(pts) == 0:
                 break
-            d2 = ((pts - (ax, ay)) ** 2).sum(1)
-            ok = d2 <= VIEW_REACH ** 2
-            for u in used:
-                ok &= ((pts - u) ** 2).sum(1) >= MIN_SPACING ** 2 - 1e-9
-            if not ok.any():
+            spot = spaced_spot(pts, (ax, ay), VIEW_REACH, used)
+            if spot is None:
                 continue
-            x, y = (round(float(v), 4) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
-            used.append(np.array([x, y]))
+            x, y = spot
             aim = (round(ax, 4), round(ay, 4), z)
             base = Pose2D(x, y, round(math.atan2(aim[1] - y, aim[0] - x), 6))
             rounds[len(used) - 1].append((f"{surface.id}_c{len(used) - 1}", surface, base, aim))

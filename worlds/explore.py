@@ -160,14 +160,10 @@ def plan_close_views(spec: WorldSpec, plan: FloorPlan, per_receptacle: int,
             if len(pts) == 0:
                 break
             aim = rec.to_world(ax, ay)
-            d2 = ((pts - np.asarray(rec.to_world(bx, by))) ** 2).sum(1)
-            ok = d2 <= MAX_SHIFT ** 2
-            for u in used:
-                ok &= ((pts - u) ** 2).sum(1) >= MIN_SPACING ** 2 - 1e-9
-            if not ok.any():
+            spot = spaced_spot(pts, rec.to_world(bx, by), MAX_SHIFT, used)
+            if spot is None:
                 continue
-            x, y = (round(float(v), 4) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
-            used.append(np.array([x, y]))
+            x, y = spot
             aim = (round(aim[0], 4), round(aim[1], 4), round(z, 4))
             yaw = round(math.atan2(aim[1] - y, aim[0] - x), 6)
             out.append(CloseView(f"{rec.id}_c{len(used) - 1}", rec.id, rec.room, Pose2D(x, y, yaw), aim))
@@ -193,6 +189,21 @@ def load_cached(cache_dir: str | Path, key: str | None = None) -> Exploration | 
     if key is not None and data.get("key") != key:
         return None
     return absolute(Exploration.from_dict(data), Path(cache_dir))
+
+
+def spaced_spot(pts: np.ndarray, near, reach: float, used: list) -> tuple[float, float] | None:
+    """The floor point of `pts` (N x 2) nearest `near` within `reach` metres and at least MIN_SPACING from
+    every point of `used` (a close view's base: views from one spot see the same), rounded to 0.1 mm and
+    added to `used`; None when there is none."""
+    d2 = ((pts - np.asarray(near, dtype=np.float64)) ** 2).sum(1)
+    ok = d2 <= reach ** 2
+    for u in used:
+        ok &= ((pts - u) ** 2).sum(1) >= MIN_SPACING ** 2 - 1e-9
+    if not ok.any():
+        return None
+    x, y = (round(float(v), 4) for v in pts[int(np.argmin(np.where(ok, d2, np.inf)))])
+    used.append(np.array([x, y]))
+    return x, y
 
 
 def explored_before(dataset: Path | None, world, cache_dir: str, key_for) -> tuple[Exploration | None, Path, str]:
