@@ -46,18 +46,25 @@ def box_iou(a, b) -> float:
     return inter / union if union > 0 else 0.0
 
 
+def matching_surface(robot_map, rec, tol: float):
+    """The map's surface that stands for the spec's receptacle `rec`: over its footprint's middle, nearest in
+    height, within `tol` metres of its top; None when there is none."""
+    x0, y0, x1, y1 = rec.footprint
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    over = [s for s in robot_map.surfaces
+            if s.footprint[0] <= cx <= s.footprint[2] and s.footprint[1] <= cy <= s.footprint[3]]
+    best = min(over, key=lambda s: abs(s.top_height - rec.top_height), default=None)
+    return best if best is not None and abs(best.top_height - rec.top_height) <= tol else None
+
+
 def compare(robot_map, spec) -> dict:
     """The map against the spec: per receptacle height error and IoU, and the occupancy agreement."""
     from worlds.floorplan import FloorPlan
 
     errors, ious, used = [], [], set()
     for rec in spec.receptacles:
-        x0, y0, x1, y1 = rec.footprint
-        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        over = [s for s in robot_map.surfaces
-                if s.footprint[0] <= cx <= s.footprint[2] and s.footprint[1] <= cy <= s.footprint[3]]
-        best = min(over, key=lambda s: abs(s.top_height - rec.top_height), default=None)
-        if best is not None and abs(best.top_height - rec.top_height) <= MATCH:
+        best = matching_surface(robot_map, rec, MATCH)
+        if best is not None:
             errors.append(abs(best.top_height - rec.top_height))
             ious.append(box_iou(best.footprint, rec.footprint))
             used.add(best.id)

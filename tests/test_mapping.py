@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from bench.mapping import box_iou
+from bench.mapping import box_iou, matching_surface
 from plugins.roles.mapping import CELL, FREE, OCCUPIED, UNKNOWN, Box, Occupancy, RobotMap, Surface, map_of
 from plugins.types import ContractError, Exploration
 
@@ -132,12 +132,8 @@ def test_the_rgbd_map_finds_the_furniture_tops_where_the_spec_has_them(mapped_w5
     assert m.source == "rgbd" and all(s.id.startswith("s") for s in m.surfaces)  # no simulator ids
     matched = []
     for rec in spec.receptacles:
-        x0, y0, x1, y1 = rec.footprint
-        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        over = [s for s in m.surfaces
-                if s.footprint[0] <= cx <= s.footprint[2] and s.footprint[1] <= cy <= s.footprint[3]]
-        best = min(over, key=lambda s: abs(s.top_height - rec.top_height), default=None)
-        if best is not None and abs(best.top_height - rec.top_height) < 0.03:
+        best = matching_surface(m, rec, 0.03)
+        if best is not None:
             matched.append(box_iou(best.footprint, rec.footprint))
     assert len(matched) >= 0.8 * len(spec.receptacles), (len(matched), len(spec.receptacles))
     assert np.median(matched) > 0.7 and sum(v >= 0.5 for v in matched) >= 0.8 * len(matched), matched
