@@ -24,6 +24,7 @@ from bench.memory import PeakMemory
 use_test_doubles()
 
 BENCH = "episodes"
+SKILL_PHASES = ("navigating", "grasping", "placing")
 EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
 PIPELINES = {"fast": {"navigator": "teleport", "grasper": "kinematic-attach", "placer": "oracle-surface"},
              "mplib": {"navigator": "planar", "grasper": "oracle-mplib", "placer": "oracle-surface"},
@@ -99,11 +100,17 @@ def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
                     if workers == 1 and walls:
                         figures.append(Figure(BENCH, f"{name}: episode wall (median)", statistics.median(walls),
                                               "s", what + ", exploration cached, warm host, 1 worker"))
-                        for phase in ("navigating", "grasping", "placing"):
+                        for phase in SKILL_PHASES:
                             values = [r["phases"][phase]["wall_s"] for r in results if phase in r["phases"]]
                             if values:
                                 figures.append(Figure(BENCH, f"{name}: {phase} wall (median)",
                                                       statistics.median(values), "s", what))
+                        skills = [sum(r["phases"][p]["wall_s"] for p in SKILL_PHASES) for r in results
+                                  if all(p in r["phases"] for p in SKILL_PHASES)]
+                        if skills:
+                            figures.append(Figure(BENCH, f"{name}: navigate + grasp + place (mean)",
+                                                  statistics.mean(skills), "s",
+                                                  what + f", {len(skills)} episodes that reached placing, 1 worker"))
                     figures.append(Figure(BENCH, f"{name}: episodes done, {workers} worker(s)", done / total,
                                           "ratio", what + " (oracle selection, every image ranked)"))
                 figures.append(Figure(BENCH, f"{name}: throughput ratio 2 vs 1 workers", rates[2] / rates[1], "×",

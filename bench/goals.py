@@ -20,6 +20,7 @@ Better = Literal["higher", "lower"]
 ISSUE_RANKING = "issue #42: ranking with the text side under 20 ms at 100 images, 60 ms at 10,000"
 PROTOCOL = "README, the protocol's goals (overall SR >= 0.60, grasp >= 0.85 per category, place >= 0.95)"
 SKILLS_8S = "README, Skills: the four skills of an episode within 8 s"
+SKILLS_6S = "issue #37: navigate + grasp + place within 6 s per episode on one core"
 EXACTLY_ONCE = "README, Faults: no episode lost, none duplicated"
 MAP = "issue #37: a world's map built in 5 s or less on one core"
 PART_BLIND = "worlds/README.md: part-blind oracles R@10 <= 0.5 (galleries hard enough)"
@@ -69,6 +70,8 @@ RULES: tuple[tuple[str, str, Goal], ...] = (
     ("mapping", "map build per world, wall*", _l()),
     ("mapping", "map size on disk*", _l()),
     ("mapping", "surfaces matching no receptacle*", _l()),
+    ("mapping", "arm obstacle*", _l()),
+    ("mapping", "footprints reaching too far", _l()),  # false obstacles, missed solid space, boxes per world
     ("mapping", "*", _h()),  # surfaces found, footprint IoU, occupancy agreement
     # -- explorers: the spec-free one beside the spec-planned one
     ("explorers", "*: surfaces found", _h()),
@@ -87,6 +90,7 @@ RULES: tuple[tuple[str, str, Goal], ...] = (
     # -- orchestration and episodes
     ("orchestration", "throughput*", _h()),
     ("orchestration", "*", _l()),
+    ("episodes", "perception: navigate + grasp + place (mean)", _l(6, SKILLS_6S)),
     ("episodes", "*throughput*", _h()),
     ("episodes", "*episodes done*", _h()),
     ("episodes", "*", _l()),  # walls and peak memory

@@ -7,10 +7,17 @@ Then, from the spec (ground truth, after the fact):
 - surface height error: per receptacle, the map surface over its footprint's middle nearest in height;
   |error| in metres, median and 90th percentile over every receptacle matched (within 5 cm);
 - surfaces found: receptacles matched / receptacles;
-- footprint IoU of each matched surface's footprint with the receptacle's (median);
+- footprint IoU of each matched surface's footprint with the receptacle's (median), and the share of
+  footprints reaching more than `OVERSHOOT` past the receptacle's on a side;
 - surfaces matching no receptacle, per world (a sofa's back, a large object's top);
 - occupancy agreement: of the floor cells the map calls free for the base (0.3 m radius), the share the
   spec's floor plan also calls free; and of the spec's free cells, the share the map calls free;
+- arm obstacles (the boxes the arm planner gets) against the spec's exact furniture and wall boxes, in
+  2.5 cm voxels around each receptacle (its footprint grown by `WORK_AROUND`, floor to `WORK_ABOVE` over its
+  top: where the arm works), with a voxel of tolerance either way: the share of the spec's free voxels the
+  map blocks (false obstacles, which fail plans an exact map allows) and the share of the spec's solid
+  voxels on a free one's side (a face, not a wall's inside) the map leaves free (missed: what the arm may
+  hit); and how many boxes a map has (each costs the planner a check per step);
 - build time per world (CPU seconds of the one thread, mean and max; and the wall clock) and map size on
   disk (JSON, mean).
 
@@ -29,11 +36,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from bench.figures import Figure
 
 BENCH = "mapping"
 MATCH = 0.05  # metres: a surface this near a receptacle's top height, over its middle, is that receptacle's
+OVERSHOOT = 0.1  # metres past the true footprint on a side: a stand-off that far off is out of reach
+VOXEL = 0.025  # metres: the arm obstacles' comparison grid
+WORK_AROUND = 0.3  # metres around a receptacle's footprint the arm works in
+WORK_ABOVE = 0.5  # metres over its top
 RADIUS = 0.3  # the base's radius for the occupancy comparison (worlds/floorplan.py BASE_RADIUS)
 
 
@@ -44,6 +56,12 @@ def box_iou(a, b) -> float:
     inter = ix * iy
     union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
     return inter / union if union > 0 else 0.0
+
+
+def footprint_overshoot(ours, theirs) -> float:
+    """How far (metres) the map's footprint reaches past the true one on its worst side: a stand-off is
+    planned that much farther from the top than it should be."""
+    return max(theirs[0] - ours[0], theirs[1] - ours[1], ours[2] - theirs[2], ours[3] - theirs[3], 0.0)
 
 
 def matching_surface(robot_map, rec, tol: float):
@@ -57,21 +75,78 @@ def matching_surface(robot_map, rec, tol: float):
     return best if best is not None and abs(best.top_height - rec.top_height) <= tol else None
 
 
+def solid(boxes, centres: np.ndarray) -> np.ndarray:
+    """Which of the points `centres` (n, 3) lie inside any of the (possibly turned) `boxes`."""
+    from plugins.rotations import quat_to_matrix
+
+    inside = np.zeros(len(centres), bool)
+    for b in boxes:
+        half = np.asarray(b.size) / 2
+        rot = quat_to_matrix(b.quat)
+        reach = float(np.linalg.norm(half))
+        near = np.all(np.abs(centres - np.asarray(b.centre)) <= reach, axis=1) & ~inside
+        if near.any():
+            local = (centres[near] - np.asarray(b.centre)) @ rot
+            inside[np.flatnonzero(near)[np.all(np.abs(local) <= half, axis=1)]] = True
+    return inside
+
+
+def beside_free(solid3: np.ndarray) -> np.ndarray:
+    """Voxels with a free one of their six neighbours inside the grid: the faces of what is solid (a wall's
+    or a cabinet's inside is nothing an arm reaches, and a map that sees only faces need not fill it)."""
+    padded = np.pad(solid3, 1, mode="edge")
+    out = np.zeros(solid3.shape, bool)
+    for axis in range(3):
+        for step in (0, 2):
+            sl = [slice(1, -1)] * 3
+            sl[axis] = slice(step, step + solid3.shape[axis])
+            out |= ~padded[tuple(sl)]
+    return out
+
+
+def arm_agreement(robot_map, spec) -> tuple[int, int, int, int]:
+    """(spec-free voxels, of them blocked by the map, spec-solid voxels, of them free in the map) around
+    every receptacle (module docstring)."""
+    from skills.mapping_oracle import spec_boxes
+
+    truth = spec_boxes(spec)
+    free = blocked = full = missed = 0
+    for rec in spec.receptacles:
+        x0, y0, x1, y1 = rec.footprint
+        axes = [np.arange(lo - WORK_AROUND, hi + WORK_AROUND, VOXEL) + VOXEL / 2
+                for lo, hi in ((x0, x1), (y0, y1))]
+        axes.append(np.arange(0.0, rec.top_height + WORK_ABOVE, VOXEL) + VOXEL / 2)
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        shape = [len(a) for a in axes]
+        truth_solid, m = solid(truth, centres), solid(robot_map.boxes, centres)
+        face = truth_solid & beside_free(truth_solid.reshape(shape)).reshape(-1)
+        # a voxel of tolerance either way: a face seen a centimetre off is no error an arm notices
+        near_truth = ndimage.binary_dilation(truth_solid.reshape(shape)).reshape(-1)
+        near_map = ndimage.binary_dilation(m.reshape(shape)).reshape(-1)
+        free, blocked = free + int((~near_truth).sum()), blocked + int((~near_truth & m).sum())
+        full, missed = full + int(face.sum()), missed + int((face & ~near_map).sum())
+    return free, blocked, full, missed
+
+
 def compare(robot_map, spec) -> dict:
     """The map against the spec: per receptacle height error and IoU, and the occupancy agreement."""
     from worlds.floorplan import FloorPlan
 
-    errors, ious, used = [], [], set()
+    errors, ious, overshoot, used = [], [], [], set()
     for rec in spec.receptacles:
         best = matching_surface(robot_map, rec, MATCH)
         if best is not None:
             errors.append(abs(best.top_height - rec.top_height))
             ious.append(box_iou(best.footprint, rec.footprint))
+            overshoot.append(footprint_overshoot(best.footprint, rec.footprint))
             used.add(best.id)
     ours, truth = robot_map.floor_plan(RADIUS), FloorPlan(spec, radius=RADIUS)
     mine = [(float(ours.cx[j]), float(ours.cy[i])) for i, j in np.argwhere(ours.free)]
     theirs = [(float(truth.cx[j]), float(truth.cy[i])) for i, j in np.argwhere(truth.free)]
-    return {"receptacles": len(spec.receptacles), "errors": errors, "ious": ious,
+    free, blocked, full, missed = arm_agreement(robot_map, spec)
+    return {"receptacles": len(spec.receptacles), "errors": errors, "ious": ious, "overshoot": overshoot,
+            "boxes": len(robot_map.boxes),
+            "arm_free": free, "arm_blocked": blocked, "arm_solid": full, "arm_missed": missed,
             "extra": len(robot_map.surfaces) - len(used),
             "free_agrees": sum(truth.is_free(x, y) for x, y in mine) / max(len(mine), 1),
             "free_found": sum(ours.is_free(x, y) for x, y in theirs) / max(len(theirs), 1)}
@@ -99,7 +174,9 @@ def measure(world_ids: list[str], cache: Path, log=None) -> dict:
             if log:
                 log(f"{wid}: {row['images']} images, {build_wall:.2f} s ({build_cpu:.2f} s CPU), "
                     f"{size / 1e3:.0f} kB, {len(row['errors'])}/{row['receptacles']} surfaces (+{row['extra']}), "
-                    f"free agrees {row['free_agrees']:.3f}")
+                    f"free agrees {row['free_agrees']:.3f}, {row['boxes']} boxes, arm false obstacles "
+                    f"{row['arm_blocked'] / max(row['arm_free'], 1):.3f}, "
+                    f"missed {row['arm_missed'] / max(row['arm_solid'], 1):.3f}")
     finally:
         loader.close()
     return summarise(rows)
@@ -115,9 +192,15 @@ def summarise(rows: list[dict]) -> dict:
             "height_err_p90": float(np.percentile(errors, 90)) if errors else None,
             "found": len(errors) / max(sum(r["receptacles"] for r in rows), 1) if rows else None,
             "iou_median": statistics.median(ious) if ious else None,
+            "overshoot": (sum(o > OVERSHOOT for r in rows for o in r["overshoot"]) / len(ious)) if ious else None,
             "extra_per_world": statistics.mean(r["extra"] for r in rows) if rows else None,
             "free_agrees": statistics.mean(r["free_agrees"] for r in rows) if rows else None,
             "free_found": statistics.mean(r["free_found"] for r in rows) if rows else None,
+            "arm_false": sum(r["arm_blocked"] for r in rows) / max(sum(r["arm_free"] for r in rows), 1)
+            if rows else None,
+            "arm_missed": sum(r["arm_missed"] for r in rows) / max(sum(r["arm_solid"] for r in rows), 1)
+            if rows else None,
+            "boxes_mean": statistics.mean(r["boxes"] for r in rows) if rows else None,
             "build_mean": statistics.mean(builds) if builds else None, "build_max": max(builds, default=None),
             "build_wall_mean": statistics.mean(walls) if walls else None,
             "bytes_mean": statistics.mean(r["bytes"] for r in rows) if rows else None, "rows": rows}
@@ -131,12 +214,21 @@ def figures(s: dict) -> list[Figure]:
         Figure(BENCH, "surfaces found", s["found"], "ratio", f"receptacles with a map surface over their middle "
                f"within {MATCH * 100:.0f} cm of their top; {where}"),
         Figure(BENCH, "footprint IoU (median)", s["iou_median"], "ratio", f"matched surfaces; {where}"),
+        Figure(BENCH, "footprints reaching too far", s["overshoot"], "ratio",
+               f"matched surfaces whose footprint reaches over {OVERSHOOT * 100:.0f} cm past the receptacle's on a "
+               f"side (stand-offs planned that much too far); {where}"),
         Figure(BENCH, "surfaces matching no receptacle (per world)", s["extra_per_world"], "surfaces",
                f"a sofa's back, an object's top, a plateau that is none; mean; {where}"),
         Figure(BENCH, "occupancy: map-free cells free in the spec", s["free_agrees"], "ratio",
                f"base radius {RADIUS} m, mean over worlds; {where}"),
         Figure(BENCH, "occupancy: spec-free cells free in the map", s["free_found"], "ratio",
                f"base radius {RADIUS} m, mean over worlds (unknown floor counts blocked); {where}"),
+        Figure(BENCH, "arm obstacles: spec-free space the map blocks", s["arm_false"], "ratio",
+               f"{VOXEL * 100:.1f} cm voxels within {WORK_AROUND} m of each receptacle, up to {WORK_ABOVE} m over "
+               f"its top; {where}"),
+        Figure(BENCH, "arm obstacles: spec-solid space the map leaves free", s["arm_missed"], "ratio",
+               f"same voxels; {where}"),
+        Figure(BENCH, "arm obstacle boxes per world (mean)", s["boxes_mean"], "boxes", where),
         Figure(BENCH, "map build per world (mean)", s["build_mean"], "s",
                f"CPU seconds of the one thread (one core's cost); {where}"),
         Figure(BENCH, "map build per world (max)", s["build_max"], "s", f"CPU seconds; {where}"),

@@ -472,7 +472,7 @@ class _Attempt:
             output[f"{mode}_ok"] = chosen is not None and exploration[chosen].shows(
                 entity, self.spec.min_visible_pixels)
         if selection.target_image is None:
-            raise _PhaseFailed("no target image selected", output)
+            raise _PhaseFailed(str(selection.info.get("reason") or "no target image selected"), output)
         return output
 
     def _chosen(self, mode: str) -> ImageRecord:

@@ -74,6 +74,10 @@ class RgbdMapConfig:
     tall_height: float = 2.2
     max_z: float = 2.2  # metres: higher points (a ceiling) are nothing the arm or the base can reach
     body_grow: float = 0.2  # metres a furniture footprint may reach beyond its top
+    # share of a top's side its body must run along, just past it, for the footprint to grow that way: a
+    # sofa's back or a headboard runs the whole side; a wall seen low where a corner of the top meets it
+    # does not (it pushed a counter's stand-offs 0.2 m out of reach)
+    body_share: float = 0.5
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RgbdMapConfig:
@@ -88,7 +92,7 @@ class RgbdMapper:
     """Builds a `RobotMap` from an exploration's RGB-D images (module docstring)."""
 
     stored = True  # the world host keeps the map beside the exploration (orchestrator/maps.py)
-    version = "9"  # part of the stored map's key: raise it when the same images give another map
+    version = "10"  # part of the stored map's key: raise it when the same images give another map
 
     def __init__(self, config: dict[str, Any] | None = None):
         self.config = RgbdMapConfig.from_dict(dict(config or {}))
@@ -395,7 +399,8 @@ def with_body(s: Surface, heights: np.ndarray, others: np.ndarray, x0: float, y0
               c: RgbdMapConfig) -> Surface:
     """The surface with its furniture footprint: the top's box, grown over the static cells joined to it that
     stand as high as the top (its edge) or rise over it by less than `clutter_height` (a sofa's back and
-    arms), at most `body_grow` beyond it; never over `others` (the cells of the other surfaces' tops)."""
+    arms) along at least `body_share` of the side, at most `body_grow` beyond it; never over `others` (the
+    cells of the other surfaces' tops)."""
     fx0, fy0, fx1, fy1 = s.footprint
     top = s.top_height
     body = (np.abs(heights - top) <= SNAP) | ((heights > top) & (heights <= top + c.clutter_height))
@@ -412,17 +417,39 @@ def with_body(s: Surface, heights: np.ndarray, others: np.ndarray, x0: float, y0
     under = under[under > 0]
     if len(under) == 0:
         return s
-    ii, jj = np.nonzero(np.isin(labels, under))
+    body = np.isin(labels, under)
     # the body's cells measured centre to centre: a cell's outer edge lies up to a cell beyond what stands in
-    # it, and a footprint 5 cm too wide puts every stand-off 5 cm farther from what the arm must reach
-    bx0, by0 = x0 + (jj.min() + 0.5) * CELL, y0 + (ii.min() + 0.5) * CELL
-    bx1, by1 = x0 + (jj.max() + 0.5) * CELL, y0 + (ii.max() + 0.5) * CELL
-    # grown only where the body reaches more than a cell past the top (a sofa's back), not by the cell the
-    # top's own edge falls in
-    fp = (fx0 if bx0 > fx0 - CELL else bx0, fy0 if by0 > fy0 - CELL else by0,
-          fx1 if bx1 < fx1 + CELL else bx1, fy1 if by1 < fy1 + CELL else by1)
+    # it, and a footprint 5 cm too wide puts every stand-off 5 cm farther from what the arm must reach.
+    # The top's own level reaches as far as it was seen (its points' bounds leave out what objects hid);
+    # what rises over it only where it runs along the side (`body_share`)
+    ii, jj = np.nonzero(body & (np.abs(heights - top) <= SNAP))
+    level = (x0 + (jj.min() + 0.5) * CELL, y0 + (ii.min() + 0.5) * CELL,
+             x0 + (jj.max() + 0.5) * CELL, y0 + (ii.max() + 0.5) * CELL) if len(ii) else s.footprint
+    i0, i1, j0, j1 = max(i0, 0), min(i1, ny - 1), max(j0, 0), min(j1, nx - 1)
+    fp = []
+    for k, (axis, side) in enumerate(((1, -1), (0, -1), (1, 1), (0, 1))):  # west, south, east, north
+        edge = (j0 if side < 0 else j1) if axis == 1 else (i0 if side < 0 else i1)
+        beyond = reach_beyond(body, axis, side, edge, (i0, i1) if axis == 1 else (j0, j1), c.body_share)
+        riser = (x0 if axis == 1 else y0) + (edge + side * beyond + 0.5) * CELL
+        out = max(level[k] * side, riser * side) * side
+        # grown only where the body reaches more than a cell past the top (a sofa's back), not by the cell
+        # the top's own edge falls in
+        fp.append(out if side * (out - s.footprint[k]) >= CELL else s.footprint[k])
     fp = tuple(round(v, 4) for v in fp)
     return Surface(s.id, s.top_height, fp, s.polygon)
+
+
+def reach_beyond(body: np.ndarray, axis: int, side: int, edge: int, span: tuple[int, int], share: float) -> int:
+    """How many cells `body` reaches past index `edge` along `axis` (rows 0, columns 1) on `side` (-1, +1),
+    counted over the lines across `span` (the top's own extent the other way) that it reaches past the
+    edge at all; 0 where those lines are fewer than `share` of the span."""
+    lines = np.moveaxis(body, axis, 1)[span[0]:span[1] + 1]  # rows: across the side; columns: along `axis`
+    past = lines[:, edge + 1:] if side > 0 else lines[:, :edge][:, ::-1]
+    touching = past[:, 0] if past.shape[1] else np.zeros(len(lines), bool)
+    if not touching.any() or touching.sum() < share * len(lines):
+        return 0
+    run = np.cumprod(past[touching], axis=1)  # each line's cells past the edge, up to its first gap
+    return int(run.sum(axis=1).max())
 
 
 def _coarse(region: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

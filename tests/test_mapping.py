@@ -168,3 +168,21 @@ def test_the_rgbd_arm_boxes_cover_the_furniture_under_each_top(mapped_w5):
         top = max(b.centre[2] + b.size[2] / 2 for b in mine)
         assert abs(top - s.top_height) < 0.05 or top > s.top_height, (s.id, top, s.top_height)
     assert math.isfinite(m.stats["build_s"])
+
+
+@pytest.mark.parametrize("riser, grows", [
+    ((slice(12, 16), slice(4, 24)), True),  # along the whole north side: a sofa's back
+    ((slice(12, 16), slice(23, 24)), False),  # one cell wide at a corner: a wall seen low beside the top
+])
+def test_a_footprint_grows_over_what_rises_along_a_side_not_over_a_wall_at_its_corner(riser, grows):
+    """The stand-offs are planned from the footprint: a wall joined to a corner of a counter once grew it
+    20 cm towards the robot, and every grasp there was out of reach."""
+    from skills.mapping_rgbd import RgbdMapConfig, with_body
+
+    heights = np.zeros((30, 30))
+    heights[4:12, 4:24] = 0.9  # the top: x 0.2-1.2, y 0.2-0.6 (5 cm cells from the origin)
+    heights[riser] = 1.3
+    top = Surface("s0", 0.9, (0.2, 0.2, 1.2, 0.6))
+    grown = with_body(top, heights, np.zeros_like(heights, bool), 0.0, 0.0, RgbdMapConfig())
+    assert grown.footprint[:3] == pytest.approx(top.footprint[:3], abs=0.03)
+    assert (grown.footprint[3] > 0.7) is grows, grown.footprint

@@ -202,3 +202,29 @@ def test_more_world_hosts_than_half_cpus_all_start(embedded_redis_url, store_fac
     thread.start()
     thread.join(timeout=90)
     assert result.get("counts") == {"done": 8}, "the batch did not finish: a world host never started"
+
+
+def test_top1_with_a_score_floor_ends_an_episode_at_selection_with_its_reason(
+        embedded_redis_url, store_factory, work_dir):
+    """`top1`'s `min_score`: a best target score under it chooses nothing, and the episode ends at selection
+    saying why (no grasp of whatever ranked first); without it the same episode goes on."""
+    store = store_factory(embedded_redis_url)
+    floor, = fake_specs(1, selector=("top1", {"min_score": 1e9}))
+    batch, counts = _run(store, [floor], work_dir)
+    assert counts == {"failed": 1}
+    result = store.result(batch, "e000")
+    assert result["failure"]["phase"] == "selecting"
+    assert "under min_score 1e+09" in result["failure"]["reason"], result["failure"]
+    assert "grasping" not in result["phases"]
+    unset, = fake_specs(1, selector="top1")
+    batch, counts = _run(store, [unset], work_dir)
+    assert "grasping" in store.result(batch, "e000")["phases"]
+
+
+@pytest.mark.parametrize("config", [{"min_score": "high"}, {"min_score": True}, {"floor": 1}])
+def test_top1_refuses_a_bad_config(config):
+    from orchestrator.selectors.top1 import Top1Selector
+    from plugins import PluginError
+
+    with pytest.raises(PluginError, match="selector top1"):
+        Top1Selector(config)

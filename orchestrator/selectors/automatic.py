@@ -30,5 +30,6 @@ def fetchcarry_selectors() -> list[Provided]:
     return [
         Provided("oracle", _oracle, "simulated user: best-ranked image in the top-K that shows the "
                  "object (ground-truth visibility)", defaults={"min_visible_pixels": 1}, ground_truth=True),
-        Provided("top1", _top1, "no user: rank 1 of each list"),
+        Provided("top1", _top1, "no user: rank 1 of each list (none where the best target score is under "
+                 "min_score, if set)", defaults={"min_score": None}),
     ]
