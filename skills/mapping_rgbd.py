@@ -18,8 +18,9 @@ image) with its normal, and three things are read from that cloud:
   within `SNAP` of a surface's top inside its footprint, which ends exactly at the top (the hand goes down
   to what stands there); cells of one height are merged into rectangles (greedy, row-major), each a box
   from the floor to that height: furniture solid down to the floor, walls up to `tall`.
-  A surface's furniture footprint is the box around its top and the lower static cells joined to it
-  (its body, a sofa's back), at most `body_grow` beyond the top.
+  A surface's furniture footprint is the box around its top and the static cells joined to it (its body),
+  at most `body_grow` beyond the top: cells at the top's height wherever they reach, cells rising over it
+  (a sofa's back) on a side only where they run along at least `body_share` of that side.
 
 Why not a plane fit per image: the generated furniture stands axis-aligned but a real home need not; cells
 and labelling assume nothing about orientation. What it does assume: a flat floor at z = 0, static
