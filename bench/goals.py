@@ -23,6 +23,7 @@ SKILLS_8S = "README, Skills: the four skills of an episode within 8 s"
 SKILLS_6S = "issue #37: navigate + grasp + place within 6 s per episode on one core"
 EXACTLY_ONCE = "README, Faults: no episode lost, none duplicated"
 MAP = "issue #37: a world's map built in 5 s or less on one core"
+FIRST_TOUCH = "issue #37: a home's first touch (features and map) within 20 s"
 PART_BLIND = "worlds/README.md: part-blind oracles R@10 <= 0.5 (galleries hard enough)"
 
 
@@ -67,6 +68,8 @@ RULES: tuple[tuple[str, str, Goal], ...] = (
     ("mapping", "surface height error*", _l()),
     ("mapping", "map build per world (mean)", _l(5, MAP)),
     ("mapping", "map build per world (max)", _l()),
+    ("mapping", "first touch: * (mean)", _l(20, FIRST_TOUCH)),
+    ("mapping", "first touch: *", _l()),
     ("mapping", "map build per world, wall*", _l()),
     ("mapping", "map size on disk*", _l()),
     ("mapping", "surfaces matching no receptacle*", _l()),

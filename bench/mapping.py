@@ -19,7 +19,11 @@ Then, from the spec (ground truth, after the fact):
   voxels on a free one's side (a face, not a wall's inside) the map leaves free (missed: what the arm may
   hit); and how many boxes a map has (each costs the planner a check per step);
 - build time per world (CPU seconds of the one thread, mean and max; and the wall clock) and map size on
-  disk (JSON, mean).
+  disk (JSON, mean);
+- a home's first touch: what the first episode in a home pays before the robot moves, the shipped
+  retriever ranking one instruction's two modes over every image of the home with a cold feature cache
+  (the image features, the `rgbd` segmenter's regions, the text) plus the map build, on one thread; the
+  model itself is loaded once per host beforehand, as a world host's retriever is.
 
     PYTHONPATH=. python -m bench.mapping [--quick] [--worlds N] [--first-world SEED]
 """
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -47,6 +52,7 @@ VOXEL = 0.025  # metres: the arm obstacles' comparison grid
 WORK_AROUND = 0.3  # metres around a receptacle's footprint the arm works in
 WORK_ABOVE = 0.5  # metres over its top
 RADIUS = 0.3  # the base's radius for the occupancy comparison (worlds/floorplan.py BASE_RADIUS)
+FIRST_TOUCH_INSTRUCTION = "take the red mug on the wooden table and put it on the white cabinet by the window"
 
 
 def box_iou(a, b) -> float:
@@ -152,33 +158,68 @@ def compare(robot_map, spec) -> dict:
             "free_found": sum(ours.is_free(x, y) for x, y in theirs) / max(len(theirs), 1)}
 
 
-def measure(world_ids: list[str], cache: Path, log=None) -> dict:
+def cpu_seconds(fn, *args):
+    """`fn(*args)`, its CPU seconds (every thread of this process: one core's cost, however loaded the
+    machine is) and its wall seconds."""
+    t0, wall0 = time.process_time(), time.perf_counter()
+    value = fn(*args)
+    return value, time.process_time() - t0, time.perf_counter() - wall0
+
+
+def first_touch_ranker(feature_cache: Path):
+    """A function that ranks one instruction's two modes over an exploration's images with the shipped
+    retriever at one thread, its features cached under `feature_cache` (empty: every home is cold).
+    The retriever is warmed up first on a few images of its own: a host's one-time start (the runtime's
+    sessions, the text model's first pass) is not a home's cost."""
+    from plugins import Registry
+    from plugins.types import Query
+
+    retriever = Registry().create("retriever", "relaxformer", {"cache_dir": str(feature_cache), "threads": 1})
+    queries = [Query(FIRST_TOUCH_INSTRUCTION, mode) for mode in ("target", "receptacle")]
+    warm = []
+
+    def rank(exploration) -> None:
+        retriever.rank(queries, exploration.without_ground_truth().images, 10)
+
+    def warm_up(exploration) -> None:
+        if not warm:
+            warm.append(retriever.rank(queries, exploration.without_ground_truth().images[:2], 2))
+
+    return warm_up, rank
+
+
+def measure(world_ids: list[str], cache: Path, log=None, first_touch: bool = True) -> dict:
     from skills.mapping_rgbd import RgbdMapper
     from worlds.env import WorldLoader
     from worlds.explore import WaypointExplorer
 
     loader = WorldLoader({})
     rows = []
+    features = Path(tempfile.mkdtemp(prefix="fcbench-touch-", dir="/tmp"))
+    warm_up, rank = first_touch_ranker(features) if first_touch else (None, None)
     try:
         for wid in world_ids:
             world = loader.load(wid)
             exploration = WaypointExplorer({}).explore(world, str(cache / wid))
-            t0 = time.process_time()  # one core: the map build is single-threaded numpy
-            wall0 = time.perf_counter()
-            robot_map = RgbdMapper().build(exploration)
-            build_cpu, build_wall = time.process_time() - t0, time.perf_counter() - wall0
+            # one core: the map build is single-threaded numpy
+            robot_map, build_cpu, build_wall = cpu_seconds(RgbdMapper().build, exploration)
+            if rank:
+                warm_up(exploration)
+            rank_cpu = cpu_seconds(rank, exploration)[1] if rank else None
             size = len(json.dumps(robot_map.to_dict()).encode())
             row = {"world": wid, "images": len(exploration.images), "build_s": build_wall, "build_cpu_s": build_cpu,
-                   "bytes": size, **compare(robot_map, world.spec)}
+                   "rank_cpu_s": rank_cpu, "bytes": size, **compare(robot_map, world.spec)}
             rows.append(row)
             if log:
                 log(f"{wid}: {row['images']} images, {build_wall:.2f} s ({build_cpu:.2f} s CPU), "
                     f"{size / 1e3:.0f} kB, {len(row['errors'])}/{row['receptacles']} surfaces (+{row['extra']}), "
                     f"free agrees {row['free_agrees']:.3f}, {row['boxes']} boxes, arm false obstacles "
                     f"{row['arm_blocked'] / max(row['arm_free'], 1):.3f}, "
-                    f"missed {row['arm_missed'] / max(row['arm_solid'], 1):.3f}")
+                    f"missed {row['arm_missed'] / max(row['arm_solid'], 1):.3f}"
+                    + (f", first ranking {rank_cpu:.1f} s CPU" if rank else ""))
     finally:
         loader.close()
+        shutil.rmtree(features, ignore_errors=True)
     return summarise(rows)
 
 
@@ -187,6 +228,7 @@ def summarise(rows: list[dict]) -> dict:
     ious = [v for r in rows for v in r["ious"]]
     builds = [r["build_cpu_s"] for r in rows]  # CPU time of the one thread: one core's cost, load or not
     walls = [r["build_s"] for r in rows]
+    touches = [r["build_cpu_s"] + r["rank_cpu_s"] for r in rows if r.get("rank_cpu_s") is not None]
     return {"worlds": len(rows), "images": sum(r["images"] for r in rows),
             "height_err_median": statistics.median(errors) if errors else None,
             "height_err_p90": float(np.percentile(errors, 90)) if errors else None,
@@ -203,7 +245,9 @@ def summarise(rows: list[dict]) -> dict:
             "boxes_mean": statistics.mean(r["boxes"] for r in rows) if rows else None,
             "build_mean": statistics.mean(builds) if builds else None, "build_max": max(builds, default=None),
             "build_wall_mean": statistics.mean(walls) if walls else None,
-            "bytes_mean": statistics.mean(r["bytes"] for r in rows) if rows else None, "rows": rows}
+            "bytes_mean": statistics.mean(r["bytes"] for r in rows) if rows else None,
+            "first_touch_mean": statistics.mean(touches) if touches else None,
+            "first_touch_max": max(touches, default=None), "rows": rows}
 
 
 def figures(s: dict) -> list[Figure]:
@@ -236,6 +280,11 @@ def figures(s: dict) -> list[Figure]:
                f"wall clock, as loaded as the machine was; {where}"),
         Figure(BENCH, "map size on disk (mean)", None if s["bytes_mean"] is None else s["bytes_mean"] / 1e3, "kB",
                f"JSON; {where}"),
+        Figure(BENCH, "first touch: features + map per home (mean)", s["first_touch_mean"], "s",
+               f"CPU seconds at one thread: the shipped retriever's first ranking of a home (cold feature cache, "
+               f"model loaded) plus its map build; {where}"),
+        Figure(BENCH, "first touch: features + map per home (max)", s["first_touch_max"], "s",
+               f"CPU seconds; {where}"),
     ]
 
 

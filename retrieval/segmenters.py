@@ -66,6 +66,27 @@ def sibling(path: Path | str, suffix: str) -> Path:
 
 
 
+def _norm3(v: np.ndarray) -> np.ndarray:
+    """|v| over the last axis (length 3), bit for bit `np.linalg.norm(v, axis=-1)`: a reduction over a
+    length-3 axis pays numpy's loop set-up per pixel, three strided products do not."""
+    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(a * b).sum(-1) for a last axis of 3, in the same order (so the same bits), without the reduction."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`np.cross(a, b)` over a last axis of 3, bit for bit, in a sixth of its time (it moves axes and
+    broadcasts for the general case)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def _shift(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
     """a[y + dy, x + dx] at (y, x); `fill` outside."""
     out = np.full_like(a, fill)
@@ -74,6 +95,32 @@ def _shift(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
     xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
     out[yd, xd] = a[ys, xs]
     return out
+
+
+def _label_extremes(labels: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per label 0..n-1, the minimum and maximum of each column of `values` (inf / -inf for an absent label):
+    one radix sort of the labels and a `reduceat` per column, where `ufunc.at` took 10 ms an image."""
+    order = np.argsort(labels, kind="stable")
+    ordered = labels[order]
+    starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]]) if len(ordered) else np.zeros(0, int)
+    present = ordered[starts]
+    lo = np.full((n, values.shape[1]), np.inf)
+    hi = np.full((n, values.shape[1]), -np.inf)
+    sorted_values = values[order]
+    lo[present] = np.minimum.reduceat(sorted_values, starts, axis=0) if len(starts) else lo[present]
+    hi[present] = np.maximum.reduceat(sorted_values, starts, axis=0) if len(starts) else hi[present]
+    return lo, hi
+
+
+CREASE_STEPS = ((0, 2), (2, 0), (2, 2), (2, -2))  # pixel steps creases are measured over; merges use the first two
+
+
+def _crease(points: np.ndarray, normals: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """(n_q − n_p)·(q − p)/|q − p| for q the pixel (dy, dx) from p: below zero where the surface bends
+    concave between them (an object standing on its support), above zero where convex (a top's edge)."""
+    d = _shift(points, dy, dx) - points
+    d /= (_norm3(d) + 1e-9)[..., None]
+    return _dot3(_shift(normals, dy, dx) - normals, d)
 
 
 class RGBDSegmenter:
@@ -124,10 +171,9 @@ class RGBDSegmenter:
     def _normals(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
         dx = _shift(points, 0, 1) - _shift(points, 0, -1)
         dy = _shift(points, 1, 0) - _shift(points, -1, 0)
-        n = np.cross(dx, dy)
-        n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
-        towards = centre - points
-        flip = (n * towards).sum(-1) < 0
+        n = _cross3(dx, dy)
+        n /= (_norm3(n) + 1e-12)[..., None]
+        flip = _dot3(n, centre - points) < 0
         n[flip] *= -1
         return n
 
@@ -147,14 +193,11 @@ class RGBDSegmenter:
             edge |= jump | _shift(jump, -dy, -dx)            # both sides of the step
         return edge
 
-    def _concave(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Concave creases: (n_q − n_p)·(q − p)/|q − p| well below zero, p and q two pixels apart."""
-        edge = np.zeros(points.shape[:2], bool)
-        for dy, dx in ((0, 2), (2, 0), (2, 2), (2, -2)):
-            d = _shift(points, dy, dx) - points
-            d /= np.linalg.norm(d, axis=-1, keepdims=True) + 1e-9
-            c = ((_shift(normals, dy, dx) - normals) * d).sum(-1)
-            cut = c < -self.concave
+    def _concave(self, creases: dict[tuple[int, int], np.ndarray]) -> np.ndarray:
+        """Concave creases: (n_q − n_p)·(q − p)/|q − p| (`_crease`) well below zero, p and q two pixels apart."""
+        edge = np.zeros(next(iter(creases.values())).shape, bool)
+        for (dy, dx), crease in creases.items():
+            cut = crease < -self.concave
             edge |= cut | _shift(cut, -dy, -dx)
         return edge
 
@@ -184,7 +227,7 @@ class RGBDSegmenter:
             labels = np.where(best > 0, best, labels)
         return labels
 
-    def _merge_convex(self, labels: np.ndarray, points: np.ndarray, normals: np.ndarray,
+    def _merge_convex(self, labels: np.ndarray, creases: dict[tuple[int, int], np.ndarray],
                       jumps: np.ndarray) -> np.ndarray:
         """Join neighbouring segments whose common boundary is mostly a convex crease (the faces of one
         piece of furniture: a top in an accent colour over its body). An object meets its support along a
@@ -198,9 +241,7 @@ class RGBDSegmenter:
             across = (labels > 0) & (other > 0) & (labels != other) & ~jumps & ~_shift(jumps, dy, dx, True)
             if not across.any():
                 continue
-            d = _shift(points, dy, dx) - points
-            d /= np.linalg.norm(d, axis=-1, keepdims=True) + 1e-9
-            c = ((_shift(normals, dy, dx) - normals) * d).sum(-1)
+            c = creases[dy, dx]
             a, b = labels[across], other[across]
             key = np.minimum(a, b).astype(np.int64) * (n + 1) + np.maximum(a, b)
             pair_all.append(key)
@@ -236,16 +277,9 @@ class RGBDSegmenter:
         nz = np.bincount(flat[fg], weights=normals.reshape(-1, 3)[fg, 2], minlength=n + 1) / np.maximum(cnt, 1)
         anz = np.bincount(flat[fg], weights=np.abs(normals.reshape(-1, 3)[fg, 2]), minlength=n + 1)
         vertical = anz / np.maximum(cnt, 1) < 0.25
-        top = np.full(n + 1, -np.inf)
-        np.maximum.at(top, flat[fg], points.reshape(-1, 3)[fg, 2])
-        bottom = np.full(n + 1, np.inf)
-        np.minimum.at(bottom, flat[fg], points.reshape(-1, 3)[fg, 2])
-        xy = points.reshape(-1, 3)[fg, :2]
-        lo = np.full((n + 1, 2), np.inf)
-        hi = np.full((n + 1, 2), -np.inf)
-        np.minimum.at(lo, flat[fg], xy)
-        np.maximum.at(hi, flat[fg], xy)
-        width = np.linalg.norm(hi - lo, axis=1)
+        lo, hi = _label_extremes(flat[fg], points.reshape(-1, 3)[fg], n + 1)
+        top, bottom = hi[:, 2], lo[:, 2]
+        width = np.linalg.norm(hi[:, :2] - lo[:, :2], axis=1)
         borders = sum(np.isin(np.arange(n + 1), np.unique(edge)) for edge in
                       (labels[0], labels[-1], labels[:, 0], labels[:, -1]))
         fills = (cnt > 0.5 * labels.size) & (borders >= 3)
@@ -272,7 +306,8 @@ class RGBDSegmenter:
         normals = None
         if points is not None:
             normals = self._normals(points, centre if centre is not None else np.zeros(3))
-            cut |= self._concave(points, normals)
+            creases = {step: _crease(points, normals, *step) for step in CREASE_STEPS}
+            cut |= self._concave(creases)
             if centre is not None:  # world frame: z is height above the floor
                 background |= (points[..., 2] < self.floor_height) & (normals[..., 2] > 0.8)
         open_ = ~background
@@ -281,7 +316,7 @@ class RGBDSegmenter:
         labels = relabel_spatial(labels, self.min_pixels)
         labels = self._grow(labels, open_, depth_m)
         if normals is not None:
-            labels = self._merge_convex(labels, points, normals, jumps)
+            labels = self._merge_convex(labels, creases, jumps)
         if centre is not None and normals is not None:
             drop = self._background_segments(labels, points, normals)
             if len(drop):

@@ -69,6 +69,27 @@ def test_relabel_depends_only_on_which_pixels_share_a_label():
     assert relabel_spatial(np.zeros((3, 3), int)).max() == 0
 
 
+def test_rgbd_fast_helpers_give_numpys_bits():
+    """The segmenter's per-pixel helpers stand in for numpy's general routines: the same bits, so the
+    segments (and every feature cached from them) do not change with the speed-up."""
+    from retrieval.segmenters import _cross3, _dot3, _label_extremes, _norm3
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(2, 37, 41, 3))
+    assert np.array_equal(_cross3(a, b), np.cross(a, b))
+    assert np.array_equal(_norm3(a), np.linalg.norm(a, axis=-1))
+    assert np.array_equal(_dot3(a, b), (a * b).sum(-1))
+    labels = rng.integers(0, 9, 500)
+    values = rng.normal(size=(500, 3))
+    lo, hi = _label_extremes(labels, values, 11)  # labels 9 and 10 have no pixel
+    want_lo, want_hi = np.full((11, 3), np.inf), np.full((11, 3), -np.inf)
+    np.minimum.at(want_lo, labels, values)
+    np.maximum.at(want_hi, labels, values)
+    assert np.array_equal(lo, want_lo) and np.array_equal(hi, want_hi)
+    empty_lo, empty_hi = _label_extremes(np.zeros(0, int), np.zeros((0, 3)), 2)
+    assert np.isinf(empty_lo).all() and np.isinf(empty_hi).all()
+
+
 def _ray_cast_scene(h=96, w=96, fov_y=1.2):
     """A camera 1.1 m up, pitched 0.7 rad down, looking along +x at a grey table top (plane z = 0.7) with
     two grey boxes standing on it: same colour everywhere, so only the geometry separates them."""
