@@ -66,6 +66,11 @@ OUT_OF_REACH = 1.1  # metres, shoulder to target: not even a leaning grasp gets 
 PLACE_REACH = 0.75  # metres, shoulder to a put-down point moved in from out of reach (grasps reach 0.6-0.8)
 INSIDE = 0.1  # metres a moved put-down point keeps inside the furniture's footprint
 LEAD = 0.35  # metres: the base turns to face the target this far out from the stand-off, then drives in
+SLIDES = (0.0, -0.15, 0.15, -0.3, 0.3)  # metres along a side from level with the target that a stand-off tries
+# metres past a side's end a stand-off goes where no spot along any side is free, facing the target across the
+# corner: a washing machine in a nook (a wall on one side, its twin 0.32 m off on the other, a third 0.42 m
+# before it) had no stand-off at all (5 of 5 put-downs failed), though the base fits beside its front's end
+PAST_END = 0.15
 
 
 def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: FloorGrid,
@@ -73,21 +78,36 @@ def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: 
     """Feasible stand-offs for reaching `point` on `receptacle_id` of `furniture` (the robot map, or a spec
     for the oracle skills: anything whose `receptacle(id)` has a `footprint`), nearest reach first,
     `standoff` out from the edge. With `lead_plan` (the navigation grid), the lead point LEAD further out must
-    be free there too: the base turns on the spot at the lead point, with the arm in its carry pose."""
-    rec = furniture.receptacle(receptacle_id)
-    x0, y0, x1, y1 = rec.footprint
+    be free there too: the base turns on the spot at the lead point, with the arm in its carry pose. Where no
+    spot along any side is free, the spots PAST_END beyond the sides' ends."""
+    footprint = furniture.receptacle(receptacle_id).footprint
+    out = _side_stand_offs(footprint, point, plan, lead_plan, standoff, past_end=False)
+    if not out:
+        out = _side_stand_offs(footprint, point, plan, lead_plan, standoff, past_end=True)
+    # within reach first (a bowl in a dining table's middle: the free lead point at its end was 1.49 m from it,
+    # the side's stand-off 0.60 m with a wall behind it), a free lead point first (turning there is safe), then
+    # the nearest reach
+    return sorted(out, key=lambda s: (s.reach > OUT_OF_REACH, not s.lead_free, s.reach))
+
+
+def _side_stand_offs(footprint, point, plan: FloorGrid, lead_plan: FloorGrid | None, standoff: float,
+                     past_end: bool) -> list[StandOff]:
+    """Per side of `footprint`, the free spots `standoff` out from it, up to its first with a free lead point:
+    level with `point`, then slid along the edge (a neighbour may block the straight spot); with `past_end`,
+    beyond either end of the edge instead."""
+    x0, y0, x1, y1 = footprint
     px, py = point
     out = []
     sides = (("south", (0.0, -1.0)), ("north", (0.0, 1.0)), ("west", (-1.0, 0.0)), ("east", (1.0, 0.0)))
     for name, (nx, ny) in sides:
-        # level with the target first, then slid along the edge (a neighbour may block the straight spot)
-        for shift in (0.0, -0.15, 0.15, -0.3, 0.3):
+        lo, hi, level_with = (x0, x1, px) if nx == 0.0 else (y0, y1, py)
+        along = ([lo - PAST_END, hi + PAST_END] if past_end
+                 else [float(np.clip(level_with + shift, lo + 0.05, hi - 0.05)) for shift in SLIDES])
+        for t in along:
             if nx == 0.0:
-                edge_y = y0 if ny < 0 else y1
-                sx, sy = float(np.clip(px + shift, x0 + 0.05, x1 - 0.05)), edge_y + ny * standoff
+                sx, sy = t, (y0 if ny < 0 else y1) + ny * standoff
             else:
-                edge_x = x0 if nx < 0 else x1
-                sx, sy = edge_x + nx * standoff, float(np.clip(py + shift, y0 + 0.05, y1 - 0.05))
+                sx, sy = (x0 if nx < 0 else x1) + nx * standoff, t
             if not plan.is_free(sx, sy):
                 continue
             # face the target (not only the edge), so the arm reaches straight ahead
@@ -97,10 +117,7 @@ def stand_offs(furniture, receptacle_id: str, point: tuple[float, float], plan: 
             out.append(StandOff(Pose2D(sx, sy, yaw), name, math.dist(shoulder, point), lead_free))
             if lead_free:
                 break
-    # within reach first (a bowl in a dining table's middle: the free lead point at its end was 1.49 m from it,
-    # the side's stand-off 0.60 m with a wall behind it), a free lead point first (turning there is safe), then
-    # the nearest reach
-    return sorted(out, key=lambda s: (s.reach > OUT_OF_REACH, not s.lead_free, s.reach))
+    return out
 
 
 def shoulder_xy(robot) -> tuple[float, float]:

@@ -80,9 +80,11 @@ HIGH_TILT = 0.45  # radians of that lean
 BACK_AFTER_PLACING = 0.2
 ARM_CLEAR_BACK = 0.2  # metres the base may back to take the carrying arm off the furniture before planning
 SURFACE_ABOVE = 0.04  # metres above the height the selected image shows the surface at that it is looked for
-# ... where that height is a front's top edge (front_top): the top may lie higher (a 1.10 m shelf's, seen from
-# its side, 4.3 cm higher; the board under it was taken for the surface; a counter's slab seen end-on from 3 m,
-# 10 cm over the edge of its front)
+# ... where that height is a front's top edge (front_top) or the map's top over what the image shows
+# (top_over): the top may lie higher (a 1.10 m shelf's, seen from its side, 4.3 cm higher; the board under it
+# was taken for the surface; a counter's slab seen end-on from 3 m, 10 cm over the edge of its front; a
+# 1.17 m shelf top, above every exploration camera, which the map had 4.8 cm low: the head camera, raised,
+# sees it now, and what it sees beats the map)
 FRONT_TOP_ABOVE = 0.13
 HELD_CLEAR = 0.04  # metres between the front of a held object hanging below the top and the furniture's edge
 LIFT_SHARES = (1.0, 0.75, 0.5, 0.25)  # of the rise that clears the top: tried in turn
@@ -104,7 +106,8 @@ def on_footprint(points: np.ndarray, footprint, margin: float = 0.01) -> np.ndar
 def receptacle_plane(points: np.ndarray, normals: np.ndarray, footprint, expected, front: bool = False):
     """The receptacle's surface in a fresh view (`perception.support_plane`, or None): over the map's
     footprint of it, the large plane nearest the height the selected image shows (`expected`), at most
-    SURFACE_ABOVE higher, FRONT_TOP_ABOVE where that height is a front's top edge (`front`)."""
+    SURFACE_ABOVE higher; FRONT_TOP_ABOVE where the image did not show the top itself (`front`: that height is
+    a front's top edge, or the map's top over a board seen inside the furniture)."""
     on_it = on_footprint(points, footprint)
     return perception.support_plane(np.where(on_it[..., None], points, np.nan), normals, expected[:2],
                                     max_z=float(expected[2]) + (FRONT_TOP_ABOVE if front else SURFACE_ABOVE),
@@ -334,7 +337,7 @@ class PerceptionPlacer:
         # the surface is looked for on the receptacle the map has there, at about the height the image shows:
         # the highest plane around may be a neighbour's top (a counter beside a washing machine)
         plane = receptacle_plane(points, normals, map_of(world).receptacle(rec_id).footprint, expected,
-                                 bool(detail.get("front_top")))
+                                 bool(detail.get("front_top") or detail.get("top_over")))
         if plane is None:
             move_arm_to(robot, planner, carry_goal(robot, planner), self.planning_time, use_attach=True)
             return SkillResult(False, "no horizontal surface seen near the receptacle", detail)

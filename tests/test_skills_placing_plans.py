@@ -233,3 +233,21 @@ def test_a_put_down_pointed_out_of_reach_aims_at_the_reachable_part_of_the_top()
     near = (2.6, 1.8)
     assert reachable_on_top(top, "s0", near, floor) == near
     assert reachable_on_top(top, "s0", far, _floor(0.0)) == far  # the west side's floor is free: in reach
+
+
+def test_a_stand_off_past_a_sides_end_when_no_spot_level_with_a_side_is_free():
+    """A washing machine in a nook (0.6 m square; the base fits only up and to the left of its north-west
+    corner: a wall, a twin and a third machine around it): no stand-off level with any side is free, so the
+    base stands past the north side's west end and faces the target across the corner, within reach."""
+    from plugins.roles.mapping import CELL, FloorGrid
+    from skills.approach import OUT_OF_REACH, PAST_END, STANDOFF, stand_offs
+
+    xs = (np.arange(60) + 0.5) * CELL
+    free = (xs[None, :] <= 0.9) & (xs[:, None] >= 1.85)  # rows are y, columns x
+    top = _Top((1.0, 1.0, 1.6, 1.6))
+    options = stand_offs(top, "s0", (1.3, 1.3), FloorGrid(free, 0.0, 0.0))
+    assert [o.side for o in options] == ["north"]
+    best = options[0]
+    assert (best.pose.x, best.pose.y) == pytest.approx((1.0 - PAST_END, 1.6 + STANDOFF))
+    assert best.reach < OUT_OF_REACH
+    assert best.pose.yaw == pytest.approx(np.arctan2(1.3 - best.pose.y, 1.3 - best.pose.x))  # across the corner
