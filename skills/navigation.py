@@ -53,7 +53,7 @@ class DriveParams:
         return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
 
 
-# rad/s at most while an object hangs from a pinch on its edge (DriveParams.max_turn: 1.6); at 0.8 a book
+# rad/s at most while an object hangs from a pinch on its edge or by a wall (DriveParams.max_turn: 1.6); at 0.8 a book
 # pinched off its edge's middle slid 3 cm in the pads on a turn and was lost
 HANGING_TURN = 0.5
 HANGING_TURN_ACCEL = 1.0  # rad/s^2 ramp then (DriveParams.turn_accel: 4.0): half a metre out, 0.5 m/s^2
@@ -187,9 +187,11 @@ class BaseDriver:
 
     def __init__(self, robot: Robot, params: DriveParams):
         self.robot = robot
-        if robot.cache.get("held_geometry", {}).get("edge"):
-            # an object hanging from a pinch on its edge (a book) is kept from turning in its own plane by
-            # the pads' friction alone: its swing as the base turns levered it out (2 of 17 lost on the way)
+        held = robot.cache.get("held_geometry", {})
+        if held.get("edge") or held.get("off_centre"):
+            # an object hanging from a pinch on its edge (a book) or held by one wall (a jar, a tray by its rim)
+            # is kept from turning about the pinch by the pads' friction alone: its swing as the base turns
+            # levered it out (2 of 17 books lost on the way; jars 3 of 10 carries in the protocol's draw 0)
             params = replace(params, max_turn=min(params.max_turn, HANGING_TURN),
                              turn_accel=min(params.turn_accel, HANGING_TURN_ACCEL))
         self.p = params

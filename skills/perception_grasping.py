@@ -171,9 +171,10 @@ class SeenHold:
 
     swings = False  # carried hanging far below the hand: the planner keeps it clear (ArmPlanner.attach_box)
 
-    def __init__(self, whole: perception.CloudGrasp, round_: bool = False):
+    def __init__(self, whole: perception.CloudGrasp, round_: bool = False, by_rim: bool = False):
         self.whole = whole
         self.round = round_  # its footprint is a disk (`perception.looks_round`)
+        self.by_rim = by_rim  # pinched by one wall, off its centre of mass: friction alone keeps it from pivoting
         self.offset: sapien.Pose | None = None
         self.below_tcp = 0.0
         self.opening = 0.0
@@ -219,6 +220,8 @@ class SeenHold:
                                         **self.hand}
         if self.round:
             robot.cache["held_geometry"]["round_radius"] = 0.5 * max(g.width, g.length)
+        if self.by_rim:
+            robot.cache["held_geometry"]["off_centre"] = True
 
     def carry_box(self, robot: Robot) -> tuple[list[float], sapien.Pose]:
         g = self.whole
@@ -482,7 +485,8 @@ class PerceptionGrasper:
         round_ = perception.looks_round(cloud, whole)
         if round_:
             detail["seen"]["round"] = True
-        return attempt_grasps(robot, planner, cands, detail, SeenHold(whole, round_), self.planning_time, squeeze)
+        return attempt_grasps(robot, planner, cands, detail, SeenHold(whole, round_, squeeze == GRIPPER_FIRM),
+                              self.planning_time, squeeze)
 
     def _clear_side(self, world, seen: Observed, support: str, facing: np.ndarray):
         """The side of the support's footprint (`edge_pinch.facing_edge`'s normal and offset) to drag the seen

@@ -48,10 +48,11 @@ def test_a_turn_ramps_its_rate_up_and_down_and_ends_on_target(turn):
     assert abs(math.remainder(base.yaw - turn, 2 * math.pi)) < 3 * params.yaw_tol
 
 
-def test_a_book_hanging_from_its_edge_is_turned_at_half_rate():
+@pytest.mark.parametrize("held", [{"edge": True}, {"off_centre": True}], ids=["book by its edge", "jar by its rim"])
+def test_an_object_held_off_its_centre_is_turned_gently(held):
     from skills.navigation import HANGING_TURN, HANGING_TURN_ACCEL
 
-    base = _Base(held={"edge": True})
+    base = _Base(held=held)
     driver = BaseDriver(base, DriveParams())
     driver.turn_to(math.pi / 2, budget=400)
     driver.stop()
