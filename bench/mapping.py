@@ -52,6 +52,7 @@ VOXEL = 0.025  # metres: the arm obstacles' comparison grid
 WORK_AROUND = 0.3  # metres around a receptacle's footprint the arm works in
 WORK_ABOVE = 0.5  # metres over its top
 RADIUS = 0.3  # the base's radius for the occupancy comparison (worlds/floorplan.py BASE_RADIUS)
+SMOKE_TOUCH_IMAGES = 12  # a smoke run ranks this many of its home's images: the code runs, the figure means little
 FIRST_TOUCH_INSTRUCTION = "take the red mug on the wooden table and put it on the white cabinet by the window"
 
 
@@ -166,9 +167,10 @@ def cpu_seconds(fn, *args):
     return value, time.process_time() - t0, time.perf_counter() - wall0
 
 
-def first_touch_ranker(feature_cache: Path):
+def first_touch_ranker(feature_cache: Path, images: int | None = None):
     """A function that ranks one instruction's two modes over an exploration's images with the shipped
-    retriever at one thread, its features cached under `feature_cache` (empty: every home is cold).
+    retriever at one thread, its features cached under `feature_cache` (empty: every home is cold); only the
+    first `images` of each (the smoke size), when given.
     The retriever is warmed up first on a few images of its own: a host's one-time start (the runtime's
     sessions, the text model's first pass) is not a home's cost."""
     from plugins import Registry
@@ -179,7 +181,7 @@ def first_touch_ranker(feature_cache: Path):
     warm = []
 
     def rank(exploration) -> None:
-        retriever.rank(queries, exploration.without_ground_truth().images, 10)
+        retriever.rank(queries, exploration.without_ground_truth().images[:images], 10)
 
     def warm_up(exploration) -> None:
         if not warm:
@@ -188,7 +190,7 @@ def first_touch_ranker(feature_cache: Path):
     return warm_up, rank
 
 
-def measure(world_ids: list[str], cache: Path, log=None, first_touch: bool = True) -> dict:
+def measure(world_ids: list[str], cache: Path, log=None, touch_images: int | None = None) -> dict:
     from skills.mapping_rgbd import RgbdMapper
     from worlds.env import WorldLoader
     from worlds.explore import WaypointExplorer
@@ -196,16 +198,15 @@ def measure(world_ids: list[str], cache: Path, log=None, first_touch: bool = Tru
     loader = WorldLoader({})
     rows = []
     features = Path(tempfile.mkdtemp(prefix="fcbench-touch-", dir="/tmp"))
-    warm_up, rank = first_touch_ranker(features) if first_touch else (None, None)
+    warm_up, rank = first_touch_ranker(features, touch_images)
     try:
         for wid in world_ids:
             world = loader.load(wid)
             exploration = WaypointExplorer({}).explore(world, str(cache / wid))
             # one core: the map build is single-threaded numpy
             robot_map, build_cpu, build_wall = cpu_seconds(RgbdMapper().build, exploration)
-            if rank:
-                warm_up(exploration)
-            rank_cpu = cpu_seconds(rank, exploration)[1] if rank else None
+            warm_up(exploration)
+            rank_cpu = cpu_seconds(rank, exploration)[1]
             size = len(json.dumps(robot_map.to_dict()).encode())
             row = {"world": wid, "images": len(exploration.images), "build_s": build_wall, "build_cpu_s": build_cpu,
                    "rank_cpu_s": rank_cpu, "bytes": size, **compare(robot_map, world.spec)}
@@ -216,7 +217,7 @@ def measure(world_ids: list[str], cache: Path, log=None, first_touch: bool = Tru
                     f"free agrees {row['free_agrees']:.3f}, {row['boxes']} boxes, arm false obstacles "
                     f"{row['arm_blocked'] / max(row['arm_free'], 1):.3f}, "
                     f"missed {row['arm_missed'] / max(row['arm_solid'], 1):.3f}"
-                    + (f", first ranking {rank_cpu:.1f} s CPU" if rank else ""))
+                    f", first ranking {rank_cpu:.1f} s CPU")
     finally:
         loader.close()
         shutil.rmtree(features, ignore_errors=True)
@@ -293,7 +294,8 @@ def run(quick: bool = False, smoke: bool = False, worlds: int | None = None, fir
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     m = worlds or (1 if smoke else 3 if quick else 10)
     cache = Path(os.environ.get("FETCHCARRY_CACHE", Path(tempfile.gettempdir()) / "fetchcarry-bench"))
-    return figures(measure([f"w{first_world + k}" for k in range(m)], cache / "bench-mapping-explore", log))
+    return figures(measure([f"w{first_world + k}" for k in range(m)], cache / "bench-mapping-explore", log,
+                           touch_images=SMOKE_TOUCH_IMAGES if smoke else None))
 
 
 def main() -> int:
