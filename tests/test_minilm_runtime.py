@@ -1,5 +1,5 @@
 """MiniLM in ONNX Runtime gives today's (torch eager, sentence-transformers) embeddings to float16 precision,
-batches by length and memoises repeated texts (retrieval/encoders/minilm.py)."""
+runs texts packed into one sequence and memoises repeated texts (retrieval/encoders/minilm.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from retrieval.encoders.minilm import RUN_COST_TOKENS, length_groups
+from retrieval.encoders.minilm import PACK_TOKENS, packed_inputs, packs
 
 TEXTS = ["take the red mug on the wooden table and put it on the white cabinet by the window",
          "carry the red mug on the wooden table to the white cabinet by the window",
@@ -69,11 +69,26 @@ def test_pickles_without_its_session(encoders):
     np.testing.assert_allclose(clone.encode_texts(["the red mug"]), new.encode_texts(["the red mug"]), atol=1e-6)
 
 
-def test_length_groups_split_long_from_short():
-    groups = length_groups([22, 19, 11, 10, 7, 7, 7, 6], 64)
-    assert sorted(i for g in groups for i in g) == list(range(8))
-    assert len(groups) == 2 and set(groups[-1]) == {0, 1}  # the two instructions apart from the phrases
-    assert length_groups([5, 5, 5], 64) == [[0, 1, 2]]  # equal lengths: one pass
-    assert all(len(g) <= 2 for g in length_groups([3] * 5, 2))
-    assert length_groups([], 8) == []
-    assert RUN_COST_TOKENS > 0
+def test_packs_keep_order_and_the_token_limit():
+    assert packs([20, 17, 5, 8, 5, 9, 4, 5]) == [list(range(8))]  # a query's texts: one pass
+    groups = packs([100, 20, 256, 3, 3], 128)
+    assert groups == [[0, 1], [2], [3, 4]]  # a text longer than the limit runs alone
+    assert all(sum([100, 20, 256, 3, 3][i] for i in g) <= 128 for g in groups if len(g) > 1)
+    assert packs([]) == [] and PACK_TOKENS >= 64
+
+
+def test_packed_inputs_restart_positions_and_keep_attention_within_a_text():
+    inputs, starts = packed_inputs([[101, 7, 102], [101, 102], [101, 8, 9, 102]])
+    assert inputs["input_ids"].tolist() == [[101, 7, 102, 101, 102, 101, 8, 9, 102]]
+    assert inputs["position_ids"].tolist() == [[0, 1, 2, 0, 1, 0, 1, 2, 3]]
+    assert starts.tolist() == [0, 3, 5]
+    inside = inputs["attention_mask"][0, 0] == 0
+    assert inside.shape == (9, 9) and inside[:3, :3].all() and inside[5:, 5:].all()
+    assert not inside[:3, 3:].any() and not inside[3:5, [0, 1, 2, 5, 6, 7, 8]].any()
+
+
+def test_a_long_batch_runs_in_several_packs_and_equals_torch(encoders):
+    old, new = encoders
+    texts = [f"the {c} mug number {i} on the wooden table by the window" for i in range(40) for c in ("red",)]
+    new._memo.clear()
+    np.testing.assert_allclose(new.encode_texts(texts), old.encode_texts(texts), rtol=0, atol=2**-11)

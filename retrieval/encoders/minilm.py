@@ -6,8 +6,9 @@ model (BERT, mean pooling, L2 norm) exported in memory at first use — or torch
 sentence-transformers. Why: a query's text encoding was most of a ranking's latency (≈ 60 ms of ≈ 62 ms for
 one instruction over 100 images at one thread; `python -m bench.ranking` measures both paths side by side).
 The embeddings equal torch's to float16 precision (tests/test_minilm_runtime.py), so `version` does not name
-the runtime and cached text features stay valid. Texts of one call are encoded in one batch; a text seen
-before comes from a small LRU memo (`memo_size`), so an instruction asked again costs no model pass.
+the runtime and cached text features stay valid. Under ONNX Runtime the texts of one call run packed into one
+sequence (no padding; `PACK_TOKENS`); a text seen before comes from a small LRU memo (`memo_size`), so an
+instruction asked again costs no model pass.
 """
 
 from __future__ import annotations
@@ -25,42 +26,67 @@ from retrieval.encoders.runtime import check_runtime, onnx_session
 
 log = logging.getLogger(__name__)
 
-INPUTS = ("input_ids", "attention_mask", "token_type_ids")
+INPUTS = ("input_ids", "position_ids", "attention_mask")
 
 
-# One more ONNX Runtime pass costs about as much as this many more padded tokens in a pass (one thread: each
-# pass streams the ≈ 42 MB of encoder weights; measured ≈ 2.5 ms a pass, ≈ 0.1 ms a token at these lengths).
-RUN_COST_TOKENS = 24
+# Texts of one call run packed into sequences of at most this many tokens (a longer text alone). Why packing:
+# one thread at these lengths is compute-bound (≈ 0.16 ms a token, every token through all six layers), so the
+# padding of a batch is pure loss, and each extra pass costs ≈ 2.5 ms more; packing runs only real tokens, in
+# one pass for a query's ≈ 8 texts (≈ 75 tokens). Attention, the one part that grows with the square of a
+# pack, stays under a tenth of a pack's work at 128 tokens.
+PACK_TOKENS = 128
 
 
-def length_groups(lengths: Sequence[int], max_batch: int) -> list[list[int]]:
-    """Indices of texts (by token count `lengths`) split into batches, each padded to its longest text, that
-    minimise passes x RUN_COST_TOKENS + padded tokens: an instruction (≈ 20 tokens) goes apart from its
-    short phrases (≈ 5) instead of padding them all to its length."""
-    order = sorted(range(len(lengths)), key=lambda i: lengths[i])
-    best, cut = [0.0] + [float("inf")] * len(order), [0] * (len(order) + 1)
-    for end in range(1, len(order) + 1):
-        for start in range(max(0, end - max_batch), end):
-            cost = best[start] + RUN_COST_TOKENS + (end - start) * lengths[order[end - 1]]
-            if cost < best[end]:
-                best[end], cut[end] = cost, start
-    groups, end = [], len(order)
-    while end:
-        groups.append(order[cut[end]:end])
-        end = cut[end]
-    return groups[::-1]
+def packs(lengths: Sequence[int], limit: int = PACK_TOKENS) -> list[list[int]]:
+    """Indices of texts (by token count `lengths`), in order, cut into packs of at most `limit` tokens."""
+    groups: list[list[int]] = []
+    size = 0
+    for i, n in enumerate(lengths):
+        if not groups or size + n > limit:
+            groups.append([])
+            size = 0
+        groups[-1].append(i)
+        size += n
+    return groups
 
 
-class _SentenceEmbedding(torch.nn.Module):
-    """token ids -> the sentence-transformers model's `sentence_embedding` (what ONNX Runtime runs)."""
+def packed_inputs(tokens: Sequence[Sequence[int]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The ONNX inputs of texts (token ids) packed into one sequence: positions restart at each text and
+    attention stays within it (an additive mask, 0 inside a text, float32's minimum across), so each text's
+    tokens come out as they would alone; and where each text starts in the pack."""
+    lengths = np.array([len(t) for t in tokens])
+    text_of = np.repeat(np.arange(len(tokens)), lengths)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    positions = np.arange(len(text_of)) - starts[text_of]
+    mask = np.where(text_of[:, None] == text_of[None, :], 0.0, np.finfo(np.float32).min).astype(np.float32)
+    inputs = {"input_ids": np.concatenate(tokens).astype(np.int64)[None],
+              "position_ids": positions.astype(np.int64)[None], "attention_mask": mask[None, None]}
+    return inputs, starts
 
-    def __init__(self, model):
+
+class _PackedTokens(torch.nn.Module):
+    """Packed token ids, their positions and the 4-D additive attention mask -> the encoder's token states
+    (what ONNX Runtime runs; the mean pooling per text is done outside, in `MiniLM._encode`)."""
+
+    def __init__(self, bert):
         super().__init__()
-        self.model = model
+        self.bert = bert
 
-    def forward(self, input_ids, attention_mask, token_type_ids):
-        feats = {"input_ids": input_ids, "attention_mask": attention_mask, "token_type_ids": token_type_ids}
-        return self.model(feats)["sentence_embedding"]
+    def forward(self, input_ids, position_ids, attention_mask):
+        return self.bert(input_ids=input_ids, position_ids=position_ids, attention_mask=attention_mask,
+                         token_type_ids=torch.zeros_like(input_ids)).last_hidden_state
+
+
+def plain_mean_pooling(model) -> str:
+    """Why `model` (a SentenceTransformer) cannot run packed: "" when it is a transformer, mean pooling and
+    at most a normalisation, as all-MiniLM-L6-v2 is."""
+    kinds = [type(m).__name__ for m in model]
+    if kinds[:2] != ["Transformer", "Pooling"] or kinds[2:] not in ([], ["Normalize"]):
+        return f"modules {kinds}, not Transformer, Pooling, Normalize"
+    mode = model[1].pooling_mode
+    if mode not in ("mean", ("mean",), ["mean"]):
+        return f"pooling {mode!r}, not mean"
+    return ""
 
 
 class MiniLM:
@@ -106,7 +132,8 @@ class MiniLM:
         return out
 
     def _encode(self, texts: list[str]) -> np.ndarray:
-        """L2-normalised float32 embeddings of `texts`, in one batch per `batch_size` texts, no memo."""
+        """L2-normalised float32 embeddings of `texts`, no memo: packed under ONNX Runtime (`packs`), in
+        batches of `batch_size` under torch."""
         session = self._onnx() if self.runtime == "onnx" else None
         if session is None:
             with torch_threads(self.threads):
@@ -116,27 +143,30 @@ class MiniLM:
         tokens = self.model.tokenizer([t.strip() for t in texts], truncation=True,
                                       max_length=self.model.max_seq_length)["input_ids"]
         out = np.zeros((len(texts), self.dim), np.float32)
-        for group in length_groups([len(t) for t in tokens], self.batch_size):
-            width = max(len(tokens[i]) for i in group)
-            ids = np.zeros((len(group), width), np.int64)  # BERT's [PAD] is id 0; the mask hides it from pooling
-            mask = np.zeros((len(group), width), np.int64)
-            for row, i in enumerate(group):
-                ids[row, :len(tokens[i])], mask[row, :len(tokens[i])] = tokens[i], 1
-            emb = session.run(["embedding"], {"input_ids": ids, "attention_mask": mask,
-                                              "token_type_ids": np.zeros_like(ids)})[0]
+        for group in packs([len(t) for t in tokens]):
+            inputs, starts = packed_inputs([tokens[i] for i in group])
+            states = session.run(["tokens"], inputs)[0][0]
+            lengths = np.diff(np.append(starts, len(states)))
+            emb = np.add.reduceat(states, starts, axis=0) / lengths[:, None]
             out[group] = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), 1e-12)
         return out
 
     def _onnx(self):
-        """The ONNX Runtime session of this model, exported at first use; None where that is not possible (the
-        reason logged once by the exporter, torch used from then on)."""
+        """The ONNX Runtime session of this model's packed encoder, exported at first use; None where that is
+        not possible (the reason logged once, torch used from then on)."""
         if self._session is None:
-            example = self.model.tokenizer(["a red mug on the table", "the cabinet"], padding=True,
-                                           return_tensors="pt")
-            inputs = tuple(example[k] if k in example else torch.zeros_like(example["input_ids"]) for k in INPUTS)
-            axes = {k: {0: "n", 1: "tokens"} for k in INPUTS} | {"embedding": {0: "n"}}
-            with torch.no_grad():
-                session = onnx_session(_SentenceEmbedding(self.model), inputs, list(INPUTS), ["embedding"], axes,
-                                       self.threads, what="MiniLM")
+            why = plain_mean_pooling(self.model)
+            session = None
+            if why:
+                log.warning("%s cannot run packed (%s); it runs in torch", self.version, why)
+            else:
+                ids = self.model.tokenizer(["a red mug on the table", "the cabinet"])["input_ids"]
+                inputs, _ = packed_inputs(ids)
+                axes = {"input_ids": {1: "t"}, "position_ids": {1: "t"}, "attention_mask": {2: "t", 3: "t"},
+                        "tokens": {1: "t"}}
+                with torch.no_grad():
+                    session = onnx_session(_PackedTokens(self.model[0].auto_model),
+                                           tuple(torch.from_numpy(inputs[k]) for k in INPUTS), list(INPUTS),
+                                           ["tokens"], axes, self.threads, what="MiniLM")
             self._session = session if session is not None else False
         return self._session or None
