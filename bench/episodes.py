@@ -3,10 +3,11 @@ measured side by side in one run on one private Ray cluster and one embedded Red
 
 World: a small dataset built here (procedural homes, short exploration) so that the exploration is cached
 when episodes run. Retrieval is the benchmark double `gallery` from bench/doubles.py (every image, in
-image-id order) with a large K and the `oracle` selector, so every episode reaches the skills: this
-measures the orchestrated simulator pipeline, not retrieval quality. Each world host pays its simulator
-start-up in its first episode; figures use only the episodes after that (throughput = episodes finished
-after every host's first / time since then).
+image-id order) with a large K and the `oracle` selector taking the first image that shows the entity over
+`VIEW_PIXELS` pixels (a view the robot can work from, not a far corner of the entity), so every episode
+reaches the skills: this measures the orchestrated simulator pipeline, not retrieval quality. Each world
+host pays its simulator start-up in its first episode; figures use only the episodes after that
+(throughput = episodes finished after every host's first / time since then).
 
     python -m bench.episodes [--quick | --smoke]
 """
@@ -14,6 +15,7 @@ after every host's first / time since then).
 from __future__ import annotations
 
 import statistics
+import sys
 import tempfile
 from pathlib import Path
 
@@ -26,21 +28,26 @@ use_test_doubles()
 BENCH = "episodes"
 SKILL_PHASES = ("navigating", "grasping", "placing")
 EXPLORE = {"waypoints_per_room": 2, "headings": 6, "tilts": [0.3]}
+# The oracle's view: with the gallery in image-id order, the first image showing one pixel of an object is
+# mostly a far view of it (a user picks from a ranking whose first images show it large); 400 pixels of a
+# 320² image is a mug at about 1.5 m.
+VIEW_PIXELS = 400
 PIPELINES = {"fast": {"navigator": "teleport", "grasper": "kinematic-attach", "placer": "oracle-surface"},
-             "mplib": {"navigator": "planar", "grasper": "oracle-mplib", "placer": "oracle-surface"},
              "perception": {"navigator": "planar", "grasper": "perception", "placer": "perception"}}
 
 
 def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
     """Episode specs for `data` (a batch spec read from `dataset`): every image ranked (`gallery`, image-id
-    order), oracle selection, K larger than any gallery (every episode reaches the skills).
+    order), oracle selection of a view over `VIEW_PIXELS`, K larger than any gallery (every episode reaches
+    the skills).
 
     Not the suite's `phrase` double: it reads what an image shows from the fake explorer's image ids
     (`<world>-<i>`), which a procedural world's images (`w000_wp1_h2_t0`) are not (the IndexError of
     issue #42)."""
     from orchestrator.batch import episodes_from_spec, plugin_choices
 
-    config = {"world": {"dataset": str(dataset)}, "explorer": {"dataset": str(dataset)}}
+    config = {"world": {"dataset": str(dataset)}, "explorer": {"dataset": str(dataset)},
+              "selector": {"min_visible_pixels": VIEW_PIXELS}}
     choices = plugin_choices({}, {"retriever": "gallery", "selector": "oracle", **pipeline},
                              config)
     return episodes_from_spec(data, choices, 10_000)
@@ -48,6 +55,7 @@ def episode_specs(dataset: Path, data: dict, pipeline: dict[str, str]):
 
 def _measure(store, registry, dataset, n, workers, pipeline, work, split="train"):
     from orchestrator.batch import create_batch, read_dataset_episodes
+    from orchestrator.report import summarize
     from orchestrator.runner import BatchRunner, RunConfig
     from worlds.fetch import MAX_OPENING
 
@@ -58,6 +66,8 @@ def _measure(store, registry, dataset, n, workers, pipeline, work, split="train"
     warm = finished[workers - 1:]  # after each host's first episode
     rate = (len(warm) - 1) / (warm[-1] - warm[0]) if len(warm) > 1 else float("nan")
     results = store.results(batch)
+    for reason, count in summarize(results, len(specs))["failures"].items():
+        print(f"  {pipeline['grasper']}, {workers} worker(s): failure x{count}: {reason}", file=sys.stderr)
     later = [r for r in results if r["phases"].get("exploring", {}).get("wall_s", 99) < 5]  # cached, warm host
     walls = [sum(p.get("wall_s", 0) for p in r["phases"].values()) for r in later]
     done = sum(r["outcome"] == "done" for r in results)

@@ -1,13 +1,15 @@
-"""Grasp and place success through the orchestrator: the issue's success measurement, >= 50 episodes in
->= 10 worlds, with the oracle selector.
+"""Grasp and place success of the shipped skills through the orchestrator, >= 50 episodes in >= 10 worlds,
+with the oracle selector.
 
-A dataset of procedural homes is built here (short exploration); its instructions of every split become
-episodes (at most PER_WORLD per world, targets the gripper can span, as `fetchcarry run --dataset` picks
-them), run with 2 workers on the oracle skills (planar + oracle-mplib + oracle-surface). Ranking is the test
+A dataset of procedural homes is built here (the default exploration, so the robot's map is the one the
+protocol's episodes get); its instructions of every split become episodes (at most PER_WORLD per world,
+targets the gripper can span, as `fetchcarry run --dataset` picks them), run with 2 workers on the default
+skills and map (planar + perception + perception, `rgbd`: no simulator ground truth). Ranking is the test
 double `gallery` (every image, in image-id order) with K larger than any gallery, and the `oracle` selector
-takes the first image that truly shows each entity, so every episode is a grasp attempt and every
-successful grasp a place attempt: this measures the skills, not retrieval. Success rates are the report's
-(`fetchcarry report`): grasp and place over their attempts, the drive to the receptacle counted in place.
+takes the first image that shows each entity over `bench.episodes.VIEW_PIXELS` pixels, so every episode is a
+grasp attempt and every successful grasp a place attempt: this measures the skills, not retrieval. Success
+rates are the report's (`fetchcarry report`): grasp and place over their attempts, the drive to the
+receptacle counted in place.
 
     python -m bench.success [--quick]
 """
@@ -21,7 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 from bench.doubles import use_test_doubles
-from bench.episodes import EXPLORE, PIPELINES, episode_specs
+from bench.episodes import PIPELINES, episode_specs
 from bench.figures import Figure, main_for
 
 use_test_doubles()
@@ -60,9 +62,9 @@ def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     worlds = 1 if smoke else 3 if quick else 12
     tmp = Path(tempfile.mkdtemp(prefix="fcbench-success-", dir="/tmp"))
     dataset = tmp / "dataset"
-    build(worlds, str(dataset), BuildConfig(seed=23, explore=EXPLORE), workers=0)
+    build(worlds, str(dataset), BuildConfig(seed=23), workers=0)
     data = _episodes(dataset)
-    specs = episode_specs(dataset, data, PIPELINES["mplib"])
+    specs = episode_specs(dataset, data, PIPELINES["perception"])
     server = ValkeyServer(data_dir=tmp / "redis", save="")
     server.start()
     try:
@@ -78,7 +80,7 @@ def run(quick: bool = False, smoke: bool = False) -> list[Figure]:
     s = summarize(results, len(specs))
     n_worlds = len({spec.world_id for spec in specs})
     where = (f"{len(specs)} episodes in {n_worlds} worlds (dataset seed 23, {data['skipped']} wide-target "
-             f"instructions skipped), planar + oracle-mplib + oracle-surface, oracle selector, 2 workers")
+             f"instructions skipped), planar + perception + perception on the rgbd map, oracle selector, 2 workers")
     for reason, count in s["failures"].items():
         print(f"  failure x{count}: {reason}", file=sys.stderr)
     return [
