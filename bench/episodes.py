@@ -4,8 +4,9 @@ measured side by side in one run on one private Ray cluster and one embedded Red
 World: a small dataset built here (procedural homes, short exploration) so that the exploration is cached
 when episodes run. Retrieval is the benchmark double `gallery` from bench/doubles.py (every image, in
 image-id order) with a large K and the `oracle` selector taking the first image that shows the entity over
-`VIEW_PIXELS` pixels (a view the robot can work from, not a far corner of the entity), so every episode
-reaches the skills: this measures the orchestrated simulator pipeline, not retrieval quality. Each world
+`VIEW_PIXELS` pixels (a view the robot can work from, not a far corner of the entity), so episodes reach
+the skills (those whose object no image shows that large end at selection): this measures the orchestrated
+simulator pipeline, not retrieval quality. Each world
 host pays its simulator start-up in its first episode; figures use only the episodes after that
 (throughput = episodes finished after every host's first / time since then).
 
